@@ -1,0 +1,61 @@
+"""The ``aural-servo`` command line.
+
+Each sub-command lives in its own module ``service/cli/cmd_<name>.py`` exposing
+``register(subparsers)``; that function adds a parser whose ``handler(args) -> int`` parses
+nothing more than arguments and hands a typed config to a ``main(conf)``-style function.
+Every user mistake ends as one line on stderr and a non-zero exit, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+from collections.abc import Sequence
+
+from service import __version__
+from service.errors import AuralServoError
+
+EXIT_USER_ERROR = 2
+EXIT_INTERRUPTED = 130
+
+
+class OneLineArgumentParser(argparse.ArgumentParser):
+    """argparse parser whose usage errors are one line and exit code 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(EXIT_USER_ERROR, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = OneLineArgumentParser(
+        prog="aural-servo",
+        description="Drive a robot base from sound alone, with two microphones.",
+    )
+    parser.add_argument("--version", action="version", version=f"aural-servo {__version__}")
+    commands = parser.add_subparsers(
+        title="commands", dest="command", metavar="COMMAND", parser_class=OneLineArgumentParser
+    )
+    commands.required = True
+    package = importlib.import_module(__name__)
+    for info in sorted(pkgutil.iter_modules(package.__path__), key=lambda m: m.name):
+        if info.name.startswith("cmd_"):
+            importlib.import_module(f"{__name__}.{info.name}").register(commands)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the console script; returns the process exit code."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.handler(args) or 0)
+    except AuralServoError as exc:
+        print(f"aural-servo {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except KeyboardInterrupt:
+        return EXIT_INTERRUPTED
+
+
+def run() -> None:
+    sys.exit(main())
