@@ -17,7 +17,7 @@ FloatArray = npt.NDArray[np.float64]
 
 @dataclass(frozen=True)
 class Pose2D:
-    """Planar pose of a frame in the world: position (x, y) [m], heading theta [rad] (CCW from x)."""
+    """Planar pose of a frame in the world: (x, y) [m], heading theta [rad] CCW from x."""
 
     x: float
     y: float

@@ -1,0 +1,135 @@
+"""TDOA features and their interaction matrices (Section II of the paper).
+
+A feature owns its value, its interaction-matrix row and its error against a desired value
+(ViSP's vpBasicFeature in spirit). N sources are stacked into one ``TdoaFeatures``.
+
+Conventions (Fig. 1): tau = A cos(alpha) [s] (eq. 1), A = d / c; alpha [rad] in [0, pi] (the
+sources lie in the front half plane y_M > 0 of the mic frame); u = (vx, vy, wz) is the velocity
+of the mic frame expressed in the mic frame; ell [m] is the distance from the mic mid-point to
+the source.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from service.errors import GeometryError
+from service.messages import FloatArray
+
+
+def _finite_vector(values: npt.ArrayLike, name: str) -> FloatArray:
+    arr = np.atleast_1d(np.asarray(values, dtype=float))
+    if arr.ndim != 1 or arr.size == 0:
+        raise GeometryError(f"{name} must be a non-empty 1-D sequence, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise GeometryError(f"{name} contains NaN or Inf: {arr.tolist()}")
+    return arr
+
+
+def _check_max_tau(max_tau: float) -> None:
+    if not (np.isfinite(max_tau) and max_tau > 0):
+        raise GeometryError(f"A = d / c must be positive and finite, got {max_tau!r}")
+
+
+def _distances(ell: npt.ArrayLike, n: int) -> FloatArray:
+    arr = _finite_vector(ell, "ell")
+    if arr.size == 1 and n > 1:
+        arr = np.full(n, arr[0])
+    if arr.size != n:
+        raise GeometryError(f"{n} features but {arr.size} distances")
+    if np.any(arr <= 0):
+        raise GeometryError(f"distances ell must be > 0 [m], got {arr.tolist()}")
+    return arr
+
+
+def clamp_tau(
+    tau: npt.ArrayLike, max_tau: float, tolerance: float = 0.0
+) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
+    """Clamp measured TDOAs to [-A, A] and flag end-fire (degenerate) features.
+
+    tau : (n,) [s]. Values with A < |tau| <= A (1 + tolerance) are clamped (a measurement a little
+    beyond end-fire); beyond that they are physically impossible for this spacing and raise
+    GeometryError. Returns (clamped tau (n,) [s], degenerate (n,) bool): a feature is degenerate
+    when |tau| >= A, where sin(alpha) = 0 and its interaction row vanishes.
+    """
+    _check_max_tau(max_tau)
+    arr = _finite_vector(tau, "tau")
+    limit = max_tau * (1.0 + tolerance)
+    if np.any(np.abs(arr) > limit):
+        raise GeometryError(
+            f"|tau| exceeds A = {max_tau * 1e6:.1f} us (d / c) for tau [us] = "
+            f"{np.round(arr * 1e6, 1).tolist()}"
+        )
+    clamped = np.clip(arr, -max_tau, max_tau)
+    return clamped, np.abs(clamped) >= max_tau
+
+
+def tau_to_alpha(tau: npt.ArrayLike, max_tau: float, tolerance: float = 0.0) -> FloatArray:
+    """alpha (n,) [rad] in [0, pi] from tau (n,) [s] (inverse of eq. 1), never NaN."""
+    clamped, _ = clamp_tau(tau, max_tau, tolerance)
+    return np.arccos(clamped / max_tau)
+
+
+def alpha_to_tau(alpha: npt.ArrayLike, max_tau: float) -> FloatArray:
+    """tau = A cos(alpha) (eq. 1): (n,) [s] from alpha (n,) [rad]."""
+    _check_max_tau(max_tau)
+    return max_tau * np.cos(_finite_vector(alpha, "alpha"))
+
+
+def jacobian_alpha(alpha: npt.ArrayLike, ell: npt.ArrayLike) -> FloatArray:
+    """J_alpha (n, 3) (eqs. 13, 20, 23): alpha_dot = J_alpha u, rows [sin a / l, -cos a / l, -1]."""
+    a = _finite_vector(alpha, "alpha")
+    dist = _distances(ell, a.size)
+    return np.column_stack((np.sin(a) / dist, -np.cos(a) / dist, -np.ones_like(a)))
+
+
+def jacobian_tau(tau: npt.ArrayLike, ell: npt.ArrayLike, max_tau: float) -> FloatArray:
+    """J_tau (n, 3) (eq. 16): tau_dot = J_tau u [s/s], with alpha in [0, pi].
+
+    Row i: [-(A^2 - tau^2) / (A l), tau sqrt(A^2 - tau^2) / (A l), sqrt(A^2 - tau^2)].
+    tau must already lie in [-A, A] (see clamp_tau); at end-fire the row is zero.
+    """
+    t, _ = clamp_tau(tau, max_tau)
+    dist = _distances(ell, t.size)
+    root = np.sqrt(np.maximum(max_tau**2 - t**2, 0.0))
+    return np.column_stack((-(root**2) / (max_tau * dist), t * root / (max_tau * dist), root))
+
+
+@dataclass(frozen=True)
+class TdoaFeatures:
+    """N stacked TDOA features: value tau (n,) [s] clamped to [-A, A], degenerate flags (n,).
+
+    Build with ``TdoaFeatures.measured(tau, max_tau)``; a measured tau up to ``tolerance``
+    beyond A is clamped and flagged degenerate, further beyond raises GeometryError.
+    """
+
+    tau: FloatArray
+    degenerate: npt.NDArray[np.bool_]
+    max_tau: float
+
+    @classmethod
+    def measured(cls, tau: npt.ArrayLike, max_tau: float, tolerance: float = 0.05) -> TdoaFeatures:
+        clamped, degenerate = clamp_tau(tau, max_tau, tolerance)
+        return cls(clamped, degenerate, max_tau)
+
+    @property
+    def n(self) -> int:
+        return int(self.tau.size)
+
+    @property
+    def alpha(self) -> FloatArray:
+        """(n,) [rad] in [0, pi]."""
+        return np.arccos(self.tau / self.max_tau)
+
+    def interaction(self, ell: npt.ArrayLike) -> FloatArray:
+        """J_tau (n, 3) at these features for distances ell (n,) [m] (or one ell for all)."""
+        return jacobian_tau(self.tau, ell, self.max_tau)
+
+    def error(self, desired: TdoaFeatures) -> FloatArray:
+        """e = tau - tau* (n,) [s] (eq. 2)."""
+        if desired.n != self.n:
+            raise GeometryError(f"{self.n} measured features but {desired.n} desired ones")
+        return self.tau - desired.tau

@@ -1,0 +1,163 @@
+"""The control law u = -lambda J_hat^+ e (eq. 5), with the diagnostics of its pseudo-inverse.
+
+The SVD is taken on the normalised task J_hat / A and e / A (differences of cosines), so that
+singular values, condition numbers and the damping threshold do not depend on the microphone
+spacing; the command is the same as with J_hat and e in seconds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from service.control.config import ControlConfig
+from service.control.features import TdoaFeatures
+from service.control.interaction import InteractionModel
+from service.errors import ControlError
+from service.kinematics import BaseModel, Mounting
+from service.messages import ControlDiagnostics, FloatArray, VelocityCommand
+
+MAX_CONDITION_NUMBER = 1e16  # reported instead of inf so that the status stays finite
+
+
+@dataclass(frozen=True)
+class PseudoInverse:
+    """J^+ (m, k) of a task J (k, m) and what it took: rank, singular values, condition number,
+    and whether damped least squares replaced the plain pseudo-inverse."""
+
+    matrix: FloatArray
+    rank: int
+    singular_values: FloatArray
+    condition_number: float
+    damped: bool
+
+
+def pseudo_inverse(
+    task: FloatArray, rank_tolerance: float = 1e-6, damping_threshold: float = 0.0
+) -> PseudoInverse:
+    """Moore-Penrose pseudo-inverse through the SVD; damped least squares with factor
+    mu = damping_threshold when the smallest singular value falls below it."""
+    u, s, vt = np.linalg.svd(task, full_matrices=False)
+    largest = float(s[0]) if s.size else 0.0
+    if largest <= 0.0:
+        raise ControlError("the interaction matrix is zero: no feature carries information")
+    rank = int(np.sum(s > rank_tolerance * largest))
+    smallest = float(s[-1])
+    condition = (
+        min(largest / smallest, MAX_CONDITION_NUMBER) if smallest > 0 else (MAX_CONDITION_NUMBER)
+    )
+    damped = smallest < damping_threshold
+    if damped:
+        inverse_s = s / (s**2 + damping_threshold**2)
+    else:
+        inverse_s = np.where(s > rank_tolerance * largest, 1.0 / np.maximum(s, 1e-300), 0.0)
+    return PseudoInverse(vt.T @ (inverse_s[:, None] * u.T), rank, s, condition, damped)
+
+
+@dataclass(frozen=True)
+class DofSelection:
+    """Which DOF the base can move: u_mic = matrix @ q, q (m,); ``angular`` (m,) flags the
+    coordinates of q that are angular rates (the others are linear speeds)."""
+
+    matrix: FloatArray
+    angular: tuple[bool, ...]
+
+    @classmethod
+    def for_base(cls, model: BaseModel, mounting: Mounting | None = None) -> DofSelection:
+        """Holonomic: q = u (vx, vy, wz) in the mic frame. Unicycle: q = (v, wz) of the base,
+        through the columns of J_hat that the base can drive (mounting and lever arm included)."""
+        if model is BaseModel.HOLONOMIC:
+            return cls(np.eye(3), (False, False, True))
+        return cls((mounting or Mounting()).base_to_mic_matrix(model), (False, True))
+
+
+def saturate(q: FloatArray, limits: FloatArray) -> tuple[FloatArray, bool]:
+    """Scale the whole command so that every |q_i| <= limits_i; keeps its direction."""
+    ratio = float(np.max(np.abs(q) / limits)) if q.size else 0.0
+    if ratio <= 1.0:
+        return q, False
+    return q / ratio, True
+
+
+class ServoLaw:
+    """u = -lambda J_hat^+ e for a taught home (desired TDOAs) and one interaction strategy."""
+
+    def __init__(
+        self,
+        config: ControlConfig,
+        interaction: InteractionModel,
+        dof: DofSelection | None = None,
+    ) -> None:
+        self.config = config
+        self.interaction = interaction
+        self.dof = dof or DofSelection.for_base(BaseModel.HOLONOMIC)
+        self._gain = config.make_gain()
+        self._limits = np.array(
+            [config.max_angular_speed if a else config.max_linear_speed for a in self.dof.angular]
+        )
+
+    @classmethod
+    def for_home(
+        cls,
+        config: ControlConfig,
+        tau_star: npt.ArrayLike,
+        max_tau: float,
+        desired_distance: npt.ArrayLike | None = None,
+        dof: DofSelection | None = None,
+    ) -> ServoLaw:
+        """Law for desired TDOAs tau* (n,) [s]; ell* defaults to config.desired_distance_m."""
+        desired = TdoaFeatures.measured(tau_star, max_tau, config.tau_tolerance)
+        distance = config.desired_distance_m if desired_distance is None else desired_distance
+        model = InteractionModel(config.strategy, desired, distance)
+        return cls(config, model, dof)
+
+    @property
+    def max_tau(self) -> float:
+        return self.interaction.desired.max_tau
+
+    def compute(
+        self,
+        tau: npt.ArrayLike,
+        distance: npt.ArrayLike | None = None,
+        weights: npt.ArrayLike | None = None,
+        stamp: float = 0.0,
+    ) -> VelocityCommand:
+        """Command for measured tau (n,) [s]; ``distance`` (n,) [m] for the strategies that need
+        it; ``weights`` (n,) in [0, 1] (tracker confidences) give a weighted pseudo-inverse."""
+        features = TdoaFeatures.measured(tau, self.max_tau, self.config.tau_tolerance)
+        error = features.error(self.interaction.desired)
+        scale = 1.0 / self.max_tau
+        task = self.interaction.matrix(features, distance) * scale @ self.dof.matrix
+        root_w = np.sqrt(self._weights(weights, features.n))
+        inverse = pseudo_inverse(
+            root_w[:, None] * task, self.config.rank_tolerance, self.config.damping_threshold
+        )
+        normalised_error = float(np.linalg.norm(error * scale))
+        gain = self._gain(normalised_error)
+        q, saturated = saturate(-gain * inverse.matrix @ (root_w * error * scale), self._limits)
+        u = self.dof.matrix @ q
+        if not np.all(np.isfinite(u)):
+            raise ControlError("the control law produced a non-finite command")
+        diagnostics = ControlDiagnostics(
+            rank=inverse.rank,
+            singular_values=tuple(float(v) for v in inverse.singular_values),
+            condition_number=inverse.condition_number,
+            damped=inverse.damped,
+            saturated=saturated,
+            error_norm=float(np.linalg.norm(error)),
+            gain=gain,
+        )
+        return VelocityCommand(u=u, error=error, diagnostics=diagnostics, stamp=stamp)
+
+    @staticmethod
+    def _weights(weights: npt.ArrayLike | None, n: int) -> FloatArray:
+        if weights is None:
+            return np.ones(n)
+        w = np.atleast_1d(np.asarray(weights, dtype=float))
+        if w.shape != (n,) or not np.all(np.isfinite(w)) or np.any((w < 0) | (w > 1)):
+            raise ControlError(f"weights must be {n} finite values in [0, 1], got {w.tolist()}")
+        if not np.any(w > 0):
+            raise ControlError("every feature has weight 0: nothing to servo on")
+        return w
