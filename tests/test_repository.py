@@ -1,0 +1,25 @@
+"""The repository keeps its promises: CI runs the README's test command verbatim."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def readme_bash_blocks() -> list[str]:
+    text = (ROOT / "README.md").read_text()
+    return [b.strip() for b in re.findall(r"```bash\n(.*?)```", text, flags=re.S)]
+
+
+def test_ci_runs_the_readme_test_command_verbatim() -> None:
+    test_commands = [b for b in readme_bash_blocks() if "pytest" in b]
+    assert len(test_commands) == 1
+    ci_lines = (ROOT / ".ci" / "run").read_text().splitlines()
+    assert test_commands[0] in ci_lines
+
+
+def test_readme_main_job_command_exists() -> None:
+    blocks = readme_bash_blocks()
+    assert any("aural-servo" in b and "pytest" not in b for b in blocks)
