@@ -1,0 +1,85 @@
+"""A Zenoh session from a :class:`BusConfig`, always closed (a process whose callback subscriber's
+session is never closed hangs at exit), scouting off unless asked for."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import zenoh
+
+from service.bus.config import DEFAULT_ROUTER_ENDPOINT, BusConfig, SessionMode
+from service.errors import BusError, ConfigError
+
+DEFAULT_ROUTER_LISTEN = ("tcp/127.0.0.1:7447",)
+
+
+def resolved_endpoints(config: BusConfig) -> tuple[SessionMode, tuple[str, ...], tuple[str, ...]]:
+    """(mode, listen, connect) used without a Zenoh file: peer, listen nowhere, connect to the
+    router on tcp/127.0.0.1:7447; a router listens on tcp/127.0.0.1:7447 and connects nowhere."""
+    mode = config.mode or SessionMode.PEER
+    if mode is SessionMode.ROUTER:
+        default_listen: tuple[str, ...] = DEFAULT_ROUTER_LISTEN
+        default_connect: tuple[str, ...] = ()
+    else:
+        default_listen, default_connect = (), (DEFAULT_ROUTER_ENDPOINT,)
+    listen = config.listen if config.listen is not None else default_listen
+    connect = config.connect if config.connect is not None else default_connect
+    return mode, listen, connect
+
+
+def _base_config(config: BusConfig) -> zenoh.Config:
+    path = config.zenoh_config_file
+    if path is None:
+        return zenoh.Config()
+    if not path.is_file():
+        raise ConfigError(f"Zenoh configuration file not found: {path}")
+    try:
+        return zenoh.Config.from_file(str(path))
+    except zenoh.ZError as exc:
+        raise ConfigError(f"invalid Zenoh configuration file {path}: {exc}") from exc
+
+
+def build_zenoh_config(config: BusConfig) -> zenoh.Config:
+    """The zenoh.Config of ``config``: the JSON5 file if any, then mode and endpoints (those set,
+    or the loopback defaults without a file), then the scouting switches (always)."""
+    conf = _base_config(config)
+    has_file = config.zenoh_config_file is not None
+    mode, listen, connect = resolved_endpoints(config)
+    overrides: dict[str, object] = {}
+    if config.mode is not None or not has_file:
+        overrides["mode"] = mode.value
+    if config.listen is not None or not has_file:
+        overrides["listen/endpoints"] = list(listen)
+    if config.connect is not None or not has_file:
+        overrides["connect/endpoints"] = list(connect)
+    overrides["scouting/multicast/enabled"] = config.multicast_scouting
+    overrides["scouting/gossip/enabled"] = config.gossip_scouting
+    for key, value in overrides.items():
+        try:
+            conf.insert_json5(key, json.dumps(value))
+        except zenoh.ZError as exc:
+            raise ConfigError(f"Zenoh rejected {key}={value!r}: {exc}") from exc
+    return conf
+
+
+@contextmanager
+def open_session(config: BusConfig) -> Iterator[zenoh.Session]:
+    """``with open_session(bus_config) as session:`` a Zenoh session, closed on exit.
+
+    Raises BusError when Zenoh cannot open it (port in use, client without a router ...).
+    A peer whose router is not up yet opens anyway and connects when the router appears.
+    """
+    conf = build_zenoh_config(config)
+    try:
+        session = zenoh.open(conf)
+    except zenoh.ZError as exc:
+        _, listen, connect = resolved_endpoints(config)
+        raise BusError(
+            f"cannot open the Zenoh session (listen {list(listen)}, connect {list(connect)}): {exc}"
+        ) from exc
+    try:
+        yield session
+    finally:
+        session.close()
