@@ -1,0 +1,1 @@
+"""The daemon's pipeline: plain stages (servo, supervisor) and the threaded runner."""

@@ -1,0 +1,140 @@
+"""The supervisor: decides, hop by hop, whether the robot may move.
+
+States: IDENTIFYING (sources playing in succession), SERVOING, HOLD (a feature is lost, the
+confidence is too low, the task is ill-conditioned, the audio failed, or the law refused ->
+zero twist, with the reason), CONVERGED (error under a threshold for a while -> zero twist),
+FAULT (the source ended or cannot be reopened -> zero twist until the process exits).
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class ServoState(enum.Enum):
+    IDENTIFYING = "identifying"
+    SERVOING = "servoing"
+    HOLD = "hold"
+    CONVERGED = "converged"
+    FAULT = "fault"
+
+
+class HoldReason(enum.Enum):
+    """Why the twist is zero."""
+
+    NONE = "none"
+    IDENTIFYING = "identifying"
+    NO_AUDIO = "no_audio"
+    FEATURE_LOST = "feature_lost"
+    LOW_CONFIDENCE = "low_confidence"
+    ILL_CONDITIONED = "ill_conditioned"
+    CONTROL_ERROR = "control_error"
+    CONVERGED = "converged"
+    END_OF_STREAM = "end_of_stream"
+    SOURCE_FAILED = "source_failed"
+    STOPPED = "stopped"
+
+
+class SupervisorConfig(BaseModel):
+    """When the supervisor lets the robot move, and how fast the twist is published."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    min_confidence: float = Field(
+        0.3, ge=0, le=1, description="a feature under this tracker confidence is not trusted [1]"
+    )
+    max_condition_number: float = Field(
+        200.0, gt=1, description="HOLD above this condition number of the normalised task [1]"
+    )
+    converged_error_s: float = Field(
+        4e-6, gt=0, description="CONVERGED when the RMS of tau - tau* stays under this [s]"
+    )
+    converged_hold_s: float = Field(
+        1.0, ge=0, description="...for at least this long [s]"
+    )
+    resume_factor: float = Field(
+        3.0, ge=1, description="leave CONVERGED when the RMS error exceeds this x threshold [1]"
+    )
+    audio_timeout_s: float = Field(
+        0.2, gt=0, description="HOLD when no hop arrived for this long [s]"
+    )
+    publish_rate_hz: float = Field(
+        20.0, gt=0, le=1000, description="twist publication rate, zeros included [Hz]"
+    )
+
+
+@dataclass(frozen=True)
+class FeatureHealth:
+    """What the servo stage saw at one hop: usable features, required count, condition."""
+
+    n_usable: int
+    n_required: int
+    n_lost: int
+    condition_number: float | None
+    rms_error_s: float | None
+
+
+@dataclass(frozen=True)
+class Decision:
+    state: ServoState
+    reason: HoldReason
+
+    @property
+    def may_move(self) -> bool:
+        return self.state is ServoState.SERVOING
+
+
+class Supervisor:
+    """Explicit state machine over hop times [s] (stream or monotonic clock, one per instance)."""
+
+    def __init__(self, config: SupervisorConfig) -> None:
+        self.config = config
+        self.state = ServoState.IDENTIFYING
+        self._below_since: float | None = None
+
+    def fault(self, reason: HoldReason) -> Decision:
+        self.state = ServoState.FAULT
+        return Decision(self.state, reason)
+
+    def identifying(self) -> Decision:
+        self.state = ServoState.IDENTIFYING
+        return Decision(self.state, HoldReason.IDENTIFYING)
+
+    def hold(self, reason: HoldReason) -> Decision:
+        if self.state is not ServoState.FAULT:
+            self.state = ServoState.HOLD
+        self._below_since = None
+        return Decision(self.state, reason)
+
+    def decide(self, health: FeatureHealth, now: float) -> Decision:
+        """Decision for one hop at time ``now`` [s], given the health of its features."""
+        if self.state is ServoState.FAULT:
+            return Decision(self.state, HoldReason.SOURCE_FAILED)
+        if health.n_usable < health.n_required:
+            lost = health.n_lost > 0
+            return self.hold(HoldReason.FEATURE_LOST if lost else HoldReason.LOW_CONFIDENCE)
+        cond = health.condition_number
+        if cond is None or health.rms_error_s is None:
+            return self.hold(HoldReason.CONTROL_ERROR)
+        if cond > self.config.max_condition_number:
+            return self.hold(HoldReason.ILL_CONDITIONED)
+        return self._converged_or_servoing(health.rms_error_s, now)
+
+    def _converged_or_servoing(self, rms_error: float, now: float) -> Decision:
+        threshold = self.config.converged_error_s
+        resume = self.config.resume_factor * threshold
+        if self.state is ServoState.CONVERGED and rms_error <= resume:
+            return Decision(self.state, HoldReason.CONVERGED)
+        if rms_error <= threshold:
+            if self._below_since is None:
+                self._below_since = now
+            if now - self._below_since >= self.config.converged_hold_s:
+                self.state = ServoState.CONVERGED
+                return Decision(self.state, HoldReason.CONVERGED)
+        else:
+            self._below_since = None
+        self.state = ServoState.SERVOING
+        return Decision(self.state, HoldReason.NONE)
