@@ -1,0 +1,83 @@
+"""Configuration of the GCC-PHAT front-end (pydantic v2, frozen, units in every description)."""
+
+from __future__ import annotations
+
+import enum
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+
+class Weighting(enum.Enum):
+    """Frequency weighting of the generalised cross-correlation."""
+
+    PHAT = "phat"  # G / (|G| + eps): every bin counts equally (Knapp & Carter 1976)
+    NONLIN = "nonlin"  # GCC-NONLIN of BSS Locate (Blandin et al. 2012): 1 - tanh(a sqrt(2 - 2 cos))
+
+
+class GccPhatConfig(BaseModel):
+    """Windowed FFT per hop, PHAT weighting, recursive averaging and multi-peak extraction.
+
+    Defaults (16 kHz): a 2048-sample Hann window (128 ms) resolves three white sources far better
+    than 1024 (research/performance.md §4.1: 57 % vs 24 % all-three at RT60 300 ms) and a 512
+    hop (32 ms, 75 % overlap) gives the control loop 31 estimates per second.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    frame_length: int = Field(2048, ge=64, le=65536, description="analysis window [samples]")
+    hop: int = Field(512, ge=16, le=65536, description="hop between analysis windows [samples]")
+    weighting: Weighting = Field(Weighting.PHAT, description="cross-spectrum weighting")
+    phat_epsilon: float = Field(
+        1e-3, ge=0.0, le=1.0,
+        description="PHAT regularisation, relative to the mean |cross-spectrum| [1]",
+    )
+    band_hz: tuple[float, float] = Field(
+        (50.0, 8000.0), description="frequency band used (low, high) [Hz]; clipped to Nyquist"
+    )
+    forgetting: float = Field(
+        0.9, ge=0.0, lt=1.0,
+        description="recursive averaging of the cross-spectrum per hop [1]; 0 = no memory",
+    )
+    min_forgetting: float = Field(
+        0.3, ge=0.0, lt=1.0,
+        description="smallest forgetting factor used when tau moves fast [1]",
+    )
+    smear_budget_s: float = Field(
+        15e-6, gt=0.0,
+        description="tolerated drift of tau within the averaging memory [s]; sets the adaptive "
+        "forgetting factor 1 - |tau_dot| hop / budget from the expected tau rate",
+    )
+    grid_step_samples: float = Field(
+        0.25, gt=0.0, le=1.0,
+        description="coarse lag-grid step before sub-sample refinement [samples]",
+    )
+    margin_samples: float = Field(
+        1.5, ge=0.0, le=16.0, description="search beyond |tau| <= d/c by this much [samples]"
+    )
+    max_peaks: int = Field(6, ge=1, le=64, description="peaks returned per hop, highest first")
+    min_peak_separation_samples: float = Field(
+        1.0, gt=0.0, description="minimum distance between returned peaks [samples]"
+    )
+    min_relative_height: float = Field(
+        0.05, ge=0.0, le=1.0, description="drop peaks lower than this fraction of the highest [1]"
+    )
+    signature_bands: int = Field(
+        16, ge=1, le=128, description="number of equal-width bands of the spectral signature"
+    )
+    silence_rms: float = Field(
+        1e-5, ge=0.0, description="a channel with RMS (mean removed) below this is silent/DC [FS]"
+    )
+    clip_level: float = Field(0.999, gt=0.0, description="|sample| at or above this is clipped [FS]")
+    max_clipped_fraction: float = Field(
+        0.001, ge=0.0, le=1.0, description="more clipped samples than this fraction: bad frame [1]"
+    )
+
+    @model_validator(mode="after")
+    def _consistent(self) -> GccPhatConfig:
+        if self.hop > self.frame_length:
+            raise ValueError("hop must not exceed frame_length")
+        if not self.band_hz[0] < self.band_hz[1]:
+            raise ValueError("band_hz must be (low, high) with low < high [Hz]")
+        if self.min_forgetting > self.forgetting:
+            raise ValueError("min_forgetting must not exceed forgetting")
+        return self

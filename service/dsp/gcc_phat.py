@@ -1,0 +1,297 @@
+"""GCC-PHAT front-end: windowed FFT per hop, recursively averaged cross-spectrum, multi-peak TDOA.
+
+Sign convention (the one of ``service.geometry``): with x1 the signal of microphone 1 (column 0)
+and x2 that of microphone 2 (column 1), the cross-spectrum is G = X2 conj(X1) and the
+correlation R(tau) = mean_k Re(G_k exp(j w_k tau)) peaks at tau = t2 - t1, positive when the
+source is nearer microphone 1 (it reaches microphone 1 first).
+
+Peaks are searched on a coarse lag grid (|tau| <= d/c + margin) by a matrix product with a
+precomputed cos/sin basis restricted to the band, then refined by two Newton steps on the exact
+continuous correlation (PHAT) or by a parabola (NONLIN). A peak's height is R at the refined lag,
+in [-1, 1] (1 = one perfectly coherent source), and its band coherence is the same sum restricted
+to each signature band: the spectral fingerprint of whatever produced the peak.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from service.dsp.config import GccPhatConfig, Weighting
+from service.errors import ConfigError
+
+FloatArray = npt.NDArray[np.float64]
+ComplexArray = npt.NDArray[np.complex128]
+
+
+class FrameCheck(enum.Enum):
+    """Why a frame may not give an estimate."""
+
+    OK = "ok"
+    NON_FINITE = "non_finite"  # NaN or Inf somewhere in the frame
+    SILENT = "silent"  # a channel with (mean-removed) RMS below the floor: silence or DC
+    CLIPPED = "clipped"  # too many samples at full scale
+
+
+def check_frame(frame: npt.NDArray[np.float32], config: GccPhatConfig) -> FrameCheck:
+    """Classify one analysis window (n, 2) or channel-major (2, n) float [FS] as usable or not.
+
+    Channel-major contiguous input (``frame.T`` copied) is ~10x faster in numpy.
+    """
+    chans = frame if frame.shape[0] <= frame.shape[-1] else np.ascontiguousarray(frame.T)
+    if not np.isfinite(chans).all():
+        return FrameCheck.NON_FINITE
+    n = chans.shape[1]
+    centred = chans - chans[:, :1]  # removes a DC offset exactly before squaring in float32
+    mean = centred.sum(axis=1) / n
+    power = np.einsum("ij,ij->i", centred, centred) / n - mean * mean
+    if np.any(power <= config.silence_rms**2):
+        return FrameCheck.SILENT
+    if max(chans.max(), -chans.min()) >= config.clip_level:
+        limit = max(1, int(config.max_clipped_fraction * n))
+        if np.count_nonzero(np.abs(chans) >= config.clip_level) > limit:
+            return FrameCheck.CLIPPED
+    return FrameCheck.OK
+
+
+@dataclass(frozen=True)
+class GccResult:
+    """Peaks of one hop's (averaged) generalised cross-correlation.
+
+    taus : (k,) float [s], highest peak first, positive when the source is nearer microphone 1.
+    heights : (k,) float, correlation at each peak in [-1, 1].
+    band_coherence : (k, n_bands) float, correlation at each peak restricted to each band.
+    band_power : (n_bands,) float, mean power per band of this frame [FS^2 per bin].
+    lag_s : age of the estimate relative to the last sample (window centre plus averaging
+        memory) [s]; a tau moving at rate r is seen as tau - r lag_s.
+    check : why the frame gave no estimate (k = 0), or OK.
+    """
+
+    taus: FloatArray
+    heights: FloatArray
+    band_coherence: FloatArray
+    band_power: FloatArray
+    lag_s: float
+    check: FrameCheck
+
+    @property
+    def valid(self) -> bool:
+        return self.check is FrameCheck.OK
+
+
+class GccPhat:
+    """Streaming GCC front-end for one microphone pair; one ``process`` call per hop.
+
+    sample_rate [Hz]; max_tau = d/c [s]; band_hz overrides ``config.band_hz`` (band-coded
+    sources use one instance per band on shared spectra, see ``spectra``).
+    """
+
+    def __init__(
+        self,
+        config: GccPhatConfig,
+        sample_rate: int,
+        max_tau: float,
+        band_hz: tuple[float, float] | None = None,
+    ) -> None:
+        if sample_rate <= 0 or not max_tau > 0:
+            raise ConfigError(f"sample_rate and max_tau must be positive: {sample_rate}, {max_tau}")
+        self.config = config
+        self.sample_rate = int(sample_rate)
+        self.max_tau = float(max_tau)
+        n = config.frame_length
+        self.window = np.hanning(n + 1)[:n].astype(np.float32)  # periodic Hann
+        freqs = np.fft.rfftfreq(n, 1.0 / sample_rate)
+        low, high = band_hz if band_hz is not None else config.band_hz
+        sel = np.nonzero((freqs >= max(low, 1e-9)) & (freqs <= min(high, sample_rate / 2)))[0]
+        if sel.size < 4:
+            raise ConfigError(f"band {low}-{high} Hz holds fewer than 4 FFT bins")
+        self._sel = slice(int(sel[0]), int(sel[-1]) + 1)  # the band is contiguous
+        self._omega = 2.0 * np.pi * freqs[sel]
+        self._edges = _band_starts(sel.size, config.signature_bands)
+        self._counts = np.diff(np.append(self._edges, sel.size))
+        step = config.grid_step_samples / sample_rate
+        reach = max_tau + config.margin_samples / sample_rate
+        half = int(np.ceil(reach / step))
+        self.lags = np.arange(-half, half + 1) * step
+        self._basis, self._basis_d1, self._basis_d2 = _lag_bases(self.lags, self._omega)
+        self._cos = np.ascontiguousarray(self._basis[:, 0::2]) * np.float32(sel.size)
+        self._msin = np.ascontiguousarray(self._basis[:, 1::2]) * np.float32(sel.size)
+        self._reach = reach
+        self._alpha = 10.0 / (max_tau * sample_rate)
+        self._avg: npt.NDArray[np.complex64] | None = None
+        self._age = 0.0
+
+    @property
+    def n_bands(self) -> int:
+        return int(self._edges.size)
+
+    def band_centres_hz(self) -> FloatArray:
+        """(n_bands,) centre frequency of each signature band [Hz]."""
+        f = self._omega / (2 * np.pi)
+        ends = np.append(self._edges[1:], f.size)
+        return np.array([f[a:b].mean() for a, b in zip(self._edges, ends, strict=True)])
+
+    def reset(self) -> None:
+        """Forget the averaged cross-spectrum (after a gap or a change of scene)."""
+        self._avg = None
+        self._age = 0.0
+
+    def spectra(self, frame: npt.NDArray[np.float32]) -> ComplexArray:
+        """(2, n_fft/2 + 1) complex spectra of the windowed frame (n_fft, 2)."""
+        return np.fft.rfft(np.ascontiguousarray(frame.T) * self.window, axis=1)
+
+    def forgetting_for(self, tau_rate: float | None) -> float:
+        """Forgetting factor for an expected |tau_dot| [s/s] (None: the configured one)."""
+        cfg = self.config
+        if tau_rate is None or not np.isfinite(tau_rate):
+            return cfg.forgetting
+        hop_s = cfg.hop / self.sample_rate
+        lam = 1.0 - abs(tau_rate) * hop_s / cfg.smear_budget_s
+        return float(min(cfg.forgetting, max(cfg.min_forgetting, lam)))
+
+    def process(
+        self, frame: npt.NDArray[np.float32], tau_rate: float | None = None
+    ) -> GccResult:
+        """Check, transform and analyse one window (frame_length, 2) float32 [FS]."""
+        chans = np.ascontiguousarray(frame.T)
+        check = check_frame(chans, self.config)
+        if check is not FrameCheck.OK:
+            return self.empty(check)
+        return self.process_spectra(np.fft.rfft(chans * self.window, axis=1), tau_rate)
+
+    def empty(self, check: FrameCheck) -> GccResult:
+        """The result of a hop that gives no estimate."""
+        nb = self.n_bands
+        return GccResult(
+            np.zeros(0), np.zeros(0), np.zeros((0, nb)), np.zeros(nb), self.lag_s(), check
+        )
+
+    def lag_s(self) -> float:
+        """Current age of the averaged estimate [s]."""
+        return (self._age + self.config.frame_length / 2.0) / self.sample_rate
+
+    def process_spectra(
+        self, spec: ComplexArray, tau_rate: float | None = None, measure_power: bool = False
+    ) -> GccResult:
+        """Analyse spectra (2, n_bins) of a valid frame: average, weight, find and refine peaks.
+
+        measure_power : also fill ``band_power`` (needed while identifying a source).
+        """
+        x1, x2 = spec[0, self._sel], spec[1, self._sel]
+        cross = (x2 * np.conj(x1)).astype(np.complex64, copy=False)
+        lam = self.forgetting_for(tau_rate)
+        if self._avg is None:
+            self._avg = cross
+            self._age = 0.0
+        else:
+            self._avg = lam * self._avg + (1.0 - lam) * cross
+            self._age = lam * (self._age + self.config.hop)
+        mag = np.abs(self._avg)
+        g = self._avg / (mag + self.config.phat_epsilon * mag.mean() + 1e-30)
+        gv = g.view(np.float32)  # interleaved (Re, Im) per bin
+        if measure_power:
+            power = 0.5 * (np.abs(x1) ** 2 + np.abs(x2) ** 2)
+            band_power = np.add.reduceat(power, self._edges) / self._counts
+        else:
+            band_power = np.zeros(self.n_bands)
+        if self.config.weighting is Weighting.PHAT:
+            curve = (self._basis @ gv).astype(np.float64)
+        else:
+            curve = self._nonlin_curve(g)
+        idx = self._pick(curve)
+        taus, heights, bands = self._refine(idx, curve, gv)
+        order = np.argsort(-heights, kind="stable")
+        return GccResult(
+            taus[order], heights[order], bands[order], band_power, self.lag_s(), FrameCheck.OK
+        )
+
+    def _nonlin_curve(self, g: npt.NDArray[np.complex64]) -> FloatArray:
+        re = self._cos * g.real + self._msin * g.imag
+        dist = np.sqrt(np.maximum(2.0 - 2.0 * re, 0.0))
+        return (1.0 - np.tanh(self._alpha * dist)).mean(axis=1, dtype=np.float64)
+
+    def _pick(self, curve: FloatArray) -> npt.NDArray[np.intp]:
+        """Indices of local maxima, highest first, min separation and relative height applied."""
+        cfg = self.config
+        inner = (curve[1:-1] > curve[:-2]) & (curve[1:-1] >= curve[2:])
+        is_max = np.concatenate(([curve[0] > curve[1]], inner, [curve[-1] > curve[-2]]))
+        cand = np.flatnonzero(is_max)
+        if cand.size == 0:
+            return cand
+        cand = cand[np.argsort(-curve[cand], kind="stable")]
+        cand = cand[curve[cand] >= cfg.min_relative_height * curve[cand[0]]]
+        min_sep = cfg.min_peak_separation_samples / cfg.grid_step_samples
+        if min_sep <= 2.0:  # distinct grid maxima are always >= 2 steps apart
+            return cand[: cfg.max_peaks]
+        kept: list[int] = []
+        for i in cand.tolist():
+            if all(abs(i - j) >= min_sep for j in kept):
+                kept.append(i)
+                if len(kept) == cfg.max_peaks:
+                    break
+        return np.array(kept, dtype=np.intp)
+
+    def _refine(
+        self, idx: npt.NDArray[np.intp], curve: FloatArray, gv: npt.NDArray[np.float32]
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Sub-sample lags (k,) [s], heights (k,) and band coherence (k, n_bands) of the peaks.
+
+        PHAT: one Newton step from the grid point with the exact first and second derivatives
+        of the continuous correlation (precomputed basis rows), the height corrected to second
+        order. NONLIN: a parabola through the grid neighbours.
+        """
+        n = self._omega.size
+        if idx.size == 0:
+            return np.zeros(0), np.zeros(0), np.zeros((0, self.n_bands))
+        pairs = gv.reshape(n, 2)
+        contrib = self._cos[idx] * pairs[:, 0] + self._msin[idx] * pairs[:, 1]
+        bands = np.add.reduceat(contrib, self._edges, axis=1).astype(np.float64) / self._counts
+        step = self.lags[1] - self.lags[0]
+        heights = curve[idx]
+        if self.config.weighting is Weighting.PHAT:
+            v = gv.astype(np.float64)
+            d1 = self._basis_d1[idx] @ v
+            d2 = self._basis_d2[idx] @ v
+            ok = d2 < 0
+            delta = np.clip(np.where(ok, -d1 / np.where(ok, d2, -1.0), 0.0), -step, step)
+            heights = heights + d1 * delta + 0.5 * d2 * delta * delta
+        else:
+            lo = np.clip(idx - 1, 0, curve.size - 1)
+            hi = np.clip(idx + 1, 0, curve.size - 1)
+            a, b, c = curve[lo], heights, curve[hi]
+            denom = a - 2 * b + c
+            inner = (lo < idx) & (hi > idx) & (denom < 0)
+            offset = np.where(inner, 0.5 * (a - c) / np.where(inner, denom, 1.0), 0.0)
+            delta = np.clip(offset, -0.5, 0.5) * step
+        taus = np.clip(self.lags[idx] + delta, -self._reach, self._reach)
+        return taus, heights, bands
+
+
+def _lag_bases(
+    lags: FloatArray, omega: FloatArray
+) -> tuple[npt.NDArray[np.float32], FloatArray, FloatArray]:
+    """Bases (n_lags, 2 n_bins), interleaved per bin, that map the weighted cross-spectrum
+    viewed as (Re, Im) pairs to R(tau), dR/dtau [1/s] and d2R/dtau2 [1/s^2] on ``lags`` [s]:
+    R(tau) = mean_k Re(G_k exp(j w_k tau))."""
+    phase = np.outer(lags, omega)
+    cos, sin = np.cos(phase), np.sin(phase)
+    n = omega.size
+
+    def interleave(re: FloatArray, im: FloatArray) -> FloatArray:
+        out = np.empty((lags.size, 2 * n))
+        out[:, 0::2], out[:, 1::2] = re / n, im / n
+        return out
+
+    base = interleave(cos, -sin).astype(np.float32)
+    d1 = interleave(-omega * sin, -omega * cos)
+    d2 = interleave(-omega * omega * cos, omega * omega * sin)
+    return base, d1, d2
+
+
+def _band_starts(n_bins: int, n_bands: int) -> npt.NDArray[np.intp]:
+    """Start index of each of ``n_bands`` near-equal contiguous groups of ``n_bins`` bins."""
+    n_bands = max(1, min(n_bands, n_bins))
+    return np.unique(np.linspace(0, n_bins, n_bands + 1).astype(np.intp)[:-1])
