@@ -52,9 +52,7 @@ class SupervisorConfig(BaseModel):
     converged_error_s: float = Field(
         4e-6, gt=0, description="CONVERGED when the RMS of tau - tau* stays under this [s]"
     )
-    converged_hold_s: float = Field(
-        1.0, ge=0, description="...for at least this long [s]"
-    )
+    converged_hold_s: float = Field(1.0, ge=0, description="...for at least this long [s]")
     resume_factor: float = Field(
         3.0, ge=1, description="leave CONVERGED when the RMS error exceeds this x threshold [1]"
     )

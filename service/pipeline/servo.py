@@ -1,0 +1,119 @@
+"""The servo stage: per-source TDOA tracks in, a supervised base-frame twist out.
+
+It joins the control law (mic frame) and the supervisor, turns the command into a twist in the
+base frame through the mounting, and returns the motion prior tau_dot = J_tau u that the
+tracker uses at the next hop. It never returns a non-finite twist: whenever it cannot trust its
+features, the twist is zero and the reason says why.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from service.control.features import TdoaFeatures
+from service.control.interaction import predicted_tau_rate
+from service.control.law import ServoLaw
+from service.errors import AuralServoError
+from service.kinematics import BaseModel, Mounting
+from service.messages import FloatArray, TdoaTracks, TrackState, Twist2D, VelocityCommand
+from service.pipeline.supervisor import (
+    Decision,
+    FeatureHealth,
+    HoldReason,
+    Supervisor,
+)
+
+DistanceProvider = Callable[[], FloatArray]
+
+
+@dataclass(frozen=True)
+class ServoOutput:
+    """One hop's outcome: the decision, the base-frame twist (zero unless SERVOING), the law's
+    command if it ran, and tau_rate (n,) [s/s] predicted for the next hop."""
+
+    time_s: float
+    decision: Decision
+    twist: Twist2D
+    command: VelocityCommand | None
+    tau_rate: FloatArray
+    detail: str = ""
+
+
+class ServoStage:
+    """TdoaTracks -> ServoOutput, synchronously."""
+
+    def __init__(
+        self,
+        law: ServoLaw,
+        supervisor: Supervisor,
+        mounting: Mounting,
+        base_model: BaseModel = BaseModel.HOLONOMIC,
+        distance: DistanceProvider | None = None,
+    ) -> None:
+        self.law = law
+        self.supervisor = supervisor
+        self.mounting = mounting
+        self.base_model = base_model
+        self._distance = distance
+        n = law.interaction.desired.n
+        self._n_required = min(n, 3 if base_model is BaseModel.HOLONOMIC else 2)
+        self._zero_rate = np.zeros(n)
+
+    def distances(self) -> FloatArray:
+        """Current distance estimates ell (n,) [m]: the provider's, else ell* of the law."""
+        if self._distance is not None:
+            return self._distance()
+        return self.law.interaction.desired_distance
+
+    def hold(self, time_s: float, reason: HoldReason, detail: str = "") -> ServoOutput:
+        """Zero twist with a reason (no audio, identification, stop ...)."""
+        decision = self.supervisor.hold(reason)
+        return ServoOutput(time_s, decision, Twist2D.zero(time_s), None, self._zero_rate, detail)
+
+    def process(self, tracks: TdoaTracks) -> ServoOutput:
+        now = tracks.time_s
+        confidence = tracks.confidences()
+        usable = np.array([s.state is not TrackState.LOST for s in tracks.sources]) & (
+            confidence >= self.supervisor.config.min_confidence
+        )
+        n_lost = sum(s.state is TrackState.LOST for s in tracks.sources)
+        if int(usable.sum()) < self._n_required:
+            health = FeatureHealth(int(usable.sum()), self._n_required, n_lost, None, None)
+            return self._output(now, self.supervisor.decide(health, now), None)
+        try:
+            distance = self.distances()
+            command = self.law.compute(
+                tracks.taus(), distance, np.where(usable, confidence, 0.0), stamp=now
+            )
+        except AuralServoError as exc:
+            return self.hold(now, HoldReason.CONTROL_ERROR, str(exc))
+        rms = float(np.sqrt(np.mean(command.error[usable] ** 2)))
+        health = FeatureHealth(
+            int(usable.sum()), self._n_required, n_lost, command.diagnostics.condition_number, rms
+        )
+        decision = self.supervisor.decide(health, now)
+        return self._output(now, decision, command, tracks, distance)
+
+    def _output(
+        self,
+        now: float,
+        decision: Decision,
+        command: VelocityCommand | None,
+        tracks: TdoaTracks | None = None,
+        distance: FloatArray | None = None,
+    ) -> ServoOutput:
+        if not decision.may_move or command is None or tracks is None:
+            return ServoOutput(now, decision, Twist2D.zero(now), command, self._zero_rate)
+        twist = self.mounting.mic_to_base(command.u, stamp=now)
+        if self.base_model is BaseModel.UNICYCLE:
+            twist = Twist2D(twist.linear_x, 0.0, twist.angular_z, now)
+        if not twist.is_finite():
+            return self.hold(now, HoldReason.CONTROL_ERROR, "non-finite command")
+        features = TdoaFeatures.measured(
+            tracks.taus(), self.law.max_tau, self.law.config.tau_tolerance
+        )
+        rate = predicted_tau_rate(features, distance, command.u)
+        return ServoOutput(now, decision, twist, command, rate)

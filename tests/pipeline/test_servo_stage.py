@@ -1,0 +1,94 @@
+"""Servo stage and supervisor driven synchronously with tracks built from known geometry."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from service.control.analysis import circumscribed_circle
+from service.control.config import ControlConfig
+from service.control.interaction import InteractionStrategy
+from service.control.law import ServoLaw
+from service.geometry import MicPair, directions_and_distances, ideal_tau
+from service.kinematics import Mounting
+from service.messages import Pose2D, SourceTdoa, TdoaTracks, TrackState
+from service.pipeline.servo import ServoStage
+from service.pipeline.supervisor import HoldReason, ServoState, Supervisor, SupervisorConfig
+from service.scene import DEFAULT_SCENE
+
+MICS = MicPair(0.2)
+SOURCES = DEFAULT_SCENE.source_array()
+HOME = DEFAULT_SCENE.home.to_pose()
+
+
+def make_stage(control: ControlConfig | None = None, distance=None, **supervisor) -> ServoStage:
+    _, ell_star = directions_and_distances(HOME, SOURCES)
+    tau_star = ideal_tau(HOME, SOURCES, MICS)
+    law = ServoLaw.for_home(control or ControlConfig(), tau_star, MICS.max_tau, ell_star)
+    return ServoStage(
+        law, Supervisor(SupervisorConfig(**supervisor)), Mounting(), distance=distance
+    )
+
+
+def tracks_at(pose: Pose2D, t: float, confidence=(0.9, 0.9, 0.9), states=None) -> TdoaTracks:
+    taus = ideal_tau(pose, SOURCES, MICS)
+    states = states or [TrackState.TRACKING] * 3
+    sources = tuple(
+        SourceTdoa(float(tau), 2e-6, c, s)
+        for tau, c, s in zip(taus, confidence, states, strict=True)
+    )
+    return TdoaTracks(int(t * 16000), t, sources)
+
+
+def test_servoing_away_from_home_gives_a_finite_moving_twist_and_a_motion_prior() -> None:
+    out = make_stage().process(tracks_at(DEFAULT_SCENE.start.to_pose(), 1.0))
+    assert out.decision.state is ServoState.SERVOING
+    assert out.twist.is_finite() and np.linalg.norm(out.twist.as_array()) > 0.01
+    assert out.tau_rate.shape == (3,) and np.all(np.isfinite(out.tau_rate))
+    assert np.any(out.tau_rate != 0)
+
+
+def test_a_lost_feature_holds_with_a_zero_twist() -> None:
+    states = [TrackState.TRACKING, TrackState.LOST, TrackState.TRACKING]
+    out = make_stage().process(
+        tracks_at(DEFAULT_SCENE.start.to_pose(), 1.0, (0.9, 0.0, 0.9), states)
+    )
+    assert out.decision.state is ServoState.HOLD
+    assert out.decision.reason is HoldReason.FEATURE_LOST
+    assert np.array_equal(out.twist.as_array(), np.zeros(3))
+
+
+def test_low_confidence_holds() -> None:
+    out = make_stage().process(tracks_at(DEFAULT_SCENE.start.to_pose(), 1.0, (0.9, 0.1, 0.9)))
+    assert out.decision.reason is HoldReason.LOW_CONFIDENCE
+    assert np.array_equal(out.twist.as_array(), np.zeros(3))
+
+
+def test_ill_conditioned_task_on_the_singular_circle_holds() -> None:
+    centre, radius = circumscribed_circle(SOURCES)
+    point = centre + radius * np.array([math.cos(-1.9), math.sin(-1.9)])
+    pose = Pose2D(point[0], point[1], 0.3)
+    true_distance = directions_and_distances(pose, SOURCES)[1]
+    stage = make_stage(ControlConfig(strategy=InteractionStrategy.CURRENT), lambda: true_distance)
+    out = stage.process(tracks_at(pose, 1.0))
+    assert out.decision.reason is HoldReason.ILL_CONDITIONED
+    assert np.array_equal(out.twist.as_array(), np.zeros(3))
+
+
+def test_converged_after_staying_at_home_then_resumes_when_pushed_away() -> None:
+    stage = make_stage(converged_hold_s=0.5)
+    states = [stage.process(tracks_at(HOME, 0.1 * k)).decision.state for k in range(8)]
+    assert states[0] is ServoState.SERVOING and states[-1] is ServoState.CONVERGED
+    out = stage.process(tracks_at(DEFAULT_SCENE.start.to_pose(), 1.0))
+    assert out.decision.state is ServoState.SERVOING
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, 2e-3])
+def test_impossible_tau_holds_never_non_finite(bad: float) -> None:
+    tracks = tracks_at(DEFAULT_SCENE.start.to_pose(), 1.0)
+    broken = (SourceTdoa(bad, 1e-6, 0.9, TrackState.TRACKING), *tracks.sources[1:])
+    out = make_stage().process(TdoaTracks(tracks.sample_index, tracks.time_s, broken))
+    assert out.decision.reason is HoldReason.CONTROL_ERROR
+    assert out.twist.is_finite() and np.array_equal(out.twist.as_array(), np.zeros(3))
