@@ -1,0 +1,188 @@
+"""The threaded runner: the only place with threads and queues.
+
+capture thread:    source.read() -> bounded block queue (full: the oldest block is dropped
+                   and counted, so audio is never blocked)
+processing thread: queue -> pipeline.push(block) -> latest hop result
+caller's thread:   publishes the twist at a fixed rate, zeros included, so that a base's
+                   command timeout never fires while the service is healthy; a zero twist
+                   when no hop arrived for audio_timeout_s; a zero twist on stop.
+"""
+
+from __future__ import annotations
+
+import collections
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from service.errors import AuralServoError
+from service.messages import AudioBlock, Twist2D
+from service.pipeline.supervisor import HoldReason, SupervisorConfig
+
+
+class HopResultLike(Protocol):
+    twist: Twist2D
+
+    def status(self) -> dict[str, Any]: ...
+
+
+class BlockPipeline(Protocol):
+    def push(self, block: AudioBlock) -> list[Any]: ...
+
+
+class BlockSource(Protocol):
+    def read(self) -> AudioBlock | None: ...
+
+
+@dataclass
+class RunnerCounters:
+    """Counters of one run, read by the status publisher and the final report."""
+
+    blocks_in: int = 0
+    blocks_dropped: int = 0
+    hops: int = 0
+    queue_high_water: int = 0
+    twists_published: int = 0
+    zero_twists: int = 0
+    processing_s: float = 0.0
+    audio_s: float = 0.0
+    end_reason: str = ""
+    errors: list[str] = field(default_factory=list)
+
+    @property
+    def realtime_factor(self) -> float:
+        """Seconds of audio processed per second of processing."""
+        return self.audio_s / self.processing_s if self.processing_s > 0 else 0.0
+
+
+class PipelineRunner:
+    """Runs ``pipeline`` on ``source`` in threads; ``publish_twist`` / ``publish_status`` are
+    called from the caller's thread only."""
+
+    def __init__(
+        self,
+        source: BlockSource,
+        pipeline: BlockPipeline,
+        publish_twist: Callable[[Twist2D], None],
+        publish_status: Callable[[dict[str, Any]], None] | None,
+        supervisor: SupervisorConfig,
+        queue_blocks: int = 64,
+        status_every: int = 4,
+    ) -> None:
+        self._source = source
+        self._pipeline = pipeline
+        self._publish_twist = publish_twist
+        self._publish_status = publish_status
+        self._config = supervisor
+        self._queue: collections.deque[AudioBlock] = collections.deque()
+        self._queue_blocks = queue_blocks
+        self._status_every = status_every
+        self._ready = threading.Condition()
+        self._source_done = threading.Event()
+        self._done = threading.Event()
+        self._latest: tuple[float, Any] | None = None
+        self.counters = RunnerCounters()
+
+    def _capture(self) -> None:
+        try:
+            while not self._done.is_set():
+                block = self._source.read()
+                if block is None:
+                    self.counters.end_reason = HoldReason.END_OF_STREAM.value
+                    break
+                with self._ready:
+                    if len(self._queue) >= self._queue_blocks:
+                        self._queue.popleft()
+                        self.counters.blocks_dropped += 1
+                    self._queue.append(block)
+                    self.counters.blocks_in += 1
+                    self.counters.queue_high_water = max(
+                        self.counters.queue_high_water, len(self._queue)
+                    )
+                    self._ready.notify()
+        except AuralServoError as exc:
+            self.counters.end_reason = HoldReason.SOURCE_FAILED.value
+            self.counters.errors.append(str(exc))
+        finally:
+            self._source_done.set()
+            with self._ready:
+                self._ready.notify()
+
+    def _process(self) -> None:
+        while True:
+            with self._ready:
+                while not self._queue and not self._source_done.is_set():
+                    self._ready.wait(0.1)
+                if not self._queue:
+                    break
+                block = self._queue.popleft()
+            started = time.perf_counter()
+            results = self._pipeline.push(block)
+            self.counters.processing_s += time.perf_counter() - started
+            self.counters.audio_s += block.n_frames / block.sample_rate
+            if results:
+                self.counters.hops += len(results)
+                self._latest = (time.monotonic(), results[-1])
+        self._done.set()
+
+    def _current_twist(self, now: float) -> tuple[Twist2D, Any | None]:
+        latest = self._latest
+        if latest is None or now - latest[0] > self._config.audio_timeout_s:
+            return Twist2D.zero(now), None
+        return latest[1].twist, latest[1]
+
+    def run(
+        self, stop: threading.Event, on_tick: Callable[[Any | None], None] | None = None
+    ) -> RunnerCounters:
+        """Run until ``stop`` is set or the source ends; always ends with a zero twist."""
+        threads = [
+            threading.Thread(target=self._capture, name="aural-capture", daemon=True),
+            threading.Thread(target=self._process, name="aural-process", daemon=True),
+        ]
+        for thread in threads:
+            thread.start()
+        period = 1.0 / self._config.publish_rate_hz
+        tick = 0
+        try:
+            while not stop.is_set() and not self._done.is_set():
+                twist, result = self._current_twist(time.monotonic())
+                self._send(twist)
+                if self._publish_status is not None and tick % self._status_every == 0:
+                    self._publish_status(self._status(result))
+                if on_tick is not None:
+                    on_tick(result)
+                tick += 1
+                stop.wait(period)
+        finally:
+            self._done.set()
+            self._send(Twist2D.zero(time.monotonic()))
+            for thread in threads:
+                thread.join(timeout=2.0)
+        if not self.counters.end_reason:
+            self.counters.end_reason = HoldReason.STOPPED.value
+        return self.counters
+
+    def _send(self, twist: Twist2D) -> None:
+        if not twist.is_finite():  # the servo stage never makes one; belt and braces
+            twist = Twist2D.zero(twist.stamp)
+        self._publish_twist(twist)
+        self.counters.twists_published += 1
+        if not any(twist.as_array()):
+            self.counters.zero_twists += 1
+
+    def _status(self, result: Any | None) -> dict[str, Any]:
+        if result is None:  # no fresh hop: the audio stalled or has not started
+            status: dict[str, Any] = {"state": "hold", "reason": HoldReason.NO_AUDIO.value}
+        else:
+            status = result.status()
+        c = self.counters
+        status["runner"] = {
+            "blocks_in": c.blocks_in,
+            "blocks_dropped": c.blocks_dropped,
+            "hops": c.hops,
+            "queue_high_water": c.queue_high_water,
+            "realtime_factor": round(c.realtime_factor, 2),
+        }
+        return status
