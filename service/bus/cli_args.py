@@ -15,7 +15,7 @@ from service.errors import ConfigError
 
 def add_bus_arguments(parser: argparse.ArgumentParser, *, mode: bool = True) -> None:
     """Add the Zenoh/bus options to ``parser``."""
-    group = parser.add_argument_group("bus (Zenoh; default: peer connecting to tcp/127.0.0.1:7447)")
+    group = parser.add_argument_group("bus (Zenoh; default: client of tcp/127.0.0.1:7447)")
     if mode:
         group.add_argument("--mode", choices=[m.value for m in SessionMode], help="session mode")
     group.add_argument(
@@ -38,6 +38,9 @@ def add_bus_arguments(parser: argparse.ArgumentParser, *, mode: bool = True) -> 
         type=Path,
         metavar="FILE",
         help="Zenoh JSON5 configuration file (flags override it)",
+    )
+    group.add_argument(
+        "--connect-timeout", type=float, help="wait at most this long for the router [s]"
     )
     group.add_argument("--namespace", default="robot", help="key prefix (default: robot)")
     group.add_argument("--twist-type", choices=[t.value for t in TwistType], default="twist")
@@ -69,6 +72,7 @@ def bus_config_from_args(args: argparse.Namespace, **overrides: object) -> BusCo
         "listen": tuple(args.listen) if args.listen else None,
         "connect": tuple(args.connect) if args.connect else None,
         "zenoh_config_file": args.zenoh_config,
+        "connect_timeout_s": args.connect_timeout,
         "namespace": args.namespace,
         "twist_type": args.twist_type,
         "ros_transport": args.ros_transport,

@@ -1,8 +1,10 @@
 """Configuration of the Zenoh bus: session, key namespace and wire formats.
 
-The defaults keep every byte on the machine: a peer that listens nowhere, connects only to
+The defaults keep every byte on the machine: a client that connects only to
 ``tcp/127.0.0.1:7447`` (a router: ``aural-servo router``, zenohd, rmw_zenohd or
-zenoh-bridge-ros2dds), with multicast and gossip scouting off.
+zenoh-bridge-ros2dds), with multicast and gossip scouting off. Without gossip, peers only talk
+over direct links (one listens, the other connects): a router does not relay between peers
+here, it does relay between clients.
 """
 
 from __future__ import annotations
@@ -68,7 +70,7 @@ class BusConfig(BaseModel):
     mode: SessionMode | None = Field(
         default=None,
         description="Zenoh session mode (peer/client/router); None: the value of "
-        "zenoh_config_file, or peer without a file. Unitless.",
+        "zenoh_config_file, or client without a file. Unitless.",
     )
     listen: tuple[str, ...] | None = Field(
         default=None,
@@ -79,6 +81,12 @@ class BusConfig(BaseModel):
         default=None,
         description="Zenoh endpoints to connect to; None: from zenoh_config_file, or "
         f"['{DEFAULT_ROUTER_ENDPOINT}'] for a peer/client without a file, none for a router.",
+    )
+    connect_timeout_s: float | None = Field(
+        default=None,
+        gt=0,
+        description="How long opening a session waits for its connect endpoints [s]; None: "
+        "forever (a client then starts before its router and waits for it).",
     )
     zenoh_config_file: Path | None = Field(
         default=None,

@@ -16,9 +16,9 @@ DEFAULT_ROUTER_LISTEN = ("tcp/127.0.0.1:7447",)
 
 
 def resolved_endpoints(config: BusConfig) -> tuple[SessionMode, tuple[str, ...], tuple[str, ...]]:
-    """(mode, listen, connect) used without a Zenoh file: peer, listen nowhere, connect to the
-    router on tcp/127.0.0.1:7447; a router listens on tcp/127.0.0.1:7447 and connects nowhere."""
-    mode = config.mode or SessionMode.PEER
+    """(mode, listen, connect) used without a Zenoh file: a client connecting to the router on
+    tcp/127.0.0.1:7447; a router listens on tcp/127.0.0.1:7447 and connects nowhere."""
+    mode = config.mode or SessionMode.CLIENT
     if mode is SessionMode.ROUTER:
         default_listen: tuple[str, ...] = DEFAULT_ROUTER_LISTEN
         default_connect: tuple[str, ...] = ()
@@ -54,6 +54,9 @@ def build_zenoh_config(config: BusConfig) -> zenoh.Config:
         overrides["listen/endpoints"] = list(listen)
     if config.connect is not None or not has_file:
         overrides["connect/endpoints"] = list(connect)
+    if config.connect_timeout_s is not None or not has_file:
+        timeout = config.connect_timeout_s
+        overrides["connect/timeout_ms"] = -1 if timeout is None else round(timeout * 1000)
     overrides["scouting/multicast/enabled"] = config.multicast_scouting
     overrides["scouting/gossip/enabled"] = config.gossip_scouting
     for key, value in overrides.items():
@@ -68,8 +71,9 @@ def build_zenoh_config(config: BusConfig) -> zenoh.Config:
 def open_session(config: BusConfig) -> Iterator[zenoh.Session]:
     """``with open_session(bus_config) as session:`` a Zenoh session, closed on exit.
 
-    Raises BusError when Zenoh cannot open it (port in use, client without a router ...).
-    A peer whose router is not up yet opens anyway and connects when the router appears.
+    Raises BusError when Zenoh cannot open it (port in use, connect timeout ...). With the
+    default ``connect_timeout_s`` None a client waits for its router; a peer opens at once and
+    keeps trying to connect in the background.
     """
     conf = build_zenoh_config(config)
     try:

@@ -1,0 +1,127 @@
+"""``aural-servo listen [--key KEY ...]``: print every sample of our keys, decoded (twists,
+odometry, poses, status JSON) and liveliness changes, one line each."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import queue
+import threading
+import time
+
+import zenoh
+
+from service.bus import codec
+from service.bus.cli_args import add_bus_arguments, bus_config_from_args
+from service.bus.config import BusConfig, RosTransport, TwistType
+from service.bus.keys import key_layout
+from service.bus.session import open_session
+from service.cli.cmd_base import stop_on_signals
+from service.errors import BusError
+from service.messages import Twist2D
+
+
+def register(commands: argparse._SubParsersAction) -> None:
+    p = commands.add_parser("listen", help="print decoded twists, poses and status from the bus")
+    p.add_argument(
+        "--key",
+        action="append",
+        metavar="KEYEXPR",
+        help="key expression to watch, repeatable (default: <namespace>/**)",
+    )
+    p.add_argument("--count", type=int, help="exit after this many data samples")
+    p.add_argument("--duration", type=float, help="exit after this long [s]")
+    add_bus_arguments(p)
+    p.set_defaults(handler=_handle)
+
+
+def _handle(args: argparse.Namespace) -> int:
+    return main(bus_config_from_args(args), args.key, args.count, args.duration)
+
+
+def _twist_line(twist: Twist2D) -> str:
+    return f"vx={twist.linear_x:+.4f} vy={twist.linear_y:+.4f} wz={twist.angular_z:+.4f}"
+
+
+def describe(key: str, payload: bytes) -> str:
+    """One human line for a sample; the type comes from the key (ours or rmw_zenoh's)."""
+    chunks = key.split("/")
+    try:
+        if "geometry_msgs::msg::dds_::Twist_" in chunks or (
+            chunks[-1] == "cmd_vel" and len(payload) == codec.TWIST_CDR_SIZE
+        ):
+            return "Twist " + _twist_line(codec.decode_twist(payload))
+        if "geometry_msgs::msg::dds_::TwistStamped_" in chunks or chunks[-1] == "cmd_vel":
+            twist = codec.decode_twist(payload, TwistType.TWIST_STAMPED)
+            return f"TwistStamped {_twist_line(twist)} stamp={codec.decode_twist_stamp_ns(payload)}"
+        if "nav_msgs::msg::dds_::Odometry_" in chunks or chunks[-1] == "odom":
+            pose, twist, _ = codec.decode_odometry(payload)
+            return f"Odometry x={pose.x:+.4f} y={pose.y:+.4f} theta={pose.theta:+.4f} " + (
+                _twist_line(twist)
+            )
+        if "geometry_msgs::msg::dds_::PoseStamped_" in chunks or chunks[-1] == "pose":
+            pose, _ = codec.decode_pose_stamped(payload)
+            return f"PoseStamped x={pose.x:+.4f} y={pose.y:+.4f} theta={pose.theta:+.4f}"
+    except BusError as exc:
+        return f"malformed ({exc})"
+    try:
+        return json.dumps(json.loads(payload), separators=(",", ":"))
+    except (UnicodeDecodeError, json.JSONDecodeError):
+        return f"{len(payload)} bytes {payload[:32].hex()}"
+
+
+def _attachment_note(sample: zenoh.Sample) -> str:
+    if sample.attachment is None:
+        return ""
+    raw = sample.attachment.to_bytes()
+    try:
+        att = codec.RmwAttachment.decode(raw)
+    except BusError:
+        return f" [attachment {len(raw)} bytes]"
+    return f" [rmw seq={att.sequence_number} ts={att.source_timestamp_ns}]"
+
+
+def _default_keys(config: BusConfig) -> list[str]:
+    layout = key_layout(config)
+    keys = [layout.all_keys()]
+    if config.ros_transport is RosTransport.RMW_ZENOH:
+        keys.append("/".join(c for c in (str(config.ros_domain_id), layout.namespace, "**") if c))
+    return keys
+
+
+def main(
+    config: BusConfig,
+    keys: list[str] | None = None,
+    count: int | None = None,
+    duration_s: float | None = None,
+) -> int:
+    """Print samples until a signal, ``count`` data samples or ``duration_s`` [s]."""
+    lines: queue.Queue[tuple[bool, str]] = queue.Queue()
+
+    def on_data(sample: zenoh.Sample) -> None:
+        body = describe(str(sample.key_expr), sample.payload.to_bytes())
+        lines.put((True, f"{sample.key_expr}: {body}{_attachment_note(sample)}"))
+
+    def on_alive(sample: zenoh.Sample) -> None:
+        lines.put((False, f"alive {sample.kind.name} {sample.key_expr}"))
+
+    stop = threading.Event()
+    deadline = None if duration_s is None else time.monotonic() + duration_s
+    printed = 0
+    with stop_on_signals(stop), open_session(config) as session:
+        subs = [session.declare_subscriber(k, on_data) for k in keys or _default_keys(config)]
+        alive = key_layout(config).alive_prefix + "/**"
+        subs.append(session.liveliness().declare_subscriber(alive, on_alive, history=True))
+        while not stop.is_set() and (count is None or printed < count):
+            wait = 0.1 if deadline is None else min(0.1, deadline - time.monotonic())
+            if wait <= 0:
+                break
+            try:
+                is_data, line = lines.get(timeout=wait)
+            except queue.Empty:
+                continue
+            print(line, flush=True)
+            printed += is_data
+        for sub in subs:
+            sub.undeclare()
+    return 0
