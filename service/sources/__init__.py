@@ -1,0 +1,33 @@
+"""Frame sources: live ALSA capture, audio-file replay and a simulated room with moving mics.
+
+``make_source(config)`` opens the kind ``config.type`` names. Importing this package needs
+neither PortAudio nor pyroomacoustics; those load when an ALSA or simulated source is made.
+"""
+
+from service.sources.base import FrameSource, SourceStats, make_source
+from service.sources.config import (
+    AlsaSourceConfig,
+    RenderMethod,
+    RoomConfig,
+    SampleFormat,
+    SimSourceConfig,
+    SimSourceSpec,
+    SourceConfig,
+    WavSourceConfig,
+    parse_source_config,
+)
+
+__all__ = [
+    "AlsaSourceConfig",
+    "FrameSource",
+    "RenderMethod",
+    "RoomConfig",
+    "SampleFormat",
+    "SimSourceConfig",
+    "SimSourceSpec",
+    "SourceConfig",
+    "SourceStats",
+    "WavSourceConfig",
+    "make_source",
+    "parse_source_config",
+]

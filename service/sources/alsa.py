@@ -1,0 +1,267 @@
+"""Live capture from an ALSA device through PortAudio (python-sounddevice), with a watchdog.
+
+``sounddevice`` is imported inside functions only: importing this module needs no PortAudio.
+The PortAudio callback follows the real-time contract: it copies the two chosen channels into
+a preallocated ring, counts ``input_overflow`` and returns (no logging, no allocation, no
+lock). ``read()`` takes ``block_size`` frames out of the ring in the consumer's thread and
+converts them to float32 +-1.
+
+Dead device: when no frames arrive for ``stall_timeout_s`` while ``read()`` waits, or
+PortAudio's ``finished_callback`` fires, ``read()`` raises ``DeviceLostError`` (the pipeline
+holds the robot). Each later ``read()`` tries to reopen the device by name after a backoff
+(doubling up to ``backoff_max_s``), re-initialising PortAudio first because it caches its
+device list; it raises ``DeviceLostError`` again until the device is back.
+
+Ring overrun: the ring keeps the newest frames; ``read()`` notices frames overwritten before
+it took them, counts them in ``dropped_frames`` and skips them in ``first_sample``.
+"""
+
+from __future__ import annotations
+
+import enum
+import threading
+import time
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from service.errors import SourceError
+from service.messages import AudioBlock
+from service.sources.base import SourceBase, SourceStats
+from service.sources.config import AlsaSourceConfig, SampleFormat
+
+_SCALE = {SampleFormat.INT16: 1 / 32768, SampleFormat.INT32: 1 / 2**31, SampleFormat.FLOAT32: 1.0}
+
+
+class DeviceLostError(SourceError):
+    """The capture device stopped delivering (or cannot be reopened yet); read() again later."""
+
+
+class DeviceState(enum.Enum):
+    RUNNING = "running"
+    LOST = "lost"
+    CLOSED = "closed"
+
+
+def _sounddevice() -> Any:
+    """Import sounddevice on first use; a missing PortAudio becomes a SourceError."""
+    try:
+        import sounddevice
+    except OSError as exc:
+        raise SourceError(
+            f"PortAudio is not available ({exc}); install the Debian package libportaudio2"
+        ) from exc
+    return sounddevice
+
+
+def rescan_devices() -> None:
+    """Re-initialise PortAudio so it re-reads the ALSA configuration and device list.
+
+    Kills every open PortAudio stream of the process (PortAudio has no hot-plug; the
+    sounddevice maintainers advise this private pair, issues #125 and #382).
+    """
+    sd = _sounddevice()
+    sd._terminate()
+    sd._initialize()
+
+
+def list_input_devices() -> list[dict[str, Any]]:
+    """Capture devices PortAudio sees: index, name, host API, input channels, default rate."""
+    sd = _sounddevice()
+    hostapis = sd.query_hostapis()
+    return [
+        {
+            "index": int(dev["index"]),
+            "name": str(dev["name"]),
+            "hostapi": str(hostapis[dev["hostapi"]]["name"]),
+            "max_input_channels": int(dev["max_input_channels"]),
+            "default_samplerate": float(dev["default_samplerate"]),
+        }
+        for dev in sd.query_devices()
+        if dev["max_input_channels"] > 0
+    ]
+
+
+class CaptureRing:
+    """Single-producer single-consumer ring of (frames, 2) samples that keeps the newest.
+
+    ``written`` counts every frame ever written: frame k of the stream sits at row k % capacity
+    until it is overwritten, at which point ``take`` reports it lost.
+    """
+
+    def __init__(self, capacity: int, dtype: npt.DTypeLike) -> None:
+        self.capacity = capacity
+        self._buf = np.zeros((capacity, 2), dtype=dtype)
+        self.written = 0
+
+    def write(self, indata: npt.NDArray, ch0: int, ch1: int) -> None:
+        """Copy columns ch0, ch1 of ``indata`` (frames, channels) in. Real-time safe."""
+        n = indata.shape[0]
+        start = self.written % self.capacity
+        first = min(n, self.capacity - start)
+        self._buf[start : start + first, 0] = indata[:first, ch0]
+        self._buf[start : start + first, 1] = indata[:first, ch1]
+        if first < n:
+            self._buf[: n - first, 0] = indata[first:, ch0]
+            self._buf[: n - first, 1] = indata[first:, ch1]
+        self.written += n
+
+    def take(self, start: int, n: int) -> tuple[npt.NDArray | None, int]:
+        """Copy of frames [start, start + n), or (None, oldest frame still held) if overwritten."""
+        oldest = self.written - self.capacity
+        if start < oldest:
+            return None, oldest
+        idx = np.arange(start, start + n) % self.capacity
+        out = self._buf[idx]
+        oldest = self.written - self.capacity  # the writer may have lapped us while we copied
+        return (out, start) if start >= oldest else (None, oldest)
+
+
+class AlsaSource(SourceBase):
+    """Frame source on a live capture device; see the module docstring."""
+
+    def __init__(self, config: AlsaSourceConfig) -> None:
+        super().__init__(config.sample_rate, config.block_size)
+        self.config = config
+        self.state = DeviceState.CLOSED
+        self._overflows = self._dropped = self._losses = self._reopens = 0
+        self._backoff = config.backoff_initial_s
+        self._next_attempt = 0.0
+        self._closer: threading.Thread | None = None
+        self._wake = threading.Event()
+        self.device_name = self._resolve(config.device)
+        self._open()
+
+    # ----------------------------------------------------------------- opening and closing
+    def _resolve(self, device: str | int | None) -> str:
+        """Name of the input device ``device`` designates; SourceError if none or ambiguous."""
+        sd = _sounddevice()
+        try:
+            info = sd.query_devices(device, "input")
+        except (ValueError, sd.PortAudioError) as exc:
+            names = ", ".join(repr(d["name"]) for d in list_input_devices()) or "none"
+            raise SourceError(
+                f"capture device {device!r}: {exc} (input devices: {names})"
+            ) from exc
+        return str(info["name"])
+
+    def _open(self) -> None:
+        sd = _sounddevice()
+        cfg = self.config
+        n_channels = max(cfg.channels) + 1
+        self._ring = CaptureRing(round(cfg.ring_seconds * cfg.sample_rate), cfg.dtype.value)
+        self._read_pos = 0
+        self._finished = threading.Event()
+        ring, (ch0, ch1) = self._ring, cfg.channels
+
+        def callback(indata: npt.NDArray, frames: int, time_info: Any, status: Any) -> None:
+            if status.input_overflow:
+                self._overflows += 1
+            ring.write(indata, ch0, ch1)
+            self._wake.set()
+
+        try:
+            sd.check_input_settings(device=self.device_name, channels=n_channels,
+                                    dtype=cfg.dtype.value, samplerate=cfg.sample_rate)
+            self._stream = sd.InputStream(
+                device=self.device_name, channels=n_channels, samplerate=cfg.sample_rate,
+                dtype=cfg.dtype.value, blocksize=cfg.block_size, latency=cfg.latency,
+                callback=callback, finished_callback=self._finished.set,
+            )
+            self._stream.start()
+        except (ValueError, sd.PortAudioError) as exc:
+            raise SourceError(f"capture device {self.device_name!r}: cannot open: {exc}") from exc
+        self.state = DeviceState.RUNNING
+        self._opened_at = time.monotonic()
+
+    def _teardown(self) -> None:
+        """Stop and close the stream in a helper thread: a stuck device may block close()."""
+        stream, self._stream = self._stream, None
+        if stream is None:
+            return
+        self._closer = threading.Thread(target=stream.close, kwargs={"ignore_errors": True},
+                                        name="alsa-close", daemon=True)
+        self._closer.start()
+        self._closer.join(self.config.close_timeout_s)
+
+    def close(self) -> None:
+        if self.state is not DeviceState.CLOSED:
+            self._teardown()
+            self.state = DeviceState.CLOSED
+
+    @property
+    def stats(self) -> SourceStats:
+        return SourceStats(
+            blocks=self._blocks, frames=self._blocks * self.block_size,
+            overflows=self._overflows, dropped_frames=self._dropped,
+            device_losses=self._losses, reopens=self._reopens,
+        )
+
+    # ------------------------------------------------------------------------ reading
+    def read(self) -> AudioBlock:
+        """Next block; raises DeviceLostError while the device is away (never returns None)."""
+        if self.state is DeviceState.CLOSED:
+            raise SourceError(f"capture device {self.device_name!r}: source is closed")
+        if self.state is DeviceState.LOST:
+            self._reopen()
+        self._wait_for_block()
+        return self._take_block()
+
+    def _wait_for_block(self) -> None:
+        """Block until the ring holds a block, or declare the device lost (watchdog)."""
+        ring, need = self._ring, self._read_pos + self.block_size
+        last, deadline = ring.written, time.monotonic() + self.config.stall_timeout_s
+        while ring.written < need:
+            self._wake.clear()
+            if ring.written >= need:
+                break
+            if self._finished.is_set():
+                self._lose("the stream finished (device gone)")
+            now = time.monotonic()
+            if ring.written != last:
+                last, deadline = ring.written, now + self.config.stall_timeout_s
+            elif now >= deadline:
+                self._lose(f"no audio for {self.config.stall_timeout_s:.3g} s")
+            self._wake.wait(max(0.0, deadline - now))
+
+    def _take_block(self) -> AudioBlock:
+        while True:
+            raw, start = self._ring.take(self._read_pos, self.block_size)
+            if raw is not None:
+                break
+            self._dropped += start - self._read_pos
+            self._skip(start - self._read_pos)
+            self._read_pos = start
+        self._read_pos += self.block_size
+        scale = _SCALE[self.config.dtype]
+        return self._stamp(raw.astype(np.float32) * np.float32(scale))
+
+    # ------------------------------------------------------------------ loss and reopen
+    def _lose(self, why: str) -> None:
+        self._losses += 1
+        self._lost_at = time.monotonic()
+        self._teardown()
+        self.state = DeviceState.LOST
+        self._backoff = self.config.backoff_initial_s
+        self._next_attempt = self._lost_at + self._backoff
+        raise DeviceLostError(f"capture device {self.device_name!r}: {why}")
+
+    def _reopen(self) -> None:
+        """One reopen attempt after the backoff delay; DeviceLostError if it fails."""
+        delay = self._next_attempt - time.monotonic()
+        if delay > 0:
+            threading.Event().wait(delay)
+        self._next_attempt = time.monotonic() + self._backoff
+        self._backoff = min(2 * self._backoff, self.config.backoff_max_s)
+        if self._closer is not None and self._closer.is_alive():
+            raise DeviceLostError(f"capture device {self.device_name!r}: still closing")
+        rescan_devices()  # PortAudio caches its device list
+        try:
+            self._open()
+        except SourceError as exc:
+            raise DeviceLostError(f"{exc} (will retry in {self._backoff:.3g} s)") from exc
+        gap = round((self._opened_at - self._lost_at) * self.sample_rate)
+        self._dropped += gap
+        self._skip(gap)
+        self._reopens += 1

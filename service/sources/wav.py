@@ -1,0 +1,149 @@
+"""Replay of an audio file as a frame source (soundfile to read, soxr to resample, streaming).
+
+Any format libsndfile reads works (WAV PCM 16/24/32, float, double, FLAC, ...). Two channels
+are picked by index; the file is resampled to the configured rate block by block with
+``soxr.ResampleStream`` (equal to a one-shot resampling). Every block has ``block_size``
+frames except the last one of the file, which holds what remains. Problems with the file
+(missing, empty, truncated, corrupt, unsupported, too few channels) raise ``SourceError``
+naming the file and the problem.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+import soundfile as sf
+import soxr
+
+from service.errors import SourceError
+from service.messages import AudioBlock
+from service.sources.base import SourceBase, SourceStats
+from service.sources.config import WavSourceConfig
+
+_UNKNOWN_SIZES = (0, 0xFFFFFFFF)  # streaming writers leave these in the RIFF header
+
+
+def _riff_truncation(path: Path) -> str | None:
+    """For a RIFF WAV, the problem if its data chunk is shorter than the header declares."""
+    size = path.stat().st_size
+    with path.open("rb") as fh:
+        if fh.read(4) != b"RIFF":
+            return None
+        fh.seek(12)
+        while True:
+            head = fh.read(8)
+            if len(head) < 8:
+                return None
+            chunk_id, chunk_size = head[:4], struct.unpack("<I", head[4:])[0]
+            if chunk_id == b"data":
+                have = size - fh.tell()
+                if chunk_size not in _UNKNOWN_SIZES and chunk_size > have:
+                    return f"truncated: header declares {chunk_size} data bytes, file holds {have}"
+                return None
+            fh.seek(chunk_size + (chunk_size & 1), 1)
+
+
+def open_checked(path: Path) -> sf.SoundFile:
+    """Open ``path`` for reading or raise SourceError saying what is wrong with it."""
+    if not path.exists():
+        raise SourceError(f"{path}: no such file")
+    if path.is_dir():
+        raise SourceError(f"{path}: is a directory, not an audio file")
+    if path.stat().st_size == 0:
+        raise SourceError(f"{path}: empty file (0 bytes)")
+    problem = _riff_truncation(path)
+    if problem:
+        raise SourceError(f"{path}: {problem}")
+    try:
+        handle = sf.SoundFile(str(path))
+    except (sf.LibsndfileError, RuntimeError) as exc:
+        detail = str(exc).split(": ", 1)[-1] if ": " in str(exc) else str(exc)
+        raise SourceError(f"{path}: unsupported or corrupt audio file ({detail})") from exc
+    if handle.frames == 0:
+        handle.close()
+        raise SourceError(f"{path}: no audio frames ({handle.format}/{handle.subtype})")
+    return handle
+
+
+def _check_channels(path: Path, available: int, wanted: Sequence[int]) -> None:
+    if max(wanted) >= available:
+        raise SourceError(
+            f"{path}: has {available} channel(s), channel index {max(wanted)} was asked for"
+        )
+
+
+def read_channels(path: Path, channels: Sequence[int], sample_rate: int) -> npt.NDArray:
+    """Whole file, chosen channels, at ``sample_rate``: (n, len(channels)) float32."""
+    with open_checked(Path(path)) as fh:
+        _check_channels(Path(path), fh.channels, channels)
+        data = _read(fh, Path(path), fh.frames)[:, list(channels)]
+        if fh.samplerate != sample_rate:
+            data = soxr.resample(data, fh.samplerate, sample_rate, quality="HQ")
+    return np.ascontiguousarray(data, dtype=np.float32)
+
+
+def _read(fh: sf.SoundFile, path: Path, frames: int) -> npt.NDArray[np.float32]:
+    try:
+        return fh.read(frames, dtype="float32", always_2d=True)
+    except (sf.LibsndfileError, RuntimeError) as exc:
+        raise SourceError(f"{path}: corrupt or truncated audio data ({exc})") from exc
+
+
+class WavSource(SourceBase):
+    """Frame source reading an audio file; see the module docstring."""
+
+    def __init__(self, config: WavSourceConfig) -> None:
+        super().__init__(config.sample_rate, config.block_size, config.realtime)
+        self.config = config
+        self.path = Path(config.path)
+        self._file = open_checked(self.path)
+        try:
+            self.file_info = f"{self._file.format}/{self._file.subtype}"
+            self.file_sample_rate = int(self._file.samplerate)
+            _check_channels(self.path, self._file.channels, config.channels)
+        except SourceError:
+            self._file.close()
+            raise
+        self._channels = list(config.channels)
+        self._resampler = None
+        if self.file_sample_rate != self.sample_rate:
+            self._resampler = soxr.ResampleStream(
+                self.file_sample_rate, self.sample_rate, 2, dtype="float32",
+                quality=config.resample_quality,
+            )
+        self._pending = np.zeros((0, 2), dtype=np.float32)
+        self._eof = False
+        self._chunk = max(1, round(self.block_size * self.file_sample_rate / self.sample_rate))
+
+    @property
+    def stats(self) -> SourceStats:
+        return SourceStats(blocks=self._blocks, frames=self._next_sample)
+
+    def close(self) -> None:
+        if not self._file.closed:
+            self._file.close()
+
+    def _pull(self) -> None:
+        """Read one chunk of the file, resample it and append it to the pending frames."""
+        raw = _read(self._file, self.path, self._chunk)[:, self._channels]
+        self._eof = raw.shape[0] < self._chunk
+        if self._resampler is not None:
+            raw = self._resampler.resample_chunk(raw, last=self._eof)
+        self._pending = np.concatenate((self._pending, raw))
+
+    def read(self) -> AudioBlock | None:
+        """Next block of ``block_size`` frames (the last may be shorter); None after the end."""
+        if self._file.closed:
+            raise SourceError(f"{self.path}: source is closed")
+        while self._pending.shape[0] < self.block_size and not self._eof:
+            self._pull()
+        if self._pending.shape[0] == 0:
+            return None
+        samples = self._pending[: self.block_size]
+        self._pending = self._pending[self.block_size :]
+        self._pace()
+        return self._stamp(samples)

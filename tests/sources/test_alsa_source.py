@@ -1,0 +1,122 @@
+"""Live capture through real ALSA devices (the ``file`` PCM plugin fed by FIFOs), no hardware."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from alsa_harness import HAVE_PORTAUDIO, NO_PORTAUDIO_REASON, FifoWriter, write_asoundrc
+
+from service.errors import SourceError
+from service.sources import AlsaSourceConfig, make_source
+
+pytestmark = [
+    pytest.mark.alsa,
+    pytest.mark.timeout(60),
+    pytest.mark.skipif(not HAVE_PORTAUDIO, reason=NO_PORTAUDIO_REASON),
+]
+
+RATE = 16000
+
+
+def _noise(seed: int, frames: int) -> np.ndarray:
+    return np.random.default_rng(seed).integers(-20000, 20000, (frames, 2)).astype("<i2")
+
+
+class Devices:
+    """Temporary HOME with FIFO-fed capture devices; PortAudio re-initialised on it."""
+
+    def __init__(self, home: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+        self.home, self.monkeypatch, self.writers = home, monkeypatch, {}
+
+    def start(self, **writers: FifoWriter) -> None:
+        from service.sources.alsa import rescan_devices
+
+        self.writers = writers
+        write_asoundrc(self.home, {name: w.fifo for name, w in writers.items()}, RATE)
+        for writer in writers.values():
+            writer.start()
+        self.monkeypatch.setenv("HOME", str(self.home))
+        rescan_devices()
+
+    def fifo(self, name: str) -> Path:
+        return self.home / f"{name}.fifo"
+
+    def stop(self) -> None:
+        from service.sources.alsa import rescan_devices
+
+        for writer in self.writers.values():
+            writer.close()
+        empty = self.home / "empty"
+        empty.mkdir(exist_ok=True)
+        self.monkeypatch.setenv("HOME", str(empty))
+        rescan_devices()
+
+
+@pytest.fixture
+def devices(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Devices]:
+    env = Devices(tmp_path, monkeypatch)
+    yield env
+    env.stop()
+
+
+def _read_frames(source, frames: int) -> tuple[np.ndarray, list[int]]:
+    blocks = []
+    while sum(b.n_frames for b in blocks) < frames:
+        blocks.append(source.read())
+    return np.concatenate([b.samples for b in blocks]), [b.first_sample for b in blocks]
+
+
+def test_samples_equal_the_raw_file_and_device_is_chosen_by_name(devices: Devices) -> None:
+    mics, other = _noise(1, 16000), _noise(2, 16000)
+    devices.start(
+        mics=FifoWriter(devices.fifo("mics"), mics),
+        othermic=FifoWriter(devices.fifo("othermic"), other),
+    )
+    for name, expected in (("othermic", other), ("mics", mics)):
+        config = AlsaSourceConfig(device=name, block_size=160)
+        with make_source(config) as source:
+            got, starts = _read_frames(source, 8000)
+            assert source.device_name == name
+            assert source.stats.dropped_frames == 0
+        assert starts == list(range(0, 8000, 160))
+        np.testing.assert_array_equal(got * 32768, expected[:8000].astype(np.float32))
+
+
+def test_missing_device_is_a_clear_error(devices: Devices) -> None:
+    devices.start(mics=FifoWriter(devices.fifo("mics"), _noise(1, 1600)))
+    with pytest.raises(SourceError, match=r"'nosuchmic'.*input devices: 'mics_raw', 'mics'"):
+        make_source(AlsaSourceConfig(device="nosuchmic"))
+
+
+def test_stopped_device_is_detected_in_time_then_reopened(devices: Devices) -> None:
+    from service.sources.alsa import DeviceLostError
+
+    writer = FifoWriter(devices.fifo("mics"), _noise(3, 16000), chunk=1600, period_s=0.1,
+                        stall_after=8000)
+    devices.start(mics=writer)
+    config = AlsaSourceConfig(device="mics", block_size=160, stall_timeout_s=0.3,
+                              close_timeout_s=0.2, backoff_initial_s=0.05)
+    with make_source(config) as source:
+        last_start = -1
+        with pytest.raises(DeviceLostError, match="no audio for 0.3 s"):
+            while True:
+                last_start = source.read().first_sample
+        detected = time.monotonic()
+        assert writer.stalled.is_set()
+        latency = detected - writer.stalled_at
+        assert latency < config.stall_timeout_s + 0.25, f"detected {latency:.3f} s after stall"
+        assert source.stats.device_losses == 1
+        writer.resume.set()  # the device comes back: the source reopens it by name
+        block, deadline = None, time.monotonic() + 10
+        while block is None and time.monotonic() < deadline:
+            try:
+                block = source.read()
+            except DeviceLostError:
+                continue
+        assert block is not None, "device was not reopened"
+        assert source.stats.reopens == 1
+        assert block.first_sample > last_start
