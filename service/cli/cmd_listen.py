@@ -103,7 +103,7 @@ def main(
         lines.put((True, f"{sample.key_expr}: {body}{_attachment_note(sample)}"))
 
     def on_alive(sample: zenoh.Sample) -> None:
-        lines.put((False, f"alive {sample.kind.name} {sample.key_expr}"))
+        lines.put((False, f"alive {str(sample.kind).rsplit('.', 1)[-1]} {sample.key_expr}"))
 
     stop = threading.Event()
     deadline = None if duration_s is None else time.monotonic() + duration_s
