@@ -16,6 +16,8 @@ from adapters.config import GovernorConfig
 from service.kinematics import BaseModel as KinematicModel
 from service.messages import Twist2D
 
+_CLOCK_SLACK_S = 1e-9  # sums of float periods land a hair past the timeout (50 x 0.01 s)
+
 
 class Reason(enum.Enum):
     """Why the governor applies what it applies."""
@@ -84,7 +86,7 @@ class CommandGovernor:
         if self._command is None:
             self.reason = Reason.NO_COMMAND
             self._current = np.zeros(3)
-        elif now + dt - self._command_time > self._timeout:
+        elif now + dt - self._command_time > self._timeout + _CLOCK_SLACK_S:
             if self.reason is not Reason.TIMEOUT:
                 self.timeouts += 1
             self.reason = Reason.TIMEOUT
