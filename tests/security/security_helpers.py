@@ -172,15 +172,21 @@ def router_config(root_ca: Path, router: Identity, port: int) -> zenoh.Config:
     )
 
 
-def client_config(name: str, root_ca: Path, identity: Identity | None, port: int) -> zenoh.Config:
-    """A shipped ``*-tls-client.json5`` pointed at ``tls/localhost:<port>`` with ``identity``."""
-    return load_shipped(
-        name,
-        {
-            "connect/endpoints": [f"tls/localhost:{port}"],
-            **tls_overrides(root_ca, identity, "connect"),
-        },
-    )
+def client_config(
+    name: str, root_ca: Path, identity: Identity | None, port: int, *, give_up: bool = False
+) -> zenoh.Config:
+    """A shipped ``*-tls-client.json5`` pointed at ``tls/localhost:<port>`` with ``identity``.
+
+    ``give_up``: one connection attempt instead of the file's 10 s of retries, for the tests
+    that expect a refusal.
+    """
+    overrides = {
+        "connect/endpoints": [f"tls/localhost:{port}"],
+        **tls_overrides(root_ca, identity, "connect"),
+    }
+    if give_up:
+        overrides["connect/timeout_ms"] = 0
+    return load_shipped(name, overrides)
 
 
 class Inbox:

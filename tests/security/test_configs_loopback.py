@@ -133,17 +133,32 @@ def _sockets(inodes: set[str]) -> list[tuple[str, str, object]]:
 
 
 def _open_and_inspect(config: zenoh.Config) -> list[tuple[str, str, object]]:
+    """The sockets that opening a session from ``config`` adds to this process."""
     before = _socket_inodes()
     with zenoh.open(config):
         return _sockets(_socket_inodes() - before)
 
 
 def test_loopback_config_opens_no_listening_socket_and_no_udp() -> None:
-    """The development peer, opened for real: no listening socket, no multicast (UDP) socket."""
-    config = load_shipped("loopback.json5", {"connect/endpoints": [f"tcp/127.0.0.1:{free_port()}"]})
-    sockets = _open_and_inspect(config)
+    """The development client, opened for real against a router on a free loopback port: it
+    adds no listening socket and no multicast (UDP) socket, and connects over 127.0.0.1."""
+    port = free_port()
+    router = load_shipped(
+        "loopback.json5",
+        {
+            "mode": "router",
+            "listen/endpoints": [f"tcp/127.0.0.1:{port}"],
+            "connect/endpoints": [],
+        },
+    )
+    with zenoh.open(router):
+        client = load_shipped("loopback.json5", {"connect/endpoints": [f"tcp/127.0.0.1:{port}"]})
+        sockets = _open_and_inspect(client)
     assert [s for s in sockets if s[0].startswith("udp")] == []
     assert [s for s in sockets if s[1] == "0A"] == []  # 0A: TCP_LISTEN
+    # Its connection (and the router's end of it, in this same process) on 127.0.0.1.
+    assert sockets, "the client opened no socket at all"
+    assert {address for _, _, address in sockets} == {ipaddress.ip_address("127.0.0.1")}
 
 
 def test_router_config_listens_on_loopback_only(pki) -> None:

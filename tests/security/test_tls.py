@@ -68,7 +68,7 @@ def test_router_refuses_a_client_it_cannot_authenticate(pki, router, identity, t
     cert = None if identity == "none" else getattr(pki, identity)
     ca = pki.ca.cert if trusted_ca == "ours" else pki.rogue_ca.cert
     with pytest.raises(zenoh.ZError, match="Unable to connect"):
-        zenoh.open(client_config(SERVICE, ca, cert, port)).close()
+        zenoh.open(client_config(SERVICE, ca, cert, port, give_up=True)).close()
     assert list(router_session.info.transports()) == []
 
 
@@ -89,7 +89,9 @@ def test_client_refuses_a_router_signed_by_another_ca(pki, router) -> None:
     """A client that trusts only the rogue CA does not accept our router (server authentication)."""
     router_session, port = router
     with pytest.raises(zenoh.ZError, match="Unable to connect"):
-        zenoh.open(client_config(SERVICE, pki.rogue_ca.cert, pki.rogue_service, port)).close()
+        zenoh.open(
+            client_config(SERVICE, pki.rogue_ca.cert, pki.rogue_service, port, give_up=True)
+        ).close()
     assert list(router_session.info.transports()) == []
 
 
