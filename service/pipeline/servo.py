@@ -73,6 +73,11 @@ class ServoStage:
         decision = self.supervisor.hold(reason)
         return ServoOutput(time_s, decision, Twist2D.zero(time_s), None, self._zero_rate, detail)
 
+    def identifying(self, time_s: float) -> ServoOutput:
+        """Zero twist while the sources play alone in succession."""
+        decision = self.supervisor.identifying()
+        return ServoOutput(time_s, decision, Twist2D.zero(time_s), None, self._zero_rate)
+
     def process(self, tracks: TdoaTracks) -> ServoOutput:
         now = tracks.time_s
         confidence = tracks.confidences()

@@ -1,0 +1,154 @@
+"""The synchronous service pipeline: audio block -> tracker -> servo stage -> hop results.
+
+Driven in one thread by the threaded runner (daemon), by replay, and by the lockstep closed
+loop. The identification phase follows a schedule in stream time: source k plays alone during
+[k S, (k + 1) S) after the first sample, then all sources play together and servoing starts.
+The commanded velocity of each hop goes back to the tracker as tau_dot = J_tau u.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from service.control.distance import DistanceEstimator
+from service.control.features import TdoaFeatures
+from service.messages import AudioBlock, TdoaTracks, Twist2D
+from service.pipeline.servo import ServoOutput, ServoStage
+from service.tracking import TdoaTracker
+
+STATUS_SCHEMA = "aural-servo/status"
+STATUS_VERSION = 1
+
+
+@dataclass(frozen=True)
+class HopResult:
+    """One hop: the tracks, the servo output, and the compute time of each stage [s]."""
+
+    tracks: TdoaTracks
+    servo: ServoOutput
+    tracker_s: float
+    servo_s: float
+    identifying: int | None = None
+
+    @property
+    def twist(self) -> Twist2D:
+        return self.servo.twist
+
+    def status(self) -> dict[str, Any]:
+        """Schema-versioned status (JSON-ready, finite numbers only)."""
+        command = self.servo.command
+        diagnostics = command.diagnostics if command is not None else None
+        return {
+            "schema": STATUS_SCHEMA,
+            "version": STATUS_VERSION,
+            "time_s": self.tracks.time_s,
+            "state": self.servo.decision.state.value,
+            "reason": self.servo.decision.reason.value,
+            "detail": self.servo.detail,
+            "identifying_source": self.identifying,
+            "sources": [
+                {
+                    "tau_s": s.tau_s,
+                    "std_s": s.std_s,
+                    "confidence": s.confidence,
+                    "state": s.state.value,
+                }
+                for s in self.tracks.sources
+            ],
+            "error_norm_s": diagnostics.error_norm if diagnostics else None,
+            "rank": diagnostics.rank if diagnostics else None,
+            "condition_number": diagnostics.condition_number if diagnostics else None,
+            "twist": dict(
+                zip(
+                    ("linear_x", "linear_y", "angular_z"),
+                    self.twist.as_array().tolist(),
+                    strict=True,
+                )
+            ),
+            "latency_ms": {"tracker": self.tracker_s * 1e3, "servo": self.servo_s * 1e3},
+        }
+
+
+class ServicePipeline:
+    """block -> list[HopResult]; ``identify_seconds`` = None when the identity is already known
+    (loaded into the tracker from the home file)."""
+
+    def __init__(
+        self,
+        tracker: TdoaTracker,
+        servo: ServoStage,
+        identify_seconds: float | None,
+        distance_estimator: DistanceEstimator | None = None,
+    ) -> None:
+        self.tracker = tracker
+        self.servo = servo
+        self._identify_seconds = identify_seconds
+        self._estimator = distance_estimator
+        self._first_sample: int | None = None
+        self._identifying: int | None = None
+        self._identified = identify_seconds is None
+        self._tau_rate: np.ndarray | None = None
+        self._last_u = np.zeros(3)
+        self._last_time: float | None = None
+
+    @property
+    def identified(self) -> bool:
+        return self._identified
+
+    def _phase(self, block: AudioBlock) -> int | None:
+        """Index of the source playing alone at this block, None once all play together."""
+        if self._identified or self._identify_seconds is None:
+            return None
+        if self._first_sample is None:
+            self._first_sample = block.first_sample
+        elapsed = (block.first_sample - self._first_sample) / block.sample_rate
+        index = math.floor(elapsed / self._identify_seconds)
+        return index if index < self.tracker.n_sources else None
+
+    def _advance_identification(self, phase: int | None) -> None:
+        if phase == self._identifying:
+            return
+        if self._identifying is not None:
+            self.tracker.end_identification()
+        self._identifying = phase
+        if phase is None:
+            self._identified = True
+        else:
+            self.tracker.begin_identification(phase)
+
+    def push(self, block: AudioBlock) -> list[HopResult]:
+        if not self._identified:
+            self._advance_identification(self._phase(block))
+        started = time.perf_counter()
+        all_tracks = self.tracker.push(
+            block, None if self._identifying is not None else self._tau_rate
+        )
+        tracker_s = (time.perf_counter() - started) / max(len(all_tracks), 1)
+        return [self._servo(tracks, tracker_s) for tracks in all_tracks]
+
+    def _servo(self, tracks: TdoaTracks, tracker_s: float) -> HopResult:
+        started = time.perf_counter()
+        if self._identifying is not None:
+            out = self.servo.identifying(tracks.time_s)
+        else:
+            self._update_distances(tracks)
+            out = self.servo.process(tracks)
+            self._tau_rate = out.tau_rate
+            self._last_u = out.command.u if out.decision.may_move and out.command else np.zeros(3)
+        return HopResult(tracks, out, tracker_s, time.perf_counter() - started, self._identifying)
+
+    def _update_distances(self, tracks: TdoaTracks) -> None:
+        if self._estimator is None:
+            return
+        dt = 0.0 if self._last_time is None else tracks.time_s - self._last_time
+        self._last_time = tracks.time_s
+        try:
+            features = TdoaFeatures.measured(tracks.taus(), self.servo.law.max_tau)
+        except ValueError:
+            return
+        self._estimator.update(features, self._last_u, dt)
