@@ -105,6 +105,7 @@ class SimBase:
         return {
             "model": self.config.model.value,
             "time": self._time,
+            "steps": self.steps,
             "base_pose": _pose_dict(self._pose),
             "mic_pose": _pose_dict(self.mic_pose),
             "twist": {k: getattr(self.twist, k) for k in ("linear_x", "linear_y", "angular_z")},

@@ -1,0 +1,108 @@
+"""Helpers of the adapter tests: free ports, the base as a subprocess, a base-state watcher."""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+import threading
+from collections.abc import Callable
+from typing import Any
+
+import zenoh
+
+from service.bus import codec
+
+State = dict[str, Any]
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nobody listens on right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def endpoint(port: int) -> str:
+    return f"tcp/127.0.0.1:{port}"
+
+
+def spawn_base(port: int, *extra: str) -> subprocess.Popen[str]:
+    """``aural-servo base --sim`` as a client of the router on ``port``."""
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "service",
+            "base",
+            "--sim",
+            "--print-every",
+            "0",
+            "-e",
+            endpoint(port),
+            "--connect-timeout",
+            "30",
+            *extra,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def stop_process(proc: subprocess.Popen[str], timeout: float = 20.0) -> tuple[str, str]:
+    """SIGTERM, then wait; kill (by pid, ours) only if it does not exit."""
+    if proc.poll() is None:
+        proc.terminate()
+    try:
+        return proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        return proc.communicate()
+
+
+class StateWatcher:
+    """Callback for a subscriber on ``<ns>/base/state``: keeps every decoded document."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self.states: list[State] = []
+
+    def __call__(self, sample: zenoh.Sample) -> None:
+        doc = codec.decode_base_state(sample.payload.to_bytes())
+        with self._cond:
+            self.states.append(doc)
+            self._cond.notify_all()
+
+    def wait_for(self, predicate: Callable[[State], bool], timeout: float, since: int = 0) -> int:
+        """Index of the first state at or after ``since`` satisfying ``predicate``."""
+        found: list[int] = []
+
+        def seen() -> bool:
+            found[:] = [i for i in range(since, len(self.states)) if predicate(self.states[i])][:1]
+            return bool(found)
+
+        with self._cond:
+            assert self._cond.wait_for(seen, timeout), f"no such state within {timeout} s"
+            return found[0]
+
+    def snapshot(self) -> list[State]:
+        with self._cond:
+            return list(self.states)
+
+
+class AliveWatcher:
+    """Callback for a liveliness subscriber: keeps (key, 'PUT' | 'DELETE') events."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self.events: list[tuple[str, str]] = []
+
+    def __call__(self, sample: zenoh.Sample) -> None:
+        with self._cond:
+            self.events.append((str(sample.key_expr), str(sample.kind).rsplit(".", 1)[-1]))
+            self._cond.notify_all()
+
+    def wait_for(self, event: tuple[str, str], timeout: float) -> None:
+        with self._cond:
+            assert self._cond.wait_for(lambda: event in self.events, timeout), self.events
