@@ -183,13 +183,16 @@ class GccPhat:
         x1, x2 = spec[0, self._sel], spec[1, self._sel]
         cross = (x2 * np.conj(x1)).astype(np.complex64, copy=False)
         lam = self.forgetting_for(tau_rate)
+        auto = (x1.real**2 + x1.imag**2) * (x2.real**2 + x2.imag**2)
         if self._avg is None:
             self._avg = cross
+            self._auto = np.sqrt(auto).astype(np.float32)
             self._age = 0.0
         else:
             self._avg = lam * self._avg + (1.0 - lam) * cross
+            self._auto = lam * self._auto + (1.0 - lam) * np.sqrt(auto).astype(np.float32)
             self._age = lam * (self._age + self.config.hop)
-        mag = np.abs(self._avg)
+        mag = self._auto
         g = self._avg / (mag + self.config.phat_epsilon * mag.mean() + 1e-30)
         gv = g.view(np.float32)  # interleaved (Re, Im) per bin
         if measure_power:
@@ -268,7 +271,6 @@ class GccPhat:
             delta = np.clip(offset, -0.5, 0.5) * step
         taus = np.clip(self.lags[idx] + delta, -self._reach, self._reach)
         return taus, heights, bands
-
 
 def _lag_bases(
     lags: FloatArray, omega: FloatArray

@@ -1,0 +1,175 @@
+"""Global assignment of GCC peaks to tracks: gated tau distance plus spectral-signature cost.
+
+The cost of giving peak p to track i is its squared normalised innovation y^2 / S plus
+``signature_weight`` times a signature mismatch in [0, 1]; leaving a track without a peak
+(a missed detection) costs gate_sigmas^2, so a peak is taken only when it is better than a
+miss. scipy.optimize.linear_sum_assignment solves the augmented (n, k + n) problem.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+import numpy as np
+import numpy.typing as npt
+from scipy.optimize import linear_sum_assignment
+
+from service.dsp.gcc_phat import GccResult
+from service.messages import TrackState
+from service.tracking.config import TrackerConfig
+from service.tracking.tracks import Track
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
+
+_FORBIDDEN = 1e9
+
+
+def expected_profiles(band_power: FloatArray) -> FloatArray:
+    """Per-band share of each source (n_sources, n_bands) from identified band powers.
+
+    In a mixture, PHAT gives source s in band b a correlation about proportional to its share
+    P_sb / sum_s' P_s'b of the power there; that profile is what a peak of s should show.
+    """
+    power = np.maximum(np.asarray(band_power, dtype=float), 0.0)
+    total = power.sum(axis=0, keepdims=True)
+    return power / np.where(total > 0, total, 1.0)
+
+
+def signature_cost(band_coherence: FloatArray, profiles: FloatArray) -> FloatArray:
+    """Mismatch (n_sources, k) in [0, 1]: 1 - cosine between each peak's positive band
+    coherence (k, n_bands) and each source's expected profile (n_sources, n_bands)."""
+    obs = np.maximum(band_coherence, 0.0)
+    obs_n = np.linalg.norm(obs, axis=1)
+    prof_n = np.linalg.norm(profiles, axis=1)
+    cos = (profiles @ obs.T) / np.maximum(np.outer(prof_n, obs_n), 1e-12)
+    return 1.0 - np.clip(cos, 0.0, 1.0)
+
+
+def assign(
+    innovation: FloatArray,
+    variance: FloatArray,
+    allowed: npt.NDArray[np.bool_],
+    gate_s: FloatArray,
+    miss_cost: float,
+    extra_cost: FloatArray | None = None,
+) -> IntArray:
+    """Peak index for each track (n,), -1 for a missed detection.
+
+    innovation, variance : (n, k) y [s] and S [s^2] of peak p for track i.
+    allowed : (n, k) bool, False where a pair may never match (another band, a lost track).
+    gate_s : (n,) gate half-width [s] on |y|.
+    extra_cost : (n, k) added cost (signature mismatch times its weight), or None.
+    """
+    n, k = innovation.shape
+    out = np.full(n, -1, dtype=np.intp)
+    if n == 0 or k == 0:
+        return out
+    cost = innovation * innovation / variance
+    if extra_cost is not None:
+        cost = cost + extra_cost
+    ok = allowed & (np.abs(innovation) <= gate_s[:, None])
+    if not ok.any():
+        return out
+    full = np.full((n, k + n), _FORBIDDEN)
+    full[:, :k] = np.where(ok, cost, _FORBIDDEN)
+    full[np.arange(n), k + np.arange(n)] = miss_cost
+    rows, cols = linear_sum_assignment(full)
+    for i, j in zip(rows.tolist(), cols.tolist(), strict=True):
+        if j < k and ok[i, j]:
+            out[i] = j
+    return out
+
+
+Pick = tuple[float, float, float]  # (tau [s], height [1], lag [s]) given to one track
+MeasVar = Callable[[float], float]  # peak height -> measurement variance [s^2]
+
+
+def _live(tracks: Sequence[Track]) -> list[int]:
+    return [i for i, t in enumerate(tracks) if t.started and t.state is not TrackState.LOST]
+
+
+def _innovations(
+    tracks: Sequence[Track], rows: list[int], result: GccResult, u: FloatArray,
+    cfg: TrackerConfig, meas_var: MeasVar,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """y (n, k) [s], S (n, k) [s^2] and gate half-widths (n,) [s] of live tracks vs peaks."""
+    lag = result.lag_s
+    r = np.array([meas_var(float(h)) for h in result.heights])
+    y = np.empty((len(rows), result.taus.size))
+    s = np.empty_like(y)
+    gate = np.empty(len(rows))
+    for row, i in enumerate(rows):
+        t = tracks[i]
+        y[row] = result.taus + lag * float(u[i]) - t.tau
+        s0 = t.p00
+        s[row] = s0 + r
+        width = cfg.gate_sigmas * math.sqrt(max(s0 + meas_var(cfg.full_confidence_height), 0.0))
+        gate[row] = min(cfg.gate_max_s, max(cfg.gate_min_s, width))
+    return y, s, gate
+
+
+def _strong(result: GccResult, min_height: float) -> GccResult:
+    keep = result.heights >= min_height
+    if keep.all():
+        return result
+    return GccResult(result.taus[keep], result.heights[keep], result.band_coherence[keep],
+                     result.band_power, result.lag_s, result.check)
+
+
+def associate_identified(
+    tracks: Sequence[Track], result: GccResult, u: FloatArray, cfg: TrackerConfig,
+    meas_var: MeasVar, profiles: FloatArray | None, min_separation_s: float,
+) -> list[Pick | None]:
+    """Peaks of one GCC for every track: global assignment for live tracks, then lost or
+    never-started tracks take the highest unclaimed peak away from every live track."""
+    res = _strong(result, cfg.min_height)
+    picks: list[Pick | None] = [None] * len(tracks)
+    if res.taus.size == 0:
+        return picks
+    rows = _live(tracks)
+    claimed = np.zeros(res.taus.size, dtype=bool)
+    if rows:
+        y, s, gate = _innovations(tracks, rows, res, u, cfg, meas_var)
+        extra = None
+        if profiles is not None and cfg.signature_weight > 0:
+            extra = cfg.signature_weight * signature_cost(res.band_coherence, profiles[rows])
+        chosen = assign(y, s, np.ones_like(y, dtype=bool), gate, cfg.gate_sigmas**2, extra)
+        for row, j in enumerate(chosen.tolist()):
+            if j >= 0:
+                picks[rows[row]] = (float(res.taus[j]), float(res.heights[j]), res.lag_s)
+                claimed[j] = True
+        near = np.abs(y) <= np.maximum(gate, min_separation_s)[:, None]
+        claimed |= near.any(axis=0)
+    for i, t in enumerate(tracks):
+        if i in rows:
+            continue
+        free = np.flatnonzero(~claimed & (res.heights >= cfg.reacquire_height))
+        if free.size == 0:
+            break
+        j = int(free[0])  # peaks come highest first
+        picks[i] = (float(res.taus[j]), float(res.heights[j]), res.lag_s)
+        claimed[j] = True
+    return picks
+
+
+def associate_bands(
+    tracks: Sequence[Track], results: Sequence[GccResult], u: FloatArray, cfg: TrackerConfig,
+    meas_var: MeasVar,
+) -> list[Pick | None]:
+    """Band-coded sources: track i only ever takes a peak of its own band's GCC."""
+    picks: list[Pick | None] = [None] * len(tracks)
+    live = set(_live(tracks))
+    for i, result in enumerate(results):
+        res = _strong(result, cfg.min_height)
+        if res.taus.size == 0:
+            continue
+        if i in live:
+            y, s, gate = _innovations(tracks, [i], res, u, cfg, meas_var)
+            j = int(assign(y, s, np.ones_like(y, dtype=bool), gate, cfg.gate_sigmas**2)[0])
+        else:
+            j = 0 if res.heights[0] >= cfg.reacquire_height else -1
+        if j >= 0:
+            picks[i] = (float(res.taus[j]), float(res.heights[j]), res.lag_s)
+    return picks

@@ -1,0 +1,97 @@
+"""Configuration of the TDOA tracker (pydantic v2, frozen, units in every description)."""
+
+from __future__ import annotations
+
+import enum
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from service.dsp.config import GccPhatConfig
+
+
+class AssociationMode(enum.Enum):
+    """How peaks get their source identity."""
+
+    IDENTIFIED = "identified"  # each source played alone first; tau + spectral signature learned
+    BAND_CODED = "band_coded"  # each source owns a frequency band: one GCC per band
+
+
+class TrackerConfig(BaseModel):
+    """Kalman tracks on (tau, tau_dot), gating, global assignment, coasting and loss."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    mode: AssociationMode = Field(AssociationMode.IDENTIFIED, description="identity model")
+    source_bands_hz: tuple[tuple[float, float], ...] = Field(
+        (), description="band-coded mode: (low, high) [Hz] of each source, identification order"
+    )
+    rate_noise_free: float = Field(
+        3e-4, gt=0.0,
+        description="random walk of tau_dot without motion input [s/s per sqrt(s)]",
+    )
+    rate_noise_aided: float = Field(
+        1e-4, gt=0.0,
+        description="random walk of the tau_dot residual when tau_rate is given [s/s per sqrt(s)]",
+    )
+    tau_noise: float = Field(
+        2e-6, ge=0.0, description="random walk of tau itself [s per sqrt(s)]"
+    )
+    measurement_std_s: float = Field(
+        8e-6, gt=0.0, description="std of one peak's tau at full confidence height [s]"
+    )
+    full_confidence_height: float = Field(
+        0.12, gt=0.0, le=1.0,
+        description="GCC peak height giving confidence 1 (3 equal white sources give ~0.15) [1]",
+    )
+    min_height: float = Field(
+        0.02, ge=0.0, le=1.0, description="peaks lower than this are ignored [1]"
+    )
+    gate_sigmas: float = Field(
+        4.0, gt=0.0, description="gate on the normalised innovation |z - z_pred| / sqrt(S) [1]"
+    )
+    gate_min_s: float = Field(
+        20e-6, ge=0.0, description="the gate half-width is never below this [s]"
+    )
+    gate_max_s: float = Field(
+        62.5e-6, gt=0.0, description="the gate half-width is never above this [s]"
+    )
+    signature_weight: float = Field(
+        4.0, ge=0.0,
+        description="cost of a full spectral-signature mismatch, in squared sigmas [1]",
+    )
+    init_std_s: float = Field(
+        8e-6, gt=0.0, description="std of tau when a track starts from identification [s]"
+    )
+    init_rate_std: float = Field(
+        2e-4, gt=0.0, description="std of tau_dot when a track starts [s/s]"
+    )
+    max_rate: float = Field(
+        2e-3, gt=0.0, description="|tau_dot| estimates are clipped to this [s/s]"
+    )
+    lost_after_s: float = Field(
+        1.0, gt=0.0, description="coasting longer than this makes a track lost [s]"
+    )
+    reacquire_height: float = Field(
+        0.08, ge=0.0, le=1.0,
+        description="a lost track restarts only on an unclaimed peak at least this high [1]",
+    )
+    identification_settle_hops: int = Field(
+        4, ge=0, description="hops ignored at the start of each source's identification"
+    )
+
+    @field_validator("source_bands_hz")
+    @classmethod
+    def _bands(cls, bands: tuple[tuple[float, float], ...]) -> tuple[tuple[float, float], ...]:
+        for low, high in bands:
+            if not 0 <= low < high:
+                raise ValueError(f"band ({low}, {high}) must satisfy 0 <= low < high [Hz]")
+        return bands
+
+
+class TdoaConfig(BaseModel):
+    """The whole TDOA stage: GCC-PHAT front-end plus tracker."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    gcc: GccPhatConfig = Field(default_factory=GccPhatConfig, description="front-end")
+    tracker: TrackerConfig = Field(default_factory=TrackerConfig, description="tracks")

@@ -1,0 +1,130 @@
+"""Identification phase: each source plays alone in turn; learn its tau and spectral signature.
+
+The learned ``Identity`` is plain data (``to_dict`` / ``from_dict``) so the daemon can keep it
+in its home file and restart tracking without replaying the sources.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from service.dsp.gcc_phat import GccResult
+from service.errors import AuralServoError
+
+FORMAT_VERSION = 1
+
+
+class IdentificationError(AuralServoError, ValueError):
+    """The identification phase cannot produce a usable identity (no valid hop, bad data)."""
+
+
+@dataclass(frozen=True)
+class SourceIdentity:
+    """What was learned about one source while it played alone.
+
+    tau_s : median TDOA [s] (positive when nearer microphone 1); tau_std_s : its spread [s].
+    band_power : long-term power spectrum per signature band [FS^2 per bin].
+    n_hops : hops that contributed.
+    """
+
+    tau_s: float
+    tau_std_s: float
+    band_power: tuple[float, ...]
+    n_hops: int
+
+
+@dataclass(frozen=True)
+class Identity:
+    """Identities of all sources, in identification order, with the settings they need."""
+
+    sources: tuple[SourceIdentity, ...]
+    band_centres_hz: tuple[float, ...]
+    sample_rate: int
+    spacing: float
+
+    def band_power(self) -> np.ndarray:
+        """(n_sources, n_bands) float [FS^2 per bin]."""
+        return np.array([s.band_power for s in self.sources], dtype=float)
+
+    def taus(self) -> np.ndarray:
+        """(n_sources,) float [s]."""
+        return np.array([s.tau_s for s in self.sources], dtype=float)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON/TOML-able data."""
+        return {
+            "version": FORMAT_VERSION,
+            "sample_rate": self.sample_rate,
+            "spacing": self.spacing,
+            "band_centres_hz": list(self.band_centres_hz),
+            "sources": [
+                {
+                    "tau_s": s.tau_s,
+                    "tau_std_s": s.tau_std_s,
+                    "band_power": list(s.band_power),
+                    "n_hops": s.n_hops,
+                }
+                for s in self.sources
+            ],
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Identity:
+        """Inverse of ``to_dict``; raises IdentificationError on malformed data."""
+        try:
+            if int(data["version"]) != FORMAT_VERSION:
+                raise IdentificationError(f"identity format {data['version']} is not supported")
+            centres = tuple(float(f) for f in data["band_centres_hz"])
+            sources = tuple(
+                SourceIdentity(
+                    float(s["tau_s"]),
+                    float(s["tau_std_s"]),
+                    tuple(float(p) for p in s["band_power"]),
+                    int(s["n_hops"]),
+                )
+                for s in data["sources"]
+            )
+            identity = cls(sources, centres, int(data["sample_rate"]), float(data["spacing"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            if isinstance(exc, IdentificationError):
+                raise
+            raise IdentificationError(f"malformed identity data: {exc}") from exc
+        for s in sources:
+            values = (s.tau_s, s.tau_std_s, *s.band_power)
+            if len(s.band_power) != len(centres) or not all(math.isfinite(v) for v in values):
+                raise IdentificationError("identity band powers do not match its bands or are NaN")
+        return identity
+
+
+class IdentificationAccumulator:
+    """Collects one source's hops while it plays alone; ``finish`` gives its identity."""
+
+    def __init__(self, settle_hops: int) -> None:
+        self._settle = settle_hops
+        self._seen = 0
+        self._taus: list[float] = []
+        self._power: list[np.ndarray] = []
+
+    def add(self, result: GccResult) -> None:
+        """Use one hop: its highest peak and its band powers (invalid hops are skipped)."""
+        if not result.valid or result.taus.size == 0:
+            return
+        self._seen += 1
+        if self._seen <= self._settle:
+            return
+        self._taus.append(float(result.taus[0]))
+        self._power.append(result.band_power)
+
+    def finish(self, index: int) -> SourceIdentity:
+        """The identity of source ``index``; raises IdentificationError without valid hops."""
+        if not self._taus:
+            raise IdentificationError(f"source {index}: no usable hop during its identification")
+        taus = np.array(self._taus[len(self._taus) // 2 :])
+        tau = float(np.median(taus))
+        spread = float(1.4826 * np.median(np.abs(taus - tau)))
+        power = np.mean(self._power, axis=0)
+        return SourceIdentity(tau, max(spread, 1e-6), tuple(float(p) for p in power), len(taus))

@@ -1,0 +1,320 @@
+"""Streaming TDOA tracker: ring buffer -> GCC-PHAT -> per-source Kalman tracks, one output per hop.
+
+Typical use (the daemon, the benchmark and the tests all drive it this way, in one thread)::
+
+    tracker = TdoaTracker(TdoaConfig(), n_sources=3, spacing=0.2, sample_rate=16000)
+    for i in range(3):                       # each source alone, in order
+        tracker.begin_identification(i)
+        for block in blocks_of_source(i):
+            tracker.push(block)
+        tracker.end_identification()
+    for block in stream:                     # all together; tau_rate = J_tau u if known
+        for tracks in tracker.push(block, tau_rate):
+            use(tracks)                      # service.messages.TdoaTracks
+
+``push`` never raises on bad audio (silence, DC, clipping, NaN/Inf): such hops give no
+estimate, the tracks coast and report confidence 0. It raises ConfigError only on misuse
+(wrong shape or sample rate, wrong tau_rate length).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from service.dsp.gcc_phat import FrameCheck, GccPhat, GccResult, check_frame
+from service.dsp.ring_buffer import RingBuffer
+from service.errors import ConfigError
+from service.geometry import SPEED_OF_SOUND, MicPair
+from service.messages import AudioBlock, TdoaTracks, TrackState
+from service.tracking.association import (
+    Pick,
+    associate_bands,
+    associate_identified,
+    expected_profiles,
+)
+from service.tracking.config import AssociationMode, TdoaConfig
+from service.tracking.identification import (
+    IdentificationAccumulator,
+    Identity,
+    SourceIdentity,
+)
+from service.tracking.tracks import Track
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class TdoaTracker:
+    """Ring buffer + GCC-PHAT + tracks for ``n_sources`` sources, microphones ``spacing`` [m]
+    apart, audio at ``sample_rate`` [Hz]. Outputs are in identification (or band) order."""
+
+    def __init__(
+        self,
+        config: TdoaConfig,
+        n_sources: int,
+        spacing: float,
+        sample_rate: int,
+        speed_of_sound: float = SPEED_OF_SOUND,
+    ) -> None:
+        tcfg = config.tracker
+        if n_sources < 1:
+            raise ConfigError(f"n_sources must be >= 1, got {n_sources}")
+        if int(sample_rate) <= 0:
+            raise ConfigError(f"sample_rate must be positive, got {sample_rate}")
+        if tcfg.mode is AssociationMode.BAND_CODED and len(tcfg.source_bands_hz) != n_sources:
+            raise ConfigError(
+                f"band-coded mode needs one band per source: {len(tcfg.source_bands_hz)} bands "
+                f"for {n_sources} sources"
+            )
+        self.config = config
+        self.n_sources = int(n_sources)
+        self.sample_rate = int(sample_rate)
+        self.mics = MicPair(float(spacing), float(speed_of_sound))
+        gcfg = config.gcc
+        if tcfg.mode is AssociationMode.BAND_CODED:
+            self._gccs = [GccPhat(gcfg, sample_rate, self.mics.max_tau, b) for b in tcfg.source_bands_hz]
+        else:
+            self._gccs = [GccPhat(gcfg, sample_rate, self.mics.max_tau)]
+        self._reach = self.mics.max_tau + gcfg.margin_samples / sample_rate
+        self._ring = RingBuffer(gcfg.frame_length + gcfg.hop)
+        self._frame = np.zeros((gcfg.frame_length, 2), dtype=np.float32)
+        self._tracks = [Track(reach=self._reach) for _ in range(self.n_sources)]
+        self._learned: list[SourceIdentity | None] = [None] * self.n_sources
+        self._profiles: FloatArray | None = None
+        self._identifying: int | None = None
+        self._accumulator: IdentificationAccumulator | None = None
+        self._stream_start: int | None = None
+        self._next_end = gcfg.frame_length
+        self._last_hop_end: int | None = None
+        self._blind_until = 0  # ring count before which windows still hold a lone source
+
+    # ----------------------------------------------------------------- identification
+    def begin_identification(self, source_index: int) -> None:
+        """Source ``source_index`` now plays alone: learn its tau and signature from the hops
+        pushed until ``end_identification``; the other tracks are frozen meanwhile."""
+        if self.config.tracker.mode is AssociationMode.BAND_CODED:
+            raise ConfigError("band-coded sources need no identification")
+        if not 0 <= source_index < self.n_sources:
+            raise ConfigError(f"source index {source_index} not in [0, {self.n_sources})")
+        self._identifying = int(source_index)
+        self._accumulator = IdentificationAccumulator(self.config.tracker.identification_settle_hops)
+        self._gccs[0].reset()
+        track = self._tracks[source_index]
+        track.started, track.state = False, TrackState.LOST
+
+    def end_identification(self) -> SourceIdentity:
+        """Finish the current source's identification; its track restarts at the learned tau.
+
+        Raises IdentificationError if no usable hop was seen.
+        """
+        if self._identifying is None or self._accumulator is None:
+            raise ConfigError("end_identification() without begin_identification()")
+        index, acc = self._identifying, self._accumulator
+        self._identifying, self._accumulator = None, None
+        self._gccs[0].reset()
+        self._blind_until = self._ring.total_written + self.config.gcc.frame_length
+        learned = acc.finish(index)
+        self._learned[index] = learned
+        self._start_from(index, learned)
+        if all(s is not None for s in self._learned):
+            self._profiles = expected_profiles(self.identity_or_raise().band_power())
+        return learned
+
+    def identify(self, blocks_per_source: Sequence[Iterable[AudioBlock]]) -> Identity:
+        """Run the whole identification: source i alone for the blocks ``blocks_per_source[i]``."""
+        if len(blocks_per_source) != self.n_sources:
+            raise ConfigError(f"need blocks for {self.n_sources} sources")
+        for i, blocks in enumerate(blocks_per_source):
+            self.begin_identification(i)
+            for block in blocks:
+                self.push(block)
+            self.end_identification()
+        return self.identity_or_raise()
+
+    @property
+    def identity(self) -> Identity | None:
+        """The learned identity once every source is identified (or loaded), else None."""
+        if any(s is None for s in self._learned):
+            return None
+        centres = tuple(float(f) for f in self._gccs[0].band_centres_hz())
+        sources = tuple(s for s in self._learned if s is not None)
+        return Identity(sources, centres, self.sample_rate, self.mics.spacing)
+
+    def identity_or_raise(self) -> Identity:
+        identity = self.identity
+        if identity is None:
+            raise ConfigError("not every source has been identified")
+        return identity
+
+    def load_identity(self, identity: Identity | dict[str, Any]) -> None:
+        """Use a stored identity (``Identity`` or its ``to_dict()``); tracks restart from it."""
+        ident = identity if isinstance(identity, Identity) else Identity.from_dict(identity)
+        if len(ident.sources) != self.n_sources or ident.sample_rate != self.sample_rate:
+            raise ConfigError("stored identity does not match n_sources / sample_rate")
+        if len(ident.band_centres_hz) != self._gccs[0].n_bands:
+            raise ConfigError("stored identity has another number of signature bands")
+        self._learned = list(ident.sources)
+        for i, s in enumerate(ident.sources):
+            self._start_from(i, s)
+        self._profiles = expected_profiles(ident.band_power())
+
+    def _start_from(self, index: int, learned: SourceIdentity) -> None:
+        tcfg = self.config.tracker
+        track = self._tracks[index]
+        track.start(learned.tau_s, max(tcfg.init_std_s, learned.tau_std_s), tcfg.init_rate_std)
+        track.state, track.confidence = TrackState.COASTING, 0.0
+
+    # ----------------------------------------------------------------- streaming
+    def push(self, block: AudioBlock, tau_rate: npt.ArrayLike | None = None) -> list[TdoaTracks]:
+        """Feed one block; one TdoaTracks per hop completed inside it.
+
+        tau_rate : (n_sources,) predicted d tau/dt [s/s] = J_tau u from the commanded velocity,
+            or None when the motion is unknown (non-finite entries count as unknown).
+        """
+        samples = np.asarray(block.samples)
+        if samples.ndim != 2 or samples.shape[1] != 2:
+            raise ConfigError(f"audio block must be (n, 2), got {samples.shape}")
+        if int(block.sample_rate) != self.sample_rate:
+            raise ConfigError(f"block at {block.sample_rate} Hz, tracker at {self.sample_rate} Hz")
+        rate = self._rates(tau_rate)
+        if self._stream_start is None:
+            self._stream_start = int(block.first_sample)
+        expected = self._stream_start + self._ring.total_written
+        out: list[TdoaTracks] = []
+        skip = expected - int(block.first_sample)
+        if skip < 0:  # a gap in the stream: silence, so the hops inside it give no estimate
+            self._feed(None, -skip, rate, out)
+            skip = 0
+        if skip < samples.shape[0]:
+            self._feed(samples[skip:], samples.shape[0] - skip, rate, out)
+        return out
+
+    def _rates(self, tau_rate: npt.ArrayLike | None) -> FloatArray | None:
+        if tau_rate is None:
+            return None
+        rate = np.asarray(tau_rate, dtype=float).reshape(-1)
+        if rate.size != self.n_sources:
+            raise ConfigError(f"tau_rate must have {self.n_sources} entries, got {rate.size}")
+        return rate
+
+    def _feed(self, samples: np.ndarray | None, n: int, rate: FloatArray | None,
+              out: list[TdoaTracks]) -> None:
+        pos = 0
+        start = self._stream_start or 0
+        while pos < n:
+            room = self._next_end - self._ring.total_written
+            take = min(n - pos, room)
+            if samples is None:
+                self._ring.write_zeros(take)
+            else:
+                self._ring.write(samples[pos : pos + take])
+            pos += take
+            if take == room:
+                out.append(self._hop(start + self._next_end, rate))
+                self._next_end += self.config.gcc.hop
+
+    def _hop(self, end_index: int, rate: FloatArray | None) -> TdoaTracks:
+        """Analyse the window ending just before stream index ``end_index``."""
+        frame = self._ring.latest(self.config.gcc.frame_length, out=self._frame)
+        dt = 0.0 if self._last_hop_end is None else (end_index - self._last_hop_end) / self.sample_rate
+        self._last_hop_end = end_index
+        known = np.isfinite(rate) if rate is not None else np.zeros(self.n_sources, dtype=bool)
+        u = np.where(known, rate, 0.0) if rate is not None else np.zeros(self.n_sources)
+        if self._identifying is None and self._ring.total_written < self._blind_until:
+            results = [g.empty(FrameCheck.OK) for g in self._gccs]  # no peaks: tracks coast
+        else:
+            results = self._analyse(frame, self._rate_hint(u, known))
+        if self._identifying is not None:
+            confs = self._identify_hop(results[0], dt)
+        else:
+            confs = self._track_hop(results, dt, u, known)
+        sources = tuple(t.message(c) for t, c in zip(self._tracks, confs, strict=True))
+        index = end_index - 1
+        return TdoaTracks(index, index / self.sample_rate, sources)
+
+    def _rate_hint(self, u: FloatArray, known: npt.NDArray[np.bool_]) -> float | None:
+        """Largest expected |tau_dot| [s/s] of a live track (sets the averaging memory)."""
+        rates = [abs(u[i] + t.rate_bias) for i, t in enumerate(self._tracks)
+                 if t.started and t.state is not TrackState.LOST]
+        if not rates or self._identifying is not None:
+            return None
+        return max(rates) if known.any() or max(rates) > 0 else None
+
+    def _analyse(self, frame: np.ndarray, rate_hint: float | None) -> list[GccResult]:
+        chans = np.ascontiguousarray(frame.T)
+        check = check_frame(chans, self.config.gcc)
+        if check is not FrameCheck.OK:
+            return [g.empty(check) for g in self._gccs]
+        gcc0 = self._gccs[0]
+        spec = np.fft.rfft(chans * gcc0.window, axis=1)
+        power = self._identifying is not None
+        return [g.process_spectra(spec, rate_hint, measure_power=power) for g in self._gccs]
+
+    def _identify_hop(self, result: GccResult, dt: float) -> list[float]:
+        assert self._identifying is not None and self._accumulator is not None
+        self._accumulator.add(result)
+        tcfg = self.config.tracker
+        confs = [0.0] * self.n_sources
+        track = self._tracks[self._identifying]
+        if result.valid and result.taus.size:
+            z, h = float(result.taus[0]), float(result.heights[0])
+            if not track.started:
+                track.start(z, tcfg.init_std_s, tcfg.init_rate_std)
+            track.predict(dt, 0.0, tcfg.rate_noise_free, tcfg.tau_noise)
+            track.update(z, result.lag_s, 0.0, self._meas_var(h), tcfg.max_rate)
+            track.state, track.confidence = TrackState.TRACKING, self._conf(h)
+            confs[self._identifying] = track.confidence
+        return confs
+
+    def _meas_var(self, height: float) -> float:
+        tcfg = self.config.tracker
+        quality = min(1.0, max(0.25, height / tcfg.full_confidence_height))
+        sigma = tcfg.measurement_std_s / quality
+        return sigma * sigma
+
+    def _conf(self, height: float) -> float:
+        return min(1.0, max(0.0, height / self.config.tracker.full_confidence_height))
+
+    def _track_hop(self, results: list[GccResult], dt: float, u: FloatArray,
+                   known: npt.NDArray[np.bool_]) -> list[float]:
+        tcfg = self.config.tracker
+        for i, t in enumerate(self._tracks):
+            noise = tcfg.rate_noise_aided if known[i] else tcfg.rate_noise_free
+            t.predict(dt, float(u[i]), noise, tcfg.tau_noise)
+        valid = all(r.valid for r in results)
+        if valid:
+            picks = self._associate(results, u)
+        else:
+            picks = [None] * self.n_sources
+        confs = []
+        for i, t in enumerate(self._tracks):
+            pick = picks[i]
+            if pick is not None:
+                z, h, lag = pick
+                if not t.started:
+                    t.start(z, tcfg.init_std_s * 4, tcfg.init_rate_std)
+                t.update(z, lag, float(u[i]), self._meas_var(h), tcfg.max_rate)
+                t.state, t.confidence = TrackState.TRACKING, self._conf(h)
+                confs.append(t.confidence)
+                continue
+            if t.started and t.coast_s <= tcfg.lost_after_s and t.state is not TrackState.LOST:
+                t.state = TrackState.COASTING
+                fade = max(0.0, 1.0 - t.coast_s / tcfg.lost_after_s)
+                confs.append(t.confidence * fade if valid else 0.0)
+            else:
+                t.state = TrackState.LOST
+                confs.append(0.0)
+        return confs
+
+    def _associate(self, results: list[GccResult], u: FloatArray) -> list[Pick | None]:
+        """(z [s], height, lag [s]) chosen for each track, or None."""
+        if self.config.tracker.mode is AssociationMode.BAND_CODED:
+            return associate_bands(self._tracks, results, u, self.config.tracker, self._meas_var)
+        return associate_identified(
+            self._tracks, results[0], u, self.config.tracker, self._meas_var, self._profiles,
+            self.config.gcc.min_peak_separation_samples / self.sample_rate,
+        )
+

@@ -1,0 +1,89 @@
+"""One source's Kalman track on (tau, b) with tau_dot = u + b.
+
+u [s/s] is the rate predicted from the commanded motion (tau_rate = J_tau u of the control loop,
+0 when not given) and b [s/s] the rate the motion input does not explain (the whole rate when no
+input is given). A GCC estimate averaged over a window and over past hops sees tau as it was
+``lag`` seconds ago. The known part of that delay is compensated, z + lag u = tau + noise, so
+the track refers to the last sample of the window; the unexplained rate b is left out of the
+measurement model on purpose (with lags up to ~0.3 s, tau - lag b would make tau and b nearly
+indistinguishable and let them drift together), and the front-end shortens its averaging when
+tracks move fast instead.
+
+The maths is written with plain floats: for a 2x2 state this is ~10x faster than numpy.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from service.messages import SourceTdoa, TrackState
+
+
+@dataclass
+class Track:
+    """Mutable Kalman state of one source (the tracker owns it; messages are built from it).
+
+    tau [s], rate_bias b [s/s]; p00 [s^2], p01 [s^2/s], p11 [s^2/s^2]: covariance of (tau, b).
+    coast_s : time since the last update [s]; confidence : of the last update, in [0, 1].
+    """
+
+    tau: float = 0.0
+    rate_bias: float = 0.0
+    p00: float = 1.0
+    p01: float = 0.0
+    p11: float = 1.0
+    state: TrackState = TrackState.LOST
+    started: bool = False
+    coast_s: float = 0.0
+    confidence: float = 0.0
+    reach: float = 1.0
+
+    def start(self, tau: float, tau_std: float, rate_std: float) -> None:
+        """(Re)start at ``tau`` [s] with std ``tau_std`` [s] and zero rate of std ``rate_std``."""
+        self.tau = max(-self.reach, min(self.reach, tau))
+        self.rate_bias = 0.0
+        self.p00, self.p01, self.p11 = tau_std * tau_std, 0.0, rate_std * rate_std
+        self.started = True
+        self.coast_s = 0.0
+
+    def predict(self, dt: float, u: float, rate_noise: float, tau_noise: float) -> None:
+        """Propagate by ``dt`` [s] with input rate ``u`` [s/s] (white-acceleration noise)."""
+        if not self.started or dt <= 0.0:
+            return
+        self.tau = max(-self.reach, min(self.reach, self.tau + dt * (u + self.rate_bias)))
+        q = rate_noise * rate_noise
+        p00 = self.p00 + 2 * dt * self.p01 + dt * dt * self.p11
+        self.p00 = p00 + q * dt**3 / 3 + tau_noise * tau_noise * dt
+        self.p01 = self.p01 + dt * self.p11 + q * dt * dt / 2
+        self.p11 = self.p11 + q * dt
+        self.coast_s += dt
+
+    def innovation(self, z: float, lag: float, u: float, r: float) -> tuple[float, float]:
+        """Innovation y [s] and its variance S [s^2] of a measurement z [s] of variance r."""
+        y = z + lag * u - self.tau
+        return y, self.p00 + r
+
+    def update(self, z: float, lag: float, u: float, r: float, max_rate: float) -> None:
+        """Kalman update with z [s] (variance r [s^2]) seen ``lag`` [s] in the past."""
+        y, s = self.innovation(z, lag, u, r)
+        k0 = self.p00 / s
+        k1 = self.p01 / s
+        self.tau = max(-self.reach, min(self.reach, self.tau + k0 * y))
+        self.rate_bias = max(-max_rate, min(max_rate, self.rate_bias + k1 * y))
+        self.p00 -= k0 * k0 * s
+        self.p01 -= k0 * k1 * s
+        self.p11 -= k1 * k1 * s
+        self.coast_s = 0.0
+
+    @property
+    def std(self) -> float:
+        """Standard deviation of tau [s]."""
+        return math.sqrt(max(self.p00, 0.0))
+
+    def message(self, confidence: float) -> SourceTdoa:
+        """The per-source output; never NaN (a never-started track reports tau 0)."""
+        tau = self.tau if math.isfinite(self.tau) else 0.0
+        std = self.std if math.isfinite(self.std) else self.reach
+        conf = 0.0 if self.state is TrackState.LOST else min(1.0, max(0.0, confidence))
+        return SourceTdoa(tau, std, conf, self.state)
