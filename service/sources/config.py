@@ -121,7 +121,7 @@ CALIBRATED_RT60 = {0.075: (0.789, 16), 0.150: (0.504, 31), 0.300: (0.291, 40)}
 class RenderMethod(enum.Enum):
     """How the simulated room turns a microphone pose into RIRs."""
 
-    FAST = "fast"  # image sources once per source, receiver terms per update (service.sources.fast_rir)
+    FAST = "fast"  # images once per source, receiver terms per update (sources.fast_rir)
     PYROOMACOUSTICS = "pyroomacoustics"  # rebuild the room and compute_rir() at every update
 
 
@@ -198,7 +198,8 @@ class SimSourceConfig(_StreamConfig):
     mic_height: float = Field(DEFAULT_SCENE.mic_height, gt=0, description="z of the mics [m]")
     start_pose: PoseConfig = Field(DEFAULT_SCENE.start, description="initial mic-frame pose")
     snr_db: float | None = Field(
-        20.0, description="sensor noise: all sources at mic 1 (start pose) over noise [dB]; None = off"
+        20.0,
+        description="sensor noise: all sources at mic 1 (start pose) over noise [dB]; None = off",
     )
     identification_s: float = Field(
         2.0, ge=0, description="each source alone for this long, in order, before all play [s]"
@@ -218,6 +219,9 @@ class SimSourceConfig(_StreamConfig):
         32, ge=2, le=256, description="fast renderer: fractional-delay table steps per sample"
     )
     realtime: bool = Field(False, description="pace blocks at real time")
+    duration_s: float | None = Field(
+        None, gt=0, description="end of stream after this much audio [s]; None = endless"
+    )
     seed: int = Field(0, ge=0, description="seed of every random signal and of the sensor noise")
 
     @model_validator(mode="after")

@@ -79,6 +79,8 @@ SignalConfig = Annotated[
 
 
 class SignalGenerator(Protocol):
+    rms: float  # long-term RMS of the signal [full scale]
+
     def generate(self, n: int) -> FloatArray:
         """Next ``n`` samples, (n,) float64."""
         ...
@@ -96,6 +98,7 @@ class _FilteredNoise:
         self._sos = sos
         self._zi = None if sos is None else np.zeros((sos.shape[0], 2))
         self._scale = rms / (1.0 if sos is None else _sos_rms_gain(sos))
+        self.rms = rms
 
     def generate(self, n: int) -> FloatArray:
         x = self._rng.standard_normal(n)
@@ -124,6 +127,8 @@ class _Syllables:
         self._carrier = _FilteredNoise(rng, _speech_sos(fs), _gain(cfg.level_db) * math.sqrt(2))
         self._cfg, self._fs, self._rng = cfg, fs, rng
         self._envelope = np.zeros(0)
+        voiced, pause = np.mean(cfg.syllable_s), np.mean(cfg.pause_s)
+        self.rms = _gain(cfg.level_db) * math.sqrt(voiced / (voiced + pause))
 
     def _extend(self, n: int) -> None:
         parts = [self._envelope]
@@ -154,6 +159,7 @@ class _LoopedFile:
         if cfg.level_db is not None:
             data *= _gain(cfg.level_db) / np.sqrt(np.mean(data**2))
         self._data, self._pos = data, 0
+        self.rms = float(np.sqrt(np.mean(data**2)))
 
     def generate(self, n: int) -> FloatArray:
         idx = (self._pos + np.arange(n)) % self._data.size

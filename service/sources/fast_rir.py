@@ -1,0 +1,215 @@
+"""Room impulse responses for a moving receiver in a shoebox, fast, and the block convolver.
+
+In a shoebox the image sources of a point source do not depend on the receiver. ``FastRirs``
+asks pyroomacoustics for the images (positions and damping) once per source, drops the
+faintest ones (``prune_energy``: fraction of the reflected energy, judged at the room centre),
+and then per receiver pose only recomputes distances, delays and gains, vectorised.
+
+Each image contributes ``damping / dist`` times a fractional-delay kernel at
+``dist / c * fs + 40`` samples, the kernel of pyroomacoustics: an 81-tap Hann-windowed sinc
+(40 samples of latency included, as pyroomacoustics does). The kernel's dependence on the
+fractional delay f is a polynomial in (f - 1/2) (a Farrow structure, degree ``FARROW_DEGREE``,
+fitted once): the RIR is then the sum over powers p of (impulse train weighted by
+(f - 1/2)^p) convolved with coefficient filter p, done with one batch of FFTs. A 10 Hz
+second-order Butterworth high-pass run forwards and backwards follows, as in pyroomacoustics.
+
+``BlockConvolver`` renders blocks by overlap-save on the dry-signal history; when the RIRs
+change it renders the block with the old and the new RIRs and crossfades (raised cosine) over
+the block, so the output stays continuous; with constant RIRs it is a plain convolution.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+from scipy import fft as sfft
+from scipy import signal as sps
+
+from service.messages import FloatArray
+
+FDL = 81  # taps of the fractional-delay kernel (pyroomacoustics' frac_delay_length)
+FDL2 = FDL // 2
+FARROW_DEGREE = 5  # max tap error 1.1e-4 (pyroomacoustics' own sinc table: ~4e-4)
+
+
+def _kernel(frac: FloatArray) -> FloatArray:
+    """Kernel taps (len(frac), FDL) for fractional delays ``frac`` in [0, 1)."""
+    k = np.arange(FDL)
+    hann = 0.5 - 0.5 * np.cos(2 * np.pi * k / (FDL - 1))
+    return hann * np.sinc(k[None, :] - FDL2 - np.asarray(frac)[:, None])
+
+
+def _farrow_coefficients(degree: int = FARROW_DEGREE) -> FloatArray:
+    """C (degree + 1, FDL) with kernel(f) ~= sum_p C[p] (f - 1/2)^p, least squares on [0, 1]."""
+    f = np.linspace(0.0, 1.0, 401)
+    basis = np.vander(f - 0.5, degree + 1, increasing=True)
+    coef, *_ = np.linalg.lstsq(basis, _kernel(f), rcond=None)
+    return coef
+
+
+def image_sources(
+    room_size: tuple[float, float, float], source: FloatArray, absorption: float,
+    max_order: int, fs: int,
+) -> tuple[FloatArray, FloatArray]:
+    """Images of one source: positions (3, n) [m] and damping (n,) [1], from pyroomacoustics."""
+    import pyroomacoustics as pra
+
+    room = pra.ShoeBox(list(room_size), fs=fs, materials=pra.Material(absorption),
+                       max_order=max_order, air_absorption=False, ray_tracing=False)
+    room.add_source(list(source))
+    room.add_microphone_array(np.array(room_size, dtype=float)[:, None] / 2)
+    room.image_source_model()
+    visible = room.visibility[0][0, :].astype(bool)
+    src = room.sources[0]
+    return np.array(src.images[:, visible], dtype=float), np.array(src.damping[0, visible])
+
+
+def _prune(images: FloatArray, damping: FloatArray, centre: FloatArray,
+           prune_energy: float) -> tuple[FloatArray, FloatArray]:
+    """Drop the faintest images whose summed energy at ``centre`` is <= prune_energy of all."""
+    amp2 = (damping / np.linalg.norm(images - centre[:, None], axis=0)) ** 2
+    order = np.argsort(amp2)
+    dropped = np.cumsum(amp2[order]) <= prune_energy * amp2.sum()
+    keep = np.sort(order[~dropped])
+    return images[:, keep], damping[keep]
+
+
+class FastRirs:
+    """RIRs (n_mics, n_sources, length) for any receiver positions, images computed once.
+
+    sources : (n_sources, 3) [m]; absorption : wall energy absorption [1]; fs [Hz];
+    speed_of_sound [m/s]. ``length`` [samples] is fixed and covers every receiver in the room.
+    """
+
+    def __init__(self, room_size: tuple[float, float, float], sources: npt.ArrayLike,
+                 absorption: float, max_order: int, fs: int, speed_of_sound: float,
+                 prune_energy: float = 1e-6) -> None:
+        self.fs, self.c = fs, speed_of_sound
+        centre = np.asarray(room_size, dtype=float) / 2
+        images, damping, owner = [], [], []
+        for s, src in enumerate(np.asarray(sources, dtype=float)):
+            img, damp = image_sources(room_size, src, absorption, max_order, fs)
+            img, damp = _prune(img, damp, centre, prune_energy)
+            images.append(img)
+            damping.append(damp)
+            owner.append(np.full(damp.size, s))
+        self.n_sources = len(images)
+        self.n_images = tuple(int(d.size) for d in damping)
+        self._images = np.concatenate(images, axis=1)  # (3, N) all sources' images
+        self._norm2 = np.sum(self._images**2, axis=0)
+        self._damping = np.concatenate(damping)
+        self._owner = np.concatenate(owner)
+        reach = float(np.linalg.norm(self._images - centre[:, None], axis=0).max())
+        self.length = math.ceil((reach + float(np.linalg.norm(centre))) / self.c * fs) + FDL + 2
+        self._nfft = sfft.next_fast_len(self.length + FDL, real=True)
+        self._coef_spectra = sfft.rfft(_farrow_coefficients(), self._nfft, axis=1)  # (P+1, F)
+        self._hpf = sps.butter(2, 10.0, "highpass", fs=fs, output="sos")
+
+    def _trains(self, mics: FloatArray) -> FloatArray:
+        """Farrow impulse trains (n_mics * n_sources, P + 1, length) at receivers (n_mics, 3)."""
+        n_terms, n_rirs = FARROW_DEGREE + 1, len(mics) * self.n_sources
+        d2 = self._norm2 - 2.0 * (mics @ self._images) + np.sum(mics**2, axis=1)[:, None]
+        dist = np.sqrt(np.maximum(d2, 1e-12))  # (n_mics, N)
+        delay = dist * (self.fs / self.c) + FDL2
+        whole = np.floor(delay)
+        u = delay - whole - 0.5
+        cell = (np.arange(len(mics))[:, None] * self.n_sources + self._owner) * self.length
+        cell = (cell + whole.astype(np.int64)).ravel()
+        term = (self._damping / dist).ravel()
+        u = u.ravel()
+        trains = np.empty((n_terms, n_rirs * self.length))
+        for p in range(n_terms):
+            trains[p] = np.bincount(cell, term, minlength=n_rirs * self.length)
+            term = term * u
+        return trains.reshape(n_terms, n_rirs, self.length).transpose(1, 0, 2)
+
+    def rirs(self, mics: npt.ArrayLike) -> FloatArray:
+        """RIRs (n_mics, n_sources, length) float64 for receivers ``mics`` (n_mics, 3) [m]."""
+        mics = np.atleast_2d(np.asarray(mics, dtype=float))
+        spectra = np.einsum("kpf,pf->kf", sfft.rfft(self._trains(mics), self._nfft, axis=2),
+                            self._coef_spectra)
+        h = sfft.irfft(spectra, self._nfft, axis=1)[:, FDL2 : FDL2 + self.length]
+        h = sps.sosfiltfilt(self._hpf, h, axis=1)
+        return h.reshape(len(mics), self.n_sources, self.length)
+
+
+def crossfade_window(n: int) -> FloatArray:
+    """(n,) raised cosine rising from ~0 to ~1 over a block."""
+    return 0.5 - 0.5 * np.cos(np.pi * (np.arange(n) + 0.5) / n)
+
+
+class BlockConvolver:
+    """Convolves blocks of dry source signals with time-varying RIRs (overlap-save).
+
+    rirs : (n_mics, n_sources, length) float; blocks are (n_sources, block) -> (block, n_mics).
+    """
+
+    def __init__(self, rirs: FloatArray, block: int) -> None:
+        _, n_src, length = rirs.shape
+        self.block = block
+        self._nfft = sfft.next_fast_len(length + block - 1, real=True)
+        self._history = np.zeros((n_src, self._nfft))
+        self._spectra = self._transform(rirs)
+        self._fade = crossfade_window(block)
+
+    def _transform(self, rirs: FloatArray) -> npt.NDArray[np.complex128]:
+        if rirs.shape[2] + self.block - 1 > self._nfft:
+            raise ValueError("RIRs longer than the convolver was built for")
+        return sfft.rfft(rirs, self._nfft, axis=2)
+
+    def _render(self, x_spec: npt.NDArray[np.complex128],
+                spectra: npt.NDArray[np.complex128]) -> FloatArray:
+        y = sfft.irfft(np.einsum("sf,msf->mf", x_spec, spectra), self._nfft, axis=1)
+        return y[:, -self.block :].T
+
+    def process(self, dry: FloatArray, new_rirs: FloatArray | None = None) -> FloatArray:
+        """Render one block; with ``new_rirs`` crossfade from the current RIRs to them."""
+        self._history = np.roll(self._history, -self.block, axis=1)
+        self._history[:, -self.block :] = dry
+        x_spec = sfft.rfft(self._history, axis=1)
+        out = self._render(x_spec, self._spectra)
+        if new_rirs is not None:
+            new_spectra = self._transform(new_rirs)
+            out += self._fade[:, None] * (self._render(x_spec, new_spectra) - out)
+            self._spectra = new_spectra
+        return out
+
+
+class PyroomacousticsRirs:
+    """The naive reference: rebuild the room and run ``compute_rir()`` for every update.
+
+    Same interface as ``FastRirs``; RIRs are cut or zero-padded to ``length`` [samples], fixed
+    from the start pose with room for the longest path in the room.
+    """
+
+    def __init__(self, room_size: tuple[float, float, float], sources: npt.ArrayLike,
+                 absorption: float, max_order: int, fs: int, speed_of_sound: float,
+                 ray_tracing: bool = False, start_mics: npt.ArrayLike | None = None) -> None:
+        self._args = (list(room_size), np.asarray(sources, dtype=float), absorption, max_order)
+        self.fs, self.c, self._ray_tracing = fs, speed_of_sound, ray_tracing
+        self.length = 1 << 16
+        centre = np.asarray(room_size, dtype=float)[None, :] / 2
+        probe = self.rirs(centre if start_mics is None else start_mics)
+        used = np.nonzero(np.any(np.abs(probe) > 0, axis=(0, 1)))[0]
+        margin = math.ceil(np.linalg.norm(room_size) / self.c * fs)
+        self.length = int(used[-1]) + 1 + margin
+
+    def rirs(self, mics: npt.ArrayLike) -> FloatArray:
+        import pyroomacoustics as pra
+
+        size, sources, absorption, max_order = self._args
+        room = pra.ShoeBox(size, fs=self.fs, materials=pra.Material(absorption),
+                           max_order=max_order, air_absorption=False,
+                           ray_tracing=self._ray_tracing, c=self.c)
+        for src in sources:
+            room.add_source(list(src))
+        room.add_microphone_array(np.atleast_2d(np.asarray(mics, dtype=float)).T)
+        room.compute_rir()
+        out = np.zeros((len(room.rir), len(sources), self.length))
+        for m, per_mic in enumerate(room.rir):
+            for s, h in enumerate(per_mic):
+                n = min(self.length, len(h))
+                out[m, s, :n] = h[:n]
+        return out
