@@ -64,9 +64,7 @@ class HomeFile(BaseModel):
     def check_matches(self, spacing_m: float, sample_rate: int, n_sources: int) -> None:
         """Raise HomeFileError when the running configuration differs from the taught one."""
         if n_sources != self.n_sources:
-            raise HomeFileError(
-                f"home has {self.n_sources} sources, the configuration {n_sources}"
-            )
+            raise HomeFileError(f"home has {self.n_sources} sources, the configuration {n_sources}")
         if not math.isclose(spacing_m, self.spacing_m, rel_tol=1e-6):
             raise HomeFileError(
                 f"home was taught with spacing {self.spacing_m} m, configuration has {spacing_m} m"

@@ -131,3 +131,255 @@ def static_signal(layout: Layout, rt60: int, t_id: float, t_mix: float,
         for s in range(len(layout.sources)):
             wet[m] += fftconvolve(sig[s], room.rir[m][s])[: sig.shape[1]]
     return finish(wet, len(layout.sources) * int(t_id * FS), rng)
+
+
+def _pose_at(layout: Layout, t: float, velocity: np.ndarray, omega: float) -> tuple:
+    return layout.centre + velocity * t, layout.theta + omega * t
+
+
+def moving_signal(layout: Layout, rt60: int, t_id: float, t_mix: float, rng: np.random.Generator,
+                  speed: float, omega: float) -> tuple[np.ndarray, Callable[[float], tuple]]:
+    """Stereo recording (n, 2) with the array static during identification and moving (speed
+    [m/s] towards the room centre, omega [rad/s]) during the mix; plus pose(t) [s] of the mix."""
+    n_src = len(layout.sources)
+    mix0 = n_src * int(t_id * FS)
+    to_centre = np.array([ROOM[0] / 2, ROOM[1] / 2, 1.2]) - layout.centre
+    to_centre[2] = 0.0
+    velocity = speed * to_centre / max(np.linalg.norm(to_centre), 1e-9)
+    sig = schedule(n_src, t_id, t_mix, rng)
+    n = sig.shape[1]
+    mics0 = mic_xyz(layout.centre, layout.theta)
+    full = _room(rt60, mics0, layout.sources).rir
+    early0 = _room(rt60, mics0, layout.sources, MOVING_EARLY_ORDER).rir
+    length = max(r.size for m in full for r in m)
+    wet = np.zeros((2, n))
+    for m in range(2):
+        for s in range(n_src):
+            late = _pad(full[m][s], length) - _pad(early0[m][s], length)
+            wet[m] += fftconvolve(sig[s], late)[:n]
+    hop = 512
+    prev = None
+    for start in range(0, n, hop):
+        t = max(0.0, (start - mix0) / FS)
+        centre, theta = _pose_at(layout, t, velocity, omega)
+        early = _room(rt60, mic_xyz(centre, theta), layout.sources, MOVING_EARLY_ORDER).rir
+        stop = min(n, start + hop)
+        w = np.linspace(0.0, 1.0, stop - start, endpoint=False)
+        for m in range(2):
+            for s in range(n_src):
+                cur = _segment(sig[s], early[m][s], start, stop)
+                old = cur if prev is None else _segment(sig[s], prev[m][s], start, stop)
+                wet[m, start:stop] += (1 - w) * old + w * cur
+        prev = early
+    return finish(wet, mix0, rng), lambda t: _pose_at(layout, t, velocity, omega)
+
+
+def _segment(x: np.ndarray, h: np.ndarray, start: int, stop: int) -> np.ndarray:
+    """(x * h)[start:stop] by direct convolution."""
+    lo = start - h.size + 1
+    seg = x[max(lo, 0) : stop]
+    if lo < 0:
+        seg = np.concatenate((np.zeros(-lo), seg))
+    return np.convolve(seg, h, mode="valid")
+
+
+class SrpPhat:
+    """pyroomacoustics SRP-PHAT on one frame, converted to tau: 181 cone angles, nfft 256.
+
+    The pair is placed in its own frame (microphone 1 on +x), where a cone angle phi in [0, pi]
+    gives tau = (d/c) cos(phi) whatever the array's pose in the room.
+    """
+
+    def __init__(self, n_src: int) -> None:
+        mics = mic_xyz(np.zeros(3), 0.0)[:2]
+        self.n_src = n_src
+        grid = np.linspace(0.0, math.pi, 181)
+        self.doa = pra.doa.algorithms["SRP"](mics, FS, 256, c=C, num_src=n_src, azimuth=grid)
+        self.win = np.hanning(256)
+
+    def taus(self, frame: np.ndarray) -> np.ndarray:
+        blocks = frame[: frame.shape[0] // 256 * 256].reshape(-1, 256, 2) * self.win[None, :, None]
+        spec = np.fft.rfft(blocks, axis=1).transpose(2, 1, 0)  # (mics, freq, snapshots)
+        self.doa.locate_sources(spec, num_src=self.n_src, freq_range=[100.0, 7900.0])
+        return D / C * np.cos(np.asarray(self.doa.azimuth_recon))
+
+
+@dataclasses.dataclass
+class Record:
+    """Per-hop errors (hops, n_src) [s] and compute times [s] of one method."""
+
+    errors: list = dataclasses.field(default_factory=list)
+    times: list = dataclasses.field(default_factory=list)
+    switches: int = 0
+
+
+def _oracle(est: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """Errors (n,) after the best matching of estimates to truths (missing ones: inf)."""
+    err = np.full(truth.size, np.inf)
+    if est.size:
+        cost = np.abs(est[:, None] - truth[None, :])
+        rows, cols = linear_sum_assignment(cost)
+        err[cols] = est[rows] - truth[cols]
+    return err
+
+
+def _switches(errors: np.ndarray, truths: np.ndarray, taus: np.ndarray) -> int:
+    """Times a track starts sitting within one sample of another source than its own."""
+    n = truths.shape[1]
+    count = 0
+    for i in range(n):
+        other = np.abs(taus[:, i : i + 1] - np.delete(truths, i, axis=1)) <= SAMPLE
+        wrong = other.any(axis=1) & (np.abs(errors[:, i]) > SAMPLE)
+        count += int(np.count_nonzero(wrong[1:] & ~wrong[:-1]) + wrong[0])
+    return count
+
+
+def run_layout(x: np.ndarray, n_src: int, t_id: float, cfg: TdoaConfig, truth_at: Callable,
+               rate_at: Callable | None, srp_every: int,
+               recs: dict[str, Record]) -> None:
+    """Identification then the mix, all methods on the same hops; appends to ``recs``."""
+    tracker = TdoaTracker(cfg, n_src, D, FS)
+    n_id, hop, frame_len = int(t_id * FS), cfg.gcc.hop, cfg.gcc.frame_length
+    for i in range(n_src):
+        tracker.begin_identification(i)
+        tracker.push(AudioBlock(x[i * n_id : (i + 1) * n_id], i * n_id, FS, 0.0))
+        tracker.end_identification()
+    plain = GccPhat(GccPhatConfig(forgetting=0.0, min_forgetting=0.0, max_peaks=n_src), FS, D / C)
+    srp = SrpPhat(n_src) if srp_every > 0 else None
+    mix0 = n_src * n_id
+    tr_err, tr_tau, truths = [], [], []
+    for k, pos in enumerate(range(mix0, x.shape[0] - hop + 1, hop)):
+        end = pos + hop
+        rate = rate_at((end - mix0) / FS) if rate_at is not None else np.zeros(n_src)
+        t0 = time.perf_counter()
+        out = tracker.push(AudioBlock(x[pos:end], pos, FS, 0.0), rate)
+        dt = time.perf_counter() - t0
+        if end - frame_len < mix0 + frame_len:  # warm-up: window still holds the lone sources
+            continue
+        recs["tracker"].times.append(dt)
+        truth = truth_at((end - mix0) / FS)
+        taus = out[-1].taus()
+        tr_err.append(taus - truth)
+        tr_tau.append(taus)
+        truths.append(truth)
+        frame = x[end - frame_len : end]
+        centre_truth = truth_at((end - frame_len / 2 - mix0) / FS)
+        t0 = time.perf_counter()
+        res = plain.process(frame)
+        recs["plain"].times.append(time.perf_counter() - t0)
+        recs["plain"].errors.append(_oracle(res.taus, centre_truth))
+        if srp is not None and k % srp_every == 0:
+            t0 = time.perf_counter()
+            est = srp.taus(frame)
+            recs["srp"].times.append(time.perf_counter() - t0)
+            recs["srp"].errors.append(_oracle(est, centre_truth))
+    recs["tracker"].errors.extend(tr_err)
+    recs["tracker"].switches += _switches(np.array(tr_err), np.array(truths), np.array(tr_tau))
+
+
+def summarise(rec: Record) -> dict[str, float]:
+    """All-sources-within-one-sample share [%], inlier RMSE [us], switches, time [ms]."""
+    err = np.array(rec.errors) if rec.errors else np.zeros((0, 1))
+    good = np.abs(err) <= SAMPLE
+    inl = err[good]
+    times = np.array(rec.times) * 1e3 if rec.times else np.array([np.nan])
+    return {
+        "hops": int(err.shape[0]),
+        "all_ok_pct": float(100 * good.all(axis=1).mean()) if err.size else float("nan"),
+        "recall_pct": float(100 * good.mean()) if err.size else float("nan"),
+        "inlier_rmse_us": float(np.sqrt(np.mean(inl**2)) * 1e6) if inl.size else float("nan"),
+        "switches": rec.switches,
+        "median_ms": float(np.median(times)),
+        "p99_ms": float(np.percentile(times, 99)),
+    }
+
+
+def crlb_us(cfg: TdoaConfig, snr_db: float = 20.0) -> float:
+    """Single-source CRLB std [us] for one frame (research/performance.md §2)."""
+    rho = 10 ** (snr_db / 10)
+    t = cfg.gcc.frame_length / FS
+    f1, f2 = cfg.gcc.band_hz[0], min(cfg.gcc.band_hz[1], FS / 2)
+    var = 3 * (1 + 2 * rho) / (8 * math.pi**2 * t * rho**2 * (f2**3 - f1**3))
+    return math.sqrt(var) * 1e6
+
+
+def run_case(name: str, rt60: int, n_src: int, n_layouts: int, moving: bool, aided: bool,
+             args: argparse.Namespace, cfg: TdoaConfig) -> dict:
+    rng = np.random.default_rng(args.seed + 1000 * rt60 + 10 * n_src + int(moving))
+    recs = {k: Record() for k in ("tracker", "plain", "srp")}
+    box = ((1.6, 2.95), (1.4, 2.15)) if moving else ((1.3, 3.25), (1.2, 2.35))
+    for _ in range(n_layouts):
+        lay = random_layout(rng, n_src, box)
+        if moving:
+            x, pose = moving_signal(lay, rt60, args.t_id, args.t_mix, rng, 0.2, math.radians(20))
+
+            def truth_at(t: float, pose: Callable = pose, lay: Layout = lay) -> np.ndarray:
+                return true_taus(mic_xyz(*pose(t)), lay.sources)
+
+            def rate_at(t: float, truth_at: Callable = truth_at) -> np.ndarray:
+                return (truth_at(t + 1e-3) - truth_at(max(t - 1e-3, 0.0))) / 2e-3
+
+            run_layout(x, n_src, args.t_id, cfg, truth_at, rate_at if aided else None,
+                       args.srp_every, recs)
+        else:
+            x = static_signal(lay, rt60, args.t_id, args.t_mix, rng)
+            truth = true_taus(mic_xyz(lay.centre, lay.theta), lay.sources)
+            run_layout(x, n_src, args.t_id, cfg, lambda t, tr=truth: tr, None, args.srp_every, recs)
+    return {"case": name, "rt60_ms": rt60, "n_src": n_src, "layouts": n_layouts,
+            **{k: summarise(v) for k, v in recs.items()}}
+
+
+def _print(row: dict) -> None:
+    print(f"\n{row['case']}: RT60 {row['rt60_ms']} ms, {row['n_src']} sources, "
+          f"{row['layouts']} layouts")
+    print(f"  {'method':<10}{'hops':>6}{'all-ok %':>10}{'recall %':>10}{'RMSE us':>9}"
+          f"{'switch':>8}{'med ms':>8}{'p99 ms':>8}")
+    for k in ("tracker", "plain", "srp"):
+        m = row[k]
+        if m["hops"] == 0:
+            continue
+        print(f"  {k:<10}{m['hops']:>6}{m['all_ok_pct']:>10.1f}{m['recall_pct']:>10.1f}"
+              f"{m['inlier_rmse_us']:>9.2f}{m['switches'] if k == 'tracker' else '-':>8}"
+              f"{m['median_ms']:>8.3f}{m['p99_ms']:>8.3f}")
+    if row["srp"]["hops"]:
+        ratio = row["srp"]["median_ms"] / row["tracker"]["median_ms"]
+        print(f"  SRP-PHAT / tracker per-hop median time: {ratio:.1f}x")
+
+
+def main(args: argparse.Namespace) -> int:
+    cfg = TdoaConfig()
+    n = args.layouts if args.layouts else (6 if args.quick else 100)
+    rts = [int(r) for r in args.rt60.split(",")] if args.rt60 else (
+        [0, 150, 300] if args.quick else [0, 75, 150, 300])
+    print(f"TDOA bench: d = {D} m, fs = {FS} Hz, frame {cfg.gcc.frame_length} / hop "
+          f"{cfg.gcc.hop}, SNR 20 dB, identification {args.t_id} s per source, mix "
+          f"{args.t_mix} s; single-source CRLB per frame {crlb_us(cfg):.3f} us")
+    rows = []
+    for rt in rts:
+        rows.append(run_case("static", rt, 3, n, False, False, args, cfg))
+        _print(rows[-1])
+    n_extra = max(2, n // 5) if not args.layouts else n
+    for rt in ([150] if args.quick else [150, 300]):
+        rows.append(run_case("4 sources", rt, 4, n_extra, False, False, args, cfg))
+        _print(rows[-1])
+    for aided in (True, False):
+        name = "moving, motion given" if aided else "moving, motion not given"
+        rows.append(run_case(name, 150, 3, n_extra, True, aided, args, cfg))
+        _print(rows[-1])
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(rows, fh, indent=1)
+    return 0
+
+
+def register(benches: argparse._SubParsersAction) -> None:
+    parser = benches.add_parser("tdoa", help="TDOA tracker vs plain GCC-PHAT vs pra SRP-PHAT")
+    parser.add_argument("--quick", action="store_true", help="6 layouts, fewer cases")
+    parser.add_argument("--layouts", type=int, default=0, help="layouts per static case")
+    parser.add_argument("--rt60", default="", help="comma-separated RT60s [ms] from 0,75,150,300")
+    parser.add_argument("--seed", type=int, default=2026, help="base random seed")
+    parser.add_argument("--t-id", type=float, default=1.0, help="identification per source [s]")
+    parser.add_argument("--t-mix", type=float, default=2.0, help="all sources together [s]")
+    parser.add_argument("--srp-every", type=int, default=1, help="run SRP on every k-th hop")
+    parser.add_argument("--json", default="", help="also write the figures to this file")
+    parser.set_defaults(handler=main)

@@ -116,12 +116,13 @@ class GccPhat:
         reach = max_tau + config.margin_samples / sample_rate
         half = int(np.ceil(reach / step))
         self.lags = np.arange(-half, half + 1) * step
-        self._basis, self._basis_d1, self._basis_d2 = _lag_bases(self.lags, self._omega)
+        self._basis, self._basis_d12 = _lag_bases(self.lags, self._omega)
         self._cos = np.ascontiguousarray(self._basis[:, 0::2]) * np.float32(sel.size)
         self._msin = np.ascontiguousarray(self._basis[:, 1::2]) * np.float32(sel.size)
         self._reach = reach
         self._alpha = 10.0 / (max_tau * sample_rate)
         self._avg: npt.NDArray[np.complex64] | None = None
+        self._auto: npt.NDArray[np.float32] | None = None
         self._age = 0.0
 
     @property
@@ -137,6 +138,7 @@ class GccPhat:
     def reset(self) -> None:
         """Forget the averaged cross-spectrum (after a gap or a change of scene)."""
         self._avg = None
+        self._auto = None
         self._age = 0.0
 
     def spectra(self, frame: npt.NDArray[np.float32]) -> ComplexArray:
@@ -174,26 +176,33 @@ class GccPhat:
         return (self._age + self.config.frame_length / 2.0) / self.sample_rate
 
     def process_spectra(
-        self, spec: ComplexArray, tau_rate: float | None = None, measure_power: bool = False
+        self,
+        spec: ComplexArray,
+        tau_rate: float | None = None,
+        measure_power: bool = False,
+        with_bands: bool = True,
     ) -> GccResult:
         """Analyse spectra (2, n_bins) of a valid frame: average, weight, find and refine peaks.
 
+        tau_rate : expected |tau_dot| [s/s] of the fastest source, sets the forgetting factor.
         measure_power : also fill ``band_power`` (needed while identifying a source).
+        with_bands : also fill ``band_coherence`` (zeros otherwise; the signatures need it).
         """
         x1, x2 = spec[0, self._sel], spec[1, self._sel]
         cross = (x2 * np.conj(x1)).astype(np.complex64, copy=False)
         lam = self.forgetting_for(tau_rate)
-        auto = (x1.real**2 + x1.imag**2) * (x2.real**2 + x2.imag**2)
-        if self._avg is None:
-            self._avg = cross
-            self._auto = np.sqrt(auto).astype(np.float32)
+        if self._avg is None or self._auto is None:
+            self._avg, self._auto = cross, np.abs(cross)  # |X2 X1*| = |X1| |X2|
             self._age = 0.0
         else:
-            self._avg = lam * self._avg + (1.0 - lam) * cross
-            self._auto = lam * self._auto + (1.0 - lam) * np.sqrt(auto).astype(np.float32)
+            self._avg *= lam
+            self._avg += (1.0 - lam) * cross
+            self._auto *= lam
+            self._auto += (1.0 - lam) * np.abs(cross)
             self._age = lam * (self._age + self.config.hop)
-        mag = self._auto
-        g = self._avg / (mag + self.config.phat_epsilon * mag.mean() + 1e-30)
+        # PHAT on averaged spectra: <X2 X1*> / <|X1||X2|>, linear in the sources' contributions
+        floor = self.config.phat_epsilon * float(self._auto.mean()) + 1e-30
+        g = self._avg / (self._auto + floor)
         gv = g.view(np.float32)  # interleaved (Re, Im) per bin
         if measure_power:
             power = 0.5 * (np.abs(x1) ** 2 + np.abs(x2) ** 2)
@@ -205,7 +214,7 @@ class GccPhat:
         else:
             curve = self._nonlin_curve(g)
         idx = self._pick(curve)
-        taus, heights, bands = self._refine(idx, curve, gv)
+        taus, heights, bands = self._refine(idx, curve, gv, with_bands)
         order = np.argsort(-heights, kind="stable")
         return GccResult(
             taus[order], heights[order], bands[order], band_power, self.lag_s(), FrameCheck.OK
@@ -238,7 +247,11 @@ class GccPhat:
         return np.array(kept, dtype=np.intp)
 
     def _refine(
-        self, idx: npt.NDArray[np.intp], curve: FloatArray, gv: npt.NDArray[np.float32]
+        self,
+        idx: npt.NDArray[np.intp],
+        curve: FloatArray,
+        gv: npt.NDArray[np.float32],
+        with_bands: bool = True,
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Sub-sample lags (k,) [s], heights (k,) and band coherence (k, n_bands) of the peaks.
 
@@ -249,15 +262,18 @@ class GccPhat:
         n = self._omega.size
         if idx.size == 0:
             return np.zeros(0), np.zeros(0), np.zeros((0, self.n_bands))
-        pairs = gv.reshape(n, 2)
-        contrib = self._cos[idx] * pairs[:, 0] + self._msin[idx] * pairs[:, 1]
-        bands = np.add.reduceat(contrib, self._edges, axis=1).astype(np.float64) / self._counts
+        if with_bands:
+            pairs = gv.reshape(n, 2)
+            contrib = self._cos[idx] * pairs[:, 0] + self._msin[idx] * pairs[:, 1]
+            bands = np.add.reduceat(contrib, self._edges, axis=1).astype(np.float64)
+            bands /= self._counts
+        else:
+            bands = np.zeros((idx.size, self.n_bands))
         step = self.lags[1] - self.lags[0]
         heights = curve[idx]
         if self.config.weighting is Weighting.PHAT:
-            v = gv.astype(np.float64)
-            d1 = self._basis_d1[idx] @ v
-            d2 = self._basis_d2[idx] @ v
+            d12 = (self._basis_d12[idx] @ gv).astype(np.float64)  # (k, 2): dR, d2R
+            d1, d2 = d12[:, 0], d12[:, 1]
             ok = d2 < 0
             delta = np.clip(np.where(ok, -d1 / np.where(ok, d2, -1.0), 0.0), -step, step)
             heights = heights + d1 * delta + 0.5 * d2 * delta * delta
@@ -274,10 +290,10 @@ class GccPhat:
 
 def _lag_bases(
     lags: FloatArray, omega: FloatArray
-) -> tuple[npt.NDArray[np.float32], FloatArray, FloatArray]:
-    """Bases (n_lags, 2 n_bins), interleaved per bin, that map the weighted cross-spectrum
-    viewed as (Re, Im) pairs to R(tau), dR/dtau [1/s] and d2R/dtau2 [1/s^2] on ``lags`` [s]:
-    R(tau) = mean_k Re(G_k exp(j w_k tau))."""
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
+    """Float32 bases, interleaved per bin, that map the weighted cross-spectrum viewed as
+    (Re, Im) pairs to R(tau) (n_lags, 2 n_bins) and to (dR/dtau [1/s], d2R/dtau2 [1/s^2])
+    (n_lags, 2, 2 n_bins) on ``lags`` [s], with R(tau) = mean_k Re(G_k exp(j w_k tau))."""
     phase = np.outer(lags, omega)
     cos, sin = np.cos(phase), np.sin(phase)
     n = omega.size
@@ -290,7 +306,7 @@ def _lag_bases(
     base = interleave(cos, -sin).astype(np.float32)
     d1 = interleave(-omega * sin, -omega * cos)
     d2 = interleave(-omega * omega * cos, omega * omega * sin)
-    return base, d1, d2
+    return base, np.stack((d1, d2), axis=1).astype(np.float32)
 
 
 def _band_starts(n_bins: int, n_bands: int) -> npt.NDArray[np.intp]:

@@ -48,6 +48,8 @@ def _sounddevice() -> Any:
     """Import sounddevice on first use; a missing PortAudio becomes a SourceError."""
     try:
         import sounddevice
+    except ImportError as exc:
+        raise SourceError(f"python-sounddevice is not installed ({exc})") from exc
     except OSError as exc:
         raise SourceError(
             f"PortAudio is not available ({exc}); install the Debian package libportaudio2"

@@ -16,6 +16,8 @@ import numpy as np
 
 from service.messages import FloatArray
 
+_EPS = 1e-9  # [s] times closer than this to a boundary count as past it
+
 
 class Phase(enum.Enum):
     """Where the simulated room is in its schedule."""
@@ -53,26 +55,27 @@ class SourceSchedule:
                  fade_s: float = 0.0) -> None:
         self.n_sources = n_sources
         self.identification_s = identification_s
-        self.identification_end_s = n_sources * identification_s
+        self.identification_end_s = round(n_sources * identification_s, 9)
         self.fade_s = fade_s
         off = list(off_intervals) + [()] * (n_sources - len(off_intervals))
         end = self.identification_end_s
         self.on_intervals: tuple[tuple[tuple[float, float], ...], ...] = tuple(
             tuple(_merge(
-                ([(k * identification_s, (k + 1) * identification_s)] if identification_s else [])
+                ([(round(k * identification_s, 9), round((k + 1) * identification_s, 9))]
+                 if identification_s else [])
                 + _subtract(end, [(end + a, end + b) for a, b in off[k]])
             ))
             for k in range(n_sources)
         )
 
     def phase(self, t: float) -> Phase:
-        return Phase.IDENTIFICATION if t < self.identification_end_s else Phase.RUNNING
+        return Phase.IDENTIFICATION if t + _EPS < self.identification_end_s else Phase.RUNNING
 
     def identifying(self, t: float) -> int | None:
         """Index of the source being identified at time t [s], None once identification is over."""
-        if t >= self.identification_end_s or self.identification_s <= 0:
+        if self.phase(t) is Phase.RUNNING or self.identification_s <= 0:
             return None
-        return int(t // self.identification_s)
+        return int((t + _EPS) // self.identification_s)
 
     def active(self, t: float) -> tuple[bool, ...]:
         """Which sources play at time t [s]."""

@@ -83,7 +83,7 @@ def assign(
 
 
 Pick = tuple[float, float, float]  # (tau [s], height [1], lag [s]) given to one track
-MeasVar = Callable[[float], float]  # peak height -> measurement variance [s^2]
+MeasVar = Callable[[FloatArray], FloatArray]  # peak heights -> measurement variances [s^2]
 
 
 def _live(tracks: Sequence[Track]) -> list[int]:
@@ -96,7 +96,7 @@ def _innovations(
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """y (n, k) [s], S (n, k) [s^2] and gate half-widths (n,) [s] of live tracks vs peaks."""
     lag = result.lag_s
-    r = np.array([meas_var(float(h)) for h in result.heights])
+    r = meas_var(result.heights)
     y = np.empty((len(rows), result.taus.size))
     s = np.empty_like(y)
     gate = np.empty(len(rows))
@@ -105,7 +105,7 @@ def _innovations(
         y[row] = result.taus + lag * float(u[i]) - t.tau
         s0 = t.p00
         s[row] = s0 + r
-        width = cfg.gate_sigmas * math.sqrt(max(s0 + meas_var(cfg.full_confidence_height), 0.0))
+        width = cfg.gate_sigmas * math.sqrt(max(s0 + float(meas_var(1.0)), 0.0))
         gate[row] = min(cfg.gate_max_s, max(cfg.gate_min_s, width))
     return y, s, gate
 

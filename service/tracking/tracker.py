@@ -120,7 +120,7 @@ class TdoaTracker:
         self._learned[index] = learned
         self._start_from(index, learned)
         if all(s is not None for s in self._learned):
-            self._profiles = expected_profiles(self.identity_or_raise().band_power())
+            self._set_profiles(self.identity_or_raise())
         return learned
 
     def identify(self, blocks_per_source: Sequence[Iterable[AudioBlock]]) -> Identity:
@@ -159,7 +159,14 @@ class TdoaTracker:
         self._learned = list(ident.sources)
         for i, s in enumerate(ident.sources):
             self._start_from(i, s)
-        self._profiles = expected_profiles(ident.band_power())
+        self._set_profiles(ident)
+
+    def _set_profiles(self, identity: Identity) -> None:
+        """Expected band profiles; kept only if they tell the sources apart at all."""
+        profiles = expected_profiles(identity.band_power())
+        spread = float(np.ptp(profiles, axis=0).max()) if profiles.size else 0.0
+        useful = self.config.tracker.signature_weight > 0 and spread > 0.05
+        self._profiles = profiles if useful else None
 
     def _start_from(self, index: int, learned: SourceIdentity) -> None:
         tcfg = self.config.tracker
@@ -251,7 +258,8 @@ class TdoaTracker:
         gcc0 = self._gccs[0]
         spec = np.fft.rfft(chans * gcc0.window, axis=1)
         power = self._identifying is not None
-        return [g.process_spectra(spec, rate_hint, measure_power=power) for g in self._gccs]
+        bands = self._profiles is not None
+        return [g.process_spectra(spec, rate_hint, power, bands) for g in self._gccs]
 
     def _identify_hop(self, result: GccResult, dt: float) -> list[float]:
         assert self._identifying is not None and self._accumulator is not None
@@ -264,16 +272,16 @@ class TdoaTracker:
             if not track.started:
                 track.start(z, tcfg.init_std_s, tcfg.init_rate_std)
             track.predict(dt, 0.0, tcfg.rate_noise_free, tcfg.tau_noise)
-            track.update(z, result.lag_s, 0.0, self._meas_var(h), tcfg.max_rate)
+            track.update(z, result.lag_s, 0.0, float(self._meas_var(h)), tcfg.max_rate)
             track.state, track.confidence = TrackState.TRACKING, self._conf(h)
             confs[self._identifying] = track.confidence
         return confs
 
-    def _meas_var(self, height: float) -> float:
+    def _meas_var(self, height: npt.ArrayLike) -> FloatArray:
+        """Measurement variance [s^2] of peaks of the given heights (lower: less trusted)."""
         tcfg = self.config.tracker
-        quality = min(1.0, max(0.25, height / tcfg.full_confidence_height))
-        sigma = tcfg.measurement_std_s / quality
-        return sigma * sigma
+        quality = np.clip(np.asarray(height, dtype=float) / tcfg.full_confidence_height, 0.25, 1.0)
+        return (tcfg.measurement_std_s / quality) ** 2
 
     def _conf(self, height: float) -> float:
         return min(1.0, max(0.0, height / self.config.tracker.full_confidence_height))
@@ -296,7 +304,7 @@ class TdoaTracker:
                 z, h, lag = pick
                 if not t.started:
                     t.start(z, tcfg.init_std_s * 4, tcfg.init_rate_std)
-                t.update(z, lag, float(u[i]), self._meas_var(h), tcfg.max_rate)
+                t.update(z, lag, float(u[i]), float(self._meas_var(h)), tcfg.max_rate)
                 t.state, t.confidence = TrackState.TRACKING, self._conf(h)
                 confs.append(t.confidence)
                 continue
