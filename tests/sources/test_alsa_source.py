@@ -102,7 +102,7 @@ def test_stopped_device_is_detected_in_time_then_reopened(devices: Devices) -> N
                               close_timeout_s=0.2, backoff_initial_s=0.05)
     with make_source(config) as source:
         last_start = -1
-        with pytest.raises(DeviceLostError, match="no audio for 0.3 s"):
+        with pytest.raises(DeviceLostError, match=r"no audio for 0\.3 s"):
             while True:
                 last_start = source.read().first_sample
         detected = time.monotonic()
