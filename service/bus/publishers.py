@@ -101,6 +101,7 @@ class _RosPublisher(_Publisher):
     ) -> None:
         encoding = zenoh.Encoding.APPLICATION_CDR.with_schema(ros_type)
         super().__init__(session, key, encoding, priority)
+        codec.typestore()  # load it now (~0.1 s), not in the first real-time put
         self._rmw = config.ros_transport is RosTransport.RMW_ZENOH
         self._stamped = config.stamp_source is StampSource.WALL_CLOCK
         self._wall_clock_ns = wall_clock_ns

@@ -85,6 +85,7 @@ def router_with_base(*base_args: str) -> Iterator[Rig]:
         base = spawn_base(port, *base_args)
         try:
             alive.wait_for((KEYS.adapter_alive("sim_base"), "PUT"), 30.0)
+            states.wait_for(lambda s: s["reason"] == "no_command", 10.0)  # state flows to us
             yield Rig(session, port, states, alive, base)
             assert base.poll() is None, "the base died"
         finally:
@@ -107,7 +108,9 @@ def test_a_published_twist_moves_the_base_in_another_process(model: KinematicMod
         with TwistPublisher(rig.session, BusConfig()) as pub:
             assert pub.wait_for_matching(10.0)
             pace = threading.Event()
+            first_sent = time.monotonic()
             for _ in range(50):  # 1 s at 50 Hz
+                last_sent = time.monotonic()
                 pub.publish(Twist2D(0.2, 0.1, 0.0))
                 pace.wait(PERIOD_S)
         stop = states.wait_for(lambda s: s["reason"] == "timeout", 5.0)
@@ -129,8 +132,11 @@ def test_a_published_twist_moves_the_base_in_another_process(model: KinematicMod
     dx, dy = end.x - start.x, end.y - start.y
     forward, left = c * dx + s * dy, -s * dx + c * dy
     moved_for = trace[stop - 1]["time"] - trace[first - 1]["time"]
-    assert 0.9 <= moved_for <= 1.0 + TIMEOUT_S + 2 * PERIOD_S
-    assert 0.2 * moved_for - 0.025 <= forward <= 0.2 * moved_for
+    print(f"{model.value}: moved {forward:.4f} m forward, {left:.4f} m left in {moved_for:.3f} s")
+    # commands were sent over [first_sent, last_sent]; the last one holds for the timeout
+    expected_for = last_sent - first_sent + TIMEOUT_S
+    assert expected_for - 2 * PERIOD_S - 0.02 <= moved_for <= expected_for + PERIOD_S + 0.02
+    assert 0.2 * moved_for - 0.025 <= forward <= 0.2 * moved_for + 1e-12
     assert left == pytest.approx(forward * vy / 0.2, abs=1e-12)
 
 
@@ -154,6 +160,10 @@ def test_base_stops_within_its_timeout_when_the_publisher_is_killed() -> None:
         alive.wait_for((KEYS.service_alive, "DELETE"), 5.0)
         trace = states.snapshot()
     stopped = trace[stop]
+    print(
+        f"kill -> stop {stopped['time'] - killed_at:.3f} s, last command -> stop "
+        f"{stopped['time'] - stopped['command_time']:.3f} s (timeout {TIMEOUT_S} s)"
+    )
     # never driven beyond command time + timeout
     assert all(s["time"] <= s["command_time"] + TIMEOUT_S + 1e-6 for s in trace if _moving(s))
     # the last command arrived just before the kill, the stop came within the timeout of it
