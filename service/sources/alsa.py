@@ -143,9 +143,8 @@ class AlsaSource(SourceBase):
             info = sd.query_devices(device, "input")
         except (ValueError, sd.PortAudioError) as exc:
             names = ", ".join(repr(d["name"]) for d in list_input_devices()) or "none"
-            raise SourceError(
-                f"capture device {device!r}: {exc} (input devices: {names})"
-            ) from exc
+            which = "default capture device" if device is None else f"capture device {device!r}"
+            raise SourceError(f"{which}: {exc} (input devices: {names})") from exc
         return str(info["name"])
 
     def _open(self) -> None:

@@ -202,7 +202,7 @@ class PyroomacousticsRirs:
         size, sources, absorption, max_order = self._args
         room = pra.ShoeBox(size, fs=self.fs, materials=pra.Material(absorption),
                            max_order=max_order, air_absorption=False,
-                           ray_tracing=self._ray_tracing, c=self.c)
+                           ray_tracing=self._ray_tracing)  # c: pra constant, 343 m/s
         for src in sources:
             room.add_source(list(src))
         room.add_microphone_array(np.atleast_2d(np.asarray(mics, dtype=float)).T)

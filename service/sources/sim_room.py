@@ -126,7 +126,9 @@ class SimRoomSource(SourceBase):
         mics = self.mic_positions_3d(pose)
         size = np.asarray(self.config.room.size)
         if np.any(mics < WALL_MARGIN_M) or np.any(mics > size - WALL_MARGIN_M):
-            raise GeometryError(f"microphones at {pose} are outside the room {tuple(size)} m")
+            raise GeometryError(
+                f"microphones at {pose} are outside the room {self.config.room.size} m"
+            )
         gaps = np.linalg.norm(mics[:, None, :] - self.source_positions[None], axis=2)
         if np.any(gaps < SOURCE_MARGIN_M):
             raise GeometryError(f"a microphone at {pose} is within {SOURCE_MARGIN_M} m of a source")

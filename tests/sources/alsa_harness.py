@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
+import pytest
 
 HAVE_PORTAUDIO = ctypes.util.find_library("portaudio") is not None
 NO_PORTAUDIO_REASON = "libportaudio2 is not installed (apt-get install -y libportaudio2)"
@@ -95,3 +96,33 @@ class FifoWriter(threading.Thread):
         except OSError:
             pass
         self.join(5)
+
+
+class Devices:
+    """Temporary HOME with FIFO-fed capture devices; PortAudio re-initialised on it."""
+
+    def __init__(self, home: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+        self.home, self.monkeypatch, self.writers = home, monkeypatch, {}
+
+    def start(self, **writers: FifoWriter) -> None:
+        from service.sources.alsa import rescan_devices
+
+        self.writers = writers
+        write_asoundrc(self.home, {name: w.fifo for name, w in writers.items()}, 16000)
+        for writer in writers.values():
+            writer.start()
+        self.monkeypatch.setenv("HOME", str(self.home))
+        rescan_devices()
+
+    def fifo(self, name: str) -> Path:
+        return self.home / f"{name}.fifo"
+
+    def stop(self) -> None:
+        from service.sources.alsa import rescan_devices
+
+        for writer in self.writers.values():
+            writer.close()
+        empty = self.home / "empty"
+        empty.mkdir(exist_ok=True)
+        self.monkeypatch.setenv("HOME", str(empty))
+        rescan_devices()

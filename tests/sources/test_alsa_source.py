@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from alsa_harness import HAVE_PORTAUDIO, NO_PORTAUDIO_REASON, FifoWriter, write_asoundrc
+from alsa_harness import HAVE_PORTAUDIO, NO_PORTAUDIO_REASON, Devices, FifoWriter
 
 from service.errors import SourceError
 from service.sources import AlsaSourceConfig, make_source
@@ -19,41 +19,8 @@ pytestmark = [
     pytest.mark.skipif(not HAVE_PORTAUDIO, reason=NO_PORTAUDIO_REASON),
 ]
 
-RATE = 16000
-
-
 def _noise(seed: int, frames: int) -> np.ndarray:
     return np.random.default_rng(seed).integers(-20000, 20000, (frames, 2)).astype("<i2")
-
-
-class Devices:
-    """Temporary HOME with FIFO-fed capture devices; PortAudio re-initialised on it."""
-
-    def __init__(self, home: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-        self.home, self.monkeypatch, self.writers = home, monkeypatch, {}
-
-    def start(self, **writers: FifoWriter) -> None:
-        from service.sources.alsa import rescan_devices
-
-        self.writers = writers
-        write_asoundrc(self.home, {name: w.fifo for name, w in writers.items()}, RATE)
-        for writer in writers.values():
-            writer.start()
-        self.monkeypatch.setenv("HOME", str(self.home))
-        rescan_devices()
-
-    def fifo(self, name: str) -> Path:
-        return self.home / f"{name}.fifo"
-
-    def stop(self) -> None:
-        from service.sources.alsa import rescan_devices
-
-        for writer in self.writers.values():
-            writer.close()
-        empty = self.home / "empty"
-        empty.mkdir(exist_ok=True)
-        self.monkeypatch.setenv("HOME", str(empty))
-        rescan_devices()
 
 
 @pytest.fixture
