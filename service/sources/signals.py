@@ -123,9 +123,13 @@ def _speech_sos(fs: int) -> FloatArray:
 class _Syllables:
     """Speech-shaped carrier times a random raised-sine syllable envelope."""
 
-    def __init__(self, cfg: SpeechLikeNoise, fs: int, rng: np.random.Generator) -> None:
-        self._carrier = _FilteredNoise(rng, _speech_sos(fs), _gain(cfg.level_db) * math.sqrt(2))
-        self._cfg, self._fs, self._rng = cfg, fs, rng
+    def __init__(self, cfg: SpeechLikeNoise, fs: int, seed: int) -> None:
+        carrier_rng = np.random.default_rng([seed, cfg.seed_offset])
+        self._carrier = _FilteredNoise(carrier_rng, _speech_sos(fs),
+                                       _gain(cfg.level_db) * math.sqrt(2))
+        # its own generator, so the signal does not depend on the block sizes asked for
+        self._cfg, self._fs = cfg, fs
+        self._rng = np.random.default_rng([seed, cfg.seed_offset, 1])
         self._envelope = np.zeros(0)
         voiced, pause = np.mean(cfg.syllable_s), np.mean(cfg.pause_s)
         self.rms = _gain(cfg.level_db) * math.sqrt(voiced / (voiced + pause))
@@ -180,4 +184,4 @@ def make_signal(cfg: SignalConfig, sample_rate: int, seed: int) -> SignalGenerat
         sos = sps.butter(cfg.order, (cfg.low_hz, cfg.high_hz), "bandpass", fs=sample_rate,
                          output="sos")
         return _FilteredNoise(rng, sos, _gain(cfg.level_db))
-    return _Syllables(cfg, sample_rate, rng)
+    return _Syllables(cfg, sample_rate, seed)

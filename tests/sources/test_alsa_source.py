@@ -38,19 +38,19 @@ def _read_frames(source, frames: int) -> tuple[np.ndarray, list[int]]:
 
 
 def test_samples_equal_the_raw_file_and_device_is_chosen_by_name(devices: Devices) -> None:
-    mics, other = _noise(1, 16000), _noise(2, 16000)
-    devices.start(
-        mics=FifoWriter(devices.fifo("mics"), mics),
-        othermic=FifoWriter(devices.fifo("othermic"), other),
-    )
-    for name, expected in (("othermic", other), ("mics", mics)):
-        config = AlsaSourceConfig(device=name, block_size=160)
+    from service.sources.alsa import list_input_devices
+
+    data = {name: _noise(seed, 16000) for seed, name in enumerate(("mics", "other", "third"))}
+    devices.start(**{name: FifoWriter(devices.fifo(name), x) for name, x in data.items()})
+    index = {d["name"]: d["index"] for d in list_input_devices()}["third"]
+    for device, name in (("other", "other"), ("mics", "mics"), (index, "third")):
+        config = AlsaSourceConfig(device=device, block_size=160)
         with make_source(config) as source:
             got, starts = _read_frames(source, 8000)
             assert source.device_name == name
             assert source.stats.dropped_frames == 0
         assert starts == list(range(0, 8000, 160))
-        np.testing.assert_array_equal(got * 32768, expected[:8000].astype(np.float32))
+        np.testing.assert_array_equal(got * 32768, data[name][:8000].astype(np.float32))
 
 
 def test_missing_device_is_a_clear_error(devices: Devices) -> None:
