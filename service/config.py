@@ -15,13 +15,15 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
 
+from service.bus.config import BusConfig
 from service.control.config import ControlConfig
-from service.dsp.config import GccPhatConfig
 from service.errors import ConfigError
 from service.geometry import SPEED_OF_SOUND, MicPair
 from service.kinematics import BaseModel as KinematicModel
 from service.kinematics import Mounting
 from service.pipeline.supervisor import SupervisorConfig
+from service.sources.config import SimSourceConfig, SourceConfig
+from service.tracking.config import TdoaConfig
 
 ENV_PREFIX = "AURAL_SERVO__"
 
@@ -93,3 +95,92 @@ class _Sections(BaseSettings):
         file_secret_settings: PydanticBaseSettingsSource,
     ) -> tuple[PydanticBaseSettingsSource, ...]:
         return env_settings, init_settings
+
+
+class IdentificationConfig(BaseModel):
+    """The identification phase at start-up: each source alone in turn, then all together."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    seconds_per_source: float = Field(
+        2.0, gt=0, le=60, description="each source plays alone for this long, in order [s]"
+    )
+    from_home: bool = Field(
+        False,
+        description="skip the phase and use the identities stored in the home file (sources "
+        "told apart by their spectral signatures only)",
+    )
+
+
+class ServiceConfig(_Sections):
+    """Everything the daemon needs, one section per stage of the data flow."""
+
+    source: SourceConfig = Field(
+        default_factory=SimSourceConfig, description="where the stereo frames come from"
+    )
+    n_sources: int | None = Field(
+        None, ge=1, le=16, description="number of sources; None: from the simulated room"
+    )
+    identification: IdentificationConfig = Field(default_factory=IdentificationConfig)
+    tdoa: TdoaConfig = Field(default_factory=TdoaConfig, description="GCC-PHAT and tracker")
+    microphones: MicrophonesConfig = Field(default_factory=MicrophonesConfig)
+    control: ControlConfig = Field(default_factory=ControlConfig)
+    supervisor: SupervisorConfig = Field(default_factory=SupervisorConfig)
+    bus: BusConfig = Field(default_factory=BusConfig)
+
+    def source_count(self) -> int:
+        """Number of sources: ``n_sources`` or the simulated room's; ConfigError otherwise."""
+        if self.n_sources is not None:
+            if isinstance(self.source, SimSourceConfig) and self.n_sources != len(
+                self.source.sources
+            ):
+                raise ConfigError(
+                    f"n_sources = {self.n_sources} but the simulated room has "
+                    f"{len(self.source.sources)} sources"
+                )
+            return self.n_sources
+        if isinstance(self.source, SimSourceConfig):
+            return len(self.source.sources)
+        raise ConfigError("set n_sources (the number of sound sources) in the configuration")
+
+
+def load_config(path: Path | None = None, **overrides: Any) -> ServiceConfig:
+    """ServiceConfig from a TOML file (None: defaults), environment overrides on top.
+
+    Unknown keys, wrong types and out-of-range values raise ConfigError with the dotted path.
+    """
+    data = read_toml(path) if path is not None else {}
+    data.update(overrides)
+    origin = str(path) if path is not None else "configuration"
+    try:
+        config = ServiceConfig(**data)
+    except ValidationError as exc:
+        raise ConfigError(_format_error(origin, exc)) from None
+    _check_consistency(config, origin)
+    return config
+
+
+def _check_consistency(config: ServiceConfig, origin: str) -> None:
+    """Cross-section checks that one section's model cannot make on its own."""
+    source = config.source
+    gcc = config.tdoa.gcc
+    max_delay = config.microphones.spacing_m / config.microphones.speed_of_sound
+    if gcc.frame_length / source.sample_rate <= 2 * max_delay:
+        raise ConfigError(
+            f"{origin}: tdoa.gcc.frame_length: {gcc.frame_length} samples at "
+            f"{source.sample_rate} Hz is shorter than twice the largest delay "
+            f"{max_delay * 1e6:.0f} us of a {config.microphones.spacing_m} m pair"
+        )
+    if isinstance(source, SimSourceConfig):
+        if not math.isclose(source.mic_spacing, config.microphones.spacing_m):
+            raise ConfigError(
+                f"{origin}: source.mic_spacing ({source.mic_spacing} m) differs from "
+                f"microphones.spacing_m ({config.microphones.spacing_m} m)"
+            )
+        if not math.isclose(source.identification_s, config.identification.seconds_per_source):
+            raise ConfigError(
+                f"{origin}: source.identification_s ({source.identification_s} s) differs from "
+                f"identification.seconds_per_source "
+                f"({config.identification.seconds_per_source} s)"
+            )
+    config.source_count()

@@ -21,9 +21,6 @@ from service.messages import AudioBlock, TdoaTracks, Twist2D
 from service.pipeline.servo import ServoOutput, ServoStage
 from service.tracking import TdoaTracker
 
-STATUS_SCHEMA = "aural-servo/status"
-STATUS_VERSION = 1
-
 
 @dataclass(frozen=True)
 class HopResult:
@@ -40,12 +37,10 @@ class HopResult:
         return self.servo.twist
 
     def status(self) -> dict[str, Any]:
-        """Schema-versioned status (JSON-ready, finite numbers only)."""
+        """Status body (JSON-ready); the bus codec adds the schema name and version."""
         command = self.servo.command
         diagnostics = command.diagnostics if command is not None else None
         return {
-            "schema": STATUS_SCHEMA,
-            "version": STATUS_VERSION,
             "time_s": self.tracks.time_s,
             "state": self.servo.decision.state.value,
             "reason": self.servo.decision.reason.value,

@@ -150,7 +150,7 @@ class PipelineRunner:
                 twist, result = self._current_twist(time.monotonic())
                 self._send(twist)
                 if self._publish_status is not None and tick % self._status_every == 0:
-                    self._publish_status(self._status(result))
+                    self._send_status(result)
                 if on_tick is not None:
                     on_tick(result)
                 tick += 1
@@ -172,7 +172,13 @@ class PipelineRunner:
         if not any(twist.as_array()):
             self.counters.zero_twists += 1
 
-    def _status(self, result: Any | None) -> dict[str, Any]:
+    def _send_status(self, result: Any | None) -> None:
+        try:
+            self._publish_status(self.status(result))  # type: ignore[misc]
+        except AuralServoError as exc:  # a status that cannot go out must not stop the robot
+            self.counters.errors.append(f"status: {exc}")
+
+    def status(self, result: Any | None) -> dict[str, Any]:
         if result is None:  # no fresh hop: the audio stalled or has not started
             status: dict[str, Any] = {"state": "hold", "reason": HoldReason.NO_AUDIO.value}
         else:

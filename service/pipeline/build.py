@@ -1,0 +1,168 @@
+"""Build the service's stages from one ServiceConfig, and teach the home.
+
+Teaching: with the robot at the home, the sources play in succession (identification) and
+then together; tau* of each source is the median of its tracked TDOA over ``seconds`` and its
+spread 1.4826 x the median absolute deviation.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import logging
+from collections.abc import Callable
+
+import numpy as np
+
+from service.config import ServiceConfig
+from service.control.law import DofSelection, ServoLaw, pseudo_inverse
+from service.errors import ConfigError
+from service.home import HomeFile
+from service.kinematics import BaseModel
+from service.messages import FloatArray, TrackState
+from service.pipeline.pipeline import ServicePipeline
+from service.pipeline.servo import ServoStage
+from service.pipeline.supervisor import Supervisor
+from service.sources.base import FrameSource
+from service.tracking import TdoaTracker
+
+log = logging.getLogger("aural_servo.build")
+
+# A source counts as tracked during teaching when it is TRACKING with enough confidence in at
+# least this fraction of the hops.
+TRACKED_FRACTION = 0.8
+
+
+def build_tracker(config: ServiceConfig) -> TdoaTracker:
+    mics = config.microphones
+    return TdoaTracker(
+        config.tdoa,
+        config.source_count(),
+        mics.spacing_m,
+        config.source.sample_rate,
+        mics.speed_of_sound,
+    )
+
+
+def required_dof(config: ServiceConfig) -> int:
+    """DOF the base has: 3 for a holonomic base, 2 for a unicycle."""
+    return 3 if config.microphones.base_model is BaseModel.HOLONOMIC else 2
+
+
+def build_pipeline(
+    config: ServiceConfig,
+    home: HomeFile,
+    distance: Callable[[], FloatArray] | None = None,
+) -> ServicePipeline:
+    """Tracker + servo stage for a taught home, checked against the configuration."""
+    mics = config.microphones
+    home.check_matches(mics.spacing_m, config.source.sample_rate, config.source_count())
+    tracker = build_tracker(config)
+    identify_seconds: float | None = config.identification.seconds_per_source
+    if config.identification.from_home:
+        if not home.identity:
+            raise ConfigError("identification.from_home is set but the home file has none")
+        tracker.load_identity(home.identity)
+        identify_seconds = None
+    dof = DofSelection.for_base(mics.base_model, mics.mounting())
+    desired = home.desired_distance_m or config.control.desired_distance_m
+    law = ServoLaw.for_home(config.control, home.tau_star(), mics.mic_pair().max_tau, desired, dof)
+    servo = ServoStage(
+        law, Supervisor(config.supervisor), mics.mounting(), mics.base_model, distance
+    )
+    return ServicePipeline(tracker, servo, identify_seconds)
+
+
+def home_condition_number(config: ServiceConfig, tau_star: FloatArray) -> float:
+    """Condition number of J_tau / A at the home with the configured ell* (what the law sees)."""
+    law = ServoLaw.for_home(
+        config.control,
+        tau_star,
+        config.microphones.mic_pair().max_tau,
+        config.control.desired_distance_m,
+        DofSelection.for_base(config.microphones.base_model, config.microphones.mounting()),
+    )
+    task = law.interaction.desired_matrix / law.max_tau @ law.dof.matrix
+    return pseudo_inverse(task).condition_number
+
+
+def teach(config: ServiceConfig, source: FrameSource, seconds: float) -> HomeFile:
+    """Identify the sources, then record tau* for ``seconds`` of all sources together.
+
+    Raises ConfigError when fewer sources are tracked than the base's DOF need; logs a warning
+    with the condition number when the home is near a singular configuration.
+    """
+    tracker = build_tracker(config)
+    per_source = config.identification.seconds_per_source
+    n = tracker.n_sources
+    taus, good = _record(tracker, source, per_source, n * per_source + seconds, config)
+    if len(taus) < 5:
+        raise ConfigError(
+            f"teaching saw only {len(taus)} hops with all sources playing: give more seconds"
+        )
+    tracked = good.mean(axis=0) >= TRACKED_FRACTION
+    needed = min(required_dof(config), n)
+    if int(tracked.sum()) < needed:
+        raise ConfigError(
+            f"only {int(tracked.sum())} of {n} sources were tracked reliably at home "
+            f"(sources {np.flatnonzero(~tracked).tolist()} were not); the base's "
+            f"{required_dof(config)} DOF need {needed}"
+        )
+    tau_star = np.median(taus, axis=0)
+    spread = 1.4826 * np.median(np.abs(taus - tau_star), axis=0)
+    condition = home_condition_number(config, tau_star)
+    if condition > config.supervisor.max_condition_number / 4:
+        log.warning(
+            "home is near a singular configuration (condition number %.0f): the sources and "
+            "the home may be close to one circle (Section III-C); move the home or add a source",
+            condition,
+        )
+    mics = config.microphones
+    return HomeFile(
+        created_utc=dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        spacing_m=mics.spacing_m,
+        speed_of_sound=mics.speed_of_sound,
+        sample_rate=config.source.sample_rate,
+        tau_star_s=tuple(float(v) for v in tau_star),
+        tau_spread_s=tuple(float(v) for v in spread),
+        condition_number=condition,
+        identity=tracker.identity_or_raise().to_dict(),
+    )
+
+
+def _record(
+    tracker: TdoaTracker,
+    source: FrameSource,
+    per_source: float,
+    end_s: float,
+    config: ServiceConfig,
+) -> tuple[FloatArray, np.ndarray]:
+    """Run identification on the schedule, then collect (taus, usable flags) until ``end_s``."""
+    current: int | None = None
+    first: int | None = None
+    taus, good = [], []
+    min_conf = config.supervisor.min_confidence
+    while (block := source.read()) is not None:
+        first = block.first_sample if first is None else first
+        elapsed = (block.first_sample - first) / block.sample_rate
+        if elapsed >= end_s:
+            break
+        phase = int(elapsed // per_source)
+        phase_or_none = phase if phase < tracker.n_sources else None
+        if phase_or_none != current:
+            if current is not None:
+                tracker.end_identification()
+            if phase_or_none is not None:
+                tracker.begin_identification(phase_or_none)
+            current = phase_or_none
+        for tracks in tracker.push(block):
+            if current is None:
+                taus.append(tracks.taus())
+                good.append(
+                    [
+                        s.state is TrackState.TRACKING and s.confidence >= min_conf
+                        for s in tracks.sources
+                    ]
+                )
+    if current is not None:
+        raise ConfigError("the source ended during identification: record longer")
+    return np.array(taus), np.array(good, dtype=bool).reshape(-1, tracker.n_sources)
