@@ -118,6 +118,16 @@ def _strong(result: GccResult, min_height: float) -> GccResult:
                      result.band_power, result.lag_s, result.check)
 
 
+def _drop_merged(tracks: Sequence[Track], rows: list[int], picks: list[Pick | None],
+                 separation: float) -> None:
+    """Tracks closer than ``separation`` [s] to another live track take no peak this hop."""
+    taus = np.array([tracks[i].tau for i in rows])
+    close = np.abs(taus[:, None] - taus[None, :]) < separation
+    np.fill_diagonal(close, False)
+    for row in np.flatnonzero(close.any(axis=1)).tolist():
+        picks[rows[row]] = None
+
+
 def associate_identified(
     tracks: Sequence[Track], result: GccResult, u: FloatArray, cfg: TrackerConfig,
     meas_var: MeasVar, profiles: FloatArray | None, min_separation_s: float,
@@ -142,10 +152,12 @@ def associate_identified(
                 claimed[j] = True
         near = np.abs(y) <= np.maximum(gate, min_separation_s)[:, None]
         claimed |= near.any(axis=0)
+        _drop_merged(tracks, rows, picks, cfg.merge_separation_s)
     for i, t in enumerate(tracks):
         if i in rows:
             continue
-        free = np.flatnonzero(~claimed & (res.heights >= cfg.reacquire_height))
+        floor = max(cfg.reacquire_height, cfg.reacquire_relative * float(res.heights[0]))
+        free = np.flatnonzero(~claimed & (res.heights >= floor))
         if free.size == 0:
             break
         j = int(free[0])  # peaks come highest first
@@ -169,7 +181,7 @@ def associate_bands(
             y, s, gate = _innovations(tracks, [i], res, u, cfg, meas_var)
             j = int(assign(y, s, np.ones_like(y, dtype=bool), gate, cfg.gate_sigmas**2)[0])
         else:
-            j = 0 if res.heights[0] >= cfg.reacquire_height else -1
+            j = 0 if res.heights[0] >= cfg.reacquire_height else -1  # own band: no sidelobe rule
         if j >= 0:
             picks[i] = (float(res.taus[j]), float(res.heights[j]), res.lag_s)
     return picks

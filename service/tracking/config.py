@@ -30,7 +30,7 @@ class TrackerConfig(BaseModel):
         description="random walk of tau_dot without motion input [s/s per sqrt(s)]",
     )
     rate_noise_aided: float = Field(
-        1e-4, gt=0.0,
+        3e-5, gt=0.0,
         description="random walk of the tau_dot residual when tau_rate is given [s/s per sqrt(s)]",
     )
     tau_noise: float = Field(
@@ -55,6 +55,11 @@ class TrackerConfig(BaseModel):
     gate_max_s: float = Field(
         62.5e-6, gt=0.0, description="the gate half-width is never above this [s]"
     )
+    merge_separation_s: float = Field(
+        90e-6, ge=0.0,
+        description="two live tracks predicted closer than this share one merged peak whose "
+        "position is biased: both coast on their prediction instead [s]",
+    )
     signature_weight: float = Field(
         4.0, ge=0.0,
         description="cost of a full spectral-signature mismatch, in squared sigmas [1]",
@@ -74,6 +79,11 @@ class TrackerConfig(BaseModel):
     reacquire_height: float = Field(
         0.08, ge=0.0, le=1.0,
         description="a lost track restarts only on an unclaimed peak at least this high [1]",
+    )
+    reacquire_relative: float = Field(
+        0.25, ge=0.0, le=1.0,
+        description="... and at least this fraction of the hop's highest peak (a strong "
+        "source's kernel sidelobes reach ~0.12 of it) [1]",
     )
     identification_settle_hops: int = Field(
         4, ge=0, description="hops ignored at the start of each source's identification"

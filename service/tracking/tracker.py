@@ -90,6 +90,8 @@ class TdoaTracker:
         self._next_end = gcfg.frame_length
         self._last_hop_end: int | None = None
         self._blind_until = 0  # ring count before which windows still hold a lone source
+        self._bad_until = -1  # ring count up to which windows hold a bad segment
+        self._bad_check = FrameCheck.OK
 
     # ----------------------------------------------------------------- identification
     def begin_identification(self, source_index: int) -> None:
@@ -102,6 +104,7 @@ class TdoaTracker:
         self._identifying = int(source_index)
         self._accumulator = IdentificationAccumulator(self.config.tracker.identification_settle_hops)
         self._gccs[0].reset()
+        self._blind_until = self._ring.total_written + self.config.gcc.frame_length
         track = self._tracks[source_index]
         track.started, track.state = False, TrackState.LOST
 
@@ -220,8 +223,22 @@ class TdoaTracker:
                 self._ring.write(samples[pos : pos + take])
             pos += take
             if take == room:
+                self._check_segment()
                 out.append(self._hop(start + self._next_end, rate))
                 self._next_end += self.config.gcc.hop
+
+    def _check_segment(self) -> None:
+        """Judge the hop's newest samples; a bad segment blinds every window that holds it.
+
+        Checking fixed hop-long segments (not the caller's blocks) keeps the result independent
+        of how the stream was cut into blocks.
+        """
+        gcfg = self.config.gcc
+        segment = self._ring.latest(min(gcfg.hop, self._ring.total_written))
+        check = check_frame(segment, gcfg)
+        if check is not FrameCheck.OK:
+            self._bad_check = check
+            self._bad_until = self._ring.total_written - gcfg.hop + gcfg.frame_length
 
     def _hop(self, end_index: int, rate: FloatArray | None) -> TdoaTracks:
         """Analyse the window ending just before stream index ``end_index``."""
@@ -230,7 +247,9 @@ class TdoaTracker:
         self._last_hop_end = end_index
         known = np.isfinite(rate) if rate is not None else np.zeros(self.n_sources, dtype=bool)
         u = np.where(known, rate, 0.0) if rate is not None else np.zeros(self.n_sources)
-        if self._identifying is None and self._ring.total_written < self._blind_until:
+        if self._ring.total_written <= self._bad_until:
+            results = [g.empty(self._bad_check) for g in self._gccs]
+        elif self._ring.total_written < self._blind_until:
             results = [g.empty(FrameCheck.OK) for g in self._gccs]  # no peaks: tracks coast
         else:
             results = self._analyse(frame, self._rate_hint(u, known))
@@ -251,10 +270,7 @@ class TdoaTracker:
         return max(rates) if known.any() or max(rates) > 0 else None
 
     def _analyse(self, frame: np.ndarray, rate_hint: float | None) -> list[GccResult]:
-        chans = np.ascontiguousarray(frame.T)
-        check = check_frame(chans, self.config.gcc)
-        if check is not FrameCheck.OK:
-            return [g.empty(check) for g in self._gccs]
+        chans = np.ascontiguousarray(frame.T)  # every segment of it already passed the checks
         gcc0 = self._gccs[0]
         spec = np.fft.rfft(chans * gcc0.window, axis=1)
         power = self._identifying is not None
