@@ -100,7 +100,7 @@ def teach(config: ServiceConfig, source: FrameSource, seconds: float) -> HomeFil
             f"teaching saw only {len(taus)} hops with all sources playing: give more seconds"
         )
     tracked = good.mean(axis=0) >= TRACKED_FRACTION
-    needed = min(required_dof(config), n)
+    needed = required_dof(config)
     if int(tracked.sum()) < needed:
         raise ConfigError(
             f"only {int(tracked.sum())} of {n} sources were tracked reliably at home "

@@ -20,6 +20,7 @@ from typing import Any, Protocol
 from service.errors import AuralServoError
 from service.messages import AudioBlock, Twist2D
 from service.pipeline.supervisor import HoldReason, SupervisorConfig
+from service.sources.alsa import DeviceLostError
 
 
 class HopResultLike(Protocol):
@@ -49,6 +50,8 @@ class RunnerCounters:
     processing_s: float = 0.0
     audio_s: float = 0.0
     end_reason: str = ""
+    device_losses: int = 0
+    last_source_error: str = ""
     errors: list[str] = field(default_factory=list)
 
     @property
@@ -88,20 +91,16 @@ class PipelineRunner:
     def _capture(self) -> None:
         try:
             while not self._done.is_set():
-                block = self._source.read()
+                try:
+                    block = self._source.read()
+                except DeviceLostError as exc:  # the source reopens itself, with backoff
+                    self.counters.device_losses += 1
+                    self.counters.last_source_error = str(exc)
+                    continue
                 if block is None:
                     self.counters.end_reason = HoldReason.END_OF_STREAM.value
                     break
-                with self._ready:
-                    if len(self._queue) >= self._queue_blocks:
-                        self._queue.popleft()
-                        self.counters.blocks_dropped += 1
-                    self._queue.append(block)
-                    self.counters.blocks_in += 1
-                    self.counters.queue_high_water = max(
-                        self.counters.queue_high_water, len(self._queue)
-                    )
-                    self._ready.notify()
+                self._enqueue(block)
         except AuralServoError as exc:
             self.counters.end_reason = HoldReason.SOURCE_FAILED.value
             self.counters.errors.append(str(exc))
@@ -109,6 +108,16 @@ class PipelineRunner:
             self._source_done.set()
             with self._ready:
                 self._ready.notify()
+
+    def _enqueue(self, block: AudioBlock) -> None:
+        with self._ready:
+            if len(self._queue) >= self._queue_blocks:
+                self._queue.popleft()
+                self.counters.blocks_dropped += 1
+            self._queue.append(block)
+            self.counters.blocks_in += 1
+            self.counters.queue_high_water = max(self.counters.queue_high_water, len(self._queue))
+            self._ready.notify()
 
     def _process(self) -> None:
         while True:
@@ -180,7 +189,11 @@ class PipelineRunner:
 
     def status(self, result: Any | None) -> dict[str, Any]:
         if result is None:  # no fresh hop: the audio stalled or has not started
-            status: dict[str, Any] = {"state": "hold", "reason": HoldReason.NO_AUDIO.value}
+            status: dict[str, Any] = {
+                "state": "hold",
+                "reason": HoldReason.NO_AUDIO.value,
+                "detail": self.counters.last_source_error,
+            }
         else:
             status = result.status()
         c = self.counters
@@ -190,5 +203,6 @@ class PipelineRunner:
             "hops": c.hops,
             "queue_high_water": c.queue_high_water,
             "realtime_factor": round(c.realtime_factor, 2),
+            "device_losses": c.device_losses,
         }
         return status

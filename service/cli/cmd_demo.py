@@ -1,0 +1,71 @@
+"""``aural-servo demo``: the embedded default (simulated room + base + Zenoh on loopback)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from service.cli.common import add_logging_arguments, setup_from_args
+from service.demo import DemoSettings, run_demo
+from service.errors import ConfigError
+from service.kinematics import BaseModel
+
+SUCCESS_POSITION_M = 0.05
+SUCCESS_HEADING_DEG = 2.0
+
+
+def register(commands: argparse._SubParsersAction) -> None:
+    parser = commands.add_parser(
+        "demo",
+        help="home a simulated base in a simulated room through Zenoh on 127.0.0.1 (Fig. 3)",
+    )
+    parser.add_argument(
+        "--gamma",
+        type=float,
+        default=0.9,
+        help="wall energy absorption, the paper's reverberation (1 = anechoic; default 0.9)",
+    )
+    parser.add_argument(
+        "--model",
+        choices=[m.value for m in BaseModel],
+        default=BaseModel.HOLONOMIC.value,
+        help="holonomic: the paper's task; unicycle: a home 0.8 m straight ahead",
+    )
+    parser.add_argument("--max-time", type=float, default=60.0, help="give up after [s]")
+    parser.add_argument(
+        "--out", type=Path, default=Path("aural-servo-demo"), help="folder of the trajectory PNG"
+    )
+    parser.add_argument("--json", action="store_true", help="print a JSON summary at the end")
+    add_logging_arguments(parser)
+    parser.set_defaults(handler=handle, log_level="warning")
+
+
+def handle(args: argparse.Namespace) -> int:
+    setup_from_args(args)
+    if not 0 < args.gamma <= 1:
+        raise ConfigError(f"--gamma must be in (0, 1], got {args.gamma}")
+    if not args.max_time > 0:
+        raise ConfigError(f"--max-time must be positive, got {args.max_time}")
+    settings = DemoSettings(
+        absorption=args.gamma,
+        model=BaseModel(args.model),
+        max_time_s=args.max_time,
+        out_dir=args.out,
+    )
+    result = run_demo(settings, progress=(lambda line: None) if args.json else print)
+    ok = (
+        result.converged
+        and result.final_position_error_m <= SUCCESS_POSITION_M
+        and result.final_heading_error_deg <= SUCCESS_HEADING_DEG
+    )
+    if args.json:
+        print(json.dumps(result.summary()))
+    else:
+        verdict = "home reached" if ok else "home NOT reached"
+        print(
+            f"{verdict}: final error {result.final_position_error_m * 100:.1f} cm, "
+            f"{result.final_heading_error_deg:.2f} deg after {result.duration_s:.1f} s; "
+            f"trajectory plot: {result.plot}"
+        )
+    return 0 if ok else 1

@@ -1,0 +1,88 @@
+"""``aural-servo doctor``: is this machine ready? PortAudio, capture devices, Zenoh, config."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from service.cli.common import add_config_argument
+from service.config import ServiceConfig, load_config
+from service.errors import AuralServoError
+from service.home import load_home
+
+
+def _check_portaudio() -> tuple[bool, str]:
+    from service.sources.alsa import list_input_devices
+
+    try:
+        devices = list_input_devices()
+    except AuralServoError as exc:
+        return False, str(exc)
+    names = ", ".join(f"[{d['index']}] {d['name']}" for d in devices) or "none"
+    return True, f"PortAudio loaded; {len(devices)} capture device(s): {names}"
+
+
+def _check_zenoh(config: ServiceConfig) -> tuple[bool, str]:
+    from service.bus import BusConfig, open_session
+    from service.bus.session import resolved_endpoints
+
+    bus = config.bus
+    probe = BusConfig(**{**bus.model_dump(), "connect_timeout_s": 2.0})
+    mode, listen, connect = resolved_endpoints(probe)
+    try:
+        with open_session(probe) as session:
+            routers = list(session.info.routers_zid())
+            peers = list(session.info.peers_zid())
+    except AuralServoError as exc:
+        return False, f"cannot open a {mode.value} session (connect {list(connect)}): {exc}"
+    reached = len(routers) + len(peers)
+    ok = reached > 0 or not connect
+    return ok, (
+        f"{mode.value} session, listen {list(listen)}, connect {list(connect)}: "
+        f"{len(routers)} router(s), {len(peers)} peer(s) reachable"
+    )
+
+
+def register(commands: argparse._SubParsersAction) -> None:
+    parser = commands.add_parser("doctor", help="check PortAudio, devices, Zenoh and the config")
+    add_config_argument(parser)
+    parser.add_argument("--home", type=Path, help="also validate this home file")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.set_defaults(handler=handle)
+
+
+def handle(args: argparse.Namespace) -> int:
+    checks: dict[str, tuple[bool, str]] = {}
+    config: ServiceConfig | None = None
+    try:
+        config = load_config(args.config)
+        checks["config"] = (
+            True,
+            f"{args.config or 'defaults'}: valid, source {config.source.type}",
+        )
+    except AuralServoError as exc:
+        checks["config"] = (False, str(exc))
+    checks["portaudio"] = _check_portaudio()
+    if config is not None:
+        checks["zenoh"] = _check_zenoh(config)
+    if args.home is not None:
+        try:
+            home = load_home(args.home)
+            if config is not None:
+                home.check_matches(
+                    config.microphones.spacing_m,
+                    config.source.sample_rate,
+                    config.source_count(),
+                )
+            checks["home"] = (True, f"{args.home}: {home.n_sources} sources, valid")
+        except AuralServoError as exc:
+            checks["home"] = (False, str(exc))
+    report: dict[str, Any] = {k: {"ok": ok, "detail": d} for k, (ok, d) in checks.items()}
+    if args.json:
+        print(json.dumps(report))
+    else:
+        for name, (ok, detail) in checks.items():
+            print(f"{'ok  ' if ok else 'FAIL'} {name}: {detail}")
+    return 0 if all(ok for ok, _ in checks.values()) else 1

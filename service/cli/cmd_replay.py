@@ -1,0 +1,50 @@
+"""``aural-servo replay FILE.wav --home H``: the pipeline over a recording, as fast as possible."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import sys
+from pathlib import Path
+
+from service.cli.common import add_config_argument, config_from_args
+from service.config import ServiceConfig
+from service.errors import ConfigError
+from service.home import load_home
+from service.replay import replay_config, replay_to
+
+
+def register(commands: argparse._SubParsersAction) -> None:
+    parser = commands.add_parser(
+        "replay", help="run the pipeline over a stereo recording; one JSON line per hop"
+    )
+    parser.add_argument("file", type=Path, help="audio file (channel 0 = microphone 1)")
+    parser.add_argument("--home", type=Path, required=True, help="home file from 'teach'")
+    add_config_argument(parser)
+    parser.add_argument(
+        "--identify-seconds",
+        type=float,
+        help="each source plays alone this long at the start of the file [s]",
+    )
+    parser.add_argument("--out", type=Path, help="write the JSON lines here (default stdout)")
+    parser.set_defaults(handler=handle)
+
+
+def handle(args: argparse.Namespace) -> int:
+    home = load_home(args.home)
+    if args.identify_seconds is not None and not args.identify_seconds > 0:
+        raise ConfigError(f"--identify-seconds must be positive, got {args.identify_seconds}")
+    base = config_from_args(args) if args.config else ServiceConfig(n_sources=home.n_sources)
+    config = replay_config(base, args.file, home, args.identify_seconds)
+    with contextlib.ExitStack() as stack:
+        try:
+            out = stack.enter_context(args.out.open("w")) if args.out else sys.stdout
+        except OSError as exc:
+            raise ConfigError(f"{args.out}: cannot write ({exc.strerror})") from None
+        summary = replay_to(config, home, out)
+    print(
+        f"replayed {summary.audio_s:.1f} s of audio, {summary.hops} hops, in "
+        f"{summary.wall_s:.2f} s ({summary.speed:.0f}x real time)",
+        file=sys.stderr,
+    )
+    return 0

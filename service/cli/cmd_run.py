@@ -1,0 +1,50 @@
+"""``aural-servo run --config C --home H``: the daemon, with any source type."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+
+from service.bus import open_session
+from service.cli.common import (
+    add_config_argument,
+    add_logging_arguments,
+    config_from_args,
+    setup_from_args,
+    stop_on_signals,
+)
+from service.daemon import run_daemon
+from service.home import load_home
+
+log = logging.getLogger("aural_servo.cli")
+
+
+def register(commands: argparse._SubParsersAction) -> None:
+    parser = commands.add_parser("run", help="run the daemon: audio in, twist out on Zenoh")
+    add_config_argument(parser, required=True)
+    parser.add_argument("--home", type=Path, required=True, help="home file from 'teach'")
+    add_logging_arguments(parser)
+    parser.set_defaults(handler=handle)
+
+
+def handle(args: argparse.Namespace) -> int:
+    setup_from_args(args)
+    config = config_from_args(args)
+    home = load_home(args.home)
+    stop = stop_on_signals()
+    with open_session(config.bus) as session:
+        counters = run_daemon(config, home, stop, session)
+    log.info(
+        "summary",
+        extra={
+            "fields": {
+                "hops": counters.hops,
+                "blocks_dropped": counters.blocks_dropped,
+                "twists": counters.twists_published,
+                "end": counters.end_reason,
+                "errors": counters.errors,
+            }
+        },
+    )
+    return 0 if counters.end_reason in ("stopped", "end_of_stream") else 1

@@ -1,0 +1,54 @@
+"""``aural-servo teach --config C --out home.json``: record tau* with the robot at the home."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from service.cli.common import (
+    add_config_argument,
+    add_logging_arguments,
+    config_from_args,
+    setup_from_args,
+)
+from service.errors import ConfigError
+from service.home import save_home
+from service.pipeline.build import teach
+from service.sources import make_source
+
+
+def register(commands: argparse._SubParsersAction) -> None:
+    parser = commands.add_parser(
+        "teach", help="identify the sources and record the home TDOAs (robot at the home)"
+    )
+    add_config_argument(parser, required=True)
+    parser.add_argument("--out", type=Path, required=True, help="home file to write (JSON)")
+    parser.add_argument(
+        "--seconds",
+        type=float,
+        default=5.0,
+        help="seconds of all sources together after identification (default 5)",
+    )
+    add_logging_arguments(parser)
+    parser.set_defaults(handler=handle, log_level="warning", plain_logs=True)
+
+
+def handle(args: argparse.Namespace) -> int:
+    setup_from_args(args)
+    if not args.seconds > 0:
+        raise ConfigError(f"--seconds must be positive, got {args.seconds}")
+    config = config_from_args(args)
+    if not args.out.parent.is_dir():
+        raise ConfigError(f"{args.out.parent}: no such folder for the home file")
+    with make_source(config.source) as source:
+        home = teach(config, source, args.seconds)
+    save_home(home, args.out)
+    taus = ", ".join(
+        f"{t * 1e6:.1f} +- {s * 1e6:.1f}"
+        for t, s in zip(home.tau_star_s, home.tau_spread_s, strict=True)
+    )
+    print(
+        f"home written to {args.out}: tau* [us] = {taus}; condition number "
+        f"{home.condition_number:.1f}"
+    )
+    return 0

@@ -1,0 +1,73 @@
+"""Replay a recording through the pipeline as fast as possible (no bus): one record per hop."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TextIO
+
+from service.config import IdentificationConfig, ServiceConfig
+from service.home import HomeFile
+from service.pipeline.build import build_pipeline
+from service.pipeline.pipeline import HopResult
+from service.sources import WavSourceConfig, make_source
+
+
+@dataclass
+class ReplaySummary:
+    hops: int = 0
+    audio_s: float = 0.0
+    wall_s: float = 0.0
+
+    @property
+    def speed(self) -> float:
+        """Audio seconds per wall second."""
+        return self.audio_s / self.wall_s if self.wall_s > 0 else 0.0
+
+
+def replay_config(
+    base: ServiceConfig, path: Path, home: HomeFile, identify_seconds: float | None
+) -> ServiceConfig:
+    """The configuration of a replay: the file as source, at the home's sample rate."""
+    source = WavSourceConfig(path=path, sample_rate=home.sample_rate, block_size=1024)
+    update: dict[str, Any] = {"source": source, "n_sources": home.n_sources}
+    if identify_seconds is not None:
+        update["identification"] = IdentificationConfig(seconds_per_source=identify_seconds)
+    return base.model_copy(update=update)
+
+
+def hop_record(hop: HopResult) -> dict[str, Any]:
+    """JSON-ready record: t [s], tau_s [s] (null when lost), confidence, state, twist ..."""
+    sources = hop.tracks.sources
+    return {
+        "t": round(hop.tracks.time_s, 6),
+        "tau_s": [None if s.state.value == "lost" else s.tau_s for s in sources],
+        "confidence": [s.confidence for s in sources],
+        "state": [s.state.value for s in sources],
+        "servo_state": hop.servo.decision.state.value,
+        "reason": hop.servo.decision.reason.value,
+        "twist": hop.twist.as_array().tolist(),
+    }
+
+
+def replay(config: ServiceConfig, home: HomeFile) -> Iterator[HopResult]:
+    """Every hop of the recording, in order."""
+    pipeline = build_pipeline(config, home)
+    with make_source(config.source) as source:
+        while (block := source.read()) is not None:
+            yield from pipeline.push(block)
+
+
+def replay_to(config: ServiceConfig, home: HomeFile, out: TextIO | None) -> ReplaySummary:
+    summary = ReplaySummary()
+    started = time.perf_counter()
+    for hop in replay(config, home):
+        summary.hops += 1
+        summary.audio_s = hop.tracks.time_s
+        if out is not None:
+            out.write(json.dumps(hop_record(hop)) + "\n")
+    summary.wall_s = time.perf_counter() - started
+    return summary
