@@ -89,8 +89,10 @@ def run(rt60s: list[float], seconds: float, naive_seconds: float, block: int,
 
 
 def _print(rows: list[RoomBenchRow], args: argparse.Namespace) -> None:
+    every = max(1, int(args.update_s * 16000 // args.block))
     print(f"simulated room: default scene, 3 sources, 16 kHz, block {args.block} samples, "
-          f"RIR update every {args.update_s * 1e3:.0f} ms of audio while moving, one process")
+          f"moving every block, RIR update every {every} block(s) = "
+          f"{every * args.block / 16:.0f} ms of audio, one process")
     print("RT60 [ms] | absorption | order | images kept | fast RTF | naive RTF | speed-up | "
           "RIR error vs pyroomacoustics")
     for r in rows:

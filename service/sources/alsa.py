@@ -121,7 +121,13 @@ class CaptureRing:
 
 
 class AlsaSource(SourceBase):
-    """Frame source on a live capture device; see the module docstring."""
+    """Frame source on a live capture device; see the module docstring.
+
+    device_name : the PortAudio name it was resolved to (reopens use it).
+    state : DeviceState. last_progress : time.monotonic() when read() last saw new frames.
+    lost_at : time.monotonic() when the device was last declared lost.
+    stream_latency_s : input latency PortAudio reports for the open stream [s].
+    """
 
     def __init__(self, config: AlsaSourceConfig) -> None:
         super().__init__(config.sample_rate, config.block_size)
@@ -174,22 +180,25 @@ class AlsaSource(SourceBase):
         except (ValueError, sd.PortAudioError) as exc:
             raise SourceError(f"capture device {self.device_name!r}: cannot open: {exc}") from exc
         self.state = DeviceState.RUNNING
-        self._opened_at = time.monotonic()
+        self._opened_at = self.last_progress = time.monotonic()
+        self._seen_written = 0
+        self.stream_latency_s = float(self._stream.latency)
 
     def _teardown(self) -> None:
-        """Stop and close the stream in a helper thread: a stuck device may block close()."""
+        """Close the stream in a helper thread: a stuck device may block close() for long."""
         stream, self._stream = self._stream, None
-        if stream is None:
-            return
-        self._closer = threading.Thread(target=stream.close, kwargs={"ignore_errors": True},
-                                        name="alsa-close", daemon=True)
-        self._closer.start()
-        self._closer.join(self.config.close_timeout_s)
+        if stream is not None:
+            self._closer = threading.Thread(target=stream.close, kwargs={"ignore_errors": True},
+                                            name="alsa-close", daemon=True)
+            self._closer.start()
 
     def close(self) -> None:
+        """Close the stream, waiting at most ``close_timeout_s`` for a stuck device."""
         if self.state is not DeviceState.CLOSED:
             self._teardown()
             self.state = DeviceState.CLOSED
+        if self._closer is not None:
+            self._closer.join(self.config.close_timeout_s)
 
     @property
     def stats(self) -> SourceStats:
@@ -211,20 +220,20 @@ class AlsaSource(SourceBase):
 
     def _wait_for_block(self) -> None:
         """Block until the ring holds a block, or declare the device lost (watchdog)."""
-        ring, need = self._ring, self._read_pos + self.block_size
-        last, deadline = ring.written, time.monotonic() + self.config.stall_timeout_s
-        while ring.written < need:
+        ring, need, timeout = self._ring, self._read_pos + self.block_size, \
+            self.config.stall_timeout_s
+        while True:
             self._wake.clear()
+            now = time.monotonic()
+            if ring.written != self._seen_written:
+                self._seen_written, self.last_progress = ring.written, now
             if ring.written >= need:
-                break
+                return
             if self._finished.is_set():
                 self._lose("the stream finished (device gone)")
-            now = time.monotonic()
-            if ring.written != last:
-                last, deadline = ring.written, now + self.config.stall_timeout_s
-            elif now >= deadline:
-                self._lose(f"no audio for {self.config.stall_timeout_s:.3g} s")
-            self._wake.wait(max(0.0, deadline - now))
+            if now - self.last_progress >= timeout:
+                self._lose(f"no audio for {timeout:.3g} s")
+            self._wake.wait(self.last_progress + timeout - now)
 
     def _take_block(self) -> AudioBlock:
         while True:
@@ -241,11 +250,11 @@ class AlsaSource(SourceBase):
     # ------------------------------------------------------------------ loss and reopen
     def _lose(self, why: str) -> None:
         self._losses += 1
-        self._lost_at = time.monotonic()
+        self.lost_at = time.monotonic()
         self._teardown()
         self.state = DeviceState.LOST
         self._backoff = self.config.backoff_initial_s
-        self._next_attempt = self._lost_at + self._backoff
+        self._next_attempt = self.lost_at + self._backoff
         raise DeviceLostError(f"capture device {self.device_name!r}: {why}")
 
     def _reopen(self) -> None:
@@ -262,7 +271,7 @@ class AlsaSource(SourceBase):
             self._open()
         except SourceError as exc:
             raise DeviceLostError(f"{exc} (will retry in {self._backoff:.3g} s)") from exc
-        gap = round((self._opened_at - self._lost_at) * self.sample_rate)
+        gap = round((self._opened_at - self.lost_at) * self.sample_rate)
         self._dropped += gap
         self._skip(gap)
         self._reopens += 1

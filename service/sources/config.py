@@ -102,7 +102,7 @@ class AlsaSourceConfig(_StreamConfig):
     backoff_initial_s: float = Field(0.1, gt=0, description="first reopen delay [s]")
     backoff_max_s: float = Field(2.0, gt=0, description="longest reopen delay [s]")
     close_timeout_s: float = Field(
-        1.0, gt=0, description="longest wait for a stuck stream to close before giving up [s]"
+        1.0, gt=0, description="longest wait in close() for a stuck stream to close [s]"
     )
 
     @field_validator("latency")

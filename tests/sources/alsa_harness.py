@@ -40,8 +40,8 @@ class FifoWriter(threading.Thread):
 
     chunk = None writes everything at once (the pipe paces it); otherwise ``chunk`` frames every
     ``period_s``. After ``stall_after`` frames it stops writing (device stalls, FIFO kept open)
-    until ``resume`` is set, then continues in a loop. ``stalled`` is set with ``stalled_at``
-    (time.monotonic()) when it stops.
+    until ``resume`` is set, then continues in a loop. ``stalled`` is set when it stops;
+    ``stalled_at`` is the time.monotonic() of its last write.
     """
 
     def __init__(self, fifo: Path, frames: npt.NDArray[np.int16], chunk: int | None = None,
@@ -76,13 +76,13 @@ class FifoWriter(threading.Thread):
         while not self.stop.is_set():
             if self.stall_after is not None and self._written >= self.stall_after \
                     and not self.resume.is_set():
-                self.stalled_at = time.monotonic()
                 self.stalled.set()
                 self.resume.wait()
             block = data[pos : pos + self.chunk]
             fh.write(block.tobytes())
             fh.flush()
             self._written += block.shape[0]
+            self.stalled_at = time.monotonic()
             pos = (pos + self.chunk) % data.shape[0]
             self.stop.wait(self.period_s)
 

@@ -74,8 +74,14 @@ def test_stopped_device_is_detected_in_time_then_reopened(devices: Devices) -> N
                 last_start = source.read().first_sample
         detected = time.monotonic()
         assert writer.stalled.is_set()
-        latency = detected - writer.stalled_at
-        assert latency < config.stall_timeout_s + 0.25, f"detected {latency:.3f} s after stall"
+        assert detected - source.lost_at < 0.01  # raised at once, not after closing the stream
+        after_frames = source.lost_at - source.last_progress
+        after_writer = source.lost_at - writer.stalled_at
+        print(f"stall detected {after_frames * 1e3:.0f} ms after the last frames arrived, "
+              f"{after_writer * 1e3:.0f} ms after the last write (stall_timeout_s "
+              f"{config.stall_timeout_s}, stream latency {source.stream_latency_s * 1e3:.0f} ms)")
+        assert config.stall_timeout_s <= after_frames < config.stall_timeout_s + 0.05
+        assert after_writer < config.stall_timeout_s + source.stream_latency_s + 0.1
         assert source.stats.device_losses == 1
         writer.resume.set()  # the device comes back: the source reopens it by name
         block, deadline = None, time.monotonic() + 10

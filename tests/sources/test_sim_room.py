@@ -47,7 +47,9 @@ def test_constant_pose_equals_plain_convolution_for_any_block_size() -> None:
     dry = [make_signal(s.signal, FS, config.seed).generate(frames) for s in config.sources]
     expected = np.stack([sum(np.convolve(dry[s], rirs[m, s])[:frames] for s in range(3))
                          for m in range(2)], axis=1)
-    assert np.max(np.abs(rendered - expected)) < 1e-6 * np.max(np.abs(expected))
+    error = np.max(np.abs(rendered - expected)) / np.max(np.abs(expected))
+    print(f"constant pose vs plain convolution: max error {error:.1e} of the peak")
+    assert error < 1e-6
     with make_source(config.model_copy(update={"block_size": 1000})) as other:
         np.testing.assert_allclose(_render(other, frames), rendered, atol=1e-6)
 
@@ -63,6 +65,7 @@ def test_direct_path_tdoa_equals_geometry_within_one_sample(pose: PoseConfig) ->
     for k in range(3):
         window = signal[round((0.5 * k + 0.05) * FS) : round(0.5 * (k + 1) * FS)]
         tau = _gcc_phat_tau(window[:, 0], window[:, 1], mics.max_tau + ONE_SAMPLE)
+        print(f"source {k}: tau {tau * 1e6:.1f} us, geometry {truth[k] * 1e6:.1f} us")
         assert abs(tau - truth[k]) <= ONE_SAMPLE, f"source {k}: {tau} s vs {truth[k]} s"
 
 
@@ -84,6 +87,8 @@ def test_moving_pose_has_no_discontinuity_at_block_edges() -> None:
     step = np.abs(np.diff(y, axis=0))
     edges = np.arange(block - 1, len(step), block)
     interior = np.delete(step, edges, axis=0)
+    print(f"largest step at block edges {np.max(step[edges]):.2e}, elsewhere "
+          f"{np.max(interior):.2e}")
     assert np.max(step[edges]) <= np.max(interior)
     # The same edge with a hard RIR switch does jump: the test can see a click.
     rir_a, rir_b = _rirs_at(config, start), _rirs_at(config, Pose2D(start.x + 0.3, start.y,
@@ -94,6 +99,7 @@ def test_moving_pose_has_no_discontinuity_at_block_edges() -> None:
     yb = np.concatenate([conv_b.process(d) for d in dry])
     spliced = np.concatenate((ya[: block * 10], yb[block * 10 :]))
     jump = np.abs(np.diff(spliced, axis=0))[block * 10 - 1]
+    print(f"hard switch: step {np.max(jump):.2e} vs {np.max(np.abs(np.diff(ya, axis=0))):.2e}")
     assert np.max(jump) > np.max(np.abs(np.diff(ya, axis=0)))
 
 
