@@ -1,0 +1,139 @@
+"""``aural-servo tdoa FILE.wav``: run the TDOA tracker over a stereo recording, one line per hop.
+
+The recording follows the identification protocol: source 1 alone for S seconds, then source 2
+alone, ..., then all together. Channel 0 is microphone 1. Each hop prints ``t`` [s], ``tau_s``
+(one per source in identification order, null when lost), ``std_s``, ``confidence``, ``state``
+and ``phase`` (``identify:<i>`` or ``track``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import soundfile as sf
+from pydantic import ValidationError
+
+from service.errors import ConfigError, SourceError
+from service.messages import AudioBlock, TdoaTracks, TrackState
+from service.tracking import TdoaConfig, TdoaTracker
+
+BLOCK = 1024  # frames per pushed block, as a live source would deliver them
+
+
+@dataclass(frozen=True)
+class TdoaRun:
+    """What ``main`` needs: the file, the geometry, the protocol and the stage config."""
+
+    path: Path
+    n_sources: int
+    spacing: float
+    identify_seconds: float
+    config: TdoaConfig
+    as_json: bool
+
+
+def load_config(path: Path | None) -> TdoaConfig:
+    """TdoaConfig from a TOML file with optional [gcc] and [tracker] tables (None: defaults)."""
+    if path is None:
+        return TdoaConfig()
+    if not path.is_file():
+        raise ConfigError(f"config file {path} does not exist")
+    try:
+        with path.open("rb") as fh:
+            data = tomllib.load(fh)
+        return TdoaConfig.model_validate(data.get("tdoa", data))
+    except (tomllib.TOMLDecodeError, ValidationError) as exc:
+        first = str(exc).splitlines()
+        raise ConfigError(f"{path}: {' '.join(first[:3])}") from exc
+
+
+def read_stereo(path: Path) -> tuple[np.ndarray, int]:
+    """(n, 2) float32 samples and the sample rate [Hz]; SourceError/ConfigError on bad files."""
+    try:
+        data, rate = sf.read(str(path), dtype="float32", always_2d=True)
+    except (OSError, RuntimeError, sf.LibsndfileError) as exc:
+        raise SourceError(f"cannot read {path}: {exc}") from exc
+    if data.shape[1] != 2:
+        raise ConfigError(f"{path} has {data.shape[1]} channels; a stereo file is needed")
+    return np.ascontiguousarray(data), int(rate)
+
+
+def format_hop(tracks: TdoaTracks, phase: str, as_json: bool) -> str:
+    lost = [s.state is TrackState.LOST for s in tracks.sources]
+    if as_json:
+        return json.dumps({
+            "t": round(tracks.time_s, 6),
+            "sample": tracks.sample_index,
+            "phase": phase,
+            "tau_s": [None if gone else s.tau_s for s, gone in zip(tracks.sources, lost,
+                                                                  strict=True)],
+            "std_s": [s.std_s for s in tracks.sources],
+            "confidence": [round(s.confidence, 4) for s in tracks.sources],
+            "state": [s.state.value for s in tracks.sources],
+        })
+    cells = [
+        f"{'lost':>18}" if gone else f"{s.tau_s * 1e6:8.1f}us {s.confidence:4.2f} {s.state.value[0]}"
+        for s, gone in zip(tracks.sources, lost, strict=True)
+    ]
+    return f"{tracks.time_s:9.3f}  {phase:<10} " + "  ".join(cells)
+
+
+def main(run: TdoaRun) -> int:
+    """Identify each source in turn (if asked), then track; print every hop."""
+    samples, rate = read_stereo(run.path)
+    tracker = TdoaTracker(run.config, run.n_sources, run.spacing, rate)
+    n_id = int(round(run.identify_seconds * rate))
+    if n_id * run.n_sources >= samples.shape[0]:
+        raise ConfigError(
+            f"{run.path} lasts {samples.shape[0] / rate:.2f} s: too short for "
+            f"{run.n_sources} x {run.identify_seconds} s of identification plus tracking"
+        )
+    out = sys.stdout
+    pos = 0
+    for i in range(run.n_sources if n_id > 0 else 0):
+        tracker.begin_identification(i)
+        pos = _stream(tracker, samples, pos, pos + n_id, rate, f"identify:{i}", run.as_json, out)
+        tracker.end_identification()
+    _stream(tracker, samples, pos, samples.shape[0], rate, "track", run.as_json, out)
+    return 0
+
+
+def _stream(tracker: TdoaTracker, samples: np.ndarray, start: int, stop: int, rate: int,
+            phase: str, as_json: bool, out) -> int:
+    for pos in range(start, stop, BLOCK):
+        block = AudioBlock(samples[pos : min(pos + BLOCK, stop)], pos, rate, 0.0)
+        for tracks in tracker.push(block):
+            print(format_hop(tracks, phase, as_json), file=out)
+    return stop
+
+
+def _handler(args: argparse.Namespace) -> int:
+    if args.sources < 1:
+        raise ConfigError("--sources must be >= 1")
+    if not args.spacing > 0:
+        raise ConfigError("--spacing must be a positive distance [m]")
+    if args.identify_seconds < 0:
+        raise ConfigError("--identify-seconds must be >= 0")
+    run = TdoaRun(Path(args.file), args.sources, args.spacing, args.identify_seconds,
+                  load_config(Path(args.config) if args.config else None), args.json)
+    return main(run)
+
+
+def register(commands: argparse._SubParsersAction) -> None:
+    parser = commands.add_parser(
+        "tdoa", help="track per-source TDOAs in a stereo WAV (identification protocol)"
+    )
+    parser.add_argument("file", metavar="FILE.wav", help="stereo recording; channel 0 = mic 1")
+    parser.add_argument("--sources", type=int, required=True, help="number of sources N")
+    parser.add_argument("--spacing", type=float, required=True, help="microphone spacing D [m]")
+    parser.add_argument("--identify-seconds", type=float, default=0.0,
+                        help="each source plays alone this long first, in order [s] (0: none)")
+    parser.add_argument("--config", default="", help="TOML file with [gcc] / [tracker] tables")
+    parser.add_argument("--json", action="store_true", help="one JSON object per hop")
+    parser.set_defaults(handler=_handler)
