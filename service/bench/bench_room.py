@@ -41,8 +41,9 @@ def _moving_rtf(config: SimSourceConfig, seconds: float) -> float:
     step = config.block_size / config.sample_rate  # [s] per block; 0.4 m/s, 0.5 rad/s
     began = time.perf_counter()
     for k in range(blocks):
-        source.set_mic_pose(Pose2D(start.x + 0.4 * k * step, start.y + 0.2 * k * step,
-                                   start.theta + 0.5 * k * step))
+        source.set_mic_pose(
+            Pose2D(start.x + 0.4 * k * step, start.y + 0.2 * k * step, start.theta + 0.5 * k * step)
+        )
         source.read()
     elapsed = time.perf_counter() - began
     return blocks * step / elapsed
@@ -55,8 +56,14 @@ def _pad(h: np.ndarray, n: int) -> np.ndarray:
 def rir_error(config: SimSourceConfig, poses: list[Pose2D]) -> tuple[float, int]:
     """(max relative L2 error of fast vs pyroomacoustics RIRs, images kept by the fast one)."""
     source = SimRoomSource(config)
-    args = (tuple(config.room.size), source.source_positions, source.absorption,
-            source.max_order, config.sample_rate, source.mics.speed_of_sound)
+    args = (
+        tuple(config.room.size),
+        source.source_positions,
+        source.absorption,
+        source.max_order,
+        config.sample_rate,
+        source.mics.speed_of_sound,
+    )
     fast = FastRirs(*args, prune_energy=config.prune_energy)
     naive = PyroomacousticsRirs(*args)
     worst = 0.0
@@ -69,37 +76,50 @@ def rir_error(config: SimSourceConfig, poses: list[Pose2D]) -> tuple[float, int]
     return worst, sum(fast.n_images)
 
 
-def run(rt60s: list[float], seconds: float, naive_seconds: float, block: int,
-        update_s: float) -> list[RoomBenchRow]:
+def run(
+    rt60s: list[float], seconds: float, naive_seconds: float, block: int, update_s: float
+) -> list[RoomBenchRow]:
     rows = []
-    poses = [DEFAULT_SCENE.start.to_pose(), DEFAULT_SCENE.home.to_pose(),
-             Pose2D(2.6, 1.4, 0.7)]
+    poses = [DEFAULT_SCENE.start.to_pose(), DEFAULT_SCENE.home.to_pose(), Pose2D(2.6, 1.4, 0.7)]
     for rt60 in rt60s:
-        base = SimSourceConfig(room=RoomConfig(rt60_s=rt60), block_size=block,
-                               rir_update_s=update_s, identification_s=0.0)
+        base = SimSourceConfig(
+            room=RoomConfig(rt60_s=rt60),
+            block_size=block,
+            rir_update_s=update_s,
+            identification_s=0.0,
+        )
         fast_rtf = _moving_rtf(base, seconds)
         naive_rtf = _moving_rtf(
             base.model_copy(update={"renderer": RenderMethod.PYROOMACOUSTICS}), naive_seconds
         )
         error, kept = rir_error(base, poses)
         source = SimRoomSource(base)
-        rows.append(RoomBenchRow(rt60, source.absorption, source.max_order, kept,
-                                 fast_rtf, naive_rtf, error))
+        rows.append(
+            RoomBenchRow(
+                rt60, source.absorption, source.max_order, kept, fast_rtf, naive_rtf, error
+            )
+        )
     return rows
 
 
 def _print(rows: list[RoomBenchRow], args: argparse.Namespace) -> None:
     every = max(1, int(args.update_s * 16000 // args.block))
-    print(f"simulated room: default scene, 3 sources, 16 kHz, block {args.block} samples, "
-          f"moving every block, RIR update every {every} block(s) = "
-          f"{every * args.block / 16:.0f} ms of audio, one process")
-    print("RT60 [ms] | absorption | order | images kept | fast RTF | naive RTF | speed-up | "
-          "RIR error vs pyroomacoustics")
+    print(
+        f"simulated room: default scene, 3 sources, 16 kHz, block {args.block} samples, "
+        f"moving every block, RIR update every {every} block(s) = "
+        f"{every * args.block / 16:.0f} ms of audio, one process"
+    )
+    print(
+        "RT60 [ms] | absorption | order | images kept | fast RTF | naive RTF | speed-up | "
+        "RIR error vs pyroomacoustics"
+    )
     for r in rows:
-        print(f"{r.rt60_s * 1e3:9.0f} | {r.absorption:10.3f} | {r.max_order:5d} | "
-              f"{r.images_kept:11d} | {r.fast_rtf:7.1f}x | {r.naive_rtf:8.2f}x | "
-              f"{r.fast_rtf / r.naive_rtf:7.1f}x | {r.rir_error * 100:.2f} % "
-              f"({20 * np.log10(r.rir_error):.0f} dB)")
+        print(
+            f"{r.rt60_s * 1e3:9.0f} | {r.absorption:10.3f} | {r.max_order:5d} | "
+            f"{r.images_kept:11d} | {r.fast_rtf:7.1f}x | {r.naive_rtf:8.2f}x | "
+            f"{r.fast_rtf / r.naive_rtf:7.1f}x | {r.rir_error * 100:.2f} % "
+            f"({20 * np.log10(r.rir_error):.0f} dB)"
+        )
 
 
 def _handler(args: argparse.Namespace) -> int:
@@ -109,13 +129,27 @@ def _handler(args: argparse.Namespace) -> int:
 
 def register(benches: argparse._SubParsersAction) -> None:
     parser = benches.add_parser("room", help="simulated room: fast renderer vs naive rebuild")
-    parser.add_argument("--rt60", type=float, nargs="+", default=[0.075, 0.15, 0.3],
-                        help="reverberation times [s] (default: 0.075 0.15 0.3)")
-    parser.add_argument("--seconds", type=float, default=3.0,
-                        help="audio rendered by the fast renderer per RT60 [s]")
-    parser.add_argument("--naive-seconds", type=float, default=0.6,
-                        help="audio rendered by the naive renderer per RT60 [s]")
+    parser.add_argument(
+        "--rt60",
+        type=float,
+        nargs="+",
+        default=[0.075, 0.15, 0.3],
+        help="reverberation times [s] (default: 0.075 0.15 0.3)",
+    )
+    parser.add_argument(
+        "--seconds",
+        type=float,
+        default=3.0,
+        help="audio rendered by the fast renderer per RT60 [s]",
+    )
+    parser.add_argument(
+        "--naive-seconds",
+        type=float,
+        default=0.6,
+        help="audio rendered by the naive renderer per RT60 [s]",
+    )
     parser.add_argument("--block", type=int, default=320, help="block size [samples]")
-    parser.add_argument("--update-s", type=float, default=0.064,
-                        help="longest audio time between RIR updates [s]")
+    parser.add_argument(
+        "--update-s", type=float, default=0.064, help="longest audio time between RIR updates [s]"
+    )
     parser.set_defaults(handler=_handler)

@@ -14,12 +14,17 @@ def _handler(args: argparse.Namespace) -> int:
         return 0
     print("index | name | host API | input channels | default rate [Hz]")
     for d in devices:
-        print(f"{d['index']:5d} | {d['name']} | {d['hostapi']} | {d['max_input_channels']} | "
-              f"{d['default_samplerate']:.0f}")
+        print(
+            f"{d['index']:5d} | {d['name']} | {d['hostapi']} | {d['max_input_channels']} | "
+            f"{d['default_samplerate']:.0f}"
+        )
     return 0
 
 
 def register(commands: argparse._SubParsersAction) -> None:
-    parser = commands.add_parser("devices", help="list capture devices (name or index for "
-                                 "'record --source alsa --device' and the alsa source)")
+    parser = commands.add_parser(
+        "devices",
+        help="list capture devices (name or index for "
+        "'record --source alsa --device' and the alsa source)",
+    )
     parser.set_defaults(handler=_handler)

@@ -46,8 +46,9 @@ def record(config: SourceConfig, seconds: float, out: Path, subtype: str = "PCM_
     wanted = round(seconds * config.sample_rate)
     frames, peak, clipped = 0, 0.0, 0
     try:
-        sink = sf.SoundFile(str(out), "w", samplerate=config.sample_rate, channels=2,
-                            subtype=subtype)
+        sink = sf.SoundFile(
+            str(out), "w", samplerate=config.sample_rate, channels=2, subtype=subtype
+        )
     except (sf.LibsndfileError, RuntimeError, OSError, ValueError) as exc:
         raise ConfigError(f"{out}: cannot write audio file ({exc})") from exc
     with sink, make_source(config) as source:
@@ -72,15 +73,25 @@ def config_from_args(args: argparse.Namespace) -> SourceConfig:
         if args.source == "wav":
             if args.path is None:
                 raise ConfigError("--source wav needs --path FILE")
-            return WavSourceConfig(path=args.path, channels=tuple(args.channels),
-                                   realtime=args.realtime, **common)
+            return WavSourceConfig(
+                path=args.path, channels=tuple(args.channels), realtime=args.realtime, **common
+            )
         if args.source == "alsa":
-            return AlsaSourceConfig(device=_device(args.device), channels=tuple(args.channels),
-                                    dtype=args.dtype, **common)
+            return AlsaSourceConfig(
+                device=_device(args.device),
+                channels=tuple(args.channels),
+                dtype=args.dtype,
+                **common,
+            )
         room = RoomConfig(rt60_s=args.rt60, absorption=args.absorption, max_order=args.max_order)
-        sim = {"room": room, "snr_db": None if args.snr == "none" else float(args.snr),
-               "identification_s": args.identification, "seed": args.seed,
-               "realtime": args.realtime, "renderer": args.renderer}
+        sim = {
+            "room": room,
+            "snr_db": None if args.snr == "none" else float(args.snr),
+            "identification_s": args.identification,
+            "seed": args.seed,
+            "realtime": args.realtime,
+            "renderer": args.renderer,
+        }
         if args.pose:
             sim["start_pose"] = PoseConfig(x=args.pose[0], y=args.pose[1], theta_deg=args.pose[2])
         return SimSourceConfig(**sim, **common)
@@ -97,9 +108,11 @@ def _handler(args: argparse.Namespace) -> int:
         raise ConfigError("--seconds must be a positive number")
     done = record(config_from_args(args), args.seconds, args.out, args.subtype)
     s = done.stats
-    print(f"wrote {args.out}: {done.frames} frames ({done.frames / args.rate:.3f} s) at "
-          f"{args.rate} Hz, peak {done.peak:.3f}, clipped {done.clipped}, overflows "
-          f"{s.overflows}, dropped {s.dropped_frames}")
+    print(
+        f"wrote {args.out}: {done.frames} frames ({done.frames / args.rate:.3f} s) at "
+        f"{args.rate} Hz, peak {done.peak:.3f}, clipped {done.clipped}, overflows "
+        f"{s.overflows}, dropped {s.dropped_frames}"
+    )
     return 0
 
 
@@ -111,24 +124,50 @@ def register(commands: argparse._SubParsersAction) -> None:
     p.add_argument("--subtype", choices=SUBTYPES, default="PCM_16", help="output sample format")
     p.add_argument("--rate", type=int, default=16000, help="sample rate [Hz]")
     p.add_argument("--block", type=int, default=320, help="block size [samples]")
-    p.add_argument("--channels", type=int, nargs=2, default=[0, 1], metavar=("MIC1", "MIC2"),
-                   help="wav/alsa: channel indices used as microphones 1 and 2")
+    p.add_argument(
+        "--channels",
+        type=int,
+        nargs=2,
+        default=[0, 1],
+        metavar=("MIC1", "MIC2"),
+        help="wav/alsa: channel indices used as microphones 1 and 2",
+    )
     p.add_argument("--realtime", action="store_true", help="wav/sim: pace at real time")
     p.add_argument("--path", type=Path, help="wav: input audio file")
     p.add_argument("--device", help="alsa: device name or index (default: default input)")
-    p.add_argument("--dtype", choices=["int16", "int32", "float32"], default="int16",
-                   help="alsa: device sample format")
-    p.add_argument("--rt60", type=float, help="sim: reverberation time [s] (75/150/300 ms "
-                   "calibrated for the default room)")
-    p.add_argument("--absorption", type=float, help="sim: wall energy absorption (the paper's "
-                   "gamma: 1 anechoic, 0.9, 0.8, 0.7)")
+    p.add_argument(
+        "--dtype",
+        choices=["int16", "int32", "float32"],
+        default="int16",
+        help="alsa: device sample format",
+    )
+    p.add_argument(
+        "--rt60",
+        type=float,
+        help="sim: reverberation time [s] (75/150/300 ms calibrated for the default room)",
+    )
+    p.add_argument(
+        "--absorption",
+        type=float,
+        help="sim: wall energy absorption (the paper's gamma: 1 anechoic, 0.9, 0.8, 0.7)",
+    )
     p.add_argument("--max-order", type=int, help="sim: image-source order")
     p.add_argument("--snr", default="20", help="sim: sensor SNR [dB], or 'none'")
-    p.add_argument("--identification", type=float, default=2.0,
-                   help="sim: each source alone for this long first [s]")
-    p.add_argument("--pose", type=float, nargs=3, metavar=("X", "Y", "THETA_DEG"),
-                   help="sim: mic-frame pose [m, m, deg] (default: the scene's start)")
+    p.add_argument(
+        "--identification",
+        type=float,
+        default=2.0,
+        help="sim: each source alone for this long first [s]",
+    )
+    p.add_argument(
+        "--pose",
+        type=float,
+        nargs=3,
+        metavar=("X", "Y", "THETA_DEG"),
+        help="sim: mic-frame pose [m, m, deg] (default: the scene's start)",
+    )
     p.add_argument("--seed", type=int, default=0, help="sim: random seed")
-    p.add_argument("--renderer", choices=["fast", "pyroomacoustics"], default="fast",
-                   help="sim: RIR renderer")
+    p.add_argument(
+        "--renderer", choices=["fast", "pyroomacoustics"], default="fast", help="sim: RIR renderer"
+    )
     p.set_defaults(handler=_handler)

@@ -169,12 +169,21 @@ class AlsaSource(SourceBase):
             self._wake.set()
 
         try:
-            sd.check_input_settings(device=self.device_name, channels=n_channels,
-                                    dtype=cfg.dtype.value, samplerate=cfg.sample_rate)
+            sd.check_input_settings(
+                device=self.device_name,
+                channels=n_channels,
+                dtype=cfg.dtype.value,
+                samplerate=cfg.sample_rate,
+            )
             self._stream = sd.InputStream(
-                device=self.device_name, channels=n_channels, samplerate=cfg.sample_rate,
-                dtype=cfg.dtype.value, blocksize=cfg.block_size, latency=cfg.latency,
-                callback=callback, finished_callback=self._finished.set,
+                device=self.device_name,
+                channels=n_channels,
+                samplerate=cfg.sample_rate,
+                dtype=cfg.dtype.value,
+                blocksize=cfg.block_size,
+                latency=cfg.latency,
+                callback=callback,
+                finished_callback=self._finished.set,
             )
             self._stream.start()
         except (ValueError, sd.PortAudioError) as exc:
@@ -188,8 +197,9 @@ class AlsaSource(SourceBase):
         """Close the stream in a helper thread: a stuck device may block close() for long."""
         stream, self._stream = self._stream, None
         if stream is not None:
-            self._closer = threading.Thread(target=stream.close, kwargs={"ignore_errors": True},
-                                            name="alsa-close", daemon=True)
+            self._closer = threading.Thread(
+                target=stream.close, kwargs={"ignore_errors": True}, name="alsa-close", daemon=True
+            )
             self._closer.start()
 
     def close(self) -> None:
@@ -203,9 +213,12 @@ class AlsaSource(SourceBase):
     @property
     def stats(self) -> SourceStats:
         return SourceStats(
-            blocks=self._blocks, frames=self._blocks * self.block_size,
-            overflows=self._overflows, dropped_frames=self._dropped,
-            device_losses=self._losses, reopens=self._reopens,
+            blocks=self._blocks,
+            frames=self._blocks * self.block_size,
+            overflows=self._overflows,
+            dropped_frames=self._dropped,
+            device_losses=self._losses,
+            reopens=self._reopens,
         )
 
     # ------------------------------------------------------------------------ reading
@@ -220,8 +233,11 @@ class AlsaSource(SourceBase):
 
     def _wait_for_block(self) -> None:
         """Block until the ring holds a block, or declare the device lost (watchdog)."""
-        ring, need, timeout = self._ring, self._read_pos + self.block_size, \
-            self.config.stall_timeout_s
+        ring, need, timeout = (
+            self._ring,
+            self._read_pos + self.block_size,
+            self.config.stall_timeout_s,
+        )
         while True:
             self._wake.clear()
             now = time.monotonic()

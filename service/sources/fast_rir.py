@@ -50,14 +50,23 @@ def _farrow_coefficients(degree: int = FARROW_DEGREE) -> FloatArray:
 
 
 def image_sources(
-    room_size: tuple[float, float, float], source: FloatArray, absorption: float,
-    max_order: int, fs: int,
+    room_size: tuple[float, float, float],
+    source: FloatArray,
+    absorption: float,
+    max_order: int,
+    fs: int,
 ) -> tuple[FloatArray, FloatArray]:
     """Images of one source: positions (3, n) [m] and damping (n,) [1], from pyroomacoustics."""
     import pyroomacoustics as pra
 
-    room = pra.ShoeBox(list(room_size), fs=fs, materials=pra.Material(absorption),
-                       max_order=max_order, air_absorption=False, ray_tracing=False)
+    room = pra.ShoeBox(
+        list(room_size),
+        fs=fs,
+        materials=pra.Material(absorption),
+        max_order=max_order,
+        air_absorption=False,
+        ray_tracing=False,
+    )
     room.add_source(list(source))
     room.add_microphone_array(np.array(room_size, dtype=float)[:, None] / 2)
     room.image_source_model()
@@ -66,8 +75,9 @@ def image_sources(
     return np.array(src.images[:, visible], dtype=float), np.array(src.damping[0, visible])
 
 
-def _prune(images: FloatArray, damping: FloatArray, centre: FloatArray,
-           prune_energy: float) -> tuple[FloatArray, FloatArray]:
+def _prune(
+    images: FloatArray, damping: FloatArray, centre: FloatArray, prune_energy: float
+) -> tuple[FloatArray, FloatArray]:
     """Drop the faintest images whose summed energy at ``centre`` is <= prune_energy of all."""
     amp2 = (damping / np.linalg.norm(images - centre[:, None], axis=0)) ** 2
     order = np.argsort(amp2)
@@ -83,9 +93,16 @@ class FastRirs:
     speed_of_sound [m/s]. ``length`` [samples] is fixed and covers every receiver in the room.
     """
 
-    def __init__(self, room_size: tuple[float, float, float], sources: npt.ArrayLike,
-                 absorption: float, max_order: int, fs: int, speed_of_sound: float,
-                 prune_energy: float = 1e-6) -> None:
+    def __init__(
+        self,
+        room_size: tuple[float, float, float],
+        sources: npt.ArrayLike,
+        absorption: float,
+        max_order: int,
+        fs: int,
+        speed_of_sound: float,
+        prune_energy: float = 1e-6,
+    ) -> None:
         self.fs, self.c = fs, speed_of_sound
         centre = np.asarray(room_size, dtype=float) / 2
         images, damping, owner = [], [], []
@@ -128,8 +145,9 @@ class FastRirs:
     def rirs(self, mics: npt.ArrayLike) -> FloatArray:
         """RIRs (n_mics, n_sources, length) float64 for receivers ``mics`` (n_mics, 3) [m]."""
         mics = np.atleast_2d(np.asarray(mics, dtype=float))
-        spectra = np.einsum("kpf,pf->kf", sfft.rfft(self._trains(mics), self._nfft, axis=2),
-                            self._coef_spectra)
+        spectra = np.einsum(
+            "kpf,pf->kf", sfft.rfft(self._trains(mics), self._nfft, axis=2), self._coef_spectra
+        )
         h = sfft.irfft(spectra, self._nfft, axis=1)[:, FDL2 : FDL2 + self.length]
         h = sps.sosfiltfilt(self._hpf, h, axis=1)
         return h.reshape(len(mics), self.n_sources, self.length)
@@ -159,8 +177,9 @@ class BlockConvolver:
             raise ValueError("RIRs longer than the convolver was built for")
         return sfft.rfft(rirs, self._nfft, axis=2)
 
-    def _render(self, x_spec: npt.NDArray[np.complex128],
-                spectra: npt.NDArray[np.complex128]) -> FloatArray:
+    def _render(
+        self, x_spec: npt.NDArray[np.complex128], spectra: npt.NDArray[np.complex128]
+    ) -> FloatArray:
         y = sfft.irfft(np.einsum("sf,msf->mf", x_spec, spectra), self._nfft, axis=1)
         return y[:, -self.block :].T
 
@@ -184,9 +203,17 @@ class PyroomacousticsRirs:
     from the start pose with room for the longest path in the room.
     """
 
-    def __init__(self, room_size: tuple[float, float, float], sources: npt.ArrayLike,
-                 absorption: float, max_order: int, fs: int, speed_of_sound: float,
-                 ray_tracing: bool = False, start_mics: npt.ArrayLike | None = None) -> None:
+    def __init__(
+        self,
+        room_size: tuple[float, float, float],
+        sources: npt.ArrayLike,
+        absorption: float,
+        max_order: int,
+        fs: int,
+        speed_of_sound: float,
+        ray_tracing: bool = False,
+        start_mics: npt.ArrayLike | None = None,
+    ) -> None:
         self._args = (list(room_size), np.asarray(sources, dtype=float), absorption, max_order)
         self.fs, self.c, self._ray_tracing = fs, speed_of_sound, ray_tracing
         self.length = 1 << 16
@@ -200,9 +227,14 @@ class PyroomacousticsRirs:
         import pyroomacoustics as pra
 
         size, sources, absorption, max_order = self._args
-        room = pra.ShoeBox(size, fs=self.fs, materials=pra.Material(absorption),
-                           max_order=max_order, air_absorption=False,
-                           ray_tracing=self._ray_tracing)  # c: pra constant, 343 m/s
+        room = pra.ShoeBox(
+            size,
+            fs=self.fs,
+            materials=pra.Material(absorption),
+            max_order=max_order,
+            air_absorption=False,
+            ray_tracing=self._ray_tracing,
+        )  # c: pra constant, 343 m/s
         for src in sources:
             room.add_source(list(src))
         room.add_microphone_array(np.atleast_2d(np.asarray(mics, dtype=float)).T)

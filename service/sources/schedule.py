@@ -50,9 +50,13 @@ def _subtract(start: float, holes: Sequence[tuple[float, float]]) -> list[tuple[
 class SourceSchedule:
     """On/off timing of ``n_sources`` sources; see the module docstring."""
 
-    def __init__(self, n_sources: int, identification_s: float,
-                 off_intervals: Sequence[Sequence[tuple[float, float]]] = (),
-                 fade_s: float = 0.0) -> None:
+    def __init__(
+        self,
+        n_sources: int,
+        identification_s: float,
+        off_intervals: Sequence[Sequence[tuple[float, float]]] = (),
+        fade_s: float = 0.0,
+    ) -> None:
         self.n_sources = n_sources
         self.identification_s = identification_s
         self.identification_end_s = round(n_sources * identification_s, 9)
@@ -60,11 +64,16 @@ class SourceSchedule:
         off = list(off_intervals) + [()] * (n_sources - len(off_intervals))
         end = self.identification_end_s
         self.on_intervals: tuple[tuple[tuple[float, float], ...], ...] = tuple(
-            tuple(_merge(
-                ([(round(k * identification_s, 9), round((k + 1) * identification_s, 9))]
-                 if identification_s else [])
-                + _subtract(end, [(end + a, end + b) for a, b in off[k]])
-            ))
+            tuple(
+                _merge(
+                    (
+                        [(round(k * identification_s, 9), round((k + 1) * identification_s, 9))]
+                        if identification_s
+                        else []
+                    )
+                    + _subtract(end, [(end + a, end + b) for a, b in off[k]])
+                )
+            )
             for k in range(n_sources)
         )
 

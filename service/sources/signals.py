@@ -125,8 +125,9 @@ class _Syllables:
 
     def __init__(self, cfg: SpeechLikeNoise, fs: int, seed: int) -> None:
         carrier_rng = np.random.default_rng([seed, cfg.seed_offset])
-        self._carrier = _FilteredNoise(carrier_rng, _speech_sos(fs),
-                                       _gain(cfg.level_db) * math.sqrt(2))
+        self._carrier = _FilteredNoise(
+            carrier_rng, _speech_sos(fs), _gain(cfg.level_db) * math.sqrt(2)
+        )
         # its own generator, so the signal does not depend on the block sizes asked for
         self._cfg, self._fs = cfg, fs
         self._rng = np.random.default_rng([seed, cfg.seed_offset, 1])
@@ -181,7 +182,8 @@ def make_signal(cfg: SignalConfig, sample_rate: int, seed: int) -> SignalGenerat
     if isinstance(cfg, BandNoise):
         if cfg.high_hz >= sample_rate / 2:
             raise SourceError(f"band noise upper edge {cfg.high_hz} Hz is not below Nyquist")
-        sos = sps.butter(cfg.order, (cfg.low_hz, cfg.high_hz), "bandpass", fs=sample_rate,
-                         output="sos")
+        sos = sps.butter(
+            cfg.order, (cfg.low_hz, cfg.high_hz), "bandpass", fs=sample_rate, output="sos"
+        )
         return _FilteredNoise(rng, sos, _gain(cfg.level_db))
     return _Syllables(cfg, sample_rate, seed)

@@ -82,11 +82,14 @@ class SimRoomSource(SourceBase):
             [(*s.position, s.height) for s in config.sources], dtype=float
         )
         self.schedule = SourceSchedule(
-            len(config.sources), config.identification_s,
-            [s.off_intervals for s in config.sources], config.fade_s,
+            len(config.sources),
+            config.identification_s,
+            [s.off_intervals for s in config.sources],
+            config.fade_s,
         )
-        self._signals = [make_signal(s.signal, config.sample_rate, config.seed)
-                         for s in config.sources]
+        self._signals = [
+            make_signal(s.signal, config.sample_rate, config.seed) for s in config.sources
+        ]
         self._noise_rng = np.random.default_rng([config.seed, 0x5E5])
         start = config.start_pose.to_pose()
         self._check_pose(start)
@@ -94,26 +97,33 @@ class SimRoomSource(SourceBase):
         self._pose = self._pending = start
         self._rirs = self._renderer.rirs(self.mic_positions_3d(start))
         self._convolver = BlockConvolver(self._rirs, config.block_size)
-        self._update_blocks = max(1, int(config.rir_update_s * self.sample_rate
-                                         // config.block_size))
+        self._update_blocks = max(
+            1, int(config.rir_update_s * self.sample_rate // config.block_size)
+        )
         self._since_update = self._update_blocks
         self.rir_updates = 0
         self.noise_std = self._noise_std()
 
     def _make_renderer(self, start_mics: FloatArray) -> FastRirs | PyroomacousticsRirs:
         cfg = self.config
-        args = (tuple(cfg.room.size), self.source_positions, self.absorption, self.max_order,
-                cfg.sample_rate, self.mics.speed_of_sound)
+        args = (
+            tuple(cfg.room.size),
+            self.source_positions,
+            self.absorption,
+            self.max_order,
+            cfg.sample_rate,
+            self.mics.speed_of_sound,
+        )
         if cfg.renderer is RenderMethod.FAST:
             return FastRirs(*args, prune_energy=cfg.prune_energy)
-        return PyroomacousticsRirs(*args, ray_tracing=cfg.room.ray_tracing,
-                                   start_mics=start_mics)
+        return PyroomacousticsRirs(*args, ray_tracing=cfg.room.ray_tracing, start_mics=start_mics)
 
     def _noise_std(self) -> float:
         if self.config.snr_db is None:
             return 0.0
-        power = sum(g.rms**2 * float(np.sum(self._rirs[0, s] ** 2))
-                    for s, g in enumerate(self._signals))
+        power = sum(
+            g.rms**2 * float(np.sum(self._rirs[0, s] ** 2)) for s, g in enumerate(self._signals)
+        )
         return math.sqrt(power / 10.0 ** (self.config.snr_db / 10.0))
 
     # ------------------------------------------------------------------ pose and time

@@ -112,7 +112,10 @@ class WavSource(SourceBase):
         self._resampler = None
         if self.file_sample_rate != self.sample_rate:
             self._resampler = soxr.ResampleStream(
-                self.file_sample_rate, self.sample_rate, 2, dtype="float32",
+                self.file_sample_rate,
+                self.sample_rate,
+                2,
+                dtype="float32",
                 quality=config.resample_quality,
             )
         self._pending = np.zeros((0, 2), dtype=np.float32)

@@ -44,8 +44,14 @@ class FifoWriter(threading.Thread):
     ``stalled_at`` is the time.monotonic() of its last write.
     """
 
-    def __init__(self, fifo: Path, frames: npt.NDArray[np.int16], chunk: int | None = None,
-                 period_s: float = 0.1, stall_after: int | None = None) -> None:
+    def __init__(
+        self,
+        fifo: Path,
+        frames: npt.NDArray[np.int16],
+        chunk: int | None = None,
+        period_s: float = 0.1,
+        stall_after: int | None = None,
+    ) -> None:
         super().__init__(daemon=True, name=f"fifo-writer-{fifo.name}")
         if not fifo.exists():
             os.mkfifo(fifo)
@@ -74,8 +80,11 @@ class FifoWriter(threading.Thread):
             return
         pos = 0
         while not self.stop.is_set():
-            if self.stall_after is not None and self._written >= self.stall_after \
-                    and not self.resume.is_set():
+            if (
+                self.stall_after is not None
+                and self._written >= self.stall_after
+                and not self.resume.is_set()
+            ):
                 self.stalled.set()
                 self.resume.wait()
             block = data[pos : pos + self.chunk]

@@ -19,6 +19,7 @@ pytestmark = [
     pytest.mark.skipif(not HAVE_PORTAUDIO, reason=NO_PORTAUDIO_REASON),
 ]
 
+
 def _noise(seed: int, frames: int) -> np.ndarray:
     return np.random.default_rng(seed).integers(-20000, 20000, (frames, 2)).astype("<i2")
 
@@ -62,11 +63,17 @@ def test_missing_device_is_a_clear_error(devices: Devices) -> None:
 def test_stopped_device_is_detected_in_time_then_reopened(devices: Devices) -> None:
     from service.sources.alsa import DeviceLostError
 
-    writer = FifoWriter(devices.fifo("mics"), _noise(3, 16000), chunk=1600, period_s=0.1,
-                        stall_after=8000)
+    writer = FifoWriter(
+        devices.fifo("mics"), _noise(3, 16000), chunk=1600, period_s=0.1, stall_after=8000
+    )
     devices.start(mics=writer)
-    config = AlsaSourceConfig(device="mics", block_size=160, stall_timeout_s=0.3,
-                              close_timeout_s=0.2, backoff_initial_s=0.05)
+    config = AlsaSourceConfig(
+        device="mics",
+        block_size=160,
+        stall_timeout_s=0.3,
+        close_timeout_s=0.2,
+        backoff_initial_s=0.05,
+    )
     with make_source(config) as source:
         last_start = -1
         with pytest.raises(DeviceLostError, match=r"no audio for 0\.3 s"):
@@ -77,9 +84,11 @@ def test_stopped_device_is_detected_in_time_then_reopened(devices: Devices) -> N
         assert detected - source.lost_at < 0.01  # raised at once, not after closing the stream
         after_frames = source.lost_at - source.last_progress
         after_writer = source.lost_at - writer.stalled_at
-        print(f"stall detected {after_frames * 1e3:.0f} ms after the last frames arrived, "
-              f"{after_writer * 1e3:.0f} ms after the last write (stall_timeout_s "
-              f"{config.stall_timeout_s}, stream latency {source.stream_latency_s * 1e3:.0f} ms)")
+        print(
+            f"stall detected {after_frames * 1e3:.0f} ms after the last frames arrived, "
+            f"{after_writer * 1e3:.0f} ms after the last write (stall_timeout_s "
+            f"{config.stall_timeout_s}, stream latency {source.stream_latency_s * 1e3:.0f} ms)"
+        )
         assert config.stall_timeout_s <= after_frames < config.stall_timeout_s + 0.05
         assert after_writer < config.stall_timeout_s + source.stream_latency_s + 0.1
         assert source.stats.device_losses == 1

@@ -28,8 +28,9 @@ def test_fast_rirs_match_pyroomacoustics(absorption: float, order: int) -> None:
     assert np.all(np.abs(h_ref[:, :, n:]) < 1e-3 * np.abs(h_ref).max())  # pruned tail only
     error = np.linalg.norm(h_fast[:, :, :n] - h_ref[:, :, :n], axis=2)
     assert np.max(error / np.linalg.norm(h_ref, axis=2)) < 0.01
-    every = sum(image_sources(DEFAULT_SCENE.room_size, s, absorption, order, 16000)[1].size
-                for s in SOURCES)
+    every = sum(
+        image_sources(DEFAULT_SCENE.room_size, s, absorption, order, 16000)[1].size for s in SOURCES
+    )
     assert sum(fast.n_images) < 0.5 * every  # the pruning did drop images
 
 
@@ -44,14 +45,16 @@ def test_block_convolver_crossfades_between_rirs() -> None:
     with_b = np.stack([np.convolve(x, b[m, 0])[:384] for m in range(2)], axis=1)
     np.testing.assert_allclose(out[0], with_a[:128], atol=1e-12)
     fade = (0.5 - 0.5 * np.cos(np.pi * (np.arange(128) + 0.5) / 128))[:, None]
-    np.testing.assert_allclose(out[1], (1 - fade) * with_a[128:256] + fade * with_b[128:256],
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        out[1], (1 - fade) * with_a[128:256] + fade * with_b[128:256], atol=1e-12
+    )
     np.testing.assert_allclose(out[2], with_b[256:], atol=1e-12)
 
 
 def test_both_renderers_give_the_same_room() -> None:
-    config = SimSourceConfig(room=RoomConfig(rt60_s=0.075), snr_db=None, identification_s=0.0,
-                             block_size=400)
+    config = SimSourceConfig(
+        room=RoomConfig(rt60_s=0.075), snr_db=None, identification_s=0.0, block_size=400
+    )
     fast = make_source(config)
     naive = make_source(config.model_copy(update={"renderer": RenderMethod.PYROOMACOUSTICS}))
     for source in (fast, naive):

@@ -24,8 +24,23 @@ def devices(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Devices
 
 def test_record_sim_writes_the_requested_length(tmp_path: Path, capsys) -> None:
     out = tmp_path / "sim.wav"
-    code = main(["record", "--source", "sim", "--seconds", "0.5", "--out", str(out),
-                 "--rt60", "0.075", "--subtype", "FLOAT", "--identification", "0"])
+    code = main(
+        [
+            "record",
+            "--source",
+            "sim",
+            "--seconds",
+            "0.5",
+            "--out",
+            str(out),
+            "--rt60",
+            "0.075",
+            "--subtype",
+            "FLOAT",
+            "--identification",
+            "0",
+        ]
+    )
     assert code == 0
     data, rate = sf.read(out)
     assert rate == 16000 and data.shape == (8000, 2)
@@ -36,22 +51,57 @@ def test_record_sim_writes_the_requested_length(tmp_path: Path, capsys) -> None:
 def test_record_wav_copies_and_resamples(tmp_path: Path) -> None:
     source = np.random.default_rng(0).uniform(-0.5, 0.5, (4800, 2))
     sf.write(tmp_path / "in.wav", source, 16000, subtype="FLOAT")
-    assert main(["record", "--source", "wav", "--path", str(tmp_path / "in.wav"), "--seconds",
-                 "1", "--out", str(tmp_path / "copy.wav"), "--subtype", "FLOAT"]) == 0
+    assert (
+        main(
+            [
+                "record",
+                "--source",
+                "wav",
+                "--path",
+                str(tmp_path / "in.wav"),
+                "--seconds",
+                "1",
+                "--out",
+                str(tmp_path / "copy.wav"),
+                "--subtype",
+                "FLOAT",
+            ]
+        )
+        == 0
+    )
     copy, _ = sf.read(tmp_path / "copy.wav")
     np.testing.assert_allclose(copy, source, atol=1e-7)  # shorter file: stops at its end
-    assert main(["record", "--source", "wav", "--path", str(tmp_path / "in.wav"), "--seconds",
-                 "0.1", "--out", str(tmp_path / "low.wav"), "--rate", "8000"]) == 0
+    assert (
+        main(
+            [
+                "record",
+                "--source",
+                "wav",
+                "--path",
+                str(tmp_path / "in.wav"),
+                "--seconds",
+                "0.1",
+                "--out",
+                str(tmp_path / "low.wav"),
+                "--rate",
+                "8000",
+            ]
+        )
+        == 0
+    )
     assert sf.info(tmp_path / "low.wav").frames == 800
 
 
-@pytest.mark.parametrize(("argv", "message"), [
-    (["--source", "wav", "--path", "/no/such.wav"], "/no/such.wav: no such file"),
-    (["--source", "wav"], "--source wav needs --path FILE"),
-    (["--source", "sim", "--absorption", "1.5"], "invalid source option absorption"),
-    (["--source", "sim", "--pose", "9", "9", "0"], "outside the room"),
-    (["--source", "sim", "--rt60", "0.15", "--absorption", "0.5"], "rt60_s or absorption"),
-])
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--source", "wav", "--path", "/no/such.wav"], "/no/such.wav: no such file"),
+        (["--source", "wav"], "--source wav needs --path FILE"),
+        (["--source", "sim", "--absorption", "1.5"], "invalid source option absorption"),
+        (["--source", "sim", "--pose", "9", "9", "0"], "outside the room"),
+        (["--source", "sim", "--rt60", "0.15", "--absorption", "0.5"], "rt60_s or absorption"),
+    ],
+)
 def test_record_user_mistakes_are_one_line(tmp_path: Path, capsys, argv, message) -> None:
     code = main(["record", *argv, "--seconds", "0.1", "--out", str(tmp_path / "x.wav")])
     err = capsys.readouterr().err
@@ -65,11 +115,30 @@ def test_record_user_mistakes_are_one_line(tmp_path: Path, capsys, argv, message
 def test_devices_and_record_from_alsa(devices: Devices, tmp_path: Path) -> None:
     frames = np.random.default_rng(5).integers(-20000, 20000, (16000, 2)).astype("<i2")
     devices.start(mics=FifoWriter(devices.fifo("mics"), frames))
-    listing = subprocess.run([sys.executable, "-m", "service", "devices"], capture_output=True,
-                             text=True, timeout=30, check=True).stdout
+    listing = subprocess.run(
+        [sys.executable, "-m", "service", "devices"],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        check=True,
+    ).stdout
     assert "| mics | ALSA | " in listing
     out = tmp_path / "rec.wav"
-    assert main(["record", "--source", "alsa", "--device", "mics", "--seconds", "0.5",
-                 "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "record",
+                "--source",
+                "alsa",
+                "--device",
+                "mics",
+                "--seconds",
+                "0.5",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     recorded, _ = sf.read(out, dtype="int16")
     np.testing.assert_array_equal(recorded, frames[:8000])

@@ -20,8 +20,9 @@ from service.sources.signals import (
 FS = 16000
 
 
-@pytest.mark.parametrize("config", [WhiteNoise(), BandNoise(low_hz=300, high_hz=3000),
-                                    SpeechLikeNoise()])
+@pytest.mark.parametrize(
+    "config", [WhiteNoise(), BandNoise(low_hz=300, high_hz=3000), SpeechLikeNoise()]
+)
 def test_ragged_blocks_equal_one_shot_and_level_is_right(config) -> None:
     whole = make_signal(config, FS, seed=3).generate(4 * FS)
     gen = make_signal(config, FS, seed=3)

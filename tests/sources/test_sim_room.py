@@ -38,15 +38,17 @@ def _gcc_phat_tau(x1: np.ndarray, x2: np.ndarray, max_tau: float, up: int = 16) 
 
 
 def test_constant_pose_equals_plain_convolution_for_any_block_size() -> None:
-    config = SimSourceConfig(room=RoomConfig(rt60_s=0.15), snr_db=None, identification_s=0.0,
-                             block_size=320)
+    config = SimSourceConfig(
+        room=RoomConfig(rt60_s=0.15), snr_db=None, identification_s=0.0, block_size=320
+    )
     frames = 12000
     with make_source(config) as source:
         rendered = _render(source, frames)
         rirs = source.rirs
     dry = [make_signal(s.signal, FS, config.seed).generate(frames) for s in config.sources]
-    expected = np.stack([sum(np.convolve(dry[s], rirs[m, s])[:frames] for s in range(3))
-                         for m in range(2)], axis=1)
+    expected = np.stack(
+        [sum(np.convolve(dry[s], rirs[m, s])[:frames] for s in range(3)) for m in range(2)], axis=1
+    )
     error = np.max(np.abs(rendered - expected)) / np.max(np.abs(expected))
     print(f"constant pose vs plain convolution: max error {error:.1e} of the peak")
     assert error < 1e-6
@@ -56,8 +58,13 @@ def test_constant_pose_equals_plain_convolution_for_any_block_size() -> None:
 
 @pytest.mark.parametrize("pose", [DEFAULT_SCENE.start, DEFAULT_SCENE.home])
 def test_direct_path_tdoa_equals_geometry_within_one_sample(pose: PoseConfig) -> None:
-    config = SimSourceConfig(room=RoomConfig(rt60_s=0.15), snr_db=20.0, identification_s=0.5,
-                             start_pose=pose, block_size=400)
+    config = SimSourceConfig(
+        room=RoomConfig(rt60_s=0.15),
+        snr_db=20.0,
+        identification_s=0.5,
+        start_pose=pose,
+        block_size=400,
+    )
     mics = MicPair(config.mic_spacing)
     truth = ideal_tau(pose.to_pose(), DEFAULT_SCENE.source_array(), mics, FieldModel.NEAR)
     with make_source(config) as source:
@@ -71,28 +78,37 @@ def test_direct_path_tdoa_equals_geometry_within_one_sample(pose: PoseConfig) ->
 
 def test_moving_pose_has_no_discontinuity_at_block_edges() -> None:
     block = 320
-    low = SimSourceSpec(position=DEFAULT_SCENE.sources[0], signal=BandNoise(low_hz=80,
-                                                                             high_hz=400))
-    config = SimSourceConfig(room=RoomConfig(rt60_s=0.075), sources=(low,), snr_db=None,
-                             identification_s=0.0, block_size=block, rir_update_s=0.0)
+    low = SimSourceSpec(position=DEFAULT_SCENE.sources[0], signal=BandNoise(low_hz=80, high_hz=400))
+    config = SimSourceConfig(
+        room=RoomConfig(rt60_s=0.075),
+        sources=(low,),
+        snr_db=None,
+        identification_s=0.0,
+        block_size=block,
+        rir_update_s=0.0,
+    )
     start = config.start_pose.to_pose()
     with make_source(config) as source:
         out = []
         for k in range(60):  # 0.5 m/s and 1 rad/s: 1 cm and 1.1 degrees per block
-            source.set_mic_pose(Pose2D(start.x + 0.01 * k, start.y + 0.005 * k,
-                                       start.theta + 0.02 * k))
+            source.set_mic_pose(
+                Pose2D(start.x + 0.01 * k, start.y + 0.005 * k, start.theta + 0.02 * k)
+            )
             out.append(source.read().samples.astype(float))
         assert source.rir_updates == 59
     y = np.concatenate(out)[block * 5 :]
     step = np.abs(np.diff(y, axis=0))
     edges = np.arange(block - 1, len(step), block)
     interior = np.delete(step, edges, axis=0)
-    print(f"largest step at block edges {np.max(step[edges]):.2e}, elsewhere "
-          f"{np.max(interior):.2e}")
+    print(
+        f"largest step at block edges {np.max(step[edges]):.2e}, elsewhere {np.max(interior):.2e}"
+    )
     assert np.max(step[edges]) <= np.max(interior)
     # The same edge with a hard RIR switch does jump: the test can see a click.
-    rir_a, rir_b = _rirs_at(config, start), _rirs_at(config, Pose2D(start.x + 0.3, start.y,
-                                                                     start.theta + 0.6))
+    rir_a, rir_b = (
+        _rirs_at(config, start),
+        _rirs_at(config, Pose2D(start.x + 0.3, start.y, start.theta + 0.6)),
+    )
     dry = make_signal(low.signal, FS, 0).generate(block * 20).reshape(20, 1, block)
     conv_a, conv_b = BlockConvolver(rir_a, block), BlockConvolver(rir_b, block)
     ya = np.concatenate([conv_a.process(d) for d in dry])
@@ -104,15 +120,21 @@ def test_moving_pose_has_no_discontinuity_at_block_edges() -> None:
 
 
 def _rirs_at(config: SimSourceConfig, pose: Pose2D) -> np.ndarray:
-    moved = config.model_copy(update={"start_pose": PoseConfig(
-        x=pose.x, y=pose.y, theta_deg=math.degrees(pose.theta))})
+    moved = config.model_copy(
+        update={"start_pose": PoseConfig(x=pose.x, y=pose.y, theta_deg=math.degrees(pose.theta))}
+    )
     with make_source(moved) as source:
         return source.rirs
 
 
 def test_identification_schedule_and_phase() -> None:
-    config = SimSourceConfig(identification_s=0.1, snr_db=None, block_size=800,
-                             fade_s=0.0, room=RoomConfig(absorption=1.0))
+    config = SimSourceConfig(
+        identification_s=0.1,
+        snr_db=None,
+        block_size=800,
+        fade_s=0.0,
+        room=RoomConfig(absorption=1.0),
+    )
     with make_source(config) as source:
         schedule = source.schedule
         assert schedule.identification_end_s == pytest.approx(0.3)
@@ -122,17 +144,26 @@ def test_identification_schedule_and_phase() -> None:
             source.read()
         assert source.time_s == pytest.approx(0.3)
         assert schedule.active(source.time_s) == (True, True, True)
-    assert seen == [(0, (True, False, False)), (0, (True, False, False)),
-                    (1, (False, True, False)), (1, (False, True, False)),
-                    (2, (False, False, True)), (2, (False, False, True))]
+    assert seen == [
+        (0, (True, False, False)),
+        (0, (True, False, False)),
+        (1, (False, True, False)),
+        (1, (False, True, False)),
+        (2, (False, False, True)),
+        (2, (False, False, True)),
+    ]
     gains = schedule.gains(0, round(0.4 * FS), FS)
     assert np.array_equal(gains.sum(axis=0)[: round(0.3 * FS)], np.ones(round(0.3 * FS)))
     assert np.all(gains[:, round(0.3 * FS) :] == 1)
 
 
 def test_off_interval_silences_one_source() -> None:
-    spec = [SimSourceSpec(position=p, off_intervals=((0.1, 0.2),)) if i == 1
-            else SimSourceSpec(position=p) for i, p in enumerate(DEFAULT_SCENE.sources)]
+    spec = [
+        SimSourceSpec(position=p, off_intervals=((0.1, 0.2),))
+        if i == 1
+        else SimSourceSpec(position=p)
+        for i, p in enumerate(DEFAULT_SCENE.sources)
+    ]
     config = SimSourceConfig(sources=tuple(spec), identification_s=0.0, fade_s=0.01)
     schedule = make_source(config).schedule
     assert schedule.active(0.15) == (True, False, True)

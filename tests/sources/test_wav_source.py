@@ -15,8 +15,12 @@ from service.errors import SourceError
 from service.sources import WavSourceConfig, make_source
 
 FORMATS = [  # (container, subtype, max error [full scale])
-    ("WAV", "PCM_16", 1 / 2**15), ("WAV", "PCM_24", 1 / 2**23), ("WAV", "PCM_32", 1 / 2**31),
-    ("WAV", "FLOAT", 0.0), ("WAV", "DOUBLE", 2e-8), ("FLAC", "PCM_16", 1 / 2**15),
+    ("WAV", "PCM_16", 1 / 2**15),
+    ("WAV", "PCM_24", 1 / 2**23),
+    ("WAV", "PCM_32", 1 / 2**31),
+    ("WAV", "FLOAT", 0.0),
+    ("WAV", "DOUBLE", 2e-8),
+    ("FLAC", "PCM_16", 1 / 2**15),
     ("FLAC", "PCM_24", 1 / 2**23),
 ]
 
@@ -30,8 +34,9 @@ def _read_all(config: WavSourceConfig) -> tuple[np.ndarray, list]:
 
 
 @pytest.mark.parametrize(("container", "subtype", "tolerance"), FORMATS)
-def test_round_trip_in_every_format(tmp_path: Path, container: str, subtype: str,
-                                    tolerance: float) -> None:
+def test_round_trip_in_every_format(
+    tmp_path: Path, container: str, subtype: str, tolerance: float
+) -> None:
     data = np.random.default_rng(0).uniform(-0.9, 0.9, (5000, 3)).astype(np.float32)
     path = tmp_path / f"x.{container.lower()}"
     sf.write(path, data, 16000, format=container, subtype=subtype)
@@ -112,15 +117,18 @@ def _mono(tmp_path: Path) -> Path:
     return tmp_path / "mono.wav"
 
 
-@pytest.mark.parametrize(("make", "problem"), [
-    (lambda d: d / "missing.wav", "no such file"),
-    (_empty, r"empty file \(0 bytes\)"),
-    (_text, "unsupported or corrupt audio file"),
-    (_truncated, "truncated: header declares 4000 data bytes, file holds 1978"),
-    (_corrupt_flac, "corrupt or truncated audio data"),
-    (_no_frames, "no audio frames"),
-    (_mono, r"has 1 channel\(s\), channel index 1 was asked for"),
-])
+@pytest.mark.parametrize(
+    ("make", "problem"),
+    [
+        (lambda d: d / "missing.wav", "no such file"),
+        (_empty, r"empty file \(0 bytes\)"),
+        (_text, "unsupported or corrupt audio file"),
+        (_truncated, "truncated: header declares 4000 data bytes, file holds 1978"),
+        (_corrupt_flac, "corrupt or truncated audio data"),
+        (_no_frames, "no audio frames"),
+        (_mono, r"has 1 channel\(s\), channel index 1 was asked for"),
+    ],
+)
 def test_bad_files_give_a_clear_error_naming_the_file(tmp_path: Path, make, problem: str) -> None:
     path = make(tmp_path)
     with pytest.raises(SourceError, match=problem) as info:
@@ -139,7 +147,6 @@ def test_importing_sources_needs_no_portaudio() -> None:
         "except OSError as e:\n"
         "    print('refused:', e)\n"
     )
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=60)
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     assert "refused: python-sounddevice is not installed" in done.stdout
