@@ -133,6 +133,12 @@ def register(commands: argparse._SubParsersAction) -> None:
         help="wav/alsa: channel indices used as microphones 1 and 2",
     )
     p.add_argument("--realtime", action="store_true", help="wav/sim: pace at real time")
+    _add_device_arguments(p)
+    _add_sim_arguments(p)
+    p.set_defaults(handler=_handler)
+
+
+def _add_device_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--path", type=Path, help="wav: input audio file")
     p.add_argument("--device", help="alsa: device name or index (default: default input)")
     p.add_argument(
@@ -141,6 +147,9 @@ def register(commands: argparse._SubParsersAction) -> None:
         default="int16",
         help="alsa: device sample format",
     )
+
+
+def _add_sim_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--rt60",
         type=float,
@@ -170,4 +179,3 @@ def register(commands: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--renderer", choices=["fast", "pyroomacoustics"], default="fast", help="sim: RIR renderer"
     )
-    p.set_defaults(handler=_handler)
