@@ -1,0 +1,46 @@
+"""Recordings rendered in the simulated room for the daemon tests (imported by them)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import soundfile as sf
+
+from service.messages import Pose2D
+from service.scene import PoseConfig
+from service.sources import RoomConfig, SimSourceConfig
+from service.sources.sim_room import SimRoomSource
+
+IDENTIFY_S = 1.0
+
+
+def room_config(pose: Pose2D, **update) -> SimSourceConfig:
+    start = PoseConfig(x=pose.x, y=pose.y, theta_deg=math.degrees(pose.theta))
+    base = SimSourceConfig(
+        room=RoomConfig(absorption=0.9),
+        start_pose=start,
+        identification_s=IDENTIFY_S,
+        block_size=512,
+    )
+    return base.model_copy(update=update)
+
+
+def render(
+    config: SimSourceConfig, poses: list[tuple[float, Pose2D]], seconds: float
+) -> np.ndarray:
+    """(n, 2) float32 of ``seconds`` of audio; ``poses`` = [(from time [s], mic pose)]."""
+    source = SimRoomSource(config)
+    chunks = []
+    while (block := source.read()) is not None and block.start_time < seconds:
+        chunks.append(block.samples)
+        upcoming = [p for t, p in poses if t <= block.start_time + block.n_frames / 16000]
+        if upcoming:
+            source.set_mic_pose(upcoming[-1])
+    return np.concatenate(chunks)
+
+
+def write_wav(path: Path, samples: np.ndarray, rate: int = 16000) -> Path:
+    sf.write(path, samples, rate, subtype="FLOAT")
+    return path
