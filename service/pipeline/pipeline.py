@@ -31,6 +31,7 @@ class HopResult:
     tracker_s: float
     servo_s: float
     identifying: int | None = None
+    arrival_s: float = 0.0  # time.monotonic() when the block completing the hop arrived
 
     @property
     def twist(self) -> Twist2D:
@@ -124,9 +125,9 @@ class ServicePipeline:
             block, None if self._identifying is not None else self._tau_rate
         )
         tracker_s = (time.perf_counter() - started) / max(len(all_tracks), 1)
-        return [self._servo(tracks, tracker_s) for tracks in all_tracks]
+        return [self._servo(tracks, tracker_s, block.wall_time) for tracks in all_tracks]
 
-    def _servo(self, tracks: TdoaTracks, tracker_s: float) -> HopResult:
+    def _servo(self, tracks: TdoaTracks, tracker_s: float, arrival_s: float) -> HopResult:
         started = time.perf_counter()
         if self._identifying is not None:
             out = self.servo.identifying(tracks.time_s)
@@ -135,7 +136,8 @@ class ServicePipeline:
             out = self.servo.process(tracks)
             self._tau_rate = out.tau_rate
             self._last_u = out.command.u if out.decision.may_move and out.command else np.zeros(3)
-        return HopResult(tracks, out, tracker_s, time.perf_counter() - started, self._identifying)
+        servo_s = time.perf_counter() - started
+        return HopResult(tracks, out, tracker_s, servo_s, self._identifying, arrival_s)
 
     def _update_distances(self, tracks: TdoaTracks) -> None:
         if self._estimator is None:

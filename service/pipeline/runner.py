@@ -85,6 +85,7 @@ class PipelineRunner:
         self._ready = threading.Condition()
         self._source_done = threading.Event()
         self._done = threading.Event()
+        self._new_hop = threading.Event()
         self._latest: tuple[float, Any] | None = None
         self.counters = RunnerCounters()
 
@@ -134,6 +135,7 @@ class PipelineRunner:
             if results:
                 self.counters.hops += len(results)
                 self._latest = (time.monotonic(), results[-1])
+                self._new_hop.set()
         self._done.set()
 
     def _current_twist(self, now: float) -> tuple[Twist2D, Any | None]:
@@ -163,7 +165,8 @@ class PipelineRunner:
                 if on_tick is not None:
                     on_tick(result)
                 tick += 1
-                stop.wait(period)
+                self._new_hop.wait(period)  # a new hop, or the heartbeat period
+                self._new_hop.clear()
         finally:
             self._done.set()
             self._send(Twist2D.zero(time.monotonic()))

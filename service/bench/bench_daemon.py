@@ -1,0 +1,129 @@
+"""``aural-servo bench daemon``: hop-to-twist latency over Zenoh on loopback, and replay speed.
+
+Latency: a paced simulated room feeds the threaded runner; each twist published on
+``<ns>/cmd_vel`` is received by a subscriber session (through a router on 127.0.0.1); the
+latency of a hop is (time received) - (time the block completing its analysis window arrived).
+The analysis window itself (frame_length / rate) comes on top and is stated separately.
+Replay: the synchronous pipeline over a rendered recording, as fast as possible.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import soundfile as sf
+
+from service.bus import BusConfig, SessionMode, TwistPublisher, open_session
+from service.bus.keys import key_layout
+from service.config import IdentificationConfig, ServiceConfig
+from service.demo import free_port, teach_in_room
+from service.pipeline.build import build_pipeline
+from service.pipeline.runner import PipelineRunner
+from service.replay import replay_config, replay_to
+from service.scene import DEFAULT_SCENE
+from service.sources import RoomConfig, SimSourceConfig, make_source
+
+IDENTIFY_S = 1.0
+
+
+def _config(port: int, realtime: bool) -> ServiceConfig:
+    room = SimSourceConfig(
+        room=RoomConfig(absorption=0.9),
+        identification_s=IDENTIFY_S,
+        realtime=realtime,
+        block_size=512,
+    )
+    bus = BusConfig(mode=SessionMode.CLIENT, connect=(f"tcp/127.0.0.1:{port}",))
+    return ServiceConfig(
+        source=room, identification=IdentificationConfig(seconds_per_source=IDENTIFY_S), bus=bus
+    )
+
+
+def measure_latency(seconds: float) -> tuple[list[float], int]:
+    """Latencies [s] of the first publication of every hop after identification, and the
+    number of twists that did not arrive."""
+    port = free_port()
+    config = _config(port, realtime=True)
+    home = teach_in_room(config, DEFAULT_SCENE.home.to_pose())
+    router = BusConfig(mode=SessionMode.ROUTER, listen=(f"tcp/127.0.0.1:{port}",))
+    received: list[float] = []
+    ticks: list[tuple[int, float]] = []  # (id of the hop result, arrival of its last block)
+    stop = threading.Event()
+    with open_session(router), open_session(config.bus) as listener:
+        sub = listener.declare_subscriber(
+            key_layout(config.bus).cmd_vel, lambda _s: received.append(time.monotonic())
+        )
+        with (
+            open_session(config.bus) as session,
+            TwistPublisher(session, config.bus) as publisher,
+            make_source(config.source) as source,
+        ):
+            publisher.wait_for_matching(5.0)
+            runner = PipelineRunner(
+                source, build_pipeline(config, home), publisher.publish, None, config.supervisor
+            )
+
+            def on_tick(result) -> None:  # called right after each twist is sent
+                ticks.append(
+                    (result.tracks.sample_index, result.arrival_s) if result else (-1, -1.0)
+                )
+
+            timer = threading.Timer(3 * IDENTIFY_S + seconds, stop.set)
+            timer.start()
+            runner.run(stop, on_tick)
+            timer.cancel()
+        deadline = time.monotonic() + 1.0
+        while len(received) < len(ticks) + 1 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        sub.undeclare()
+    latencies, seen = [], set()
+    for (key, arrival), got in zip(ticks, received, strict=False):
+        if arrival > 0 and key not in seen:
+            seen.add(key)
+            latencies.append(got - arrival)
+    return latencies[int(3 * IDENTIFY_S / 0.032) :], max(0, len(ticks) + 1 - len(received))
+
+
+def measure_replay(seconds: float) -> tuple[float, float]:
+    """(audio seconds, wall seconds) of a replay of a rendered recording."""
+    config = _config(free_port(), realtime=False)
+    home = teach_in_room(config, DEFAULT_SCENE.home.to_pose())
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "recording.wav"
+        chunks = []
+        with make_source(config.source) as source:
+            while (block := source.read()) is not None and block.start_time < seconds:
+                chunks.append(block.samples)
+        sf.write(path, np.concatenate(chunks), 16000, subtype="FLOAT")
+        summary = replay_to(replay_config(config, path, home, IDENTIFY_S), home, None)
+    return summary.audio_s, summary.wall_s
+
+
+def _percentile(values: list[float], q: float) -> float:
+    return float(np.percentile(values, q)) if values else float("nan")
+
+
+def main(seconds: float, replay_seconds: float) -> None:
+    latencies, lost = measure_latency(seconds)
+    window_ms = ServiceConfig().tdoa.gcc.frame_length / 16.0
+    print(f"hop -> twist received on <ns>/cmd_vel over Zenoh loopback, {len(latencies)} hops:")
+    print(
+        f"  median {statistics.median(latencies) * 1e3:.2f} ms, "
+        f"p99 {_percentile(latencies, 99) * 1e3:.2f} ms, max {max(latencies) * 1e3:.2f} ms "
+        f"(+ the {window_ms:.0f} ms analysis window); twists lost: {lost}"
+    )
+    audio, wall = measure_replay(replay_seconds)
+    print(f"replay: {audio:.1f} s of audio in {wall:.2f} s = {audio / wall:.0f}x real time")
+
+
+def register(benches: argparse._SubParsersAction) -> None:
+    parser = benches.add_parser("daemon", help="hop-to-twist latency and replay speed")
+    parser.add_argument("--seconds", type=float, default=20.0, help="latency run length [s]")
+    parser.add_argument("--replay-seconds", type=float, default=60.0, help="recording [s]")
+    parser.set_defaults(handler=lambda a: main(a.seconds, a.replay_seconds) or 0)
