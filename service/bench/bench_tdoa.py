@@ -206,10 +206,12 @@ class SrpPhat:
 
 @dataclasses.dataclass
 class Record:
-    """Per-hop errors (hops, n_src) [s] and compute times [s] of one method."""
+    """Per-hop errors (hops, n_src) [s] and compute times [s] of one method: wall clock and
+    the thread's CPU time (the latter is what one core spends, whatever else runs)."""
 
     errors: list = dataclasses.field(default_factory=list)
     times: list = dataclasses.field(default_factory=list)
+    cpu: list = dataclasses.field(default_factory=list)
     switches: int = 0
 
 
@@ -235,46 +237,53 @@ def _switches(errors: np.ndarray, truths: np.ndarray, taus: np.ndarray) -> int:
 
 
 def run_layout(x: np.ndarray, n_src: int, t_id: float, cfg: TdoaConfig, truth_at: Callable,
-               rate_at: Callable | None, srp_every: int,
-               recs: dict[str, Record]) -> None:
-    """Identification then the mix, all methods on the same hops; appends to ``recs``."""
+               rate_at: Callable | None, srp_every: int, recs: dict[str, Record]) -> None:
+    """Identification then the mix; each method in its own pass over the same hops (so no
+    method's timing suffers from another's cache footprint); appends to ``recs``."""
     tracker = TdoaTracker(cfg, n_src, D, FS)
     n_id, hop, frame_len = int(t_id * FS), cfg.gcc.hop, cfg.gcc.frame_length
     for i in range(n_src):
         tracker.begin_identification(i)
         tracker.push(AudioBlock(x[i * n_id : (i + 1) * n_id], i * n_id, FS, 0.0))
         tracker.end_identification()
-    plain = GccPhat(GccPhatConfig(forgetting=0.0, min_forgetting=0.0, max_peaks=n_src), FS, D / C)
-    srp = SrpPhat(n_src) if srp_every > 0 else None
     mix0 = n_src * n_id
+    ends = list(range(mix0 + hop, x.shape[0] + 1, hop))
+    scored = [e for e in ends if e - frame_len >= mix0 + frame_len]  # past the warm-up
     tr_err, tr_tau, truths = [], [], []
-    for k, pos in enumerate(range(mix0, x.shape[0] - hop + 1, hop)):
-        end = pos + hop
+    for end in ends:
         rate = rate_at((end - mix0) / FS) if rate_at is not None else np.zeros(n_src)
-        t0 = time.perf_counter()
-        out = tracker.push(AudioBlock(x[pos:end], pos, FS, 0.0), rate)
-        dt = time.perf_counter() - t0
-        if end - frame_len < mix0 + frame_len:  # warm-up: window still holds the lone sources
-            continue
-        recs["tracker"].times.append(dt)
-        truth = truth_at((end - mix0) / FS)
-        taus = out[-1].taus()
-        tr_err.append(taus - truth)
-        tr_tau.append(taus)
-        truths.append(truth)
-        frame = x[end - frame_len : end]
-        centre_truth = truth_at((end - frame_len / 2 - mix0) / FS)
-        t0 = time.perf_counter()
-        res = plain.process(frame)
-        recs["plain"].times.append(time.perf_counter() - t0)
-        recs["plain"].errors.append(_oracle(res.taus, centre_truth))
-        if srp is not None and k % srp_every == 0:
-            t0 = time.perf_counter()
-            est = srp.taus(frame)
-            recs["srp"].times.append(time.perf_counter() - t0)
-            recs["srp"].errors.append(_oracle(est, centre_truth))
+        c0, t0 = time.thread_time(), time.perf_counter()
+        out = tracker.push(AudioBlock(x[end - hop : end], end - hop, FS, 0.0), rate)
+        dt, dc = time.perf_counter() - t0, time.thread_time() - c0
+        if end in scored:
+            recs["tracker"].times.append(dt)
+            recs["tracker"].cpu.append(dc)
+            truths.append(truth_at((end - mix0) / FS))
+            tr_tau.append(out[-1].taus())
+            tr_err.append(tr_tau[-1] - truths[-1])
     recs["tracker"].errors.extend(tr_err)
     recs["tracker"].switches += _switches(np.array(tr_err), np.array(truths), np.array(tr_tau))
+    plain = GccPhat(GccPhatConfig(forgetting=0.0, min_forgetting=0.0, max_peaks=n_src), FS, D / C)
+    _frames(plain.process, lambda r: r.taus, x, scored, frame_len, mix0, truth_at, 1,
+            recs["plain"])
+    if srp_every > 0:
+        srp = SrpPhat(n_src)
+        _frames(srp.taus, lambda r: r, x, scored, frame_len, mix0, truth_at, srp_every,
+                recs["srp"])
+
+
+def _frames(method: Callable, taus_of: Callable, x: np.ndarray, ends: list[int], frame_len: int,
+            mix0: int, truth_at: Callable, every: int, rec: Record) -> None:
+    """A frame-by-frame baseline, scored against the truth at the window centre."""
+    for k, end in enumerate(ends):
+        if k % every:
+            continue
+        frame = x[end - frame_len : end]
+        c0, t0 = time.thread_time(), time.perf_counter()
+        est = taus_of(method(frame))
+        rec.times.append(time.perf_counter() - t0)
+        rec.cpu.append(time.thread_time() - c0)
+        rec.errors.append(_oracle(est, truth_at((end - frame_len / 2 - mix0) / FS)))
 
 
 def summarise(rec: Record) -> dict[str, float]:
@@ -283,6 +292,7 @@ def summarise(rec: Record) -> dict[str, float]:
     good = np.abs(err) <= SAMPLE
     inl = err[good]
     times = np.array(rec.times) * 1e3 if rec.times else np.array([np.nan])
+    cpu = np.array(rec.cpu) * 1e3 if rec.cpu else np.array([np.nan])
     return {
         "hops": int(err.shape[0]),
         "all_ok_pct": float(100 * good.all(axis=1).mean()) if err.size else float("nan"),
@@ -291,6 +301,8 @@ def summarise(rec: Record) -> dict[str, float]:
         "switches": rec.switches,
         "median_ms": float(np.median(times)),
         "p99_ms": float(np.percentile(times, 99)),
+        "cpu_median_ms": float(np.median(cpu)),
+        "cpu_p99_ms": float(np.percentile(cpu, 99)),
     }
 
 
@@ -333,17 +345,19 @@ def _print(row: dict) -> None:
     print(f"\n{row['case']}: RT60 {row['rt60_ms']} ms, {row['n_src']} sources, "
           f"{row['layouts']} layouts")
     print(f"  {'method':<10}{'hops':>6}{'all-ok %':>10}{'recall %':>10}{'RMSE us':>9}"
-          f"{'switch':>8}{'med ms':>8}{'p99 ms':>8}")
+          f"{'switch':>8}{'med ms':>8}{'p99 ms':>8}{'cpu med':>9}{'cpu p99':>9}")
     for k in ("tracker", "plain", "srp"):
         m = row[k]
         if m["hops"] == 0:
             continue
         print(f"  {k:<10}{m['hops']:>6}{m['all_ok_pct']:>10.1f}{m['recall_pct']:>10.1f}"
               f"{m['inlier_rmse_us']:>9.2f}{m['switches'] if k == 'tracker' else '-':>8}"
-              f"{m['median_ms']:>8.3f}{m['p99_ms']:>8.3f}")
+              f"{m['median_ms']:>8.3f}{m['p99_ms']:>8.3f}{m['cpu_median_ms']:>9.3f}"
+              f"{m['cpu_p99_ms']:>9.3f}")
     if row["srp"]["hops"]:
         ratio = row["srp"]["median_ms"] / row["tracker"]["median_ms"]
-        print(f"  SRP-PHAT / tracker per-hop median time: {ratio:.1f}x")
+        cpu_ratio = row["srp"]["cpu_median_ms"] / row["tracker"]["cpu_median_ms"]
+        print(f"  SRP-PHAT / tracker per-hop median time: {ratio:.1f}x wall, {cpu_ratio:.1f}x CPU")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -354,7 +368,9 @@ def main(args: argparse.Namespace) -> int:
     print(f"TDOA bench: d = {D} m, fs = {FS} Hz, frame {cfg.gcc.frame_length} / hop "
           f"{cfg.gcc.hop}, SNR 20 dB, identification {args.t_id} s per source, mix "
           f"{args.t_mix} s; single-source CRLB per frame {crlb_us(cfg):.3f} us")
-    rows = []
+    rows = [run_case("1 source", 0, 1, max(2, n // 5), False, False, args, cfg)]
+    _print(rows[-1])
+    print("  (3-source stochastic CRB for this frame: ~1.2-2.0 us, research/performance.md §2)")
     for rt in rts:
         rows.append(run_case("static", rt, 3, n, False, False, args, cfg))
         _print(rows[-1])

@@ -78,7 +78,8 @@ def format_hop(tracks: TdoaTracks, phase: str, as_json: bool) -> str:
             "state": [s.state.value for s in tracks.sources],
         })
     cells = [
-        f"{'lost':>18}" if gone else f"{s.tau_s * 1e6:8.1f}us {s.confidence:4.2f} {s.state.value[0]}"
+        f"{'lost':>18}" if gone
+        else f"{s.tau_s * 1e6:8.1f}us {s.confidence:4.2f} {s.state.value[0]}"
         for s, gone in zip(tracks.sources, lost, strict=True)
     ]
     return f"{tracks.time_s:9.3f}  {phase:<10} " + "  ".join(cells)
@@ -88,7 +89,7 @@ def main(run: TdoaRun) -> int:
     """Identify each source in turn (if asked), then track; print every hop."""
     samples, rate = read_stereo(run.path)
     tracker = TdoaTracker(run.config, run.n_sources, run.spacing, rate)
-    n_id = int(round(run.identify_seconds * rate))
+    n_id = round(run.identify_seconds * rate)
     if n_id * run.n_sources >= samples.shape[0]:
         raise ConfigError(
             f"{run.path} lasts {samples.shape[0] / rate:.2f} s: too short for "

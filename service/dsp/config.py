@@ -67,7 +67,9 @@ class GccPhatConfig(BaseModel):
     silence_rms: float = Field(
         1e-5, ge=0.0, description="a channel with RMS (mean removed) below this is silent/DC [FS]"
     )
-    clip_level: float = Field(0.999, gt=0.0, description="|sample| at or above this is clipped [FS]")
+    clip_level: float = Field(
+        0.999, gt=0.0, description="|sample| at or above this is clipped [FS]"
+    )
     max_clipped_fraction: float = Field(
         0.001, ge=0.0, le=1.0, description="more clipped samples than this fraction: bad frame [1]"
     )

@@ -116,9 +116,11 @@ class GccPhat:
         reach = max_tau + config.margin_samples / sample_rate
         half = int(np.ceil(reach / step))
         self.lags = np.arange(-half, half + 1) * step
-        self._basis, self._basis_d12 = _lag_bases(self.lags, self._omega)
+        self._basis = _lag_basis(self.lags, self._omega)
         self._cos = np.ascontiguousarray(self._basis[:, 0::2]) * np.float32(sel.size)
         self._msin = np.ascontiguousarray(self._basis[:, 1::2]) * np.float32(sel.size)
+        self._w32 = self._omega.astype(np.float32)
+        self._w2_32 = (self._omega**2).astype(np.float32)
         self._reach = reach
         self._alpha = 10.0 / (max_tau * sample_rate)
         self._avg: npt.NDArray[np.complex64] | None = None
@@ -228,9 +230,8 @@ class GccPhat:
     def _pick(self, curve: FloatArray) -> npt.NDArray[np.intp]:
         """Indices of local maxima, highest first, min separation and relative height applied."""
         cfg = self.config
-        inner = (curve[1:-1] > curve[:-2]) & (curve[1:-1] >= curve[2:])
-        is_max = np.concatenate(([curve[0] > curve[1]], inner, [curve[-1] > curve[-2]]))
-        cand = np.flatnonzero(is_max)
+        mid = curve[1:-1]
+        cand = np.flatnonzero((mid > curve[:-2]) & (mid >= curve[2:])) + 1
         if cand.size == 0:
             return cand
         cand = cand[np.argsort(-curve[cand], kind="stable")]
@@ -239,7 +240,7 @@ class GccPhat:
         if min_sep <= 2.0:  # distinct grid maxima are always >= 2 steps apart
             return cand[: cfg.max_peaks]
         kept: list[int] = []
-        for i in cand.tolist():
+        for i in cand[: 4 * cfg.max_peaks].tolist():
             if all(abs(i - j) >= min_sep for j in kept):
                 kept.append(i)
                 if len(kept) == cfg.max_peaks:
@@ -262,17 +263,22 @@ class GccPhat:
         n = self._omega.size
         if idx.size == 0:
             return np.zeros(0), np.zeros(0), np.zeros((0, self.n_bands))
+        rows = self._basis[idx]  # (k, 2n): cos, -sin of w tau at the grid lags, / n
         if with_bands:
-            pairs = gv.reshape(n, 2)
-            contrib = self._cos[idx] * pairs[:, 0] + self._msin[idx] * pairs[:, 1]
-            bands = np.add.reduceat(contrib, self._edges, axis=1).astype(np.float64)
+            pairs = (rows.reshape(idx.size, n, 2) * gv.reshape(n, 2)).sum(axis=2) * n
+            bands = np.add.reduceat(pairs, self._edges, axis=1).astype(np.float64)
             bands /= self._counts
         else:
             bands = np.zeros((idx.size, self.n_bands))
         step = self.lags[1] - self.lags[0]
         heights = curve[idx]
         if self.config.weighting is Weighting.PHAT:
-            d12 = (self._basis_d12[idx] @ gv).astype(np.float64)  # (k, 2): dR, d2R
+            # dR = sum w (-sin gr - cos gi), d2R = sum w^2 (-cos gr + sin gi), from the same rows
+            pairs = gv.reshape(n, 2)
+            wts = np.empty((2 * n, 2), dtype=np.float32)
+            wts[0::2, 0], wts[1::2, 0] = -self._w32 * pairs[:, 1], self._w32 * pairs[:, 0]
+            wts[0::2, 1], wts[1::2, 1] = -self._w2_32 * pairs[:, 0], -self._w2_32 * pairs[:, 1]
+            d12 = (rows @ wts).astype(np.float64)
             d1, d2 = d12[:, 0], d12[:, 1]
             ok = d2 < 0
             delta = np.clip(np.where(ok, -d1 / np.where(ok, d2, -1.0), 0.0), -step, step)
@@ -288,25 +294,14 @@ class GccPhat:
         taus = np.clip(self.lags[idx] + delta, -self._reach, self._reach)
         return taus, heights, bands
 
-def _lag_bases(
-    lags: FloatArray, omega: FloatArray
-) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
-    """Float32 bases, interleaved per bin, that map the weighted cross-spectrum viewed as
-    (Re, Im) pairs to R(tau) (n_lags, 2 n_bins) and to (dR/dtau [1/s], d2R/dtau2 [1/s^2])
-    (n_lags, 2, 2 n_bins) on ``lags`` [s], with R(tau) = mean_k Re(G_k exp(j w_k tau))."""
+def _lag_basis(lags: FloatArray, omega: FloatArray) -> npt.NDArray[np.float32]:
+    """Float32 basis (n_lags, 2 n_bins), interleaved (cos, -sin) per bin and divided by n_bins,
+    that maps the weighted cross-spectrum viewed as (Re, Im) pairs to
+    R(tau) = mean_k Re(G_k exp(j w_k tau)) on ``lags`` [s]."""
     phase = np.outer(lags, omega)
-    cos, sin = np.cos(phase), np.sin(phase)
-    n = omega.size
-
-    def interleave(re: FloatArray, im: FloatArray) -> FloatArray:
-        out = np.empty((lags.size, 2 * n))
-        out[:, 0::2], out[:, 1::2] = re / n, im / n
-        return out
-
-    base = interleave(cos, -sin).astype(np.float32)
-    d1 = interleave(-omega * sin, -omega * cos)
-    d2 = interleave(-omega * omega * cos, omega * omega * sin)
-    return base, np.stack((d1, d2), axis=1).astype(np.float32)
+    out = np.empty((lags.size, 2 * omega.size))
+    out[:, 0::2], out[:, 1::2] = np.cos(phase), -np.sin(phase)
+    return (out / omega.size).astype(np.float32)
 
 
 def _band_starts(n_bins: int, n_bands: int) -> npt.NDArray[np.intp]:

@@ -113,7 +113,9 @@ class RingBuffer:
                 return self._data[stop - n : stop]
             return np.concatenate((self._data[start:], self._data[:end]))
         if out.shape != (n, self.channels) or out.dtype != np.float32:
-            raise ConfigError(f"out must be float32 {(n, self.channels)}, got {out.dtype} {out.shape}")
+            raise ConfigError(
+                f"out must be float32 {(n, self.channels)}, got {out.dtype} {out.shape}"
+            )
         if contiguous:
             stop = end if end != 0 else cap
             out[:] = self._data[stop - n : stop]

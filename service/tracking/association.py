@@ -8,7 +8,6 @@ miss. scipy.optimize.linear_sum_assignment solves the augmented (n, k + n) probl
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -72,6 +71,11 @@ def assign(
     ok = allowed & (np.abs(innovation) <= gate_s[:, None])
     if not ok.any():
         return out
+    if ok.sum(axis=0).max() <= 1 and ok.sum(axis=1).max() <= 1:  # no contention: no search
+        rows, cols = np.nonzero(ok)
+        take = cost[rows, cols] < miss_cost
+        out[rows[take]] = cols[take]
+        return out
     full = np.full((n, k + n), _FORBIDDEN)
     full[:, :k] = np.where(ok, cost, _FORBIDDEN)
     full[np.arange(n), k + np.arange(n)] = miss_cost
@@ -95,19 +99,12 @@ def _innovations(
     cfg: TrackerConfig, meas_var: MeasVar,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """y (n, k) [s], S (n, k) [s^2] and gate half-widths (n,) [s] of live tracks vs peaks."""
-    lag = result.lag_s
-    r = meas_var(result.heights)
-    y = np.empty((len(rows), result.taus.size))
-    s = np.empty_like(y)
-    gate = np.empty(len(rows))
-    for row, i in enumerate(rows):
-        t = tracks[i]
-        y[row] = result.taus + lag * float(u[i]) - t.tau
-        s0 = t.p00
-        s[row] = s0 + r
-        width = cfg.gate_sigmas * math.sqrt(max(s0 + float(meas_var(1.0)), 0.0))
-        gate[row] = min(cfg.gate_max_s, max(cfg.gate_min_s, width))
-    return y, s, gate
+    tau = np.array([tracks[i].tau for i in rows])
+    p00 = np.array([tracks[i].p00 for i in rows])
+    y = result.taus[None, :] + (result.lag_s * u[rows] - tau)[:, None]
+    s = p00[:, None] + meas_var(result.heights)[None, :]
+    width = cfg.gate_sigmas * np.sqrt(np.maximum(p00 + float(meas_var(1.0)), 0.0))
+    return y, s, np.clip(width, cfg.gate_min_s, cfg.gate_max_s)
 
 
 def _strong(result: GccResult, min_height: float) -> GccResult:
@@ -121,11 +118,9 @@ def _strong(result: GccResult, min_height: float) -> GccResult:
 def _drop_merged(tracks: Sequence[Track], rows: list[int], picks: list[Pick | None],
                  separation: float) -> None:
     """Tracks closer than ``separation`` [s] to another live track take no peak this hop."""
-    taus = np.array([tracks[i].tau for i in rows])
-    close = np.abs(taus[:, None] - taus[None, :]) < separation
-    np.fill_diagonal(close, False)
-    for row in np.flatnonzero(close.any(axis=1)).tolist():
-        picks[rows[row]] = None
+    for a in rows:
+        if any(b != a and abs(tracks[a].tau - tracks[b].tau) < separation for b in rows):
+            picks[a] = None
 
 
 def associate_identified(
@@ -153,7 +148,7 @@ def associate_identified(
         near = np.abs(y) <= np.maximum(gate, min_separation_s)[:, None]
         claimed |= near.any(axis=0)
         _drop_merged(tracks, rows, picks, cfg.merge_separation_s)
-    for i, t in enumerate(tracks):
+    for i in range(len(tracks)):
         if i in rows:
             continue
         floor = max(cfg.reacquire_height, cfg.reacquire_relative * float(res.heights[0]))

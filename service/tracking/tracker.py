@@ -75,7 +75,9 @@ class TdoaTracker:
         self.mics = MicPair(float(spacing), float(speed_of_sound))
         gcfg = config.gcc
         if tcfg.mode is AssociationMode.BAND_CODED:
-            self._gccs = [GccPhat(gcfg, sample_rate, self.mics.max_tau, b) for b in tcfg.source_bands_hz]
+            self._gccs = [
+                GccPhat(gcfg, sample_rate, self.mics.max_tau, b) for b in tcfg.source_bands_hz
+            ]
         else:
             self._gccs = [GccPhat(gcfg, sample_rate, self.mics.max_tau)]
         self._reach = self.mics.max_tau + gcfg.margin_samples / sample_rate
@@ -102,7 +104,8 @@ class TdoaTracker:
         if not 0 <= source_index < self.n_sources:
             raise ConfigError(f"source index {source_index} not in [0, {self.n_sources})")
         self._identifying = int(source_index)
-        self._accumulator = IdentificationAccumulator(self.config.tracker.identification_settle_hops)
+        settle = self.config.tracker.identification_settle_hops
+        self._accumulator = IdentificationAccumulator(settle)
         self._gccs[0].reset()
         self._blind_until = self._ring.total_written + self.config.gcc.frame_length
         track = self._tracks[source_index]
@@ -168,7 +171,8 @@ class TdoaTracker:
         """Expected band profiles; kept only if they tell the sources apart at all."""
         profiles = expected_profiles(identity.band_power())
         spread = float(np.ptp(profiles, axis=0).max()) if profiles.size else 0.0
-        useful = self.config.tracker.signature_weight > 0 and spread > 0.05
+        # ~1 s of white noise gives band shares within ~0.05 of one another: not a signature
+        useful = self.config.tracker.signature_weight > 0 and spread > 0.2
         self._profiles = profiles if useful else None
 
     def _start_from(self, index: int, learned: SourceIdentity) -> None:
@@ -243,7 +247,8 @@ class TdoaTracker:
     def _hop(self, end_index: int, rate: FloatArray | None) -> TdoaTracks:
         """Analyse the window ending just before stream index ``end_index``."""
         frame = self._ring.latest(self.config.gcc.frame_length, out=self._frame)
-        dt = 0.0 if self._last_hop_end is None else (end_index - self._last_hop_end) / self.sample_rate
+        last = self._last_hop_end
+        dt = 0.0 if last is None else (end_index - last) / self.sample_rate
         self._last_hop_end = end_index
         known = np.isfinite(rate) if rate is not None else np.zeros(self.n_sources, dtype=bool)
         u = np.where(known, rate, 0.0) if rate is not None else np.zeros(self.n_sources)
@@ -288,7 +293,7 @@ class TdoaTracker:
             if not track.started:
                 track.start(z, tcfg.init_std_s, tcfg.init_rate_std)
             track.predict(dt, 0.0, tcfg.rate_noise_free, tcfg.tau_noise)
-            track.update(z, result.lag_s, 0.0, float(self._meas_var(h)), tcfg.max_rate)
+            track.update(z, result.lag_s, 0.0, self._meas_var_scalar(h), tcfg.max_rate)
             track.state, track.confidence = TrackState.TRACKING, self._conf(h)
             confs[self._identifying] = track.confidence
         return confs
@@ -297,6 +302,11 @@ class TdoaTracker:
         """Measurement variance [s^2] of peaks of the given heights (lower: less trusted)."""
         tcfg = self.config.tracker
         quality = np.clip(np.asarray(height, dtype=float) / tcfg.full_confidence_height, 0.25, 1.0)
+        return (tcfg.measurement_std_s / quality) ** 2
+
+    def _meas_var_scalar(self, height: float) -> float:
+        tcfg = self.config.tracker
+        quality = min(1.0, max(0.25, height / tcfg.full_confidence_height))
         return (tcfg.measurement_std_s / quality) ** 2
 
     def _conf(self, height: float) -> float:
@@ -309,10 +319,7 @@ class TdoaTracker:
             noise = tcfg.rate_noise_aided if known[i] else tcfg.rate_noise_free
             t.predict(dt, float(u[i]), noise, tcfg.tau_noise)
         valid = all(r.valid for r in results)
-        if valid:
-            picks = self._associate(results, u)
-        else:
-            picks = [None] * self.n_sources
+        picks = self._associate(results, u) if valid else [None] * self.n_sources
         confs = []
         for i, t in enumerate(self._tracks):
             pick = picks[i]
@@ -320,7 +327,7 @@ class TdoaTracker:
                 z, h, lag = pick
                 if not t.started:
                     t.start(z, tcfg.init_std_s * 4, tcfg.init_rate_std)
-                t.update(z, lag, float(u[i]), float(self._meas_var(h)), tcfg.max_rate)
+                t.update(z, lag, float(u[i]), self._meas_var_scalar(h), tcfg.max_rate)
                 t.state, t.confidence = TrackState.TRACKING, self._conf(h)
                 confs.append(t.confidence)
                 continue

@@ -34,7 +34,8 @@ def far_field_mix(tau_of_t: list[Callable[[np.ndarray], np.ndarray] | float], n:
             spec = np.fft.rfft(src)
             f = np.fft.rfftfreq(src.size, 1 / FS)
             out[:, 0] += src[32 : 32 + n]
-            out[:, 1] += np.fft.irfft(spec * np.exp(-2j * np.pi * f * tau_fn), src.size)[32 : 32 + n]
+            late = np.fft.irfft(spec * np.exp(-2j * np.pi * f * tau_fn), src.size)
+            out[:, 1] += late[32 : 32 + n]
             continue
         fine = resample_poly(src, UP, 1)
         grid = (np.arange(fine.size) / UP - 32) / FS
