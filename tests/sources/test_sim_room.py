@@ -199,3 +199,16 @@ def test_pose_outside_the_room_is_refused() -> None:
             source.set_mic_pose(Pose2D(4.5, 1.0, 0.0))
         with pytest.raises(GeometryError, match="of a source"):
             source.set_mic_pose(Pose2D(4.232 - 0.1, 2.734, 0.0))
+
+
+def test_ray_tracing_needs_the_pyroomacoustics_renderer() -> None:
+    room = RoomConfig(absorption=0.7, max_order=3, ray_tracing=True)
+    with pytest.raises(ValueError, match="ray_tracing needs renderer='pyroomacoustics'"):
+        SimSourceConfig(room=room)
+    config = SimSourceConfig(room=room, renderer="pyroomacoustics", identification_s=0.0)
+    with make_source(config) as source:
+        rirs = source.rirs
+        block = source.read()
+    late = rirs[:, :, round(0.05 * FS) :]  # beyond order-3 images: the ray-traced tail
+    assert np.all(np.linalg.norm(late, axis=2) > 0.01 * np.linalg.norm(rirs, axis=2))
+    assert block.samples.shape == (320, 2) and np.all(np.isfinite(block.samples))
