@@ -1,0 +1,77 @@
+"""Kalman track maths and the gated global assignment with signature costs."""
+
+import numpy as np
+import pytest
+
+from service.messages import TrackState
+from service.tracking.association import assign, expected_profiles, signature_cost
+from service.tracking.tracks import Track
+
+
+def test_constant_rate_is_learned_and_coasting_follows_it() -> None:
+    track = Track(reach=1e-3)
+    track.start(0.0, 10e-6, 2e-4)
+    rate, dt = 150e-6, 0.032  # [s/s], [s]
+    rng = np.random.default_rng(0)
+    for k in range(1, 80):
+        track.predict(dt, 0.0, 3e-4, 2e-6)
+        track.update(rate * k * dt + rng.normal(0, 3e-6), 0.0, 0.0, (5e-6) ** 2, 2e-3)
+    assert track.rate_bias == pytest.approx(rate, abs=15e-6)
+    before, std_before = track.tau, track.std
+    for _ in range(10):  # no measurements: coast on the learned rate, variance grows
+        track.predict(dt, 0.0, 3e-4, 2e-6)
+    assert track.tau == pytest.approx(before + 10 * dt * rate, abs=8e-6)
+    assert track.std > 2 * std_before
+
+
+def test_given_motion_rate_and_lag_are_compensated() -> None:
+    track = Track(reach=1e-3)
+    track.start(0.0, 5e-6, 1e-5)
+    u, dt, lag = -200e-6, 0.032, 0.1  # commanded tau rate [s/s]; the estimate is 0.1 s old
+    for k in range(1, 40):
+        track.predict(dt, u, 3e-5, 2e-6)
+        seen = u * (k * dt - lag)  # tau as it was lag seconds ago
+        track.update(seen, lag, u, (5e-6) ** 2, 2e-3)
+    assert track.tau == pytest.approx(u * 39 * dt, abs=2e-6)
+    assert abs(track.rate_bias) < 10e-6
+
+
+def test_tau_is_clipped_to_the_physical_range() -> None:
+    track = Track(reach=6e-4)
+    track.start(5.9e-4, 5e-6, 1e-4)
+    for _ in range(30):
+        track.predict(0.032, 1e-3, 3e-5, 2e-6)
+    assert track.tau <= 6e-4
+
+
+def test_lost_message_has_zero_confidence_and_no_nan() -> None:
+    track = Track(reach=6e-4)
+    track.state = TrackState.LOST
+    msg = track.message(0.7)
+    assert msg.confidence == 0.0 and np.isfinite(msg.tau_s) and np.isfinite(msg.std_s)
+
+
+def test_assignment_takes_the_globally_cheapest_pairs() -> None:
+    # two tracks both nearest to peak 0; globally, track 1 must take peak 1
+    y = np.array([[1e-6, 30e-6], [8e-6, 12e-6]])
+    s = np.full_like(y, (10e-6) ** 2)
+    got = assign(y, s, np.ones_like(y, dtype=bool), np.full(2, 60e-6), 16.0)
+    assert got.tolist() == [0, 1]
+
+
+def test_outside_the_gate_is_a_miss() -> None:
+    y = np.array([[70e-6, -90e-6]])
+    s = np.full_like(y, (10e-6) ** 2)
+    assert assign(y, s, np.ones_like(y, dtype=bool), np.array([62.5e-6]), 16.0).tolist() == [-1]
+
+
+def test_signature_breaks_a_tie_in_tau() -> None:
+    power = np.array([[9.0, 9.0, 1.0, 1.0], [1.0, 1.0, 9.0, 9.0]])  # low- and high-band source
+    profiles = expected_profiles(power)
+    coherence = np.array([[0.05, 0.05, 0.4, 0.4], [0.4, 0.4, 0.05, 0.05]])  # high, low peak
+    sig = signature_cost(coherence, profiles)
+    assert sig[0, 1] < sig[0, 0] and sig[1, 0] < sig[1, 1]
+    y = np.full((2, 2), 5e-6)  # both peaks equally near both tracks
+    s = np.full_like(y, (10e-6) ** 2)
+    got = assign(y, s, np.ones_like(y, dtype=bool), np.full(2, 60e-6), 16.0, 4.0 * sig)
+    assert got.tolist() == [1, 0]
