@@ -215,9 +215,6 @@ class SimSourceConfig(_StreamConfig):
     prune_energy: float = Field(
         1e-6, ge=0, lt=0.1, description="fast renderer: fraction of reflected energy dropped [1]"
     )
-    fraction_phases: int = Field(
-        32, ge=2, le=256, description="fast renderer: fractional-delay table steps per sample"
-    )
     realtime: bool = Field(False, description="pace blocks at real time")
     duration_s: float | None = Field(
         None, gt=0, description="end of stream after this much audio [s]; None = endless"

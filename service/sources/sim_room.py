@@ -144,7 +144,10 @@ class SimRoomSource(SourceBase):
             raise GeometryError(f"a microphone at {pose} is within {SOURCE_MARGIN_M} m of a source")
 
     def set_mic_pose(self, pose: Pose2D) -> None:
-        """Mic-frame pose in the world (x, y [m], theta [rad]); applies from the next block."""
+        """Mic-frame pose in the world (x, y [m], theta [rad]); applies from the next block.
+
+        May be called from another thread than ``read()`` (one reference assignment).
+        """
         self._check_pose(pose)
         self._pending = pose
 

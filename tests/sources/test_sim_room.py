@@ -212,3 +212,12 @@ def test_ray_tracing_needs_the_pyroomacoustics_renderer() -> None:
     late = rirs[:, :, round(0.05 * FS) :]  # beyond order-3 images: the ray-traced tail
     assert np.all(np.linalg.norm(late, axis=2) > 0.01 * np.linalg.norm(rirs, axis=2))
     assert block.samples.shape == (320, 2) and np.all(np.isfinite(block.samples))
+
+
+def test_duration_ends_the_stream() -> None:
+    config = SimSourceConfig(duration_s=0.05, block_size=320, identification_s=0.0)
+    with make_source(config) as source:
+        sizes = []
+        while (block := source.read()) is not None:
+            sizes.append(block.n_frames)
+    assert sizes == [320, 320, 160]
