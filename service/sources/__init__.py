@@ -4,6 +4,7 @@
 neither PortAudio nor pyroomacoustics; those load when an ALSA or simulated source is made.
 """
 
+from service.sources.alsa import DeviceLostError
 from service.sources.base import FrameSource, SourceStats, make_source
 from service.sources.config import (
     AlsaSourceConfig,
@@ -16,16 +17,20 @@ from service.sources.config import (
     WavSourceConfig,
     parse_source_config,
 )
+from service.sources.schedule import Phase, SourceSchedule
 
 __all__ = [
     "AlsaSourceConfig",
+    "DeviceLostError",
     "FrameSource",
+    "Phase",
     "RenderMethod",
     "RoomConfig",
     "SampleFormat",
     "SimSourceConfig",
     "SimSourceSpec",
     "SourceConfig",
+    "SourceSchedule",
     "SourceStats",
     "WavSourceConfig",
     "make_source",
