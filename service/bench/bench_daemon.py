@@ -27,7 +27,7 @@ from service.pipeline.build import build_pipeline
 from service.pipeline.runner import PipelineRunner
 from service.replay import replay_config, replay_to
 from service.scene import DEFAULT_SCENE
-from service.sources import RoomConfig, SimSourceConfig, make_source
+from service.sources import RoomConfig, SimSourceConfig, WavSourceConfig, make_source
 
 IDENTIFY_S = 1.0
 
@@ -45,12 +45,26 @@ def _config(port: int, realtime: bool) -> ServiceConfig:
     )
 
 
-def measure_latency(seconds: float) -> tuple[list[float], int]:
+def render_recording(config: ServiceConfig, path: Path, seconds: float) -> Path:
+    """Write ``seconds`` of the simulated room (static at its start pose) to a float WAV."""
+    chunks = []
+    with make_source(config.source) as source:
+        while (block := source.read()) is not None and block.start_time < seconds:
+            chunks.append(block.samples)
+    sf.write(path, np.concatenate(chunks), config.source.sample_rate, subtype="FLOAT")
+    return path
+
+
+def measure_latency(seconds: float, folder: Path) -> tuple[list[float], int]:
     """Latencies [s] of the first publication of every hop after identification, and the
-    number of twists that did not arrive."""
+    number of twists that did not arrive. The audio is a recording paced at real time (a
+    capture device's blocks cost nothing to produce; the room is rendered beforehand)."""
     port = free_port()
-    config = _config(port, realtime=True)
-    home = teach_in_room(config, DEFAULT_SCENE.home.to_pose())
+    rendered = _config(port, realtime=False)
+    home = teach_in_room(rendered, DEFAULT_SCENE.home.to_pose())
+    wav = render_recording(rendered, folder / "latency.wav", 3 * IDENTIFY_S + seconds + 1.0)
+    source = WavSourceConfig(path=wav, block_size=512, realtime=True)
+    config = rendered.model_copy(update={"source": source, "n_sources": 3})
     router = BusConfig(mode=SessionMode.ROUTER, listen=(f"tcp/127.0.0.1:{port}",))
     received: list[float] = []
     ticks: list[tuple[int, float]] = []  # (id of the hop result, arrival of its last block)
@@ -65,18 +79,24 @@ def measure_latency(seconds: float) -> tuple[list[float], int]:
             make_source(config.source) as source,
         ):
             publisher.wait_for_matching(5.0)
-            runner = PipelineRunner(
-                source, build_pipeline(config, home), publisher.publish, None, config.supervisor
-            )
 
-            def on_tick(result) -> None:  # called right after each twist is sent
+            def on_sent(result) -> None:  # called right after each twist is put
                 ticks.append(
                     (result.tracks.sample_index, result.arrival_s) if result else (-1, -1.0)
                 )
 
+            runner = PipelineRunner(
+                source,
+                build_pipeline(config, home),
+                publisher.publish,
+                None,
+                config.supervisor,
+                on_sent=on_sent,
+            )
+
             timer = threading.Timer(3 * IDENTIFY_S + seconds, stop.set)
             timer.start()
-            runner.run(stop, on_tick)
+            runner.run(stop)
             timer.cancel()
         deadline = time.monotonic() + 1.0
         while len(received) < len(ticks) + 1 and time.monotonic() < deadline:
@@ -90,18 +110,12 @@ def measure_latency(seconds: float) -> tuple[list[float], int]:
     return latencies[int(3 * IDENTIFY_S / 0.032) :], max(0, len(ticks) + 1 - len(received))
 
 
-def measure_replay(seconds: float) -> tuple[float, float]:
+def measure_replay(seconds: float, folder: Path) -> tuple[float, float]:
     """(audio seconds, wall seconds) of a replay of a rendered recording."""
     config = _config(free_port(), realtime=False)
     home = teach_in_room(config, DEFAULT_SCENE.home.to_pose())
-    with tempfile.TemporaryDirectory() as folder:
-        path = Path(folder) / "recording.wav"
-        chunks = []
-        with make_source(config.source) as source:
-            while (block := source.read()) is not None and block.start_time < seconds:
-                chunks.append(block.samples)
-        sf.write(path, np.concatenate(chunks), 16000, subtype="FLOAT")
-        summary = replay_to(replay_config(config, path, home, IDENTIFY_S), home, None)
+    path = render_recording(config, folder / "replay.wav", seconds)
+    summary = replay_to(replay_config(config, path, home, IDENTIFY_S), home, None)
     return summary.audio_s, summary.wall_s
 
 
@@ -110,7 +124,9 @@ def _percentile(values: list[float], q: float) -> float:
 
 
 def main(seconds: float, replay_seconds: float) -> None:
-    latencies, lost = measure_latency(seconds)
+    with tempfile.TemporaryDirectory() as tmp:
+        latencies, lost = measure_latency(seconds, Path(tmp))
+        audio, wall = measure_replay(replay_seconds, Path(tmp))
     window_ms = ServiceConfig().tdoa.gcc.frame_length / 16.0
     print(f"hop -> twist received on <ns>/cmd_vel over Zenoh loopback, {len(latencies)} hops:")
     print(
@@ -118,7 +134,6 @@ def main(seconds: float, replay_seconds: float) -> None:
         f"p99 {_percentile(latencies, 99) * 1e3:.2f} ms, max {max(latencies) * 1e3:.2f} ms "
         f"(+ the {window_ms:.0f} ms analysis window); twists lost: {lost}"
     )
-    audio, wall = measure_replay(replay_seconds)
     print(f"replay: {audio:.1f} s of audio in {wall:.2f} s = {audio / wall:.0f}x real time")
 
 

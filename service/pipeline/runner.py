@@ -11,6 +11,7 @@ caller's thread:   publishes the twist at a fixed rate, zeros included, so that 
 from __future__ import annotations
 
 import collections
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -73,6 +74,7 @@ class PipelineRunner:
         supervisor: SupervisorConfig,
         queue_blocks: int = 64,
         status_every: int = 4,
+        on_sent: Callable[[Any | None], None] | None = None,
     ) -> None:
         self._source = source
         self._pipeline = pipeline
@@ -85,7 +87,9 @@ class PipelineRunner:
         self._ready = threading.Condition()
         self._source_done = threading.Event()
         self._done = threading.Event()
-        self._new_hop = threading.Event()
+        self._send_lock = threading.Lock()
+        self._last_sent = -math.inf
+        self._on_sent = on_sent
         self._latest: tuple[float, Any] | None = None
         self.counters = RunnerCounters()
 
@@ -135,7 +139,7 @@ class PipelineRunner:
             if results:
                 self.counters.hops += len(results)
                 self._latest = (time.monotonic(), results[-1])
-                self._new_hop.set()
+                self._send(results[-1].twist, results[-1])  # at once: no thread hand-off
         self._done.set()
 
     def _current_twist(self, now: float) -> tuple[Twist2D, Any | None]:
@@ -157,32 +161,37 @@ class PipelineRunner:
         period = 1.0 / self._config.publish_rate_hz
         tick = 0
         try:
-            while not stop.is_set() and not self._done.is_set():
-                twist, result = self._current_twist(time.monotonic())
-                self._send(twist)
+            while not stop.wait(period) and not self._done.is_set():
+                now = time.monotonic()
+                twist, result = self._current_twist(now)
+                if now - self._last_sent >= 0.9 * period or result is None:
+                    self._send(twist, result)  # heartbeat, or zero when the audio stalled
                 if self._publish_status is not None and tick % self._status_every == 0:
                     self._send_status(result)
                 if on_tick is not None:
                     on_tick(result)
                 tick += 1
-                self._new_hop.wait(period)  # a new hop, or the heartbeat period
-                self._new_hop.clear()
         finally:
             self._done.set()
-            self._send(Twist2D.zero(time.monotonic()))
+            self._send(Twist2D.zero(time.monotonic()), None)
             for thread in threads:
                 thread.join(timeout=2.0)
         if not self.counters.end_reason:
             self.counters.end_reason = HoldReason.STOPPED.value
         return self.counters
 
-    def _send(self, twist: Twist2D) -> None:
+    def _send(self, twist: Twist2D, result: Any | None) -> None:
+        """Publish one twist (from the processing or the caller's thread, serialised)."""
         if not twist.is_finite():  # the servo stage never makes one; belt and braces
             twist = Twist2D.zero(twist.stamp)
-        self._publish_twist(twist)
-        self.counters.twists_published += 1
-        if not any(twist.as_array()):
-            self.counters.zero_twists += 1
+        with self._send_lock:
+            self._publish_twist(twist)
+            self._last_sent = time.monotonic()
+            self.counters.twists_published += 1
+            if not any(twist.as_array()):
+                self.counters.zero_twists += 1
+            if self._on_sent is not None:
+                self._on_sent(result)
 
     def _send_status(self, result: Any | None) -> None:
         try:
