@@ -183,4 +183,7 @@ def _check_consistency(config: ServiceConfig, origin: str) -> None:
                 f"identification.seconds_per_source "
                 f"({config.identification.seconds_per_source} s)"
             )
-    config.source_count()
+    try:
+        config.source_count()
+    except ConfigError as exc:
+        raise ConfigError(f"{origin}: {exc}") from None

@@ -1,0 +1,63 @@
+"""One settings object from TOML + environment; every mistake names its dotted path."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from service.config import load_config
+from service.errors import ConfigError
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("name", ["simulation", "laptop-usb-mic", "robot-lan"])
+def test_shipped_examples_load(name: str) -> None:
+    config = load_config(ROOT / "deploy" / "config" / f"{name}.toml")
+    assert config.source_count() == 3
+
+
+def test_defaults_are_the_simulated_scene_on_loopback() -> None:
+    config = load_config()
+    assert config.source.type == "sim" and config.source_count() == 3
+    assert config.bus.multicast_scouting is False
+    assert all("127.0.0.1" in e for e in (config.bus.connect or ()))
+
+
+def test_environment_overrides_the_file(tmp_path: Path, monkeypatch) -> None:
+    path = tmp_path / "c.toml"
+    path.write_text("[control]\ngain = 0.5\n")
+    assert load_config(path).control.gain == 0.5
+    monkeypatch.setenv("AURAL_SERVO__CONTROL__GAIN", "1.25")
+    assert load_config(path).control.gain == 1.25
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("[control]\ngainn = 1\n", "control.gainn: Extra inputs"),
+        ("[tdoa.gcc]\nhop = 'fast'\n", "tdoa.gcc.hop"),
+        ("[microphones]\nspacing_m = -0.2\n", "microphones.spacing_m"),
+        (
+            "[tdoa.gcc]\nframe_length = 64\nhop = 32\n[microphones]\nspacing_m = 1.0\n",
+            "shorter than twice the largest delay",
+        ),
+        ("[source]\ntype = 'sim'\nmic_spacing = 0.3\n", "differs from microphones.spacing_m"),
+        ("[source]\ntype = 'alsa'\n", "n_sources"),
+        ("[source]\ntype = 'tape'\n", "source"),
+        ("control = 3\n", "control"),
+        ("not toml at all [", "not valid TOML"),
+    ],
+)
+def test_mistakes_name_their_path(tmp_path: Path, text: str, message: str) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=message) as info:
+        load_config(path)
+    assert str(path) in str(info.value)
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="no such configuration file"):
+        load_config(tmp_path / "absent.toml")
