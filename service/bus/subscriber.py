@@ -58,6 +58,7 @@ class TwistSubscriber:
         self._counts = TwistCounts()
         self._latest: Twist2D | None = None
         self._fresh = False
+        codec.typestore()  # load it now (~0.1 s), not while decoding the first command
         self._sub = session.declare_subscriber(self.key, self._on_sample)
 
     def _count(self, **increments: int) -> None:
