@@ -122,6 +122,11 @@ class GccPhat:
         self._w32 = self._omega.astype(np.float32)
         self._w2_32 = (self._omega**2).astype(np.float32)
         self._reach = reach
+        self._kx = np.linspace(-2.2 * reach, 2.2 * reach, 4097)  # kernel table [s]
+        kph = np.outer(self._kx, self._omega)
+        self._kv = np.cos(kph).mean(axis=1)  # K(x) = mean_k cos(w_k x)
+        self._kd = -(np.sin(kph) * self._omega).mean(axis=1)  # K'(x)
+        self._k2 = -float(np.mean(self._omega**2))  # K''(0)
         self._alpha = 10.0 / (max_tau * sample_rate)
         self._avg: npt.NDArray[np.complex64] | None = None
         self._auto: npt.NDArray[np.float32] | None = None
@@ -221,6 +226,38 @@ class GccPhat:
         return GccResult(
             taus[order], heights[order], bands[order], band_power, self.lag_s(), FrameCheck.OK
         )
+
+    def deflate(self, taus: FloatArray, heights: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Joint refinement of the peaks known to be sources: remove the bias that each one's
+        kernel puts on the others (PHAT only; other weightings are returned unchanged).
+
+        With G = <X2 X1*> / <|X1||X2|>, sources at lags tau_q give R(tau) ~ sum_q a_q K(tau -
+        tau_q), K(x) = mean_k cos(w_k x). The amplitudes solve K(tau_p - tau_q) a = heights;
+        each observed peak then moves to where its own term alone would peak:
+        tau_p = obs_p + sum_{q != p} a_q K'(obs_p - tau_q) / (a_p K''(0)). Two passes; no
+        change when two peaks are within 1.5 samples, and at most 0.25 sample.
+        taus (k,) [s], heights (k,) -> refined taus (k,) [s], amplitudes (k,).
+        """
+        if self.config.weighting is not Weighting.PHAT or taus.size < 2:
+            return taus, heights
+        gaps = np.abs(taus[:, None] - taus[None, :]) + np.eye(taus.size)
+        if gaps.min() * self.sample_rate < 1.5:  # merged main lobes: the model does not hold
+            return taus, heights
+        cap = 0.25 / self.sample_rate  # sidelobe biases are a fraction of a sample
+        est = taus
+        amp = heights
+        for _ in range(2):
+            diff = taus[:, None] - est[None, :]
+            try:
+                amp = np.linalg.solve(np.interp(diff, self._kx, self._kv), heights)
+            except np.linalg.LinAlgError:
+                return taus, heights
+            if np.any(amp <= 0):
+                return taus, heights
+            slope = np.interp(diff, self._kx, self._kd) * amp[None, :]
+            np.fill_diagonal(slope, 0.0)
+            est = taus + np.clip(slope.sum(axis=1) / (amp * self._k2), -cap, cap)
+        return np.clip(est, -self._reach, self._reach), amp
 
     def _nonlin_curve(self, g: npt.NDArray[np.complex64]) -> FloatArray:
         re = self._cos * g.real + self._msin * g.imag

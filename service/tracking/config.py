@@ -60,6 +60,18 @@ class TrackerConfig(BaseModel):
         description="two live tracks predicted closer than this share one merged peak whose "
         "position is biased: both coast on their prediction instead [s]",
     )
+    interference_separation_s: float = Field(
+        160e-6, ge=0.0,
+        description="tracks closer than this (~2.5 samples) see peaks biased by each other [s]",
+    )
+    interference_inflation: float = Field(
+        25.0, ge=1.0,
+        description="... so their measurement variance is multiplied by this [1]",
+    )
+    joint_refinement: bool = Field(
+        True, description="refine the peaks given to tracks jointly, removing the bias each "
+        "source's correlation kernel puts on the others",
+    )
     signature_weight: float = Field(
         4.0, ge=0.0,
         description="cost of a full spectral-signature mismatch, in squared sigmas [1]",
@@ -68,7 +80,7 @@ class TrackerConfig(BaseModel):
         8e-6, gt=0.0, description="std of tau when a track starts from identification [s]"
     )
     init_rate_std: float = Field(
-        2e-4, gt=0.0, description="std of tau_dot when a track starts [s/s]"
+        5e-5, gt=0.0, description="std of tau_dot when a track starts [s/s]"
     )
     max_rate: float = Field(
         2e-3, gt=0.0, description="|tau_dot| estimates are clipped to this [s/s]"

@@ -320,14 +320,18 @@ class TdoaTracker:
             t.predict(dt, float(u[i]), noise, tcfg.tau_noise)
         valid = all(r.valid for r in results)
         picks = self._associate(results, u) if valid else [None] * self.n_sources
+        if self.config.tracker.joint_refinement and len(self._gccs) == 1:
+            picks = self._joint(picks)
         confs = []
+        crowd = self._crowding()
         for i, t in enumerate(self._tracks):
             pick = picks[i]
             if pick is not None:
                 z, h, lag = pick
                 if not t.started:
                     t.start(z, tcfg.init_std_s * 4, tcfg.init_rate_std)
-                t.update(z, lag, float(u[i]), self._meas_var_scalar(h), tcfg.max_rate)
+                r = self._meas_var_scalar(h) * crowd[i]
+                t.update(z, lag, float(u[i]), r, tcfg.max_rate)
                 t.state, t.confidence = TrackState.TRACKING, self._conf(h)
                 confs.append(t.confidence)
                 continue
@@ -339,6 +343,31 @@ class TdoaTracker:
                 t.state = TrackState.LOST
                 confs.append(0.0)
         return confs
+
+    def _crowding(self) -> list[float]:
+        """Measurement-variance factor per track: large when another live track is so near
+        that the two sources' correlation peaks pull on each other."""
+        tcfg = self.config.tracker
+        live = [t for t in self._tracks if t.started and t.state is not TrackState.LOST]
+        out = []
+        for t in self._tracks:
+            near = any(o is not t and abs(o.tau - t.tau) < tcfg.interference_separation_s
+                       for o in live)
+            out.append(tcfg.interference_inflation if near else 1.0)
+        return out
+
+    def _joint(self, picks: list[Pick | None]) -> list[Pick | None]:
+        """Refine the peaks given to tracks jointly (their kernels bias one another)."""
+        idx = [i for i, p in enumerate(picks) if p is not None]
+        if len(idx) < 2:
+            return picks
+        taus = np.array([picks[i][0] for i in idx])  # type: ignore[index]
+        heights = np.array([picks[i][1] for i in idx])  # type: ignore[index]
+        refined, _ = self._gccs[0].deflate(taus, heights)
+        out = list(picks)
+        for i, tau in zip(idx, refined.tolist(), strict=True):
+            out[i] = (tau, picks[i][1], picks[i][2])  # type: ignore[index]
+        return out
 
     def _associate(self, results: list[GccResult], u: FloatArray) -> list[Pick | None]:
         """(z [s], height, lag [s]) chosen for each track, or None."""
