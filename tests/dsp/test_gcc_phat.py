@@ -103,3 +103,18 @@ def test_bad_frames_give_no_estimate(spoil: str, expected: FrameCheck) -> None:
     assert check_frame(x, cfg) is expected
     res = GccPhat(cfg, FS, MICS.max_tau).process(x)
     assert not res.valid and res.taus.size == 0 and math.isfinite(res.lag_s)
+
+
+def test_joint_refinement_removes_the_mutual_sidelobe_bias() -> None:
+    taus = np.array([-120e-6, 40e-6, 200e-6])  # 2.6 samples apart: kernels pull on each other
+    gcc = GccPhat(GccPhatConfig(), FS, MICS.max_tau)
+    x = delayed_pair(list(taus), 2048 * 12, seed=11, snr_db=30.0)
+    for k in range(0, x.shape[0] - 2048 + 1, 512):
+        res = gcc.process(x[k : k + 2048])
+    raw = np.sort(res.taus[:3])
+    order = np.argsort(res.taus[:3])
+    refined, amps = gcc.deflate(res.taus[:3][order], res.heights[:3][order])
+    raw_err = np.abs(raw - taus).max()
+    assert raw_err > 2e-6  # the bias is real
+    assert np.abs(refined - taus).max() < raw_err / 2
+    assert np.all(amps > 0)
