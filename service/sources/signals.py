@@ -123,14 +123,14 @@ def _speech_sos(fs: int) -> FloatArray:
 class _Syllables:
     """Speech-shaped carrier times a random raised-sine syllable envelope."""
 
-    def __init__(self, cfg: SpeechLikeNoise, fs: int, seed: int) -> None:
-        carrier_rng = np.random.default_rng([seed, cfg.seed_offset])
+    def __init__(self, cfg: SpeechLikeNoise, fs: int, seed: list[int]) -> None:
+        carrier_rng = np.random.default_rng([*seed, cfg.seed_offset])
         self._carrier = _FilteredNoise(
             carrier_rng, _speech_sos(fs), _gain(cfg.level_db) * math.sqrt(2)
         )
         # its own generator, so the signal does not depend on the block sizes asked for
         self._cfg, self._fs = cfg, fs
-        self._rng = np.random.default_rng([seed, cfg.seed_offset, 1])
+        self._rng = np.random.default_rng([*seed, cfg.seed_offset, 1])
         self._envelope = np.zeros(0)
         voiced, pause = np.mean(cfg.syllable_s), np.mean(cfg.pause_s)
         self.rms = _gain(cfg.level_db) * math.sqrt(voiced / (voiced + pause))
@@ -172,11 +172,15 @@ class _LoopedFile:
         return self._data[idx]
 
 
-def make_signal(cfg: SignalConfig, sample_rate: int, seed: int) -> SignalGenerator:
-    """A generator for ``cfg`` at ``sample_rate`` [Hz]; random ones seeded by seed + seed_offset."""
+def make_signal(
+    cfg: SignalConfig, sample_rate: int, seed: int, source_index: int = 0
+) -> SignalGenerator:
+    """A generator for ``cfg`` at ``sample_rate`` [Hz]; random ones seeded by (seed,
+    source_index, seed_offset), so that two sources with the same settings are independent."""
     if isinstance(cfg, FileSignal):
         return _LoopedFile(cfg, sample_rate)
-    rng = np.random.default_rng([seed, cfg.seed_offset])
+    seed = [seed, source_index]
+    rng = np.random.default_rng([*seed, cfg.seed_offset])
     if isinstance(cfg, WhiteNoise):
         return _FilteredNoise(rng, None, _gain(cfg.level_db))
     if isinstance(cfg, BandNoise):

@@ -88,7 +88,8 @@ class SimRoomSource(SourceBase):
             config.fade_s,
         )
         self._signals = [
-            make_signal(s.signal, config.sample_rate, config.seed) for s in config.sources
+            make_signal(s.signal, config.sample_rate, config.seed, i)
+            for i, s in enumerate(config.sources)
         ]
         self._noise_rng = np.random.default_rng([config.seed, 0x5E5])
         start = config.start_pose.to_pose()

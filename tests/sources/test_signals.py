@@ -65,3 +65,10 @@ def test_file_signal_loops_and_is_resampled(tmp_path: Path) -> None:
     with pytest.raises(SourceError, match="silent or empty"):
         sf.write(tmp_path / "zero.wav", np.zeros((100, 1)), FS)
         make_signal(FileSignal(path=tmp_path / "zero.wav"), FS, seed=0)
+
+
+def test_two_sources_with_the_same_settings_are_independent() -> None:
+    """A TOML file that lists sources without seed offsets must not give coherent sources."""
+    a = make_signal(WhiteNoise(), FS, 0, source_index=0).generate(FS)
+    b = make_signal(WhiteNoise(), FS, 0, source_index=1).generate(FS)
+    assert abs(np.corrcoef(a, b)[0, 1]) < 0.05

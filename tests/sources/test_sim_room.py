@@ -45,7 +45,10 @@ def test_constant_pose_equals_plain_convolution_for_any_block_size() -> None:
     with make_source(config) as source:
         rendered = _render(source, frames)
         rirs = source.rirs
-    dry = [make_signal(s.signal, FS, config.seed).generate(frames) for s in config.sources]
+    dry = [
+        make_signal(s.signal, FS, config.seed, i).generate(frames)
+        for i, s in enumerate(config.sources)
+    ]
     expected = np.stack(
         [sum(np.convolve(dry[s], rirs[m, s])[:frames] for s in range(3)) for m in range(2)], axis=1
     )
