@@ -27,23 +27,25 @@ def endpoint(port: int) -> str:
     return f"tcp/127.0.0.1:{port}"
 
 
-def spawn_base(port: int, *extra: str) -> subprocess.Popen[str]:
-    """``aural-servo base --sim`` as a client of the router on ``port``."""
+# `aural-servo base` with only its own sub-command registered: the same parser and handler,
+# without importing every other command (the full CLI takes seconds to start on a busy machine).
+_BASE_ONLY = """
+import sys
+from service.cli import OneLineArgumentParser, cmd_base
+parser = OneLineArgumentParser(prog="aural-servo")
+cmd_base.register(parser.add_subparsers(parser_class=OneLineArgumentParser))
+args = parser.parse_args(sys.argv[1:])
+sys.exit(args.handler(args))
+"""
+
+
+def spawn_base(port: int, *extra: str, full_cli: bool = False) -> subprocess.Popen[str]:
+    """``aural-servo base --sim`` as a client of the router on ``port``; ``full_cli``: through
+    ``python -m service`` exactly as a user runs it."""
+    launcher = ["-m", "service"] if full_cli else ["-c", _BASE_ONLY]
+    options = ["--sim", "--print-every", "0", "-e", endpoint(port), "--connect-timeout", "30"]
     return subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "service",
-            "base",
-            "--sim",
-            "--print-every",
-            "0",
-            "-e",
-            endpoint(port),
-            "--connect-timeout",
-            "30",
-            *extra,
-        ],
+        [sys.executable, *launcher, "base", *options, *extra],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

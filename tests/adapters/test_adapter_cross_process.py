@@ -75,14 +75,14 @@ class Rig:
 
 
 @contextmanager
-def router_with_base(*base_args: str) -> Iterator[Rig]:
+def router_with_base(*base_args: str, full_cli: bool = False) -> Iterator[Rig]:
     port = free_port()
     conf = BusConfig(mode=SessionMode.ROUTER, listen=(endpoint(port),), connect=())
     states, alive = StateWatcher(), AliveWatcher()
     with open_session(conf) as session:
         session.declare_subscriber(KEYS.base_state, states)
         session.liveliness().declare_subscriber(KEYS.alive_prefix + "/**", alive, history=True)
-        base = spawn_base(port, *base_args)
+        base = spawn_base(port, *base_args, full_cli=full_cli)
         try:
             alive.wait_for((KEYS.adapter_alive("sim_base"), "PUT"), 30.0)
             states.wait_for(lambda s: s["reason"] == "no_command", 10.0)  # state flows to us
@@ -141,7 +141,7 @@ def test_a_published_twist_moves_the_base_in_another_process(model: KinematicMod
 
 
 def test_base_stops_within_its_timeout_when_the_publisher_is_killed() -> None:
-    with router_with_base() as rig:
+    with router_with_base(full_cli=True) as rig:
         states, alive = rig.states, rig.alive
         publisher = subprocess.Popen([sys.executable, "-c", PUBLISHER, endpoint(rig.port)])
         try:

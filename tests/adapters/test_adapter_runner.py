@@ -55,9 +55,9 @@ def test_lockstep_runner_applies_commands_on_the_simulation_clock() -> None:
             assert pub.wait_for_matching(5.0)
             pub.publish(Twist2D(0.2, 0.0, 0.0))
             assert runner.subscriber.wait_for(lambda c: c.accepted == 1, 5.0)
-            for _ in range(10):  # 1 s of simulation time in ten 0.1 s ticks
-                runner.tick(0.1)
-            last = states.wait_for(lambda s: s["steps"] == 10, 5.0)
+            for k in range(1, 11):  # 1 s of simulation time in ten 0.1 s ticks, in lockstep
+                runner.tick(0.1)  # with this observer: each state is seen before the next tick
+                last = states.wait_for(lambda s, k=k: s["steps"] == k, 10.0)
             with pytest.raises(ConfigError):
                 runner.run(threading.Event())
         alive.wait_for((keys.adapter_alive("sim1"), "DELETE"), 5.0)
