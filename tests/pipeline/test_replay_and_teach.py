@@ -88,11 +88,6 @@ def test_replay_gives_tau_per_hop_matching_the_known_poses(home_file: Path, tmp_
     assert np.all(np.isfinite(twists))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the tracker keeps a silent source TRACKING on a reflection (~16 us off) instead of "
-    "coasting; teach cannot see it is missing. Remove this mark when the tracker is fixed.",
-)
 def test_teach_refuses_when_too_few_sources_are_tracked(tmp_path: Path) -> None:
     config = write_config(
         tmp_path / "silent.toml",
