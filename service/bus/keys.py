@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from service.bus.config import BusConfig, RosTransport, TypeHashStyle
+from service.bus.config import BusConfig, RosTransport, TwistType, TypeHashStyle
 
 TWIST = "geometry_msgs/msg/Twist"
 TWIST_STAMPED = "geometry_msgs/msg/TwistStamped"
@@ -78,7 +78,7 @@ class KeyLayout:
 def key_layout(config: BusConfig) -> KeyLayout:
     """The key layout of ``config`` (namespace, ROS transport, twist type, domain, hash style)."""
     ns = config.namespace
-    twist_type = TWIST if config.twist_type.value == "twist" else TWIST_STAMPED
+    twist_type = TWIST if config.twist_type is TwistType.TWIST else TWIST_STAMPED
 
     def ros_key(topic: str, ros_type: str) -> str:
         if config.ros_transport is RosTransport.RMW_ZENOH:

@@ -157,3 +157,21 @@ def test_opening_on_a_busy_port_is_a_bus_error() -> None:
     with open_session(listener), pytest.raises(BusError, match="cannot open"):  # noqa: SIM117
         with open_session(listener):
             pass
+
+
+@pytest.mark.parametrize(
+    "fields", [{"ros_transport": "rmw_zenoh"}, {"twist_type": "twist_stamped"}]
+)
+def test_twist_subscriber_reads_every_wire_variant(fields: dict[str, object]) -> None:
+    pub_conf, sub_conf = peer_pair(free_port(), **fields)
+    with (
+        open_session(pub_conf) as a,
+        open_session(sub_conf) as b,
+        TwistSubscriber(b, sub_conf) as twists,
+        TwistPublisher(a, pub_conf) as pub,
+    ):
+        assert pub.wait_for_matching(5.0)
+        pub.publish(Twist2D(-0.1, 0.05, 0.25))
+        assert twists.wait_for(lambda c: c.accepted == 1, 5.0)
+        got = twists.take()
+    assert got is not None and got.as_array().tolist() == [-0.1, 0.05, 0.25]
