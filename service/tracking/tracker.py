@@ -199,7 +199,10 @@ class TdoaTracker:
         expected = self._stream_start + self._ring.total_written
         out: list[TdoaTracks] = []
         skip = expected - int(block.first_sample)
-        if skip < 0:  # a gap in the stream: silence, so the hops inside it give no estimate
+        if skip < 0:  # a gap in the stream: silence; no window that overlaps it gives an estimate
+            end = self._ring.total_written - skip
+            self._bad_until = max(self._bad_until, end + self.config.gcc.frame_length - 1)
+            self._bad_check = FrameCheck.SILENT
             self._feed(None, -skip, rate, out)
             skip = 0
         if skip < samples.shape[0]:
@@ -242,7 +245,8 @@ class TdoaTracker:
         check = check_frame(segment, gcfg)
         if check is not FrameCheck.OK:
             self._bad_check = check
-            self._bad_until = self._ring.total_written - gcfg.hop + gcfg.frame_length
+            until = self._ring.total_written - gcfg.hop + gcfg.frame_length
+            self._bad_until = max(self._bad_until, until)
 
     def _hop(self, end_index: int, rate: FloatArray | None) -> TdoaTracks:
         """Analyse the window ending just before stream index ``end_index``."""

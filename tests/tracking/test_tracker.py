@@ -1,5 +1,6 @@
 """TdoaTracker end to end: identification, streaming equivalence, bad blocks, crossing sources."""
 
+import itertools
 import math
 
 import numpy as np
@@ -189,3 +190,15 @@ def test_misuse_raises_config_errors() -> None:
         tracker.end_identification()
     with pytest.raises(ConfigError):
         TdoaTracker(TdoaConfig(tracker=TrackerConfig(mode=AssociationMode.BAND_CODED)), 2, D, FS)
+
+
+def test_a_gap_in_the_stream_is_silence_with_true_time_stamps(mix) -> None:
+    tracker, pos, together = identified(mix, seconds=0.4)
+    first = push_all(tracker, together[:FS], pos, rate=np.zeros(3))
+    gap = 8000  # samples the source dropped
+    after = push_all(tracker, together[FS:], pos + FS + gap, rate=np.zeros(3))
+    stamps = [o.sample_index for o in first + after]
+    assert all(b - a == 512 for a, b in itertools.pairwise(stamps))  # hops inside the gap too
+    in_gap = [o for o in after if o.sample_index < pos + FS + gap + 2048]
+    assert in_gap and all(s.confidence == 0.0 for o in in_gap for s in o.sources)
+    assert np.all(np.abs(after[-1].taus() - np.array(TAUS)) < 10e-6)
