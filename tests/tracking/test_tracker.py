@@ -202,3 +202,14 @@ def test_a_gap_in_the_stream_is_silence_with_true_time_stamps(mix) -> None:
     in_gap = [o for o in after if o.sample_index < pos + FS + gap + 2048]
     assert in_gap and all(s.confidence == 0.0 for o in in_gap for s in o.sources)
     assert np.all(np.abs(after[-1].taus() - np.array(TAUS)) < 10e-6)
+
+
+def test_identify_runs_the_whole_protocol(mix) -> None:
+    tracker = TdoaTracker(TdoaConfig(), 2, D, FS)
+    n = int(0.4 * FS)
+    blocks = [
+        [AudioBlock(mix([const(tau)], n, 50 + i), i * n, FS, 0.0)] for i, tau in enumerate(TAUS[:2])
+    ]
+    identity = tracker.identify(blocks)
+    np.testing.assert_allclose(identity.taus(), TAUS[:2], atol=3e-6)
+    assert all(s.n_hops > 0 and len(s.band_power) == 16 for s in identity.sources)
