@@ -208,7 +208,7 @@ class GccPhat:
             self._auto += (1.0 - lam) * np.abs(cross)
             self._age = lam * (self._age + self.config.hop)
         # PHAT on averaged spectra: <X2 X1*> / <|X1||X2|>, linear in the sources' contributions
-        floor = self.config.phat_epsilon * float(self._auto.mean()) + 1e-30
+        floor = self.config.phat_epsilon * float(self._auto.sum()) / self._auto.size + 1e-30
         g = self._avg / (self._auto + floor)
         gv = g.view(np.float32)  # interleaved (Re, Im) per bin
         if measure_power:
@@ -276,12 +276,16 @@ class GccPhat:
         min_sep = cfg.min_peak_separation_samples / cfg.grid_step_samples
         if min_sep <= 2.0:  # distinct grid maxima are always >= 2 steps apart
             return cand[: cfg.max_peaks]
+        reach = int(np.ceil(min_sep)) - 1  # grid points a kept peak blocks on each side
+        blocked = np.zeros(curve.size + 2 * reach + 2, dtype=bool)
         kept: list[int] = []
         for i in cand[: 4 * cfg.max_peaks].tolist():
-            if all(abs(i - j) >= min_sep for j in kept):
-                kept.append(i)
-                if len(kept) == cfg.max_peaks:
-                    break
+            if blocked[i + reach]:
+                continue
+            kept.append(i)
+            if len(kept) == cfg.max_peaks:
+                break
+            blocked[i : i + 2 * reach + 1] = True
         return np.array(kept, dtype=np.intp)
 
     def _refine(
@@ -302,8 +306,9 @@ class GccPhat:
             return np.zeros(0), np.zeros(0), np.zeros((0, self.n_bands))
         rows = self._basis[idx]  # (k, 2n): cos, -sin of w tau at the grid lags, / n
         if with_bands:
-            pairs = (rows.reshape(idx.size, n, 2) * gv.reshape(n, 2)).sum(axis=2) * n
-            bands = np.add.reduceat(pairs, self._edges, axis=1).astype(np.float64)
+            pairs = gv.reshape(n, 2)
+            contrib = self._cos[idx] * pairs[:, 0] + self._msin[idx] * pairs[:, 1]
+            bands = np.add.reduceat(contrib, self._edges, axis=1).astype(np.float64)
             bands /= self._counts
         else:
             bands = np.zeros((idx.size, self.n_bands))
