@@ -29,6 +29,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.signal import fftconvolve
 
 from service.dsp.config import GccPhatConfig
+from service.errors import ConfigError
 from service.dsp.gcc_phat import GccPhat
 from service.messages import AudioBlock
 from service.tracking.config import TdoaConfig
@@ -363,8 +364,13 @@ def _print(row: dict) -> None:
 def main(args: argparse.Namespace) -> int:
     cfg = TdoaConfig()
     n = args.layouts if args.layouts else (6 if args.quick else 100)
-    rts = [int(r) for r in args.rt60.split(",")] if args.rt60 else (
-        [0, 150, 300] if args.quick else [0, 75, 150, 300])
+    try:
+        rts = [int(r) for r in args.rt60.split(",")] if args.rt60 else (
+            [0, 150, 300] if args.quick else [0, 75, 150, 300])
+    except ValueError as exc:
+        raise ConfigError(f"--rt60 takes comma-separated integers [ms]: {exc}") from exc
+    if not set(rts) <= set(RT60) or n < 1:
+        raise ConfigError(f"--rt60 values must be among {sorted(RT60)}, --layouts >= 1")
     print(f"TDOA bench: d = {D} m, fs = {FS} Hz, frame {cfg.gcc.frame_length} / hop "
           f"{cfg.gcc.hop}, SNR 20 dB, identification {args.t_id} s per source, mix "
           f"{args.t_mix} s; single-source CRLB per frame {crlb_us(cfg):.3f} us")

@@ -4,6 +4,8 @@ session is never closed hangs at exit), scouting off unless asked for."""
 from __future__ import annotations
 
 import json
+import math
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -13,6 +15,7 @@ from service.bus.config import DEFAULT_ROUTER_ENDPOINT, BusConfig, SessionMode
 from service.errors import BusError, ConfigError
 
 DEFAULT_ROUTER_LISTEN = ("tcp/127.0.0.1:7447",)
+RETRY_S = 0.5  # a client waiting for its router tries again this often [s]
 
 
 def resolved_endpoints(config: BusConfig) -> tuple[SessionMode, tuple[str, ...], tuple[str, ...]]:
@@ -71,19 +74,48 @@ def build_zenoh_config(config: BusConfig) -> zenoh.Config:
 def open_session(config: BusConfig) -> Iterator[zenoh.Session]:
     """``with open_session(bus_config) as session:`` a Zenoh session, closed on exit.
 
-    Raises BusError when Zenoh cannot open it (port in use, connect timeout ...). With the
-    default ``connect_timeout_s`` None a client waits for its router; a peer opens at once and
-    keeps trying to connect in the background.
+    Raises BusError when Zenoh cannot open it (port in use, connect timeout ...). A client
+    without a Zenoh file waits for its router (``connect_timeout_s``, None: for ever) in short
+    attempts, so Ctrl-C works while it waits; a peer opens at once and keeps trying to connect
+    in the background.
     """
-    conf = build_zenoh_config(config)
-    try:
-        session = zenoh.open(conf)
-    except zenoh.ZError as exc:
-        _, listen, connect = resolved_endpoints(config)
-        raise BusError(
-            f"cannot open the Zenoh session (listen {list(listen)}, connect {list(connect)}): {exc}"
-        ) from exc
+    session = _open_waiting(config) if _is_waiting_client(config) else _open_once(config)
     try:
         yield session
     finally:
         session.close()
+
+
+def _open_error(config: BusConfig, exc: Exception) -> BusError:
+    _, listen, connect = resolved_endpoints(config)
+    return BusError(
+        f"cannot open the Zenoh session (listen {list(listen)}, connect {list(connect)}): {exc}"
+    )
+
+
+def _open_once(config: BusConfig) -> zenoh.Session:
+    try:
+        return zenoh.open(build_zenoh_config(config))
+    except zenoh.ZError as exc:
+        raise _open_error(config, exc) from exc
+
+
+def _is_waiting_client(config: BusConfig) -> bool:
+    mode, _, connect = resolved_endpoints(config)
+    return config.zenoh_config_file is None and mode is SessionMode.CLIENT and bool(connect)
+
+
+def _open_waiting(config: BusConfig) -> zenoh.Session:
+    """Attempts of at most ``RETRY_S`` until ``connect_timeout_s``: between attempts Python runs
+    its signal handlers (one blocking zenoh.open with timeout -1 would ignore Ctrl-C)."""
+    timeout = config.connect_timeout_s
+    deadline = math.inf if timeout is None else time.monotonic() + timeout
+    while True:
+        attempt = min(RETRY_S, max(deadline - time.monotonic(), 0.001))
+        conf = build_zenoh_config(config)
+        conf.insert_json5("connect/timeout_ms", json.dumps(max(1, round(attempt * 1000))))
+        try:
+            return zenoh.open(conf)
+        except zenoh.ZError as exc:
+            if "Unable to connect" not in str(exc) or time.monotonic() >= deadline:
+                raise _open_error(config, exc) from exc

@@ -129,15 +129,19 @@ def main(run: BaseRun) -> int:
     stop = threading.Event()
     mode, listen, connect = resolved_endpoints(run.bus)
     timer = threading.Timer(run.duration_s or 0.0, stop.set)
+    print(
+        f"sim base ({run.sim.model.value}): {mode.value}, listen {list(listen)}, "
+        f"connect {list(connect)}",
+        flush=True,
+    )
     with (
+        open_session(run.bus) as session,  # Ctrl-C while waiting for the router: exit 130
         stop_on_signals(stop),
-        open_session(run.bus) as session,
         AdapterRunner(session, run.bus, base, run.runner) as runner,
     ):
         print(
-            f"sim base ({run.sim.model.value}) {mode.value} listen={list(listen)} "
-            f"connect={list(connect)}: {keys.cmd_vel} -> {keys.odom}, {keys.pose}, "
-            f"{keys.base_state}; alive {keys.adapter_alive(run.runner.name)}",
+            f"sim base up: {keys.cmd_vel} -> {keys.odom}, {keys.pose}, {keys.base_state}; "
+            f"alive {keys.adapter_alive(run.runner.name)}",
             flush=True,
         )
         if run.duration_s is not None:

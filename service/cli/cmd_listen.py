@@ -108,7 +108,7 @@ def main(
     stop = threading.Event()
     deadline = None if duration_s is None else time.monotonic() + duration_s
     printed = 0
-    with stop_on_signals(stop), open_session(config) as session:
+    with open_session(config) as session, stop_on_signals(stop):
         subs = [session.declare_subscriber(k, on_data) for k in keys or _default_keys(config)]
         alive = key_layout(config).alive_prefix + "/**"
         subs.append(session.liveliness().declare_subscriber(alive, on_alive, history=True))

@@ -240,7 +240,7 @@ class GccPhat:
         """
         if self.config.weighting is not Weighting.PHAT or taus.size < 2:
             return taus, heights
-        gaps = np.abs(taus[:, None] - taus[None, :]) + np.eye(taus.size)
+        gaps = np.abs(taus[:, None] - taus[None, :]) + np.eye(taus.size)  # 1 s on the diagonal
         if gaps.min() * self.sample_rate < 1.5:  # merged main lobes: the model does not hold
             return taus, heights
         cap = 0.25 / self.sample_rate  # sidelobe biases are a fraction of a sample

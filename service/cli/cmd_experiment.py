@@ -1,0 +1,49 @@
+"""``aural-servo experiment fig3 | fig4 | fig5 | rooms | distance``: the paper's experiments and
+beyond, on the lockstep acoustic closed loop; PNG, CSV and a markdown summary into ``--out``."""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+from service.errors import ConfigError
+
+
+def register(commands: argparse._SubParsersAction) -> None:
+    from service.experiments import EXPERIMENTS
+
+    parser = commands.add_parser(
+        "experiment",
+        help="reproduce Fig. 3 / 4 / 5, harder rooms, online distance estimation (simulation)",
+    )
+    parser.add_argument("name", choices=sorted(EXPERIMENTS), help="which experiment")
+    parser.add_argument("--out", type=Path, required=True, help="output folder (created)")
+    parser.add_argument(
+        "--workers", type=int, default=1,
+        help=f"processes for campaigns (spawned; this machine has {os.cpu_count()} cores)",
+    )
+    parser.add_argument("--quick", action="store_true", help="reduced runs (a few per condition)")
+    parser.add_argument("--seed", type=int, default=0, help="base seed of every run (default 0)")
+    parser.add_argument(
+        "--starts", type=int, default=None,
+        help="start poses per condition of a campaign (default: 99 for fig4 and rooms, "
+        "30 for distance; 2-3 with --quick)",
+    )
+    parser.set_defaults(handler=handle)
+
+
+def handle(args: argparse.Namespace) -> int:
+    from service.experiments import EXPERIMENTS, ExperimentOptions
+
+    if args.out.exists() and not args.out.is_dir():
+        raise ConfigError(f"--out {args.out} exists and is not a folder")
+    options = ExperimentOptions(
+        out=args.out, workers=args.workers, quick=args.quick, seed=args.seed, starts=args.starts
+    )
+    result = EXPERIMENTS[args.name](options)
+    print(result.markdown)
+    for path in result.files:
+        print(f"wrote {path}")
+    print(f"experiment {args.name}: wall time {result.wall_s:.1f} s with {args.workers} worker(s)")
+    return 0

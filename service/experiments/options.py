@@ -1,0 +1,50 @@
+"""Options shared by every experiment, and what an experiment hands back."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from service.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class ExperimentOptions:
+    """out: folder for PNG / CSV / markdown; workers: processes for campaigns; quick: reduced
+    runs (CI); seed: base seed of every run; starts: number of start poses per condition of a
+    campaign (None = the experiment's default: 99 for fig4, fewer with ``quick``)."""
+
+    out: Path
+    workers: int = 1
+    quick: bool = False
+    seed: int = 0
+    starts: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.workers < 1:
+            raise ConfigError(f"workers must be >= 1, got {self.workers}")
+        if self.starts is not None and self.starts < 1:
+            raise ConfigError(f"starts must be >= 1, got {self.starts}")
+        if self.seed < 0:
+            raise ConfigError(f"seed must be >= 0, got {self.seed}")
+
+    def n_starts(self, full: int, quick: int) -> int:
+        if self.starts is not None:
+            return self.starts
+        return quick if self.quick else full
+
+    def path(self, name: str) -> Path:
+        self.out.mkdir(parents=True, exist_ok=True)
+        return self.out / name
+
+
+@dataclass(frozen=True)
+class ExperimentResult:
+    """Markdown summary (also written to ``<name>_summary.md``), files written, wall time [s],
+    and the headline success rate per condition (name -> fraction)."""
+
+    name: str
+    markdown: str
+    files: tuple[Path, ...]
+    wall_s: float
+    rates: dict[str, float] = field(default_factory=dict)
