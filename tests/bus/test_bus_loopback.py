@@ -10,10 +10,11 @@ import time
 
 import pytest
 import zenoh
-from bus_helpers import SampleSink, free_port, peer_pair
+from bus_helpers import SampleSink, endpoint, free_port, peer_pair
 from rosbags.typesys import Stores, get_typestore
 
 from service.bus import (
+    BusConfig,
     StatusPublisher,
     TwistPublisher,
     TwistSubscriber,
@@ -175,3 +176,26 @@ def test_twist_subscriber_reads_every_wire_variant(fields: dict[str, object]) ->
         assert twists.wait_for(lambda c: c.accepted == 1, 5.0)
         got = twists.take()
     assert got is not None and got.as_array().tolist() == [-0.1, 0.05, 0.25]
+
+
+def test_a_client_started_before_its_router_waits_for_it() -> None:
+    port = free_port()
+    client = BusConfig(connect=(endpoint(port),))  # connect_timeout_s None: wait for ever
+    opened = threading.Event()
+    failure: list[BaseException] = []
+
+    def open_client() -> None:
+        try:
+            with open_session(client):
+                opened.set()
+        except BaseException as exc:  # reported to the test thread
+            failure.append(exc)
+
+    waiter = threading.Thread(target=open_client, daemon=True)
+    waiter.start()
+    assert not opened.wait(1.0)  # no router yet: the client is still waiting
+    router = BusConfig(mode="router", listen=(endpoint(port),))
+    with open_session(router):
+        assert opened.wait(10.0), failure
+        waiter.join(10.0)
+    assert not failure

@@ -1,0 +1,59 @@
+"""Campaign machinery on the real acoustic closed loop: determinism per seed, the CI quick
+variant of Fig. 4 (convergence checked), the CLI."""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from service.cli import main
+from service.experiments import ExperimentOptions
+from service.experiments.campaign import execute, make_specs, run_spec, teach
+from service.experiments.campaigns import run_fig4
+from service.experiments.figures import CURRENT
+from service.experiments.setup import FIG3_HOME, FIG3_START, Reverb, Setup
+
+
+@pytest.fixture(scope="module")
+def short_condition():
+    setup = Setup(reverb=Reverb(gamma=0.9), control=CURRENT)
+    cond = setup.condition("short", FIG3_HOME, seed=5)
+    return replace(cond, settings=replace(cond.settings, max_time_s=1.5))
+
+
+@pytest.mark.timeout(60)
+def test_a_run_is_deterministic_for_its_seed_in_any_process(short_condition) -> None:
+    taught = teach(short_condition)
+    spec = make_specs(short_condition, taught, [FIG3_START], seed=2, keep_run=True)[0]
+    here = run_spec(spec)
+    spawned = execute(run_spec, [spec, replace(spec, seed=spec.seed + 1)], 2, "test")
+    np.testing.assert_array_equal(here.run.poses, spawned[0].run.poses)
+    np.testing.assert_array_equal(here.run.taus, spawned[0].run.taus)
+    assert not np.array_equal(here.run.taus, spawned[1].run.taus)  # another seed, other noise
+    moved = np.hypot(*(here.run.poses[-1, :2] - here.run.poses[0, :2]))
+    assert moved > 0.05  # it servoed towards the home for 1.5 s
+
+
+@pytest.mark.timeout(90)
+def test_quick_fig4_converges_at_every_paper_gamma(tmp_path: Path) -> None:
+    result = run_fig4(ExperimentOptions(tmp_path, workers=2, quick=True, starts=2))
+    rows = list(csv.DictReader((tmp_path / "fig4_runs.csv").open()))
+    assert len(rows) == 8  # 2 starts x 4 gammas
+    for row in rows:
+        # every run brought the mic frame from >= 0.3 m away to within 10 cm and 3 deg
+        assert float(row["position_error_m"]) < 0.10, row
+        assert float(row["heading_error_deg"]) < 3.0, row
+    assert sum(int(r["success"]) for r in rows) >= 6
+    assert set(result.rates) == {"gamma 1", "gamma 0.9", "gamma 0.8", "gamma 0.7"}
+    assert (tmp_path / "fig4.png").stat().st_size > 10_000
+    assert "T30" in (tmp_path / "fig4_summary.md").read_text()
+
+
+def test_cli_rejects_bad_workers(tmp_path: Path, capsys) -> None:
+    code = main(["experiment", "fig3", "--out", str(tmp_path), "--workers", "0"])
+    assert code == 2
+    assert "workers" in capsys.readouterr().err
