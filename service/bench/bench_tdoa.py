@@ -29,8 +29,8 @@ from scipy.optimize import linear_sum_assignment
 from scipy.signal import fftconvolve
 
 from service.dsp.config import GccPhatConfig
-from service.errors import ConfigError
 from service.dsp.gcc_phat import GccPhat
+from service.errors import ConfigError
 from service.messages import AudioBlock
 from service.tracking.config import TdoaConfig
 from service.tracking.tracker import TdoaTracker
