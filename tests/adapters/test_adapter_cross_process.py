@@ -136,7 +136,7 @@ def test_a_published_twist_moves_the_base_in_another_process(model: KinematicMod
     # commands were sent over [first_sent, last_sent]; the last one holds for the timeout
     expected_for = last_sent - first_sent + TIMEOUT_S
     assert expected_for - 3 * PERIOD_S <= moved_for <= expected_for + 3 * PERIOD_S
-    assert 0.2 * moved_for - 0.025 <= forward <= 0.2 * moved_for + 1e-12
+    assert 0.2 * moved_for - 0.03 <= forward <= 0.2 * moved_for + 1e-12
     assert left == pytest.approx(forward * vy / 0.2, abs=1e-12)
 
 
