@@ -85,7 +85,9 @@ def _default_keys(config: BusConfig) -> list[str]:
     layout = key_layout(config)
     keys = [layout.all_keys()]
     if config.ros_transport is RosTransport.RMW_ZENOH:
-        keys.append("/".join(c for c in (str(config.ros_domain_id), layout.namespace, "**") if c))
+        rmw = "/".join(c for c in (str(config.ros_domain_id), layout.namespace, "**") if c)
+        if not zenoh.KeyExpr(keys[0]).includes(zenoh.KeyExpr(rmw)):  # namespace '': '**'
+            keys.append(rmw)
     return keys
 
 

@@ -143,3 +143,11 @@ def test_listen_describes_each_type_by_its_key() -> None:
     assert describe("robot/pose", codec.encode_pose_stamped(Pose2D(0, 0, 0))).startswith("Pose")
     assert describe("robot/cmd_vel", b"junk").startswith("malformed")
     assert describe("robot/other", b"\x01\x02") == "2 bytes 0102"
+
+
+def test_listen_default_keys_never_overlap() -> None:
+    from service.cli.cmd_listen import _default_keys
+
+    assert _default_keys(BusConfig()) == ["robot/**"]
+    assert _default_keys(BusConfig(ros_transport="rmw_zenoh")) == ["robot/**", "0/robot/**"]
+    assert _default_keys(BusConfig(ros_transport="rmw_zenoh", namespace="")) == ["**"]
