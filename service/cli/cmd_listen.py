@@ -81,7 +81,8 @@ def _attachment_note(sample: zenoh.Sample) -> str:
     return f" [rmw seq={att.sequence_number} ts={att.source_timestamp_ns}]"
 
 
-def _default_keys(config: BusConfig) -> list[str]:
+def default_keys(config: BusConfig) -> list[str]:
+    """Key expressions watched without --key: the namespace, and rmw_zenoh's keys in that mode."""
     layout = key_layout(config)
     keys = [layout.all_keys()]
     if config.ros_transport is RosTransport.RMW_ZENOH:
@@ -111,7 +112,7 @@ def main(
     deadline = None if duration_s is None else time.monotonic() + duration_s
     printed = 0
     with open_session(config) as session, stop_on_signals(stop):
-        subs = [session.declare_subscriber(k, on_data) for k in keys or _default_keys(config)]
+        subs = [session.declare_subscriber(k, on_data) for k in keys or default_keys(config)]
         alive = key_layout(config).alive_prefix + "/**"
         subs.append(session.liveliness().declare_subscriber(alive, on_alive, history=True))
         while not stop.is_set() and (count is None or printed < count):

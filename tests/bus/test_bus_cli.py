@@ -145,9 +145,9 @@ def test_listen_describes_each_type_by_its_key() -> None:
     assert describe("robot/other", b"\x01\x02") == "2 bytes 0102"
 
 
-def test_listen_default_keys_never_overlap() -> None:
-    from service.cli.cmd_listen import _default_keys
+def test_listendefault_keys_never_overlap() -> None:
+    from service.cli.cmd_listen import default_keys
 
-    assert _default_keys(BusConfig()) == ["robot/**"]
-    assert _default_keys(BusConfig(ros_transport="rmw_zenoh")) == ["robot/**", "0/robot/**"]
-    assert _default_keys(BusConfig(ros_transport="rmw_zenoh", namespace="")) == ["**"]
+    assert default_keys(BusConfig()) == ["robot/**"]
+    assert default_keys(BusConfig(ros_transport="rmw_zenoh")) == ["robot/**", "0/robot/**"]
+    assert default_keys(BusConfig(ros_transport="rmw_zenoh", namespace="")) == ["**"]
