@@ -23,6 +23,8 @@ from service.messages import AudioBlock, Twist2D
 from service.pipeline.supervisor import HoldReason, SupervisorConfig
 from service.sources.alsa import DeviceLostError
 
+FAILED_REASONS = (HoldReason.PIPELINE_FAILED.value, HoldReason.SOURCE_FAILED.value)
+
 
 class HopResultLike(Protocol):
     twist: Twist2D
@@ -91,6 +93,7 @@ class PipelineRunner:
         self._last_sent = -math.inf
         self._on_sent = on_sent
         self._latest: tuple[float, Any] | None = None
+        self._stale: tuple[float, Any] | None = None  # latest hop whose staleness was handled
         self.counters = RunnerCounters()
 
     def _capture(self) -> None:
@@ -125,22 +128,48 @@ class PipelineRunner:
             self._ready.notify()
 
     def _process(self) -> None:
-        while True:
-            with self._ready:
-                while not self._queue and not self._source_done.is_set():
-                    self._ready.wait(0.1)
-                if not self._queue:
-                    break
-                block = self._queue.popleft()
-            started = time.perf_counter()
-            results = self._pipeline.push(block)
-            self.counters.processing_s += time.perf_counter() - started
-            self.counters.audio_s += block.n_frames / block.sample_rate
-            if results:
-                self.counters.hops += len(results)
-                self._latest = (time.monotonic(), results[-1])
-                self._send(results[-1].twist, results[-1])  # at once: no thread hand-off
-        self._done.set()
+        """Drain the queue through the pipeline. A stage that raises ends the run (the caller's
+        thread then sends the final zero twist): a project error is recorded as the reason,
+        anything else is recorded and re-raised so that its traceback is not lost."""
+        try:
+            while (block := self._next_block()) is not None:
+                self._push(block)
+        except AuralServoError as exc:
+            self._fail(str(exc))
+        except Exception as exc:
+            self._fail(f"{type(exc).__name__}: {exc}")
+            raise
+        finally:
+            self._done.set()
+
+    def _next_block(self) -> AudioBlock | None:
+        with self._ready:
+            while not self._queue and not self._source_done.is_set():
+                self._ready.wait(0.1)
+            return self._queue.popleft() if self._queue else None
+
+    def _push(self, block: AudioBlock) -> None:
+        started = time.perf_counter()
+        results = self._pipeline.push(block)
+        self.counters.processing_s += time.perf_counter() - started
+        self.counters.audio_s += block.n_frames / block.sample_rate
+        if results:
+            self.counters.hops += len(results)
+            self._latest = (time.monotonic(), results[-1])
+            self._send(results[-1].twist, results[-1])  # at once: no thread hand-off
+
+    def _fail(self, error: str) -> None:
+        self.counters.end_reason = HoldReason.PIPELINE_FAILED.value
+        self.counters.errors.append(error)
+
+    def _wait_s(self, next_tick: float) -> float:
+        """Until the next tick, or until the latest hop goes stale if that comes first (the
+        zero twist then goes out audio_timeout_s after the last hop, not up to a tick later)."""
+        wake = next_tick
+        latest = self._latest
+        if latest is not None and latest is not self._stale:
+            wake = min(wake, latest[0] + self._config.audio_timeout_s + 1e-3)
+        return max(0.0, wake - time.monotonic())
 
     def _current_twist(self, now: float) -> tuple[Twist2D, Any | None]:
         latest = self._latest
@@ -159,11 +188,18 @@ class PipelineRunner:
         for thread in threads:
             thread.start()
         period = 1.0 / self._config.publish_rate_hz
-        tick = 0
+        tick, next_tick = 0, time.monotonic() + period
         try:
-            while not stop.wait(period) and not self._done.is_set():
+            while not stop.wait(self._wait_s(next_tick)) and not self._done.is_set():
                 now = time.monotonic()
                 twist, result = self._current_twist(now)
+                if result is None:
+                    self._stale = self._latest  # its deadline is handled: no more early wakes
+                if now < next_tick:  # woken at the audio deadline: the zero goes out at once
+                    if result is None:
+                        self._send(twist, None)
+                    continue
+                next_tick = max(next_tick + period, now)
                 if now - self._last_sent >= 0.9 * period or result is None:
                     self._send(twist, result)  # heartbeat, or zero when the audio stalled
                 if self._publish_status is not None and tick % self._status_every == 0:
@@ -176,8 +212,10 @@ class PipelineRunner:
             self._send(Twist2D.zero(time.monotonic()), None)
             for thread in threads:
                 thread.join(timeout=2.0)
-        if not self.counters.end_reason:
-            self.counters.end_reason = HoldReason.STOPPED.value
+            if not self.counters.end_reason:
+                self.counters.end_reason = HoldReason.STOPPED.value
+            if self._publish_status is not None:
+                self._send_status(None)  # the last status says why the run ended
         return self.counters
 
     def _send(self, twist: Twist2D, result: Any | None) -> None:
@@ -200,15 +238,22 @@ class PipelineRunner:
             self.counters.errors.append(f"status: {exc}")
 
     def status(self, result: Any | None) -> dict[str, Any]:
-        if result is None:  # no fresh hop: the audio stalled or has not started
+        c = self.counters
+        if result is None and self._done.is_set() and c.end_reason:  # the run has ended
+            failed = c.end_reason in FAILED_REASONS
             status: dict[str, Any] = {
+                "state": "fault" if failed else "hold",
+                "reason": c.end_reason,
+                "detail": c.errors[-1] if c.errors else c.last_source_error,
+            }
+        elif result is None:  # no fresh hop: the audio stalled or has not started
+            status = {
                 "state": "hold",
                 "reason": HoldReason.NO_AUDIO.value,
-                "detail": self.counters.last_source_error,
+                "detail": c.last_source_error,
             }
         else:
             status = result.status()
-        c = self.counters
         status["runner"] = {
             "blocks_in": c.blocks_in,
             "blocks_dropped": c.blocks_dropped,

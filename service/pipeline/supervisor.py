@@ -35,6 +35,7 @@ class HoldReason(enum.Enum):
     CONVERGED = "converged"
     END_OF_STREAM = "end_of_stream"
     SOURCE_FAILED = "source_failed"
+    PIPELINE_FAILED = "pipeline_failed"  # a stage raised (e.g. identification heard nothing)
     STOPPED = "stopped"
 
 
