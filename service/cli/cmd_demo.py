@@ -7,7 +7,6 @@ import json
 from pathlib import Path
 
 from service.cli.common import add_logging_arguments, setup_from_args
-from service.demo import DemoSettings, run_demo
 from service.errors import ConfigError
 from service.kinematics import BaseModel
 
@@ -42,6 +41,7 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
+    from service.demo import DemoSettings, run_demo
     setup_from_args(args)
     if not 0 < args.gamma <= 1:
         raise ConfigError(f"--gamma must be in (0, 1], got {args.gamma}")

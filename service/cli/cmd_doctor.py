@@ -5,12 +5,13 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from service.cli.common import add_config_argument
-from service.config import ServiceConfig, load_config
 from service.errors import AuralServoError
-from service.home import load_home
+
+if TYPE_CHECKING:
+    from service.config import ServiceConfig
 
 
 def _check_portaudio() -> tuple[bool, str]:
@@ -54,6 +55,8 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
+    from service.config import load_config
+    from service.home import load_home
     checks: dict[str, tuple[bool, str]] = {}
     config: ServiceConfig | None = None
     try:

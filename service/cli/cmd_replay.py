@@ -8,10 +8,7 @@ import sys
 from pathlib import Path
 
 from service.cli.common import add_config_argument, config_from_args
-from service.config import ServiceConfig
 from service.errors import ConfigError
-from service.home import load_home
-from service.replay import replay_config, replay_to
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -31,6 +28,9 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
+    from service.config import ServiceConfig
+    from service.home import load_home
+    from service.replay import replay_config, replay_to
     home = load_home(args.home)
     if args.identify_seconds is not None and not args.identify_seconds > 0:
         raise ConfigError(f"--identify-seconds must be positive, got {args.identify_seconds}")

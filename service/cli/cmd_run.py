@@ -6,7 +6,6 @@ import argparse
 import logging
 from pathlib import Path
 
-from service.bus import open_session
 from service.cli.common import (
     add_config_argument,
     add_logging_arguments,
@@ -14,8 +13,6 @@ from service.cli.common import (
     setup_from_args,
     stop_on_signals,
 )
-from service.daemon import run_daemon
-from service.home import load_home
 
 log = logging.getLogger("aural_servo.cli")
 
@@ -29,6 +26,9 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
+    from service.bus import open_session
+    from service.daemon import run_daemon
+    from service.home import load_home
     setup_from_args(args)
     config = config_from_args(args)
     home = load_home(args.home)

@@ -12,9 +12,6 @@ from service.cli.common import (
     setup_from_args,
 )
 from service.errors import ConfigError
-from service.home import save_home
-from service.pipeline.build import teach
-from service.sources import make_source
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -34,6 +31,9 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
+    from service.home import save_home
+    from service.pipeline.build import teach
+    from service.sources import make_source
     setup_from_args(args)
     if not args.seconds > 0:
         raise ConfigError(f"--seconds must be positive, got {args.seconds}")

@@ -6,9 +6,12 @@ import argparse
 import signal
 import threading
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from service.config import ServiceConfig, load_config
 from service.logs import setup_logging
+
+if TYPE_CHECKING:
+    from service.config import ServiceConfig
 
 
 def add_config_argument(parser: argparse.ArgumentParser, required: bool = False) -> None:
@@ -34,6 +37,8 @@ def setup_from_args(args: argparse.Namespace) -> None:
 
 
 def config_from_args(args: argparse.Namespace) -> ServiceConfig:
+    from service.config import load_config
+
     return load_config(args.config)
 
 

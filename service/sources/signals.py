@@ -13,12 +13,17 @@ from typing import Annotated, Literal, Protocol
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
-from scipy import signal as sps
 
 from service.errors import SourceError
 from service.messages import FloatArray
 
 _FROZEN = ConfigDict(extra="forbid", frozen=True)
+
+
+def _scipy_signal():  # imported on first use: scipy.signal costs ~1 s at every CLI start
+    from scipy import signal
+
+    return signal
 
 
 class WhiteNoise(BaseModel):
@@ -103,7 +108,7 @@ class _FilteredNoise:
     def generate(self, n: int) -> FloatArray:
         x = self._rng.standard_normal(n)
         if self._sos is not None:
-            x, self._zi = sps.sosfilt(self._sos, x, zi=self._zi)
+            x, self._zi = _scipy_signal().sosfilt(self._sos, x, zi=self._zi)
         return self._scale * x
 
 
@@ -111,12 +116,12 @@ def _sos_rms_gain(sos: FloatArray) -> float:
     """RMS gain of a filter on white noise: sqrt(sum h^2) of its impulse response."""
     impulse = np.zeros(1 << 15)
     impulse[0] = 1.0
-    return float(np.sqrt(np.sum(sps.sosfilt(sos, impulse) ** 2)))
+    return float(np.sqrt(np.sum(_scipy_signal().sosfilt(sos, impulse) ** 2)))
 
 
 def _speech_sos(fs: int) -> FloatArray:
-    high_pass = sps.butter(2, 100.0, "highpass", fs=fs, output="sos")
-    tilt = sps.butter(1, min(500.0, 0.45 * fs), "lowpass", fs=fs, output="sos")
+    high_pass = _scipy_signal().butter(2, 100.0, "highpass", fs=fs, output="sos")
+    tilt = _scipy_signal().butter(1, min(500.0, 0.45 * fs), "lowpass", fs=fs, output="sos")
     return np.vstack((high_pass, tilt))
 
 
@@ -186,7 +191,7 @@ def make_signal(
     if isinstance(cfg, BandNoise):
         if cfg.high_hz >= sample_rate / 2:
             raise SourceError(f"band noise upper edge {cfg.high_hz} Hz is not below Nyquist")
-        sos = sps.butter(
+        sos = _scipy_signal().butter(
             cfg.order, (cfg.low_hz, cfg.high_hz), "bandpass", fs=sample_rate, output="sos"
         )
         return _FilteredNoise(rng, sos, _gain(cfg.level_db))
