@@ -31,12 +31,12 @@ FIG4_HOME = Pose2D(2.25, 1.0, math.radians(-5.0))
 PAPER_GAMMAS = (1.0, 0.9, 0.8, 0.7)
 ROOM_RT60S = (0.150, 0.300)
 
-# Success: the mic frame within 5 cm and 2 deg of the home at the end of the run; the run ends
-# when the supervisor declares CONVERGED (RMS tau error <= 1.5 us for 1 s) or at the time limit.
+# Success: the mic frame within 5 cm and 2 deg of the home at the end of the run. The run ends
+# when the supervisor declares CONVERGED (RMS tau error <= 1 us for 1 s) or at the time limit.
 SUCCESS_POSITION_M = 0.05
 SUCCESS_HEADING_DEG = 2.0
-TIME_LIMIT_S = 25.0
-CONVERGED_ERROR_S = 1.5e-6
+TIME_LIMIT_S = 20.0
+CONVERGED_ERROR_S = 1.0e-6
 
 
 @dataclass(frozen=True)
@@ -69,7 +69,7 @@ class Setup:
     snr_db: float = 20.0
     control: ControlConfig = field(default_factory=ControlConfig)
     distance_mode: DistanceMode = DistanceMode.TRUE
-    identification_s: float = 1.0
+    identification_s: float = 0.6
 
     def sources(self) -> tuple[SimSourceSpec, ...]:
         positions = (*DEFAULT_SCENE.sources, FOURTH_SOURCE)[: self.n_sources]

@@ -28,15 +28,17 @@ from service.messages import FloatArray, Pose2D
 @dataclass(frozen=True)
 class StartArea:
     """Where start poses may lie: room (x, y) size [m], margins [m] of the mic-frame origin to
-    the walls, to every source and to the home, heading range [deg], and the smallest angle
-    [deg] between a source and the mic axis."""
+    the walls, to every source and to the home, the largest y [m] (the test area is the half of
+    the room that faces the sources), heading range [deg], and the smallest angle [deg] between
+    a source and the mic axis."""
 
     room_xy: tuple[float, float] = (4.55, 3.55)
     wall_margin_m: float = 0.35
     source_margin_m: float = 0.6
     home_margin_m: float = 0.3
+    max_y_m: float = 2.25
     theta_range_deg: tuple[float, float] = (-30.0, 30.0)
-    axis_margin_deg: float = 15.0
+    axis_margin_deg: float = 20.0
 
 
 def feasible_headings(
@@ -55,7 +57,8 @@ def feasible_headings(
 
 def _position_ok(p: FloatArray, sources: FloatArray, home: Pose2D, area: StartArea) -> bool:
     w = area.wall_margin_m
-    inside = w <= p[0] <= area.room_xy[0] - w and w <= p[1] <= area.room_xy[1] - w
+    top = min(area.room_xy[1] - w, area.max_y_m)
+    inside = w <= p[0] <= area.room_xy[0] - w and w <= p[1] <= top
     far_sources = np.min(np.linalg.norm(sources - p[None, :], axis=1)) >= area.source_margin_m
     far_home = math.hypot(p[0] - home.x, p[1] - home.y) >= area.home_margin_m
     return bool(inside and far_sources and far_home)
