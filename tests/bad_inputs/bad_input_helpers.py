@@ -81,6 +81,7 @@ def assert_one_line_error(result: CliResult, command: str, *fragments: str) -> s
     assert line.startswith(f"aural-servo {command}: error: "), line
     for fragment in fragments:
         assert fragment.lower() in line.lower(), (fragment, line)
+    print(f"[exit {result.returncode}] {line}")  # shown with -s: the corpus of messages
     return line
 
 
@@ -149,6 +150,6 @@ def wav_run_config(path: Path, wav: Path, extra: str = "") -> Path:
     endpoint: opening it needs no router, and nothing listens)."""
     path.write_text(
         f'n_sources = 3\n[source]\ntype = "wav"\npath = "{wav}"\n'
-        "[bus]\nmode = \"peer\"\nlisten = []\nconnect = []\n" + extra
+        '[bus]\nmode = "peer"\nlisten = []\nconnect = []\n' + extra
     )
     return path

@@ -38,8 +38,9 @@ def good_wav(folder: Path) -> Path:
 
 
 def replay(wav: Path, home: Path, *extra: str):
-    return cli_inprocess("replay", str(wav), "--home", str(home), "--out", str(wav) + ".jsonl",
-                         *extra)
+    return cli_inprocess(
+        "replay", str(wav), "--home", str(home), "--out", str(wav) + ".jsonl", *extra
+    )
 
 
 def test_corrupt_header(folder: Path, home: Path) -> None:
