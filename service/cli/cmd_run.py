@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import sys
 from pathlib import Path
 
 from service.cli.common import (
@@ -29,6 +30,8 @@ def handle(args: argparse.Namespace) -> int:
     from service.bus import open_session
     from service.daemon import run_daemon
     from service.home import load_home
+    from service.pipeline.runner import FAILED_REASONS
+
     setup_from_args(args)
     config = config_from_args(args)
     home = load_home(args.home)
@@ -47,4 +50,7 @@ def handle(args: argparse.Namespace) -> int:
             }
         },
     )
+    if counters.end_reason in FAILED_REASONS:  # the robot was stopped; say why in one line
+        detail = counters.errors[-1] if counters.errors else counters.end_reason
+        print(f"aural-servo run: error: {counters.end_reason}: {detail}", file=sys.stderr)
     return 0 if counters.end_reason in ("stopped", "end_of_stream") else 1

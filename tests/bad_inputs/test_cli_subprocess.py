@@ -4,6 +4,7 @@ The missing-device cases need a fresh PortAudio reading an empty HOME (no captur
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from bad_input_helpers import (
     CliResult,
@@ -35,6 +36,10 @@ def results(tmp_path_factory: pytest.TempPathFactory) -> dict[str, CliResult]:
         "[bus]\nmode = 'peer'\nlisten = []\nconnect = []\n"
     )
     other_version = write_home(folder / "v2.json", version=2)
+    silent = write_pcm16(folder / "silent.wav", np.zeros((4 * 16000, 2), np.float32))
+    silent_run = wav_run_config(
+        folder / "silent.toml", silent, "[identification]\nseconds_per_source = 1.0\n"
+    )
     no_device = {"HOME": str(empty_home)}
     started = {
         "replay corrupt header": cli_subprocess("replay", str(corrupt), "--home", str(home)),
@@ -53,6 +58,9 @@ def results(tmp_path_factory: pytest.TempPathFactory) -> dict[str, CliResult]:
             str(other_version),
         ),
         "doctor bad config": cli_subprocess("doctor", "--config", str(unknown)),
+        "run on silence": cli_subprocess(
+            "run", "--config", str(silent_run), "--home", str(home), "--plain-logs"
+        ),
     }
     return {name: finish(proc) for name, proc in started.items()}
 
@@ -86,3 +94,14 @@ def test_doctor_bad_config(results: dict[str, CliResult]) -> None:
     result = results["doctor bad config"]
     assert result.returncode == 1 and "Traceback" not in result.stderr, result
     assert any(line.startswith("FAIL config:") for line in result.stdout.splitlines())
+
+
+def test_run_on_silence_stops_with_the_reason(results: dict[str, CliResult]) -> None:
+    """The daemon cannot identify silent sources: it stops (zero twist sent), logs, and its
+    last line says why; exit 1 (a run-time fault, not a usage error)."""
+    result = results["run on silence"]
+    assert result.returncode == 1 and "Traceback" not in result.stderr, result.stderr
+    last = result.stderr.strip().splitlines()[-1]
+    assert last == (
+        "aural-servo run: error: pipeline_failed: source 0: no usable hop during its identification"
+    ), last
