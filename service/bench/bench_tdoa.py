@@ -42,6 +42,7 @@ ROOM = (4.55, 3.55, 2.5)
 RT60 = {0: (1.0, 0), 75: (0.789, 16), 150: (0.504, 31), 300: (0.291, 40)}
 SAMPLE = 1.0 / FS
 MOVING_EARLY_ORDER = 3
+CASES = {"single", "static", "four", "moving"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -374,17 +375,22 @@ def main(args: argparse.Namespace) -> int:
     print(f"TDOA bench: d = {D} m, fs = {FS} Hz, frame {cfg.gcc.frame_length} / hop "
           f"{cfg.gcc.hop}, SNR 20 dB, identification {args.t_id} s per source, mix "
           f"{args.t_mix} s; single-source CRLB per frame {crlb_us(cfg):.3f} us")
-    rows = [run_case("1 source", 0, 1, max(2, n // 5), False, False, args, cfg)]
-    _print(rows[-1])
-    print("  (3-source stochastic CRB for this frame: ~1.2-2.0 us, research/performance.md §2)")
-    for rt in rts:
+    cases = set(args.cases.split(","))
+    if not cases <= CASES:
+        raise ConfigError(f"--cases must be among {sorted(CASES)}")
+    n_extra = max(2, n // 5) if not args.layouts else n
+    rows: list[dict] = []
+    if "single" in cases:
+        rows.append(run_case("1 source", 0, 1, n_extra, False, False, args, cfg))
+        _print(rows[-1])
+        print("  (3-source stochastic CRB for this frame: ~1.2-2.0 us, research/performance.md §2)")
+    for rt in rts if "static" in cases else []:
         rows.append(run_case("static", rt, 3, n, False, False, args, cfg))
         _print(rows[-1])
-    n_extra = max(2, n // 5) if not args.layouts else n
-    for rt in ([150] if args.quick else [150, 300]):
+    for rt in ([150] if args.quick else [150, 300]) if "four" in cases else []:
         rows.append(run_case("4 sources", rt, 4, n_extra, False, False, args, cfg))
         _print(rows[-1])
-    for aided in (True, False):
+    for aided in (True, False) if "moving" in cases else ():
         name = "moving, motion given" if aided else "moving, motion not given"
         rows.append(run_case(name, 150, 3, n_extra, True, aided, args, cfg))
         _print(rows[-1])
@@ -403,5 +409,7 @@ def register(benches: argparse._SubParsersAction) -> None:
     parser.add_argument("--t-id", type=float, default=1.0, help="identification per source [s]")
     parser.add_argument("--t-mix", type=float, default=2.0, help="all sources together [s]")
     parser.add_argument("--srp-every", type=int, default=1, help="run SRP on every k-th hop")
+    parser.add_argument("--cases", default="single,static,four,moving",
+                        help="comma-separated subset of single,static,four,moving")
     parser.add_argument("--json", default="", help="also write the figures to this file")
     parser.set_defaults(handler=main)

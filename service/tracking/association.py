@@ -107,8 +107,12 @@ def _innovations(
     return y, s, np.clip(width, cfg.gate_min_s, cfg.gate_max_s)
 
 
-def _strong(result: GccResult, min_height: float) -> GccResult:
-    keep = result.heights >= min_height
+def _strong(result: GccResult, cfg: TrackerConfig) -> GccResult:
+    """The peaks high enough to be sources (absolutely and relative to the highest)."""
+    if result.heights.size == 0:
+        return result
+    floor = max(cfg.min_height, cfg.min_relative_height * float(result.heights.max()))
+    keep = result.heights >= floor
     if keep.all():
         return result
     return GccResult(result.taus[keep], result.heights[keep], result.band_coherence[keep],
@@ -129,7 +133,7 @@ def associate_identified(
 ) -> list[Pick | None]:
     """Peaks of one GCC for every track: global assignment for live tracks, then lost or
     never-started tracks take the highest unclaimed peak away from every live track."""
-    res = _strong(result, cfg.min_height)
+    res = _strong(result, cfg)
     picks: list[Pick | None] = [None] * len(tracks)
     if res.taus.size == 0:
         return picks
@@ -169,7 +173,7 @@ def associate_bands(
     picks: list[Pick | None] = [None] * len(tracks)
     live = set(_live(tracks))
     for i, result in enumerate(results):
-        res = _strong(result, cfg.min_height)
+        res = _strong(result, cfg)
         if res.taus.size == 0:
             continue
         if i in live:

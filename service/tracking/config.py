@@ -46,6 +46,11 @@ class TrackerConfig(BaseModel):
     min_height: float = Field(
         0.02, ge=0.0, le=1.0, description="peaks lower than this are ignored [1]"
     )
+    min_relative_height: float = Field(
+        0.15, ge=0.0, le=1.0,
+        description="... and so are peaks lower than this fraction of the hop's highest: a "
+        "strong source's kernel sidelobes reach ~0.12 of its peak [1]",
+    )
     gate_sigmas: float = Field(
         4.0, gt=0.0, description="gate on the normalised innovation |z - z_pred| / sqrt(S) [1]"
     )

@@ -4,10 +4,11 @@ u [s/s] is the rate predicted from the commanded motion (tau_rate = J_tau u of t
 0 when not given) and b [s/s] the rate the motion input does not explain (the whole rate when no
 input is given). A GCC estimate averaged over a window and over past hops sees tau as it was
 ``lag`` seconds ago. The known part of that delay is compensated, z + lag u = tau + noise, so
-the track refers to the last sample of the window; the unexplained rate b is left out of the
-measurement model on purpose (with lags up to ~0.3 s, tau - lag b would make tau and b nearly
-indistinguishable and let them drift together), and the front-end shortens its averaging when
-tracks move fast instead.
+the track refers to the last sample of the window. The unexplained rate b is left out on
+purpose: in the measurement matrix (H = [1, -lag], lags up to ~0.3 s) it lets tau and b drift
+together (measured: a source lost at RT60 300 ms); as a known correction z + lag b it turns
+reverberant wander into drift when the array is still (measured: 99 % -> 86 % of hops at
+RT60 300 ms without tau_rate). The front-end shortens its averaging when tracks move instead.
 
 The maths is written with plain floats: for a 2x2 state this is ~10x faster than numpy.
 """
