@@ -1,0 +1,183 @@
+"""The daemon (``python -m service run``, a real process) on a real Zenoh bus on 127.0.0.1:
+killed with SIGKILL while the base moves, the base stops within its command timeout; the router
+restarted under it, twists reach the base again within 2 s."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import pytest
+from bad_input_helpers import noise
+from fault_helpers import (
+    IDENTIFY_S,
+    Recorder,
+    free_port,
+    render_start,
+    spawn_daemon,
+    stop_daemon,
+    write_home,
+    write_wav,
+)
+
+from adapters.runner import AdapterRunner
+from adapters.sim_base import SimBase
+from service.bus import BusConfig, SessionMode, key_layout, open_session
+from service.bus.subscriber import TwistSubscriber
+from service.scene import DEFAULT_SCENE
+
+pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(90)]
+
+COMMAND_TIMEOUT_S = 0.5  # the simulated base's default (diff_drive_controller's too)
+BASE_PERIOD_S = 1 / 50
+RESUME_LIMIT_S = 2.0
+
+
+def endpoint(port: int) -> str:
+    return f"tcp/127.0.0.1:{port}"
+
+
+def router_config(port: int) -> BusConfig:
+    return BusConfig(mode=SessionMode.ROUTER, listen=(endpoint(port),), connect=())
+
+
+def daemon_config(path: Path, wav: Path, port: int) -> Path:
+    path.write_text(
+        f'n_sources = 3\n[source]\ntype = "wav"\npath = "{wav}"\nrealtime = true\n'
+        f"block_size = 512\n[identification]\nseconds_per_source = {IDENTIFY_S}\n"
+        f'[bus]\nmode = "client"\nconnect = ["{endpoint(port)}"]\nconnect_timeout_s = 30\n'
+    )
+    return path
+
+
+@contextmanager
+def running(proc) -> Iterator[None]:
+    try:
+        yield
+    finally:
+        stop_daemon(proc)
+
+
+def test_sigkilled_daemon_leaves_the_base_stopped_within_its_timeout(tmp_path: Path) -> None:
+    port = free_port()
+    wav = write_wav(tmp_path / "start.wav", render_start(3 * IDENTIFY_S + 12.0))
+    config = daemon_config(tmp_path / "daemon.toml", wav, port)
+    home = write_home(tmp_path / "home.json")
+    ticks = Recorder()
+    alive = Recorder()
+    stop = threading.Event()
+    with open_session(router_config(port)) as session:
+        keys = key_layout(BusConfig())
+        watcher = session.liveliness().declare_subscriber(
+            keys.service_alive, lambda s: alive(str(s.kind).rsplit(".", 1)[-1]), history=True
+        )
+        base = SimBase.at_mic_pose(DEFAULT_SCENE.start.to_pose(), start_time=time.monotonic())
+        with AdapterRunner(session, BusConfig(), base) as runner:
+            thread = threading.Thread(
+                target=runner.run,
+                args=(stop, lambda r: ticks((r.adapter.twist, r.adapter.pose))),
+                daemon=True,
+            )
+            thread.start()
+            daemon = spawn_daemon(config, home, tmp_path / "daemon.log")
+            try:
+                with running(daemon):
+
+                    def moving(items: list) -> bool:
+                        return sum(bool(np.any(t.as_array())) for _, (t, _) in items) > 25
+
+                    def stopped(items: list) -> bool:
+                        t0, (twist, _) = items[-1]
+                        return t0 > killed and not np.any(twist.as_array())
+
+                    log = tmp_path / "daemon.log"
+                    assert ticks.wait_for(moving, 40), log.read_text()[-2000:]
+                    os.kill(daemon.pid, signal.SIGKILL)  # ours, by pid
+                    killed = time.monotonic()
+                    daemon.wait(10)
+                    assert ticks.wait_for(stopped, 5)
+                    stopped_at = ticks.snapshot()[-1][0]
+                    deleted = lambda items: "DELETE" in [kind for _, kind in items]  # noqa: E731
+                    assert alive.wait_for(deleted, 10), alive.snapshot()
+                    gone = alive.snapshot()[-1][0]
+                    after = ticks.snapshot()[-1][0]
+                    assert ticks.wait_for(lambda items: items[-1][0] > after + 0.2, 5)
+            finally:
+                stop.set()
+                thread.join(5)
+                watcher.undeclare()
+    history = ticks.snapshot()
+    last_moving = max(t0 for t0, (t, _) in history if np.any(t.as_array()))
+    delay = stopped_at - killed
+    print(
+        f"SIGKILL -> base stopped {delay * 1e3:.0f} ms (last motion "
+        f"{(last_moving - killed) * 1e3:+.0f} ms; timeout {COMMAND_TIMEOUT_S * 1e3:.0f} ms); "
+        "liveliness DELETE after "
+        f"{(gone - killed) * 1e3:.0f} ms"
+    )
+    assert delay <= COMMAND_TIMEOUT_S + 2 * BASE_PERIOD_S, delay
+    still = [p for t0, (_, p) in history if t0 >= stopped_at]
+    assert len(still) > 5 and all(p == still[0] for p in still)  # and it stays put
+
+
+class Router:
+    """A router session on a fixed loopback port that the test can stop and start again."""
+
+    def __init__(self, port: int) -> None:
+        self.port = port
+        self._stack: contextlib.ExitStack | None = None
+
+    def start(self) -> float:
+        self._stack = contextlib.ExitStack()
+        self._stack.enter_context(open_session(router_config(self.port)))
+        return time.monotonic()
+
+    def stop(self) -> float:
+        if self._stack is not None:
+            self._stack.close()  # every link of every client goes down
+            self._stack = None
+        return time.monotonic()
+
+
+def _first_after(received: Recorder, t: float, timeout: float) -> float | None:
+    if not received.wait_for(lambda items: items[-1][0] > t, timeout):
+        return None
+    return next(t0 for t0, _ in received.snapshot() if t0 > t)
+
+
+def test_router_restart_traffic_resumes_within_2_s(tmp_path: Path) -> None:
+    port = free_port()
+    wav = write_wav(tmp_path / "noise.wav", noise(40.0))
+    config = daemon_config(tmp_path / "daemon.toml", wav, port)
+    home = write_home(tmp_path / "home.json")
+    received = Recorder()
+    observer = BusConfig(connect=(endpoint(port),), connect_timeout_s=30)
+    router = Router(port)
+    router.start()
+    resumes = []
+    daemon = spawn_daemon(config, home, tmp_path / "daemon.log")
+    try:
+        with (
+            running(daemon),
+            open_session(observer) as session,
+            TwistSubscriber(session, observer, listener=received),
+        ):
+            assert received.wait_for(lambda items: len(items) >= 10, 40)
+            for _ in range(2):
+                down = router.stop()
+                assert _first_after(received, down + 0.05, 0.5) is None, "traffic without router"
+                up = router.start()
+                first = _first_after(received, up, 10)
+                assert first is not None, "no twist within 10 s of the restart"
+                resumes.append(first - up)
+    finally:
+        router.stop()
+    print(f"router restarted: twists resume {[round(r * 1e3) for r in resumes]} ms after it")
+    assert max(resumes) <= RESUME_LIMIT_S, resumes
