@@ -24,7 +24,10 @@ from service.messages import AudioBlock
 from service.sources.base import SourceBase, SourceStats
 from service.sources.config import WavSourceConfig
 
-_UNKNOWN_SIZES = (0, 0xFFFFFFFF)  # streaming writers leave these in the RIFF header
+_UNKNOWN_SIZES = (0, 0xFFFFFFFF)
+# A recording of two microphones below 1 kHz or above 384 kHz is a corrupt header, not audio.
+MIN_FILE_RATE = 1000
+MAX_FILE_RATE = 384000  # streaming writers leave these in the RIFF header
 
 
 def _riff_truncation(path: Path) -> str | None:
@@ -66,6 +69,12 @@ def open_checked(path: Path) -> sf.SoundFile:
     if handle.frames == 0:
         handle.close()
         raise SourceError(f"{path}: no audio frames ({handle.format}/{handle.subtype})")
+    if not MIN_FILE_RATE <= handle.samplerate <= MAX_FILE_RATE:
+        handle.close()
+        raise SourceError(
+            f"{path}: sample rate {handle.samplerate} Hz is outside "
+            f"{MIN_FILE_RATE}..{MAX_FILE_RATE} Hz (corrupt header?)"
+        )
     return handle
 
 

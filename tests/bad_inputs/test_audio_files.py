@@ -94,14 +94,6 @@ def test_zero_sample_rate(folder: Path, home: Path, good_wav: Path) -> None:
     assert_one_line_error(replay(wav, home), "replay", "corrupt")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="service/sources/wav.py accepts any file sample rate and resamples it to the "
-    "configured one: a header claiming 2 Hz turns 64 frames into 32 s of audio (16000 frames "
-    "at 1 Hz into 4.4 h, which never ends), 2147483647 Hz replays 0 hops with exit 0; it "
-    "should raise SourceError for a file rate outside the configurable range (1..384000 Hz, "
-    "or a sane floor such as 1000 Hz)",
-)
 @pytest.mark.parametrize("rate", [2, 2**31 - 1])
 def test_absurd_sample_rate(folder: Path, home: Path, rate: int) -> None:
     source = write_pcm16(folder / f"short_{rate}.wav", noise(64 / RATE))
