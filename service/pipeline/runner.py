@@ -96,6 +96,11 @@ class PipelineRunner:
         self._stale: tuple[float, Any] | None = None  # latest hop whose staleness was handled
         self.counters = RunnerCounters()
 
+    @property
+    def queue_depth(self) -> int:
+        """Blocks waiting for the processing thread right now."""
+        return len(self._queue)
+
     def _capture(self) -> None:
         try:
             while not self._done.is_set():
