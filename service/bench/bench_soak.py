@@ -84,7 +84,7 @@ class LoopingSource:
         """Sleep until the block is due at ``speed`` x real time and the consumer has room
         (pacing, not synchronisation: nothing is lost if a wait is too short)."""
         while self._backlog():
-            time.sleep(0.001)
+            time.sleep(0.004)  # a block is ~2.5 ms at 12x; the backlog holds 8
         now = time.monotonic()
         if self._t0 is None:
             self._t0 = now

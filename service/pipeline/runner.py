@@ -2,10 +2,12 @@
 
 capture thread:    source.read() -> bounded block queue (full: the oldest block is dropped
                    and counted, so audio is never blocked)
-processing thread: queue -> pipeline.push(block) -> latest hop result
+processing thread: queue -> pipeline.push(block) -> latest hop result, published at once; a
+                   stage that raises ends the run (reason "pipeline_failed", the error kept)
 caller's thread:   publishes the twist at a fixed rate, zeros included, so that a base's
                    command timeout never fires while the service is healthy; a zero twist
-                   when no hop arrived for audio_timeout_s; a zero twist on stop.
+                   audio_timeout_s after the last hop when no other came (it wakes for that
+                   deadline, not at the next tick); a zero twist and a last status on stop.
 """
 
 from __future__ import annotations
