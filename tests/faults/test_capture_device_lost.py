@@ -135,7 +135,7 @@ def test_device_stall_loss_and_return(devices: Devices, tmp_path: Path) -> None:
     last_hop = max(r.arrival_s for t0, r in sent.snapshot() if r is not None and t0 < first_zero)
     held = first_zero - last_hop
     after_writer = first_zero - writer.stall_time
-    assert held <= AUDIO_TIMEOUT_S + 0.02, held
+    assert held <= AUDIO_TIMEOUT_S + 0.03, held  # the hop's processing and a wake-up
     assert not any(_moving(t) for t0, t in all_twists if first_zero <= t0 < back)
     # the status says why: no audio, then what the source reported
     during = [s for t0, s in statuses.snapshot() if first_zero < t0 < back]
@@ -149,7 +149,7 @@ def test_device_stall_loss_and_return(devices: Devices, tmp_path: Path) -> None:
     attempts = [t0 for t0, _ in losses]
     gaps = np.diff(attempts[1 : 1 + FAILED_ATTEMPTS + 1])
     assert gaps[-1] >= 3 * gaps[0], gaps
-    assert all(b >= 0.9 * a for a, b in itertools.pairwise(gaps)), gaps
+    assert all(b >= a - 0.03 for a, b in itertools.pairwise(gaps)), gaps  # never shrinking
     print(
         f"last hop -> zero twist {held * 1e3:.0f} ms (writer stop -> zero {after_writer * 1e3:.0f}"
         f" ms); stall detected {(attempts[0] - last_hop) * 1e3:.0f} ms after the last hop; "

@@ -1,6 +1,6 @@
 """The daemon (``python -m service run``, a real process) on a real Zenoh bus on 127.0.0.1:
 killed with SIGKILL while the base moves, the base stops within its command timeout; the router
-restarted under it, twists reach the base again within 2 s."""
+it is a client of, or the peer it links to, restarted under it: twists arrive again within 2 s."""
 
 from __future__ import annotations
 
@@ -48,11 +48,12 @@ def router_config(port: int) -> BusConfig:
     return BusConfig(mode=SessionMode.ROUTER, listen=(endpoint(port),), connect=())
 
 
-def daemon_config(path: Path, wav: Path, port: int) -> Path:
+def daemon_config(path: Path, wav: Path, port: int, mode: str = "client") -> Path:
     path.write_text(
         f'n_sources = 3\n[source]\ntype = "wav"\npath = "{wav}"\nrealtime = true\n'
         f"block_size = 512\n[identification]\nseconds_per_source = {IDENTIFY_S}\n"
-        f'[bus]\nmode = "client"\nconnect = ["{endpoint(port)}"]\nconnect_timeout_s = 30\n'
+        f'[bus]\nmode = "{mode}"\nlisten = []\nconnect = ["{endpoint(port)}"]\n'
+        "connect_timeout_s = 30\n"
     )
     return path
 
@@ -127,57 +128,66 @@ def test_sigkilled_daemon_leaves_the_base_stopped_within_its_timeout(tmp_path: P
     assert len(still) > 5 and all(p == still[0] for p in still)  # and it stays put
 
 
-class Router:
-    """A router session on a fixed loopback port that the test can stop and start again."""
+class Restartable:
+    """The session the daemon connects to, on a fixed loopback port, stopped and started by
+    the test: a router (the daemon and an observer connect to it as clients) or a listening
+    peer (the daemon, a peer, links to it directly; the twists are observed on it)."""
 
-    def __init__(self, port: int) -> None:
-        self.port = port
+    def __init__(self, port: int, mode: SessionMode, received: Recorder) -> None:
+        self.port, self.mode, self.received = port, mode, received
+        self.config = BusConfig(mode=mode, listen=(endpoint(port),), connect=())
         self._stack: contextlib.ExitStack | None = None
 
     def start(self) -> float:
         self._stack = contextlib.ExitStack()
-        self._stack.enter_context(open_session(router_config(self.port)))
+        session = self._stack.enter_context(open_session(self.config))
+        if self.mode is SessionMode.PEER:
+            self._stack.enter_context(TwistSubscriber(session, self.config, listener=self.received))
         return time.monotonic()
 
     def stop(self) -> float:
         if self._stack is not None:
-            self._stack.close()  # every link of every client goes down
+            self._stack.close()  # every link to it goes down
             self._stack = None
         return time.monotonic()
 
 
 def _first_after(received: Recorder, t: float, timeout: float) -> float | None:
-    if not received.wait_for(lambda items: items[-1][0] > t, timeout):
+    if not received.wait_for(lambda items: bool(items) and items[-1][0] > t, timeout):
         return None
     return next(t0 for t0, _ in received.snapshot() if t0 > t)
 
 
-def test_router_restart_traffic_resumes_within_2_s(tmp_path: Path) -> None:
+@pytest.mark.parametrize("mode", [SessionMode.ROUTER, SessionMode.PEER], ids=["router", "peer"])
+def test_restarted_router_or_peer_traffic_resumes_within_2_s(
+    mode: SessionMode, tmp_path: Path
+) -> None:
     port = free_port()
     wav = write_wav(tmp_path / "noise.wav", noise(40.0))
-    config = daemon_config(tmp_path / "daemon.toml", wav, port)
+    daemon_mode = "client" if mode is SessionMode.ROUTER else "peer"
+    config = daemon_config(tmp_path / "daemon.toml", wav, port, daemon_mode)
     home = write_home(tmp_path / "home.json")
     received = Recorder()
+    restartable = Restartable(port, mode, received)
+    restartable.start()
     observer = BusConfig(connect=(endpoint(port),), connect_timeout_s=30)
-    router = Router(port)
-    router.start()
     resumes = []
     daemon = spawn_daemon(config, home, tmp_path / "daemon.log")
     try:
-        with (
-            running(daemon),
-            open_session(observer) as session,
-            TwistSubscriber(session, observer, listener=received),
-        ):
+        with contextlib.ExitStack() as stack:
+            stack.enter_context(running(daemon))
+            if mode is SessionMode.ROUTER:
+                session = stack.enter_context(open_session(observer))
+                stack.enter_context(TwistSubscriber(session, observer, listener=received))
             assert received.wait_for(lambda items: len(items) >= 10, 40)
             for _ in range(2):
-                down = router.stop()
-                assert _first_after(received, down + 0.05, 0.5) is None, "traffic without router"
-                up = router.start()
+                down = restartable.stop()
+                assert _first_after(received, down + 0.05, 0.5) is None, "traffic while down"
+                up = restartable.start()
                 first = _first_after(received, up, 10)
                 assert first is not None, "no twist within 10 s of the restart"
                 resumes.append(first - up)
     finally:
-        router.stop()
-    print(f"router restarted: twists resume {[round(r * 1e3) for r in resumes]} ms after it")
+        restartable.stop()
+    print(f"{mode.value} restarted: twists resume {[round(r * 1e3) for r in resumes]} ms after it")
     assert max(resumes) <= RESUME_LIMIT_S, resumes
