@@ -160,6 +160,10 @@ class TdoaTracker:
         ident = identity if isinstance(identity, Identity) else Identity.from_dict(identity)
         if len(ident.sources) != self.n_sources or ident.sample_rate != self.sample_rate:
             raise ConfigError("stored identity does not match n_sources / sample_rate")
+        if abs(ident.spacing - self.mics.spacing) > 1e-6:
+            raise ConfigError(
+                f"stored identity is for a {ident.spacing} m pair, not {self.mics.spacing} m"
+            )
         if len(ident.band_centres_hz) != self._gccs[0].n_bands:
             raise ConfigError("stored identity has another number of signature bands")
         self._learned = list(ident.sources)

@@ -148,6 +148,8 @@ def test_identity_round_trips_as_plain_data(mix) -> None:
     assert np.all(np.abs(out[-1].taus() - np.array(TAUS)) < 10e-6)
     with pytest.raises(IdentificationError):
         Identity.from_dict({**data, "sources": [{"tau_s": 0.0}]})
+    with pytest.raises(ConfigError):
+        TdoaTracker(TdoaConfig(), 3, 0.1, FS).load_identity(data)
 
 
 def test_identification_of_silence_is_an_error() -> None:
