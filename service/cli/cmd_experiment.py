@@ -10,14 +10,15 @@ from pathlib import Path
 from service.errors import ConfigError
 
 
-def register(commands: argparse._SubParsersAction) -> None:
-    from service.experiments import EXPERIMENTS
+NAMES = ("fig3", "fig4", "fig5", "rooms", "distance")  # = service.experiments.EXPERIMENTS
 
+
+def register(commands: argparse._SubParsersAction) -> None:
     parser = commands.add_parser(
         "experiment",
         help="reproduce Fig. 3 / 4 / 5, harder rooms, online distance estimation (simulation)",
     )
-    parser.add_argument("name", choices=sorted(EXPERIMENTS), help="which experiment")
+    parser.add_argument("name", choices=NAMES, help="which experiment")
     parser.add_argument("--out", type=Path, required=True, help="output folder (created)")
     parser.add_argument(
         "--workers", type=int, default=1,

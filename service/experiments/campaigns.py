@@ -138,9 +138,9 @@ def run_fig4(opts: ExperimentOptions) -> ExperimentResult:
     rt_md, rt_rows = _rt60_table(reverbs, opts)
     rt_csv = write_csv(opts.path("fig4_rt60.csv"), rt_rows)
     intro = (f"{len(starts)} starts drawn uniformly (scrambled Halton, seed {opts.seed}) over "
-             "the room, ≥ 0.35 m from the walls, ≥ 0.6 m from the sources, ≥ 0.3 m from the "
-             "home; θ uniform in the part of −30…30° that keeps every source ≥ 15° off the "
-             "microphone axis (front half plane). Home M(2.25, 1), θ* = −5°; SNR 20 dB; "
+             "the half of the room that faces the sources (y ≤ 2.25 m), ≥ 0.35 m from the walls, "
+             "≥ 0.6 m from the sources, ≥ 0.3 m from the home; θ uniform in the part of "
+             "−30…30° that keeps every source ≥ 20° off the microphone axis (front half plane). Home M(2.25, 1), θ* = −5°; SNR 20 dB; "
              "L(s, ℓ) with the true ℓ (as in the paper).")
     md = _campaign_markdown("Fig. 4: robustness to reverberation", intro, groups)
     md += "\n\nReverberation of each γ, measured on the simulated RIRs at the home " \

@@ -59,7 +59,8 @@ def _single_runs(setups: list[tuple[str, Setup]], opts: ExperimentOptions) -> li
 
 def _outcome(record: RunRecord) -> str:
     verdict = "success" if record.success else f"FAILURE ({record.failure})"
-    conv = "" if record.converged_at_s is None else f", converged at {record.converged_at_s:.1f} s"
+    conv = (f", ran to the {record.sim_time_s:.0f} s limit" if record.converged_at_s is None
+            else f", converged at {record.converged_at_s:.1f} s")
     return (f"{verdict}: final error {100 * record.position_error_m:.2f} cm, "
             f"{record.heading_error_deg:.2f}°{conv} ({record.wall_s:.1f} s wall)")
 

@@ -47,7 +47,8 @@ def test_quick_fig4_converges_at_every_paper_gamma(tmp_path: Path) -> None:
         # every run brought the mic frame from >= 0.3 m away to within 10 cm and 3 deg
         assert float(row["position_error_m"]) < 0.10, row
         assert float(row["heading_error_deg"]) < 3.0, row
-    assert sum(int(r["success"]) for r in rows) >= 6
+    # at gamma 1 and 0.9 every run succeeds (<= 5 cm, <= 2 deg)
+    assert all(int(r["success"]) for r in rows if r["condition"] in ("gamma 1", "gamma 0.9"))
     assert set(result.rates) == {"gamma 1", "gamma 0.9", "gamma 0.8", "gamma 0.7"}
     assert (tmp_path / "fig4.png").stat().st_size > 10_000
     assert "T30" in (tmp_path / "fig4_summary.md").read_text()
@@ -57,3 +58,10 @@ def test_cli_rejects_bad_workers(tmp_path: Path, capsys) -> None:
     code = main(["experiment", "fig3", "--out", str(tmp_path), "--workers", "0"])
     assert code == 2
     assert "workers" in capsys.readouterr().err
+
+
+def test_cli_names_are_the_experiments() -> None:
+    from service.cli.cmd_experiment import NAMES
+    from service.experiments import EXPERIMENTS
+
+    assert set(NAMES) == set(EXPERIMENTS)

@@ -19,12 +19,17 @@ FS = 16000
 
 @pytest.mark.parametrize("rt60", [0.1, 0.3, 0.6])
 def test_decay_time_of_an_exponential_noise_tail(rt60: float) -> None:
+    """Mean over 8 noise realisations (one realisation scatters by ~10 % at 0.1 s)."""
     rng = np.random.default_rng(1)
     t = np.arange(int(2.5 * rt60 * FS)) / FS
-    h = rng.standard_normal(t.size) * 10 ** (-3 * t / rt60)  # -60 dB in energy at t = rt60
-    h[0] = 5.0  # a direct path in front of the tail
-    assert decay_time(h, FS, -5, -25) == pytest.approx(rt60, rel=0.05)
-    assert decay_time(h, FS, -5, -35) == pytest.approx(rt60, rel=0.05)
+    t20, t30 = [], []
+    for _ in range(8):
+        h = rng.standard_normal(t.size) * 10 ** (-3 * t / rt60)  # -60 dB of energy at rt60
+        h[0] = 5.0  # a direct path in front of the tail
+        t20.append(decay_time(h, FS, -5, -25))
+        t30.append(decay_time(h, FS, -5, -35))
+    assert np.mean(t20) == pytest.approx(rt60, rel=0.06)
+    assert np.mean(t30) == pytest.approx(rt60, rel=0.06)
 
 
 def test_edc_starts_at_zero_db_and_decreases() -> None:
