@@ -241,7 +241,10 @@ def _switches(errors: np.ndarray, truths: np.ndarray, taus: np.ndarray) -> int:
 def run_layout(x: np.ndarray, n_src: int, t_id: float, cfg: TdoaConfig, truth_at: Callable,
                rate_at: Callable | None, srp_every: int, recs: dict[str, Record]) -> None:
     """Identification then the mix; each method in its own pass over the same hops (so no
-    method's timing suffers from another's cache footprint); appends to ``recs``."""
+    method's timing suffers from another's cache footprint); appends to ``recs``.
+
+    rate_at : t [s] -> tau_rate (n_src,) [s/s] given to the tracker, or None (motion unknown).
+    """
     tracker = TdoaTracker(cfg, n_src, D, FS)
     n_id, hop, frame_len = int(t_id * FS), cfg.gcc.hop, cfg.gcc.frame_length
     for i in range(n_src):
@@ -253,7 +256,7 @@ def run_layout(x: np.ndarray, n_src: int, t_id: float, cfg: TdoaConfig, truth_at
     scored = [e for e in ends if e - frame_len >= mix0 + frame_len]  # past the warm-up
     tr_err, tr_tau, truths = [], [], []
     for end in ends:
-        rate = rate_at((end - mix0) / FS) if rate_at is not None else np.zeros(n_src)
+        rate = rate_at((end - mix0) / FS) if rate_at is not None else None
         c0, t0 = time.thread_time(), time.perf_counter()
         out = tracker.push(AudioBlock(x[end - hop : end], end - hop, FS, 0.0), rate)
         dt, dc = time.perf_counter() - t0, time.thread_time() - c0
@@ -338,7 +341,9 @@ def run_case(name: str, rt60: int, n_src: int, n_layouts: int, moving: bool, aid
         else:
             x = static_signal(lay, rt60, args.t_id, args.t_mix, rng)
             truth = true_taus(mic_xyz(lay.centre, lay.theta), lay.sources)
-            run_layout(x, n_src, args.t_id, cfg, lambda t, tr=truth: tr, None, args.srp_every, recs)
+            still = np.zeros(n_src)  # the robot is commanded to stay: tau_rate = J_tau 0 = 0
+            run_layout(x, n_src, args.t_id, cfg, lambda t, tr=truth: tr, lambda t, z=still: z,
+                       args.srp_every, recs)
     return {"case": name, "rt60_ms": rt60, "n_src": n_src, "layouts": n_layouts,
             **{k: summarise(v) for k, v in recs.items()}}
 
