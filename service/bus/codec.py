@@ -141,9 +141,21 @@ def decode_twist(
     payload: bytes, twist_type: TwistType = TwistType.TWIST, *, stamp: float = 0.0
 ) -> Twist2D:
     """Twist2D (base frame, REP 103) from CDR bytes; ``stamp`` [s] is set by the caller (receive
-    time). linear.z, angular.x/y are dropped (a planar base cannot use them)."""
+    time). linear.z, angular.x/y are dropped (a planar base cannot use them), but a message
+    with any non-finite field is untrustworthy as a whole: its Twist2D is then all NaN, which
+    every receiver refuses and counts."""
     msg = _deserialize(payload, ros_type_of(twist_type))
     twist = msg if twist_type is TwistType.TWIST else msg.twist
+    values = (
+        twist.linear.x,
+        twist.linear.y,
+        twist.linear.z,
+        twist.angular.x,
+        twist.angular.y,
+        twist.angular.z,
+    )
+    if not all(math.isfinite(v) for v in values):
+        return Twist2D(math.nan, math.nan, math.nan, stamp=stamp)
     return Twist2D(
         float(twist.linear.x), float(twist.linear.y), float(twist.angular.z), stamp=stamp
     )

@@ -127,13 +127,6 @@ def test_garbage_is_counted_and_the_base_stays_stopped(rig) -> None:
         assert ticks.wait_until(lambda: runner.adapter.pose.x > start.x)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="service/bus/codec.py decode_twist keeps linear.x, linear.y, angular.z and drops "
-    "linear.z, angular.x, angular.y unchecked: a Twist (0.2, 0, NaN | 0, 0, 0) counts as "
-    "accepted and moves the base at 0.2 m/s; a message with any non-finite field should "
-    "count as non_finite and be ignored",
-)
 def test_nan_in_an_axis_the_base_does_not_use_is_rejected_too(rig) -> None:
     runner, sender, bus, _ = rig
     publisher = sender.declare_publisher(key_layout(bus).cmd_vel)
