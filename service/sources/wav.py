@@ -24,10 +24,10 @@ from service.messages import AudioBlock
 from service.sources.base import SourceBase, SourceStats
 from service.sources.config import WavSourceConfig
 
-_UNKNOWN_SIZES = (0, 0xFFFFFFFF)
+_UNKNOWN_SIZES = (0, 0xFFFFFFFF)  # streaming writers leave these in the RIFF header
 # A recording of two microphones below 1 kHz or above 384 kHz is a corrupt header, not audio.
 MIN_FILE_RATE = 1000
-MAX_FILE_RATE = 384000  # streaming writers leave these in the RIFF header
+MAX_FILE_RATE = 384000
 
 
 def _riff_truncation(path: Path) -> str | None:
