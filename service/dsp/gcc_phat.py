@@ -15,6 +15,7 @@ to each signature band: the spectral fingerprint of whatever produced the peak.
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -119,8 +120,10 @@ class GccPhat:
         self._basis = _lag_basis(self.lags, self._omega)
         self._cos = np.ascontiguousarray(self._basis[:, 0::2]) * np.float32(sel.size)
         self._msin = np.ascontiguousarray(self._basis[:, 1::2]) * np.float32(sel.size)
-        self._w32 = self._omega.astype(np.float32)
-        self._w2_32 = (self._omega**2).astype(np.float32)
+        w32 = self._omega.astype(np.float32)
+        self._jw32 = (1j * w32).astype(np.complex64)  # G j w: (-w gi, w gr)
+        self._mw2_32 = -((self._omega**2).astype(np.float32))  # G (-w^2), real
+        self._wts = np.empty((2 * sel.size, 2), dtype=np.float32)  # derivative weights, reused
         self._reach = reach
         self._kx = np.linspace(-2.2 * reach, 2.2 * reach, 4097)  # kernel table [s]
         kph = np.outer(self._kx, self._omega)
@@ -128,6 +131,10 @@ class GccPhat:
         self._kd = -(np.sin(kph) * self._omega).mean(axis=1)  # K'(x)
         self._k2 = -float(np.mean(self._omega**2))  # K''(0)
         self._alpha = 10.0 / (max_tau * sample_rate)
+        self._min_sep = config.min_peak_separation_samples / config.grid_step_samples
+        self._block_reach = int(np.ceil(self._min_sep)) - 1
+        self._step = float(self.lags[1] - self.lags[0])
+        self._lag_list = self.lags.tolist()
         self._avg: npt.NDArray[np.complex64] | None = None
         self._auto: npt.NDArray[np.float32] | None = None
         self._age = 0.0
@@ -155,7 +162,7 @@ class GccPhat:
     def forgetting_for(self, tau_rate: float | None) -> float:
         """Forgetting factor for an expected |tau_dot| [s/s] (None: the configured one)."""
         cfg = self.config
-        if tau_rate is None or not np.isfinite(tau_rate):
+        if tau_rate is None or not math.isfinite(tau_rate):
             return cfg.forgetting
         hop_s = cfg.hop / self.sample_rate
         lam = 1.0 - abs(tau_rate) * hop_s / cfg.smear_budget_s
@@ -222,10 +229,11 @@ class GccPhat:
             curve = self._nonlin_curve(g)
         idx = self._pick(curve)
         taus, heights, bands = self._refine(idx, curve, gv, with_bands)
-        order = np.argsort(-heights, kind="stable")
-        return GccResult(
-            taus[order], heights[order], bands[order], band_power, self.lag_s(), FrameCheck.OK
-        )
+        hl = heights.tolist()
+        order = sorted(range(len(hl)), key=lambda i: -hl[i])  # stable, highest first
+        if order != list(range(len(hl))):
+            taus, heights, bands = taus[order], heights[order], bands[order]
+        return GccResult(taus, heights, bands, band_power, self.lag_s(), FrameCheck.OK)
 
     def deflate(self, taus: FloatArray, heights: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Joint refinement of the peaks known to be sources: remove the bias that each one's
@@ -240,24 +248,27 @@ class GccPhat:
         """
         if self.config.weighting is not Weighting.PHAT or taus.size < 2:
             return taus, heights
-        gaps = np.abs(taus[:, None] - taus[None, :]) + np.eye(taus.size)  # 1 s on the diagonal
-        if gaps.min() * self.sample_rate < 1.5:  # merged main lobes: the model does not hold
+        t = taus.tolist()
+        gap = min([1.0] + [abs(a - b) for i, a in enumerate(t) for b in t[i + 1 :]])  # [s]
+        if gap * self.sample_rate < 1.5:  # merged main lobes: the model does not hold
             return taus, heights
         cap = 0.25 / self.sample_rate  # sidelobe biases are a fraction of a sample
         est = taus
         amp = heights
+        col = taus[:, None]
         for _ in range(2):
-            diff = taus[:, None] - est[None, :]
+            diff = col - est
             try:
                 amp = np.linalg.solve(np.interp(diff, self._kx, self._kv), heights)
             except np.linalg.LinAlgError:
                 return taus, heights
-            if np.any(amp <= 0):
+            if amp.min() <= 0:
                 return taus, heights
-            slope = np.interp(diff, self._kx, self._kd) * amp[None, :]
-            np.fill_diagonal(slope, 0.0)
-            est = taus + np.clip(slope.sum(axis=1) / (amp * self._k2), -cap, cap)
-        return np.clip(est, -self._reach, self._reach), amp
+            slope = np.interp(diff, self._kx, self._kd) * amp
+            slope.ravel()[:: taus.size + 1] = 0.0  # no self term
+            shift = slope.sum(axis=1) / (amp * self._k2)
+            est = taus + np.minimum(np.maximum(shift, -cap), cap)
+        return np.minimum(np.maximum(est, -self._reach), self._reach), amp
 
     def _nonlin_curve(self, g: npt.NDArray[np.complex64]) -> FloatArray:
         re = self._cos * g.real + self._msin * g.imag
@@ -268,24 +279,23 @@ class GccPhat:
         """Indices of local maxima, highest first, min separation and relative height applied."""
         cfg = self.config
         mid = curve[1:-1]
-        cand = np.flatnonzero((mid > curve[:-2]) & (mid >= curve[2:])) + 1
-        if cand.size == 0:
-            return cand
-        cand = cand[np.argsort(-curve[cand], kind="stable")]
-        cand = cand[curve[cand] >= cfg.min_relative_height * curve[cand[0]]]
-        min_sep = cfg.min_peak_separation_samples / cfg.grid_step_samples
-        if min_sep <= 2.0:  # distinct grid maxima are always >= 2 steps apart
-            return cand[: cfg.max_peaks]
-        reach = int(np.ceil(min_sep)) - 1  # grid points a kept peak blocks on each side
-        blocked = np.zeros(curve.size + 2 * reach + 2, dtype=bool)
+        cand_arr = np.flatnonzero((mid > curve[:-2]) & (mid >= curve[2:]))
+        if cand_arr.size == 0:
+            return cand_arr
+        values = mid[cand_arr].tolist()  # a few dozen maxima at most: plain Python from here
+        order = sorted(range(len(values)), key=lambda j: -values[j])  # stable, highest first
+        floor = cfg.min_relative_height * values[order[0]]
+        cand = [int(cand_arr[j]) + 1 for j in order if values[j] >= floor]
+        if self._min_sep <= 2.0:  # distinct grid maxima are always >= 2 steps apart
+            return np.array(cand[: cfg.max_peaks], dtype=np.intp)
+        reach = self._block_reach  # grid points a kept peak blocks on each side
         kept: list[int] = []
-        for i in cand[: 4 * cfg.max_peaks].tolist():
-            if blocked[i + reach]:
+        for i in cand[: 4 * cfg.max_peaks]:
+            if any(abs(i - k) <= reach for k in kept):
                 continue
             kept.append(i)
             if len(kept) == cfg.max_peaks:
                 break
-            blocked[i : i + 2 * reach + 1] = True
         return np.array(kept, dtype=np.intp)
 
     def _refine(
@@ -312,19 +322,22 @@ class GccPhat:
             bands /= self._counts
         else:
             bands = np.zeros((idx.size, self.n_bands))
-        step = self.lags[1] - self.lags[0]
+        step = self._step
         heights = curve[idx]
         if self.config.weighting is Weighting.PHAT:
             # dR = sum w (-sin gr - cos gi), d2R = sum w^2 (-cos gr + sin gi), from the same rows
-            pairs = gv.reshape(n, 2)
-            wts = np.empty((2 * n, 2), dtype=np.float32)
-            wts[0::2, 0], wts[1::2, 0] = -self._w32 * pairs[:, 1], self._w32 * pairs[:, 0]
-            wts[0::2, 1], wts[1::2, 1] = -self._w2_32 * pairs[:, 0], -self._w2_32 * pairs[:, 1]
-            d12 = (rows @ wts).astype(np.float64)
-            d1, d2 = d12[:, 0], d12[:, 1]
-            ok = d2 < 0
-            delta = np.clip(np.where(ok, -d1 / np.where(ok, d2, -1.0), 0.0), -step, step)
-            heights = heights + d1 * delta + 0.5 * d2 * delta * delta
+            g = gv.view(np.complex64)
+            wts = self._wts
+            wts[:, 0] = (g * self._jw32).view(np.float32)  # (-w gi, w gr) per bin
+            wts[:, 1] = (g * self._mw2_32).view(np.float32)  # (-w^2 gr, -w^2 gi) per bin
+            d12 = (rows @ wts).tolist()
+            lags, reach = self._lag_list, self._reach
+            tau_l, h_l = [], []
+            for j, h, (d1, d2) in zip(idx.tolist(), heights.tolist(), d12, strict=True):
+                delta = min(max(-d1 / d2 if d2 < 0 else 0.0, -step), step)
+                h_l.append(h + d1 * delta + 0.5 * d2 * delta * delta)
+                tau_l.append(min(max(lags[j] + delta, -reach), reach))
+            return np.array(tau_l), np.array(h_l), bands
         else:
             lo = np.clip(idx - 1, 0, curve.size - 1)
             hi = np.clip(idx + 1, 0, curve.size - 1)
