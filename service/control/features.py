@@ -11,6 +11,7 @@ the source.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,15 +22,19 @@ from service.messages import FloatArray
 
 
 def _finite_vector(values: npt.ArrayLike, name: str) -> FloatArray:
-    arr = np.atleast_1d(np.asarray(values, dtype=float))
+    arr = np.asarray(values, dtype=float)
+    if arr.ndim != 1:
+        arr = np.atleast_1d(arr)
     if arr.ndim != 1 or arr.size == 0:
         raise GeometryError(f"{name} must be a non-empty 1-D sequence, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise GeometryError(f"{name} contains NaN or Inf: {arr.tolist()}")
     return arr
 
 
 def _check_max_tau(max_tau: float) -> None:
+    if isinstance(max_tau, float) and math.isfinite(max_tau) and max_tau > 0:
+        return  # the common case, without numpy's scalar overhead
     if not (np.isfinite(max_tau) and max_tau > 0):
         raise GeometryError(f"A = d / c must be positive and finite, got {max_tau!r}")
 
@@ -40,7 +45,7 @@ def _distances(ell: npt.ArrayLike, n: int) -> FloatArray:
         arr = np.full(n, arr[0])
     if arr.size != n:
         raise GeometryError(f"{n} features but {arr.size} distances")
-    if np.any(arr <= 0):
+    if arr.min() <= 0:
         raise GeometryError(f"distances ell must be > 0 [m], got {arr.tolist()}")
     return arr
 
@@ -58,13 +63,14 @@ def clamp_tau(
     _check_max_tau(max_tau)
     arr = _finite_vector(tau, "tau")
     limit = max_tau * (1.0 + tolerance)
-    if np.any(np.abs(arr) > limit):
+    absolute = np.abs(arr)
+    if absolute.max() > limit:
         raise GeometryError(
             f"|tau| exceeds A = {max_tau * 1e6:.1f} us (d / c) for tau [us] = "
             f"{np.round(arr * 1e6, 1).tolist()}"
         )
-    clamped = np.clip(arr, -max_tau, max_tau)
-    return clamped, np.abs(clamped) >= max_tau
+    clamped = np.minimum(np.maximum(arr, -max_tau), max_tau)  # = np.clip, fewer calls
+    return clamped, absolute >= max_tau  # |clamped| >= A exactly when |tau| >= A
 
 
 def tau_to_alpha(tau: npt.ArrayLike, max_tau: float, tolerance: float = 0.0) -> FloatArray:
@@ -94,8 +100,15 @@ def jacobian_tau(tau: npt.ArrayLike, ell: npt.ArrayLike, max_tau: float) -> Floa
     """
     t, _ = clamp_tau(tau, max_tau)
     dist = _distances(ell, t.size)
-    root = np.sqrt(np.maximum(max_tau**2 - t**2, 0.0))
-    return np.column_stack((-(root**2) / (max_tau * dist), t * root / (max_tau * dist), root))
+    root = max_tau**2 - t * t
+    np.maximum(root, 0.0, out=root)
+    np.sqrt(root, out=root)
+    scale = max_tau * dist
+    out = np.empty((t.size, 3))
+    out[:, 0] = -(root * root) / scale
+    out[:, 1] = t * root / scale
+    out[:, 2] = root
+    return out
 
 
 @dataclass(frozen=True)

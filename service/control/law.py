@@ -7,6 +7,7 @@ spacing; the command is the same as with J_hat and e in seconds.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,11 +41,13 @@ def pseudo_inverse(
     """Moore-Penrose pseudo-inverse through the SVD; damped least squares with factor
     mu = damping_threshold when the smallest singular value falls below it."""
     u, s, vt = np.linalg.svd(task, full_matrices=False)
-    largest = float(s[0]) if s.size else 0.0
+    values = s.tolist()  # a handful of singular values: plain floats are cheaper
+    largest = values[0] if values else 0.0
     if largest <= 0.0:
         raise ControlError("the interaction matrix is zero: no feature carries information")
-    rank = int(np.sum(s > rank_tolerance * largest))
-    smallest = float(s[-1])
+    threshold = rank_tolerance * largest
+    rank = sum(1 for v in values if v > threshold)
+    smallest = values[-1]
     condition = (
         min(largest / smallest, MAX_CONDITION_NUMBER) if smallest > 0 else (MAX_CONDITION_NUMBER)
     )
@@ -52,7 +55,7 @@ def pseudo_inverse(
     if damped:
         inverse_s = s / (s**2 + damping_threshold**2)
     else:
-        inverse_s = np.where(s > rank_tolerance * largest, 1.0 / np.maximum(s, 1e-300), 0.0)
+        inverse_s = np.array([1.0 / max(v, 1e-300) if v > threshold else 0.0 for v in values])
     return PseudoInverse(vt.T @ (inverse_s[:, None] * u.T), rank, s, condition, damped)
 
 
@@ -75,7 +78,7 @@ class DofSelection:
 
 def saturate(q: FloatArray, limits: FloatArray) -> tuple[FloatArray, bool]:
     """Scale the whole command so that every |q_i| <= limits_i; keeps its direction."""
-    ratio = float(np.max(np.abs(q) / limits)) if q.size else 0.0
+    ratio = float((np.abs(q) / limits).max()) if q.size else 0.0
     if ratio <= 1.0:
         return q, False
     return q / ratio, True
@@ -134,19 +137,20 @@ class ServoLaw:
         inverse = pseudo_inverse(
             root_w[:, None] * task, self.config.rank_tolerance, self.config.damping_threshold
         )
-        normalised_error = float(np.linalg.norm(error * scale))
+        scaled_error = error * scale
+        normalised_error = math.sqrt(float(scaled_error.dot(scaled_error)))  # = np.linalg.norm
         gain = self._gain(normalised_error)
         q, saturated = saturate(-gain * inverse.matrix @ (root_w * error * scale), self._limits)
         u = self.dof.matrix @ q
-        if not np.all(np.isfinite(u)):
+        if not np.isfinite(u).all():
             raise ControlError("the control law produced a non-finite command")
         diagnostics = ControlDiagnostics(
             rank=inverse.rank,
-            singular_values=tuple(float(v) for v in inverse.singular_values),
+            singular_values=tuple(inverse.singular_values.tolist()),
             condition_number=inverse.condition_number,
             damped=inverse.damped,
             saturated=saturated,
-            error_norm=float(np.linalg.norm(error)),
+            error_norm=math.sqrt(float(error.dot(error))),
             gain=gain,
         )
         return VelocityCommand(u=u, error=error, diagnostics=diagnostics, stamp=stamp)
@@ -156,8 +160,8 @@ class ServoLaw:
         if weights is None:
             return np.ones(n)
         w = np.atleast_1d(np.asarray(weights, dtype=float))
-        if w.shape != (n,) or not np.all(np.isfinite(w)) or np.any((w < 0) | (w > 1)):
+        if w.shape != (n,) or not np.isfinite(w).all() or w.min() < 0 or w.max() > 1:
             raise ControlError(f"weights must be {n} finite values in [0, 1], got {w.tolist()}")
-        if not np.any(w > 0):
+        if w.max() <= 0:
             raise ControlError("every feature has weight 0: nothing to servo on")
         return w

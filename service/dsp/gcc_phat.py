@@ -43,13 +43,16 @@ def check_frame(frame: npt.NDArray[np.float32], config: GccPhatConfig) -> FrameC
     Channel-major contiguous input (``frame.T`` copied) is ~10x faster in numpy.
     """
     chans = frame if frame.shape[0] <= frame.shape[-1] else np.ascontiguousarray(frame.T)
-    if not np.isfinite(chans).all():
-        return FrameCheck.NON_FINITE
     n = chans.shape[1]
     centred = chans - chans[:, :1]  # removes a DC offset exactly before squaring in float32
     mean = centred.sum(axis=1) / n
-    power = np.einsum("ij,ij->i", centred, centred) / n - mean * mean
-    if np.any(power <= config.silence_rms**2):
+    var = np.einsum("ij,ij->i", centred, centred) / n - mean * mean
+    power = var.tolist()
+    # a NaN or Inf anywhere makes its channel's power non-finite: test the samples only then
+    if not all(map(math.isfinite, power)) and not np.isfinite(chans).all():
+        return FrameCheck.NON_FINITE
+    floor = float(var.dtype.type(config.silence_rms**2))  # compared at the power's precision
+    if any(p <= floor for p in power):
         return FrameCheck.SILENT
     if max(chans.max(), -chans.min()) >= config.clip_level:
         limit = max(1, int(config.max_clipped_fraction * n))

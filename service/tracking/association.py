@@ -8,6 +8,7 @@ miss. scipy.optimize.linear_sum_assignment solves the augmented (n, k + n) probl
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -40,10 +41,10 @@ def signature_cost(band_coherence: FloatArray, profiles: FloatArray) -> FloatArr
     """Mismatch (n_sources, k) in [0, 1]: 1 - cosine between each peak's positive band
     coherence (k, n_bands) and each source's expected profile (n_sources, n_bands)."""
     obs = np.maximum(band_coherence, 0.0)
-    obs_n = np.linalg.norm(obs, axis=1)
-    prof_n = np.linalg.norm(profiles, axis=1)
-    cos = (profiles @ obs.T) / np.maximum(np.outer(prof_n, obs_n), 1e-12)
-    return 1.0 - np.clip(cos, 0.0, 1.0)
+    obs_n = np.sqrt((obs * obs).sum(axis=1))  # = np.linalg.norm(obs, axis=1), fewer calls
+    prof_n = np.sqrt((profiles * profiles).sum(axis=1))
+    cos = (profiles @ obs.T) / np.maximum(prof_n[:, None] * obs_n[None, :], 1e-12)
+    return 1.0 - np.minimum(np.maximum(cos, 0.0), 1.0)
 
 
 def assign(
@@ -62,26 +63,33 @@ def assign(
     extra_cost : (n, k) added cost (signature mismatch times its weight), or None.
     """
     n, k = innovation.shape
-    out = np.full(n, -1, dtype=np.intp)
     if n == 0 or k == 0:
-        return out
+        return np.full(n, -1, dtype=np.intp)
     cost = innovation * innovation / variance
     if extra_cost is not None:
         cost = cost + extra_cost
     ok = allowed & (np.abs(innovation) <= gate_s[:, None])
-    if not ok.any():
-        return out
-    if ok.sum(axis=0).max() <= 1 and ok.sum(axis=1).max() <= 1:  # no contention: no search
-        rows, cols = np.nonzero(ok)
-        take = cost[rows, cols] < miss_cost
-        out[rows[take]] = cols[take]
-        return out
+    ok_rows = ok.tolist()  # a few tracks by a few peaks: plain Python is cheaper from here
+    per_row = [sum(r) for r in ok_rows]
+    if max(per_row) == 0:
+        return np.full(n, -1, dtype=np.intp)
+    per_col = [sum(c) for c in zip(*ok_rows, strict=True)]
+    if max(per_row) <= 1 and max(per_col) <= 1:  # no contention: no search
+        costs = cost.tolist()
+        picked = [-1] * n
+        for i, row in enumerate(ok_rows):
+            if per_row[i]:
+                j = row.index(True)
+                if costs[i][j] < miss_cost:
+                    picked[i] = j
+        return np.array(picked, dtype=np.intp)
+    out = np.full(n, -1, dtype=np.intp)
     full = np.full((n, k + n), _FORBIDDEN)
     full[:, :k] = np.where(ok, cost, _FORBIDDEN)
     full[np.arange(n), k + np.arange(n)] = miss_cost
     rows, cols = linear_sum_assignment(full)
     for i, j in zip(rows.tolist(), cols.tolist(), strict=True):
-        if j < k and ok[i, j]:
+        if j < k and ok_rows[i][j]:
             out[i] = j
     return out
 
@@ -100,21 +108,24 @@ def _innovations(
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """y (n, k) [s], S (n, k) [s^2] and gate half-widths (n,) [s] of live tracks vs peaks."""
     tau = np.array([tracks[i].tau for i in rows])
-    p00 = np.array([tracks[i].p00 for i in rows])
+    p00 = [tracks[i].p00 for i in rows]
     y = result.taus[None, :] + (result.lag_s * u[rows] - tau)[:, None]
-    s = p00[:, None] + meas_var(result.heights)[None, :]
-    width = cfg.gate_sigmas * np.sqrt(np.maximum(p00 + float(meas_var(1.0)), 0.0))
-    return y, s, np.clip(width, cfg.gate_min_s, cfg.gate_max_s)
+    s = np.array(p00)[:, None] + meas_var(result.heights)[None, :]
+    r1 = float(meas_var(1.0))
+    lo, hi = cfg.gate_min_s, cfg.gate_max_s
+    width = [min(max(cfg.gate_sigmas * math.sqrt(max(p + r1, 0.0)), lo), hi) for p in p00]
+    return y, s, np.array(width)
 
 
 def _strong(result: GccResult, cfg: TrackerConfig) -> GccResult:
     """The peaks high enough to be sources (absolutely and relative to the highest)."""
     if result.heights.size == 0:
         return result
-    floor = max(cfg.min_height, cfg.min_relative_height * float(result.heights.max()))
-    keep = result.heights >= floor
-    if keep.all():
+    heights = result.heights.tolist()
+    floor = max(cfg.min_height, cfg.min_relative_height * max(heights))
+    if all(h >= floor for h in heights):
         return result
+    keep = result.heights >= floor
     return GccResult(result.taus[keep], result.heights[keep], result.band_coherence[keep],
                      result.band_power, result.lag_s, result.check)
 
@@ -138,7 +149,8 @@ def associate_identified(
     if res.taus.size == 0:
         return picks
     rows = _live(tracks)
-    claimed = np.zeros(res.taus.size, dtype=bool)
+    taus, heights = res.taus.tolist(), res.heights.tolist()
+    claimed = [False] * len(taus)
     if rows:
         y, s, gate = _innovations(tracks, rows, res, u, cfg, meas_var)
         extra = None
@@ -147,20 +159,22 @@ def associate_identified(
         chosen = assign(y, s, np.ones_like(y, dtype=bool), gate, cfg.gate_sigmas**2, extra)
         for row, j in enumerate(chosen.tolist()):
             if j >= 0:
-                picks[rows[row]] = (float(res.taus[j]), float(res.heights[j]), res.lag_s)
+                picks[rows[row]] = (taus[j], heights[j], res.lag_s)
                 claimed[j] = True
-        near = np.abs(y) <= np.maximum(gate, min_separation_s)[:, None]
-        claimed |= near.any(axis=0)
+        reach = [max(g, min_separation_s) for g in gate.tolist()]
+        for y_row, r in zip(y.tolist(), reach, strict=True):
+            claimed = [c or abs(v) <= r for c, v in zip(claimed, y_row, strict=True)]
         _drop_merged(tracks, rows, picks, cfg.merge_separation_s)
     for i in range(len(tracks)):
         if i in rows:
             continue
-        floor = max(cfg.reacquire_height, cfg.reacquire_relative * float(res.heights[0]))
-        free = np.flatnonzero(~claimed & (res.heights >= floor))
-        if free.size == 0:
+        floor = max(cfg.reacquire_height, cfg.reacquire_relative * heights[0])
+        free = [j for j, (c, h) in enumerate(zip(claimed, heights, strict=True))
+                if not c and h >= floor]
+        if not free:
             break
-        j = int(free[0])  # peaks come highest first
-        picks[i] = (float(res.taus[j]), float(res.heights[j]), res.lag_s)
+        j = free[0]  # peaks come highest first
+        picks[i] = (taus[j], heights[j], res.lag_s)
         claimed[j] = True
     return picks
 

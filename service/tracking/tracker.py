@@ -309,7 +309,12 @@ class TdoaTracker:
     def _meas_var(self, height: npt.ArrayLike) -> FloatArray:
         """Measurement variance [s^2] of peaks of the given heights (lower: less trusted)."""
         tcfg = self.config.tracker
-        quality = np.clip(np.asarray(height, dtype=float) / tcfg.full_confidence_height, 0.25, 1.0)
+        if isinstance(height, float):  # the gate's reference variance: skip numpy
+            quality_1 = min(1.0, max(0.25, height / tcfg.full_confidence_height))
+            ratio = tcfg.measurement_std_s / quality_1
+            return np.float64(ratio * ratio)  # type: ignore[return-value]
+        quality = np.asarray(height, dtype=float) / tcfg.full_confidence_height
+        quality = np.minimum(np.maximum(quality, 0.25), 1.0)
         return (tcfg.measurement_std_s / quality) ** 2
 
     def _meas_var_scalar(self, height: float) -> float:
