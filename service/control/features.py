@@ -20,6 +20,8 @@ import numpy.typing as npt
 from service.errors import GeometryError
 from service.messages import FloatArray
 
+_SMALL = 8  # vectors up to this size are checked with plain floats (numpy calls cost more)
+
 
 def _finite_vector(values: npt.ArrayLike, name: str) -> FloatArray:
     arr = np.asarray(values, dtype=float)
@@ -27,7 +29,8 @@ def _finite_vector(values: npt.ArrayLike, name: str) -> FloatArray:
         arr = np.atleast_1d(arr)
     if arr.ndim != 1 or arr.size == 0:
         raise GeometryError(f"{name} must be a non-empty 1-D sequence, got shape {arr.shape}")
-    if not np.isfinite(arr).all():
+    finite = all(map(math.isfinite, arr.tolist())) if arr.size <= _SMALL else np.isfinite(arr).all()
+    if not finite:
         raise GeometryError(f"{name} contains NaN or Inf: {arr.tolist()}")
     return arr
 
@@ -63,6 +66,15 @@ def clamp_tau(
     _check_max_tau(max_tau)
     arr = _finite_vector(tau, "tau")
     limit = max_tau * (1.0 + tolerance)
+    if arr.size <= _SMALL:  # a few sources: plain floats, same results as the numpy path
+        values = arr.tolist()
+        if max(abs(v) for v in values) > limit:
+            raise GeometryError(
+                f"|tau| exceeds A = {max_tau * 1e6:.1f} us (d / c) for tau [us] = "
+                f"{np.round(arr * 1e6, 1).tolist()}"
+            )
+        clamped = np.array([min(max(v, -max_tau), max_tau) for v in values])
+        return clamped, np.array([abs(v) >= max_tau for v in values])
     absolute = np.abs(arr)
     if absolute.max() > limit:
         raise GeometryError(

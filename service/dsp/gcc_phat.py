@@ -15,6 +15,7 @@ to each signature band: the spectral fingerprint of whatever produced the peak.
 from __future__ import annotations
 
 import enum
+import functools
 import math
 from dataclasses import dataclass
 
@@ -26,6 +27,7 @@ from service.errors import ConfigError
 
 FloatArray = npt.NDArray[np.float64]
 ComplexArray = npt.NDArray[np.complex128]
+_KERNEL_ROWS = 128  # kernel-table rows computed at once (~1 MB of phases)
 
 
 class FrameCheck(enum.Enum):
@@ -128,10 +130,7 @@ class GccPhat:
         self._mw2_32 = -((self._omega**2).astype(np.float32))  # G (-w^2), real
         self._wts = np.empty((2 * sel.size, 2), dtype=np.float32)  # derivative weights, reused
         self._reach = reach
-        self._kx = np.linspace(-2.2 * reach, 2.2 * reach, 4097)  # kernel table [s]
-        kph = np.outer(self._kx, self._omega)
-        self._kv = np.cos(kph).mean(axis=1)  # K(x) = mean_k cos(w_k x)
-        self._kd = -(np.sin(kph) * self._omega).mean(axis=1)  # K'(x)
+        self._kx, self._kv, self._kd = _kernel_tables(self._omega, reach)
         self._k2 = -float(np.mean(self._omega**2))  # K''(0)
         self._alpha = 10.0 / (max_tau * sample_rate)
         self._min_sep = config.min_peak_separation_samples / config.grid_step_samples
@@ -314,13 +313,16 @@ class GccPhat:
         of the continuous correlation (precomputed basis rows), the height corrected to second
         order. NONLIN: a parabola through the grid neighbours.
         """
-        n = self._omega.size
         if idx.size == 0:
             return np.zeros(0), np.zeros(0), np.zeros((0, self.n_bands))
         rows = self._basis[idx]  # (k, 2n): cos, -sin of w tau at the grid lags, / n
         if with_bands:
-            pairs = gv.reshape(n, 2)
-            contrib = self._cos[idx] * pairs[:, 0] + self._msin[idx] * pairs[:, 1]
+            g = gv.view(np.complex64)
+            contrib = self._cos.take(idx, axis=0)
+            contrib *= g.real
+            other = self._msin.take(idx, axis=0)
+            other *= g.imag
+            contrib += other  # cos gr + (-sin) gi per bin, (k, n) float32
             bands = np.add.reduceat(contrib, self._edges, axis=1).astype(np.float64)
             bands /= self._counts
         else:
@@ -351,6 +353,29 @@ class GccPhat:
             delta = np.clip(offset, -0.5, 0.5) * step
         taus = np.clip(self.lags[idx] + delta, -self._reach, self._reach)
         return taus, heights, bands
+
+def _kernel_tables(omega: FloatArray, reach: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Read-only kernel tables on 4097 lags x in [-2.2 reach, 2.2 reach] [s]: x, K(x) = mean_k
+    cos(w_k x) and K'(x), shared by every front-end with the same band and reach."""
+    return _kernel_tables_cached(omega.tobytes(), float(reach))
+
+
+@functools.lru_cache(maxsize=8)
+def _kernel_tables_cached(omega_bytes: bytes, reach: float) -> tuple[FloatArray, ...]:
+    omega = np.frombuffer(omega_bytes, dtype=np.float64)
+    kx = np.linspace(-2.2 * reach, 2.2 * reach, 4097)
+    kv, kd = np.empty(kx.size), np.empty(kx.size)
+    for a in range(0, kx.size, _KERNEL_ROWS):  # row blocks: same values, a cache-sized buffer
+        b = min(a + _KERNEL_ROWS, kx.size)
+        kph = np.outer(kx[a:b], omega)
+        kv[a:b] = np.cos(kph).mean(axis=1)
+        np.sin(kph, out=kph)
+        kph *= omega
+        kd[a:b] = -kph.mean(axis=1)
+    for table in (kx, kv, kd):
+        table.setflags(write=False)
+    return kx, kv, kd
+
 
 def _lag_basis(lags: FloatArray, omega: FloatArray) -> npt.NDArray[np.float32]:
     """Float32 basis (n_lags, 2 n_bins), interleaved (cos, -sin) per bin and divided by n_bins,

@@ -83,6 +83,8 @@ class TdoaTracker:
         self._reach = self.mics.max_tau + gcfg.margin_samples / sample_rate
         self._ring = RingBuffer(gcfg.frame_length + gcfg.hop)
         self._frame = np.zeros((gcfg.frame_length, 2), dtype=np.float32)
+        self._windowed = np.zeros((2, gcfg.frame_length), dtype=np.float32)
+        self._spectra = np.zeros((2, gcfg.frame_length // 2 + 1), dtype=np.complex64)
         self._tracks = [Track(reach=self._reach) for _ in range(self.n_sources)]
         self._learned: list[SourceIdentity | None] = [None] * self.n_sources
         self._profiles: FloatArray | None = None
@@ -283,9 +285,9 @@ class TdoaTracker:
         return max(rates) if known.any() or max(rates) > 0 else None
 
     def _analyse(self, frame: np.ndarray, rate_hint: float | None) -> list[GccResult]:
-        chans = np.ascontiguousarray(frame.T)  # every segment of it already passed the checks
-        gcc0 = self._gccs[0]
-        spec = np.fft.rfft(chans * gcc0.window, axis=1)
+        gcc0 = self._gccs[0]  # every segment of the frame already passed the checks
+        windowed = np.multiply(frame.T, gcc0.window, out=self._windowed)  # (2, n) channel-major
+        spec = np.fft.rfft(windowed, axis=1, out=self._spectra)  # reused: read within this hop
         power = self._identifying is not None
         bands = self._profiles is not None
         return [g.process_spectra(spec, rate_hint, power, bands) for g in self._gccs]
