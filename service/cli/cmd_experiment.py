@@ -9,7 +9,6 @@ from pathlib import Path
 
 from service.errors import ConfigError
 
-
 NAMES = ("fig3", "fig4", "fig5", "rooms", "distance")  # = service.experiments.EXPERIMENTS
 
 

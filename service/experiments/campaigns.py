@@ -23,11 +23,10 @@ from service.experiments.campaign import (
 from service.experiments.figures import (
     CURRENT,
     ROOM_XY,
-    _finish,
     distance_setups,
     distance_trajectories,
 )
-from service.experiments.options import ExperimentOptions, ExperimentResult
+from service.experiments.options import ExperimentOptions, ExperimentResult, finish
 from service.experiments.report import (
     FAILURE_HEADER,
     SUCCESS_HEADER,
@@ -140,12 +139,13 @@ def run_fig4(opts: ExperimentOptions) -> ExperimentResult:
     intro = (f"{len(starts)} starts drawn uniformly (scrambled Halton, seed {opts.seed}) over "
              "the half of the room that faces the sources (y ≤ 2.25 m), ≥ 0.35 m from the walls, "
              "≥ 0.6 m from the sources, ≥ 0.3 m from the home; θ uniform in the part of "
-             "−30…30° that keeps every source ≥ 20° off the microphone axis (front half plane). Home M(2.25, 1), θ* = −5°; SNR 20 dB; "
+             "−30…30° that keeps every source ≥ 20° off the microphone axis (front half plane). "
+             "Home M(2.25, 1), θ* = −5°; SNR 20 dB; "
              "L(s, ℓ) with the true ℓ (as in the paper).")
     md = _campaign_markdown("Fig. 4: robustness to reverberation", intro, groups)
     md += "\n\nReverberation of each γ, measured on the simulated RIRs at the home " \
           "(Schroeder backward integration, mean over sources and microphones):\n\n" + rt_md
-    return _finish(opts, "fig4", md, (png, csv, rt_csv), started, _rates(groups))
+    return finish(opts, "fig4", md, (png, csv, rt_csv), started, _rates(groups))
 
 
 def _rooms_plan(opts: ExperimentOptions) -> list[tuple[Condition, Sequence[Pose2D]]]:
@@ -187,7 +187,7 @@ def run_rooms(opts: ExperimentOptions) -> ExperimentResult:
              "law (README, Brockett's condition). L(s, ℓ) with the true ℓ.")
     md = _campaign_markdown("Harder rooms, a fourth source, a unicycle base", intro, groups)
     md += "\n\nReverberation measured on the simulated RIRs at the home:\n\n" + rt_md
-    return _finish(opts, "rooms", md, tuple(files), started, _rates(groups))
+    return finish(opts, "rooms", md, tuple(files), started, _rates(groups))
 
 
 def _failure_trace(plan, groups, opts: ExperimentOptions) -> list:
@@ -222,4 +222,4 @@ def run_distance(opts: ExperimentOptions) -> ExperimentResult:
              "(home M(2.25, 1), −5°) with three ways of filling ℓ in the interaction matrix.\n\n"
              + traj_md)
     md = _campaign_markdown("Online distance estimation", intro, groups)
-    return _finish(opts, "distance", md, (*files, csv), started, _rates(groups))
+    return finish(opts, "distance", md, (*files, csv), started, _rates(groups))

@@ -14,10 +14,11 @@ from service.control.config import ControlConfig
 from service.control.interaction import InteractionStrategy
 from service.experiments import plots
 from service.experiments.campaign import RunRecord, execute, make_specs, run_spec, teach
-from service.experiments.options import ExperimentOptions, ExperimentResult
+from service.experiments.options import ExperimentOptions, ExperimentResult, finish
 from service.experiments.report import markdown_table, write_csv
 from service.experiments.setup import FIG3_HOME, FIG3_START, Reverb, Setup
 from service.geometry import FieldModel, MicPair, directions_and_distances, ideal_tau
+from service.messages import Pose2D
 from service.scene import DEFAULT_SCENE, PoseConfig
 from service.simulation.closed_loop import DistanceMode, LoopRun
 from service.simulation.ideal import IdealLoopSettings, run_ideal_homing
@@ -88,7 +89,7 @@ def run_fig3(opts: ExperimentOptions) -> ExperimentResult:
         "",
         f"τ* − true τ at the home [µs]: {_fmt_us(record.tau_star - _home_tau(setup))}",
     ])
-    return _finish(opts, "fig3", md, (png, csv), started, {"fig3": float(record.success)})
+    return finish(opts, "fig3", md, (png, csv), started, {"fig3": float(record.success)})
 
 
 def _home_tau(setup: Setup) -> np.ndarray:
@@ -128,7 +129,7 @@ def run_fig5(opts: ExperimentOptions) -> ExperimentResult:
         "",
         markdown_table(("strategy", "result", "path length [m]"), table),
     ])
-    return _finish(opts, "fig5", md, (png, csv), started,
+    return finish(opts, "fig5", md, (png, csv), started,
                    {r.condition: float(r.success) for r in records})
 
 
@@ -145,21 +146,11 @@ def _path_length(poses: np.ndarray) -> float:
 
 
 def _true_distances(run: LoopRun, sources: np.ndarray) -> np.ndarray:
-    from service.messages import Pose2D
-
     return np.array([directions_and_distances(Pose2D(*p), sources)[1] for p in run.poses])
 
 
 def _fmt_us(values: np.ndarray) -> str:
     return ", ".join(f"{v * 1e6:+.1f}" for v in values)
-
-
-def _finish(opts, name, md, files, started, rates=None) -> ExperimentResult:
-    wall = time.perf_counter() - started
-    md = md + f"\n\nWall time: {wall:.1f} s with {opts.workers} worker(s).\n"
-    summary = opts.path(f"{name}_summary.md")
-    summary.write_text(md)
-    return ExperimentResult(name, md, (*files, summary), wall, rates or {})
 
 
 DISTANCE_VARIANTS = (

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -48,3 +50,15 @@ class ExperimentResult:
     files: tuple[Path, ...]
     wall_s: float
     rates: dict[str, float] = field(default_factory=dict)
+
+
+def finish(
+    opts: ExperimentOptions, name: str, markdown: str, files: Sequence[Path], started: float,
+    rates: dict[str, float] | None = None,
+) -> ExperimentResult:
+    """Append the wall time since ``started`` (perf_counter) and write ``<name>_summary.md``."""
+    wall = time.perf_counter() - started
+    markdown += f"\n\nWall time: {wall:.1f} s with {opts.workers} worker(s).\n"
+    summary = opts.path(f"{name}_summary.md")
+    summary.write_text(markdown)
+    return ExperimentResult(name, markdown, (*files, summary), wall, rates or {})
