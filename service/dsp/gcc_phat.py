@@ -45,14 +45,13 @@ def check_frame(frame: npt.NDArray[np.float32], config: GccPhatConfig) -> FrameC
     Channel-major contiguous input (``frame.T`` copied) is ~10x faster in numpy.
     """
     chans = frame if frame.shape[0] <= frame.shape[-1] else np.ascontiguousarray(frame.T)
+    if not np.isfinite(chans).all():
+        return FrameCheck.NON_FINITE
     n = chans.shape[1]
     centred = chans - chans[:, :1]  # removes a DC offset exactly before squaring in float32
     mean = centred.sum(axis=1) / n
     var = np.einsum("ij,ij->i", centred, centred) / n - mean * mean
     power = var.tolist()
-    # a NaN or Inf anywhere makes its channel's power non-finite: test the samples only then
-    if not all(map(math.isfinite, power)) and not np.isfinite(chans).all():
-        return FrameCheck.NON_FINITE
     floor = float(var.dtype.type(config.silence_rms**2))  # compared at the power's precision
     if any(p <= floor for p in power):
         return FrameCheck.SILENT
@@ -123,8 +122,9 @@ class GccPhat:
         half = int(np.ceil(reach / step))
         self.lags = np.arange(-half, half + 1) * step
         self._basis = _lag_basis(self.lags, self._omega)
-        self._cos = np.ascontiguousarray(self._basis[:, 0::2]) * np.float32(sel.size)
-        self._msin = np.ascontiguousarray(self._basis[:, 1::2]) * np.float32(sel.size)
+        self._n32 = np.float32(sel.size)
+        self._cos = np.ascontiguousarray(self._basis[:, 0::2]) * self._n32
+        self._msin = np.ascontiguousarray(self._basis[:, 1::2]) * self._n32
         w32 = self._omega.astype(np.float32)
         self._jw32 = (1j * w32).astype(np.complex64)  # G j w: (-w gi, w gr)
         self._mw2_32 = -((self._omega**2).astype(np.float32))  # G (-w^2), real
@@ -232,7 +232,7 @@ class GccPhat:
         idx = self._pick(curve)
         taus, heights, bands = self._refine(idx, curve, gv, with_bands)
         hl = heights.tolist()
-        order = sorted(range(len(hl)), key=lambda i: -hl[i])  # stable, highest first
+        order = sorted(range(len(hl)), key=hl.__getitem__, reverse=True)  # stable, highest first
         if order != list(range(len(hl))):
             taus, heights, bands = taus[order], heights[order], bands[order]
         return GccResult(taus, heights, bands, band_power, self.lag_s(), FrameCheck.OK)
@@ -285,19 +285,23 @@ class GccPhat:
         if cand_arr.size == 0:
             return cand_arr
         values = mid[cand_arr].tolist()  # a few dozen maxima at most: plain Python from here
-        order = sorted(range(len(values)), key=lambda j: -values[j])  # stable, highest first
+        # stable, highest first (reverse=True keeps equal keys in their original order)
+        order = sorted(range(len(values)), key=values.__getitem__, reverse=True)
         floor = cfg.min_relative_height * values[order[0]]
-        cand = [int(cand_arr[j]) + 1 for j in order if values[j] >= floor]
+        where = cand_arr.tolist()
+        cand = [where[j] + 1 for j in order if values[j] >= floor]
         if self._min_sep <= 2.0:  # distinct grid maxima are always >= 2 steps apart
             return np.array(cand[: cfg.max_peaks], dtype=np.intp)
         reach = self._block_reach  # grid points a kept peak blocks on each side
         kept: list[int] = []
+        blocked: set[int] = set()
         for i in cand[: 4 * cfg.max_peaks]:
-            if any(abs(i - k) <= reach for k in kept):
+            if i in blocked:
                 continue
             kept.append(i)
             if len(kept) == cfg.max_peaks:
                 break
+            blocked.update(range(i - reach, i + reach + 1))
         return np.array(kept, dtype=np.intp)
 
     def _refine(
@@ -318,9 +322,9 @@ class GccPhat:
         rows = self._basis[idx]  # (k, 2n): cos, -sin of w tau at the grid lags, / n
         if with_bands:
             g = gv.view(np.complex64)
-            contrib = self._cos.take(idx, axis=0)
+            contrib = rows[:, 0::2] * self._n32  # = self._cos[idx], from rows already in cache
             contrib *= g.real
-            other = self._msin.take(idx, axis=0)
+            other = rows[:, 1::2] * self._n32  # = self._msin[idx]
             other *= g.imag
             contrib += other  # cos gr + (-sin) gi per bin, (k, n) float32
             bands = np.add.reduceat(contrib, self._edges, axis=1).astype(np.float64)
