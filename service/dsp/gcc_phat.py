@@ -319,13 +319,13 @@ class GccPhat:
         """
         if idx.size == 0:
             return np.zeros(0), np.zeros(0), np.zeros((0, self.n_bands))
-        rows = self._basis[idx]  # (k, 2n): cos, -sin of w tau at the grid lags, / n
+        rows = self._basis.take(idx, axis=0)  # (k, 2n): cos, -sin of w tau at the grid lags, / n
         if with_bands:
             g = gv.view(np.complex64)
-            contrib = rows[:, 0::2] * self._n32  # = self._cos[idx], from rows already in cache
-            contrib *= g.real
-            other = rows[:, 1::2] * self._n32  # = self._msin[idx]
-            other *= g.imag
+            contrib = self._cos.take(idx, axis=0)
+            contrib *= g.real.copy()  # contiguous copies: strided operands cost more
+            other = self._msin.take(idx, axis=0)
+            other *= g.imag.copy()
             contrib += other  # cos gr + (-sin) gi per bin, (k, n) float32
             bands = np.add.reduceat(contrib, self._edges, axis=1).astype(np.float64)
             bands /= self._counts
