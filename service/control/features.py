@@ -48,7 +48,7 @@ def _distances(ell: npt.ArrayLike, n: int) -> FloatArray:
         arr = np.full(n, arr[0])
     if arr.size != n:
         raise GeometryError(f"{n} features but {arr.size} distances")
-    if arr.min() <= 0:
+    if any(v <= 0 for v in arr.tolist()):
         raise GeometryError(f"distances ell must be > 0 [m], got {arr.tolist()}")
     return arr
 

@@ -160,8 +160,9 @@ class ServoLaw:
         if weights is None:
             return np.ones(n)
         w = np.atleast_1d(np.asarray(weights, dtype=float))
-        if w.shape != (n,) or not np.isfinite(w).all() or w.min() < 0 or w.max() > 1:
+        values = w.tolist()
+        if w.shape != (n,) or not all(math.isfinite(v) and 0 <= v <= 1 for v in values):
             raise ControlError(f"weights must be {n} finite values in [0, 1], got {w.tolist()}")
-        if w.max() <= 0:
+        if not any(v > 0 for v in values):
             raise ControlError("every feature has weight 0: nothing to servo on")
         return w

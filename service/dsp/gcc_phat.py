@@ -264,7 +264,7 @@ class GccPhat:
                 amp = np.linalg.solve(np.interp(diff, self._kx, self._kv), heights)
             except np.linalg.LinAlgError:
                 return taus, heights
-            if amp.min() <= 0:
+            if any(a <= 0 for a in amp.tolist()):
                 return taus, heights
             slope = np.interp(diff, self._kx, self._kd) * amp
             slope.ravel()[:: taus.size + 1] = 0.0  # no self term

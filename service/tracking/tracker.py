@@ -278,7 +278,8 @@ class TdoaTracker:
 
     def _rate_hint(self, u: FloatArray, known: npt.NDArray[np.bool_]) -> float | None:
         """Largest expected |tau_dot| [s/s] of a live track (sets the averaging memory)."""
-        rates = [abs(u[i] + t.rate_bias) for i, t in enumerate(self._tracks)
+        ul = u.tolist()
+        rates = [abs(ul[i] + t.rate_bias) for i, t in enumerate(self._tracks)
                  if t.started and t.state is not TrackState.LOST]
         if not rates or self._identifying is not None:
             return None
@@ -330,9 +331,10 @@ class TdoaTracker:
     def _track_hop(self, results: list[GccResult], dt: float, u: FloatArray,
                    known: npt.NDArray[np.bool_]) -> list[float]:
         tcfg = self.config.tracker
+        ul, kl = u.tolist(), known.tolist()
         for i, t in enumerate(self._tracks):
-            noise = tcfg.rate_noise_aided if known[i] else tcfg.rate_noise_free
-            t.predict(dt, float(u[i]), noise, tcfg.tau_noise)
+            noise = tcfg.rate_noise_aided if kl[i] else tcfg.rate_noise_free
+            t.predict(dt, ul[i], noise, tcfg.tau_noise)
         valid = all(r.valid for r in results)
         picks = self._associate(results, u) if valid else [None] * self.n_sources
         if self.config.tracker.joint_refinement and len(self._gccs) == 1:
@@ -346,7 +348,7 @@ class TdoaTracker:
                 if not t.started:
                     t.start(z, tcfg.init_std_s * 4, tcfg.init_rate_std)
                 r = self._meas_var_scalar(h) * crowd[i]
-                t.update(z, lag, float(u[i]), r, tcfg.max_rate)
+                t.update(z, lag, ul[i], r, tcfg.max_rate)
                 t.state, t.confidence = TrackState.TRACKING, self._conf(h)
                 confs.append(t.confidence)
                 continue
