@@ -15,7 +15,6 @@ to each signature band: the spectral fingerprint of whatever produced the peak.
 from __future__ import annotations
 
 import enum
-import functools
 import math
 from dataclasses import dataclass
 
@@ -23,11 +22,11 @@ import numpy as np
 import numpy.typing as npt
 
 from service.dsp.config import GccPhatConfig, Weighting
+from service.dsp.kernel import kernel_tables
 from service.errors import ConfigError
 
 FloatArray = npt.NDArray[np.float64]
 ComplexArray = npt.NDArray[np.complex128]
-_KERNEL_ROWS = 128  # kernel-table rows computed at once (~1 MB of phases)
 
 
 class FrameCheck(enum.Enum):
@@ -130,7 +129,7 @@ class GccPhat:
         self._mw2_32 = -((self._omega**2).astype(np.float32))  # G (-w^2), real
         self._wts = np.empty((2 * sel.size, 2), dtype=np.float32)  # derivative weights, reused
         self._reach = reach
-        self._kx, self._kv, self._kd = _kernel_tables(self._omega, reach)
+        self._kx, self._kv, self._kd = kernel_tables(self._omega, reach)
         self._k2 = -float(np.mean(self._omega**2))  # K''(0)
         self._alpha = 10.0 / (max_tau * sample_rate)
         self._min_sep = config.min_peak_separation_samples / config.grid_step_samples
@@ -254,6 +253,8 @@ class GccPhat:
         gap = min([1.0] + [abs(a - b) for i, a in enumerate(t) for b in t[i + 1 :]])  # [s]
         if gap * self.sample_rate < 1.5:  # merged main lobes: the model does not hold
             return taus, heights
+        if len(t) <= 3:
+            return self._deflate_small(t, taus, heights)
         cap = 0.25 / self.sample_rate  # sidelobe biases are a fraction of a sample
         est = taus
         amp = heights
@@ -271,6 +272,33 @@ class GccPhat:
             shift = slope.sum(axis=1) / (amp * self._k2)
             est = taus + np.minimum(np.maximum(shift, -cap), cap)
         return np.minimum(np.maximum(est, -self._reach), self._reach), amp
+
+    def _deflate_small(
+        self, t: list[float], taus: FloatArray, heights: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """``deflate`` for 2 or 3 peaks: the kernel lookups stay in np.interp, the per-peak sums
+        use floats (with a zero diagonal every summation order gives the same bits)."""
+        cap, reach, k2 = 0.25 / self.sample_rate, self._reach, self._k2
+        col, est, amp = taus[:, None], taus, heights
+        for _ in range(2):
+            diff = col - est
+            try:
+                amp = np.linalg.solve(np.interp(diff, self._kx, self._kv), heights)
+            except np.linalg.LinAlgError:
+                return taus, heights
+            a = amp.tolist()
+            if any(v <= 0 for v in a):
+                return taus, heights
+            slopes = np.interp(diff, self._kx, self._kd).tolist()
+            new = []
+            for p, (row, tp) in enumerate(zip(slopes, t, strict=True)):
+                total = 0.0
+                for q, k1 in enumerate(row):
+                    if q != p:
+                        total += k1 * a[q]
+                new.append(tp + min(max(total / (a[p] * k2), -cap), cap))
+            est = np.array(new)
+        return np.array([min(max(e, -reach), reach) for e in est.tolist()]), amp
 
     def _nonlin_curve(self, g: npt.NDArray[np.complex64]) -> FloatArray:
         re = self._cos * g.real + self._msin * g.imag
@@ -357,29 +385,6 @@ class GccPhat:
             delta = np.clip(offset, -0.5, 0.5) * step
         taus = np.clip(self.lags[idx] + delta, -self._reach, self._reach)
         return taus, heights, bands
-
-def _kernel_tables(omega: FloatArray, reach: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Read-only kernel tables on 4097 lags x in [-2.2 reach, 2.2 reach] [s]: x, K(x) = mean_k
-    cos(w_k x) and K'(x), shared by every front-end with the same band and reach."""
-    return _kernel_tables_cached(omega.tobytes(), float(reach))
-
-
-@functools.lru_cache(maxsize=8)
-def _kernel_tables_cached(omega_bytes: bytes, reach: float) -> tuple[FloatArray, ...]:
-    omega = np.frombuffer(omega_bytes, dtype=np.float64)
-    kx = np.linspace(-2.2 * reach, 2.2 * reach, 4097)
-    kv, kd = np.empty(kx.size), np.empty(kx.size)
-    for a in range(0, kx.size, _KERNEL_ROWS):  # row blocks: same values, a cache-sized buffer
-        b = min(a + _KERNEL_ROWS, kx.size)
-        kph = np.outer(kx[a:b], omega)
-        kv[a:b] = np.cos(kph).mean(axis=1)
-        np.sin(kph, out=kph)
-        kph *= omega
-        kd[a:b] = -kph.mean(axis=1)
-    for table in (kx, kv, kd):
-        table.setflags(write=False)
-    return kx, kv, kd
-
 
 def _lag_basis(lags: FloatArray, omega: FloatArray) -> npt.NDArray[np.float32]:
     """Float32 basis (n_lags, 2 n_bins), interleaved (cos, -sin) per bin and divided by n_bins,
