@@ -35,6 +35,9 @@ class Pose2D:
     def is_finite(self) -> bool:
         return all(math.isfinite(v) for v in (self.x, self.y, self.theta))
 
+    def __str__(self) -> str:
+        return f"(x={self.x:.3f} m, y={self.y:.3f} m, theta={math.degrees(self.theta):.1f} deg)"
+
 
 @dataclass(frozen=True)
 class AudioBlock:
