@@ -107,10 +107,12 @@ def _innovations(
     cfg: TrackerConfig, meas_var: MeasVar,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """y (n, k) [s], S (n, k) [s^2] and gate half-widths (n,) [s] of live tracks vs peaks."""
-    tau = np.array([tracks[i].tau for i in rows])
+    taus, rates = result.taus.tolist(), u.tolist()
+    shift = [result.lag_s * rates[i] - tracks[i].tau for i in rows]  # (n,) [s]
+    y = np.array([[z + c for z in taus] for c in shift])
     p00 = [tracks[i].p00 for i in rows]
-    y = result.taus[None, :] + (result.lag_s * u[rows] - tau)[:, None]
-    s = np.array(p00)[:, None] + meas_var(result.heights)[None, :]
+    r = meas_var(result.heights).tolist()
+    s = np.array([[p + v for v in r] for p in p00])
     r1 = float(meas_var(1.0))
     lo, hi = cfg.gate_min_s, cfg.gate_max_s
     width = [min(max(cfg.gate_sigmas * math.sqrt(max(p + r1, 0.0)), lo), hi) for p in p00]

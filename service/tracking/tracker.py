@@ -316,8 +316,12 @@ class TdoaTracker:
             quality_1 = min(1.0, max(0.25, height / tcfg.full_confidence_height))
             ratio = tcfg.measurement_std_s / quality_1
             return np.float64(ratio * ratio)  # type: ignore[return-value]
-        quality = np.asarray(height, dtype=float) / tcfg.full_confidence_height
-        quality = np.minimum(np.maximum(quality, 0.25), 1.0)
+        heights = np.asarray(height, dtype=float)
+        if heights.ndim == 1 and heights.size <= 8:  # a few peaks: floats, same operations
+            std, full = tcfg.measurement_std_s, tcfg.full_confidence_height
+            ratios = [std / min(max(h / full, 0.25), 1.0) for h in heights.tolist()]
+            return np.array([v * v for v in ratios])
+        quality = np.minimum(np.maximum(heights / tcfg.full_confidence_height, 0.25), 1.0)
         return (tcfg.measurement_std_s / quality) ** 2
 
     def _meas_var_scalar(self, height: float) -> float:
