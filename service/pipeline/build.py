@@ -24,6 +24,7 @@ from service.pipeline.servo import ServoStage
 from service.pipeline.supervisor import Supervisor
 from service.sources.base import FrameSource
 from service.tracking import TdoaTracker
+from service.tracking.phases import IdentificationPhases
 
 log = logging.getLogger("aural_servo.build")
 
@@ -137,25 +138,17 @@ def _record(
     config: ServiceConfig,
 ) -> tuple[FloatArray, np.ndarray]:
     """Run identification on the schedule, then collect (taus, usable flags) until ``end_s``."""
-    current: int | None = None
+    phases = IdentificationPhases(tracker, per_source)
     first: int | None = None
     taus, good = [], []
     min_conf = config.supervisor.min_confidence
     while (block := source.read()) is not None:
         first = block.first_sample if first is None else first
-        elapsed = (block.first_sample - first) / block.sample_rate
-        if elapsed >= end_s:
+        if (block.first_sample - first) / block.sample_rate >= end_s:
             break
-        phase = int(elapsed // per_source)
-        phase_or_none = phase if phase < tracker.n_sources else None
-        if phase_or_none != current:
-            if current is not None:
-                tracker.end_identification()
-            if phase_or_none is not None:
-                tracker.begin_identification(phase_or_none)
-            current = phase_or_none
+        identifying = phases.advance(block)
         for tracks in tracker.push(block):
-            if current is None:
+            if identifying is None:
                 taus.append(tracks.taus())
                 good.append(
                     [
@@ -163,6 +156,6 @@ def _record(
                         for s in tracks.sources
                     ]
                 )
-    if current is not None:
+    if not phases.done:
         raise ConfigError("the source ended during identification: record longer")
     return np.array(taus), np.array(good, dtype=bool).reshape(-1, tracker.n_sources)

@@ -8,7 +8,6 @@ The commanded velocity of each hop goes back to the tracker as tau_dot = J_tau u
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -20,6 +19,7 @@ from service.control.features import TdoaFeatures
 from service.messages import AudioBlock, TdoaTracks, Twist2D
 from service.pipeline.servo import ServoOutput, ServoStage
 from service.tracking import TdoaTracker
+from service.tracking.phases import IdentificationPhases
 
 
 @dataclass(frozen=True)
@@ -83,43 +83,22 @@ class ServicePipeline:
     ) -> None:
         self.tracker = tracker
         self.servo = servo
-        self._identify_seconds = identify_seconds
+        self._phases = (
+            None if identify_seconds is None else IdentificationPhases(tracker, identify_seconds)
+        )
         self._estimator = distance_estimator
-        self._first_sample: int | None = None
         self._identifying: int | None = None
-        self._identified = identify_seconds is None
         self._tau_rate: np.ndarray | None = None
         self._last_u = np.zeros(3)
         self._last_time: float | None = None
 
     @property
     def identified(self) -> bool:
-        return self._identified
-
-    def _phase(self, block: AudioBlock) -> int | None:
-        """Index of the source playing alone at this block, None once all play together."""
-        if self._identified or self._identify_seconds is None:
-            return None
-        if self._first_sample is None:
-            self._first_sample = block.first_sample
-        elapsed = (block.first_sample - self._first_sample) / block.sample_rate
-        index = math.floor(elapsed / self._identify_seconds)
-        return index if index < self.tracker.n_sources else None
-
-    def _advance_identification(self, phase: int | None) -> None:
-        if phase == self._identifying:
-            return
-        if self._identifying is not None:
-            self.tracker.end_identification()
-        self._identifying = phase
-        if phase is None:
-            self._identified = True
-        else:
-            self.tracker.begin_identification(phase)
+        return self._phases is None or self._phases.done
 
     def push(self, block: AudioBlock) -> list[HopResult]:
-        if not self._identified:
-            self._advance_identification(self._phase(block))
+        if self._phases is not None:
+            self._identifying = self._phases.advance(block)
         started = time.perf_counter()
         all_tracks = self.tracker.push(
             block, None if self._identifying is not None else self._tau_rate

@@ -33,6 +33,7 @@ from service.simulation.ideal import pose_errors
 from service.sources.config import SimSourceConfig
 from service.sources.sim_room import SimRoomSource
 from service.tracking import Identity, TdoaConfig, TdoaTracker
+from service.tracking.phases import IdentificationPhases
 
 
 class DistanceMode(enum.Enum):
@@ -101,20 +102,13 @@ def teach_home(room: SimSourceConfig, tdoa: TdoaConfig, home: Pose2D, teach_s: f
     """Identify the sources and measure tau* with the microphones held at ``home``."""
     source = _room(room, home, tdoa.gcc.hop)
     tracker = _tracker(room, tdoa)
-    n = len(room.sources)
-    end = room.identification_s * n + teach_s
-    current: int | None = None
+    end = room.identification_s * len(room.sources) + teach_s
+    phases = IdentificationPhases(tracker, room.identification_s)
     samples: list[FloatArray] = []
     while (block := source.read()) is not None and block.start_time < end:
-        phase = source.schedule.identifying(block.start_time)
-        if phase != current:
-            if current is not None:
-                tracker.end_identification()
-            if phase is not None:
-                tracker.begin_identification(phase)
-            current = phase
+        identifying = phases.advance(block)
         for tracks in tracker.push(block):
-            if current is None:
+            if identifying is None:
                 samples.append(tracks.taus())
     taus = np.array(samples)
     median = np.median(taus, axis=0)
