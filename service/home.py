@@ -61,17 +61,24 @@ class HomeFile(BaseModel):
     def tau_star(self) -> npt.NDArray[np.float64]:
         return np.array(self.tau_star_s, dtype=float)
 
-    def check_matches(self, spacing_m: float, sample_rate: int, n_sources: int) -> None:
-        """Raise HomeFileError when the running configuration differs from the taught one."""
+    def check_matches(
+        self, spacing_m: float, sample_rate: int, n_sources: int, origin: str = "home"
+    ) -> None:
+        """Raise HomeFileError when the running configuration differs from the taught one;
+        ``origin`` (the file's path) starts the message."""
         if n_sources != self.n_sources:
-            raise HomeFileError(f"home has {self.n_sources} sources, the configuration {n_sources}")
+            raise HomeFileError(
+                f"{origin}: has {self.n_sources} sources, the configuration {n_sources}"
+            )
         if not math.isclose(spacing_m, self.spacing_m, rel_tol=1e-6):
             raise HomeFileError(
-                f"home was taught with spacing {self.spacing_m} m, configuration has {spacing_m} m"
+                f"{origin}: taught with spacing {self.spacing_m} m, the configuration has "
+                f"{spacing_m} m"
             )
         if sample_rate != self.sample_rate:
             raise HomeFileError(
-                f"home was taught at {self.sample_rate} Hz, configuration runs at {sample_rate} Hz"
+                f"{origin}: taught at {self.sample_rate} Hz, the configuration runs at "
+                f"{sample_rate} Hz"
             )
 
 

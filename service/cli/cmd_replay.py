@@ -31,11 +31,18 @@ def handle(args: argparse.Namespace) -> int:
     from service.config import ServiceConfig
     from service.home import load_home
     from service.replay import replay_config, replay_to
+
     home = load_home(args.home)
     if args.identify_seconds is not None and not args.identify_seconds > 0:
         raise ConfigError(f"--identify-seconds must be positive, got {args.identify_seconds}")
     base = config_from_args(args) if args.config else ServiceConfig(n_sources=home.n_sources)
     config = replay_config(base, args.file, home, args.identify_seconds)
+    home.check_matches(
+        config.microphones.spacing_m,
+        config.source.sample_rate,
+        config.source_count(),
+        origin=str(args.home),
+    )
     with contextlib.ExitStack() as stack:
         try:
             out = stack.enter_context(args.out.open("w")) if args.out else sys.stdout

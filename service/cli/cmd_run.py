@@ -35,6 +35,10 @@ def handle(args: argparse.Namespace) -> int:
     setup_from_args(args)
     config = config_from_args(args)
     home = load_home(args.home)
+    mics = config.microphones
+    home.check_matches(
+        mics.spacing_m, config.source.sample_rate, config.source_count(), origin=str(args.home)
+    )
     stop = stop_on_signals()
     with open_session(config.bus) as session:
         counters = run_daemon(config, home, stop, session)

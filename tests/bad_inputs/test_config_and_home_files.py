@@ -152,7 +152,7 @@ HOME_CASES = {
     "no version": ({"version": None}, ("version none",)),
     "another number of sources": (
         {"tau_star_s": [1e-4, 2e-4], "tau_spread_s": [1e-6, 1e-6]},
-        ("home has 2 sources, the configuration 3",),
+        ("home_2.json: has 2 sources, the configuration 3",),
     ),
     "another spacing": ({"spacing_m": 0.3}, ("spacing 0.3 m", "0.2 m")),
     "another sample rate": ({"sample_rate": 48000}, ("48000 hz", "16000 hz")),

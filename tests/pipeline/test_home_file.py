@@ -63,4 +63,4 @@ def test_missing_and_garbage_files(tmp_path: Path) -> None:
 )
 def test_mismatch_with_the_configuration(spacing, rate, n, message) -> None:
     with pytest.raises(HomeFileError, match=message):
-        example_home().check_matches(spacing, rate, n)
+        example_home().check_matches(spacing, rate, n, origin="h.json")
