@@ -55,10 +55,11 @@ def render_recording(config: ServiceConfig, path: Path, seconds: float) -> Path:
     return path
 
 
-def measure_latency(seconds: float, folder: Path) -> tuple[list[float], int]:
-    """Latencies [s] of the first publication of every hop after identification, and the
-    number of twists that did not arrive. The audio is a recording paced at real time (a
-    capture device's blocks cost nothing to produce; the room is rendered beforehand)."""
+def measure_latency(seconds: float, folder: Path) -> tuple[list[float], list[float], int]:
+    """Latencies [s] of the first publication of every hop after identification (arrival ->
+    received, arrival -> put), and the number of twists that did not arrive. The audio is a
+    recording paced at real time (a capture device's blocks cost nothing to produce; the room
+    is rendered beforehand)."""
     port = free_port()
     rendered = _config(port, realtime=False)
     home = teach_in_room(rendered, DEFAULT_SCENE.home.to_pose())
@@ -67,7 +68,7 @@ def measure_latency(seconds: float, folder: Path) -> tuple[list[float], int]:
     config = rendered.model_copy(update={"source": source, "n_sources": 3})
     router = BusConfig(mode=SessionMode.ROUTER, listen=(f"tcp/127.0.0.1:{port}",))
     received: list[float] = []
-    ticks: list[tuple[int, float]] = []  # (id of the hop result, arrival of its last block)
+    ticks: list[tuple[int, float, float]] = []  # (hop, arrival of its last block, put time)
     stop = threading.Event()
     with open_session(router), open_session(config.bus) as listener:
         sub = listener.declare_subscriber(
@@ -81,8 +82,9 @@ def measure_latency(seconds: float, folder: Path) -> tuple[list[float], int]:
             publisher.wait_for_matching(5.0)
 
             def on_sent(result) -> None:  # called right after each twist is put
+                now = time.monotonic()
                 ticks.append(
-                    (result.tracks.sample_index, result.arrival_s) if result else (-1, -1.0)
+                    (result.tracks.sample_index, result.arrival_s, now) if result else (-1, -1, now)
                 )
 
             runner = PipelineRunner(
@@ -102,12 +104,14 @@ def measure_latency(seconds: float, folder: Path) -> tuple[list[float], int]:
         while len(received) < len(ticks) + 1 and time.monotonic() < deadline:
             time.sleep(0.01)
         sub.undeclare()
-    latencies, seen = [], set()
-    for (key, arrival), got in zip(ticks, received, strict=False):
+    latencies, puts, seen = [], [], set()
+    for (key, arrival, put), got in zip(ticks, received, strict=False):
         if arrival > 0 and key not in seen:
             seen.add(key)
             latencies.append(got - arrival)
-    return latencies[int(3 * IDENTIFY_S / 0.032) :], max(0, len(ticks) + 1 - len(received))
+            puts.append(put - arrival)
+    skip = int(3 * IDENTIFY_S / 0.032)
+    return latencies[skip:], puts[skip:], max(0, len(ticks) + 1 - len(received))
 
 
 def measure_replay(seconds: float, folder: Path) -> tuple[float, float]:
@@ -125,7 +129,7 @@ def _percentile(values: list[float], q: float) -> float:
 
 def main(seconds: float, replay_seconds: float) -> None:
     with tempfile.TemporaryDirectory() as tmp:
-        latencies, lost = measure_latency(seconds, Path(tmp))
+        latencies, puts, lost = measure_latency(seconds, Path(tmp))
         audio, wall = measure_replay(replay_seconds, Path(tmp))
     window_ms = ServiceConfig().tdoa.gcc.frame_length / 16.0
     print(f"hop -> twist received on <ns>/cmd_vel over Zenoh loopback, {len(latencies)} hops:")
@@ -133,6 +137,10 @@ def main(seconds: float, replay_seconds: float) -> None:
         f"  median {statistics.median(latencies) * 1e3:.2f} ms, "
         f"p99 {_percentile(latencies, 99) * 1e3:.2f} ms, max {max(latencies) * 1e3:.2f} ms "
         f"(+ the {window_ms:.0f} ms analysis window); twists lost: {lost}"
+    )
+    print(
+        f"  of which block arrival -> twist put: median {statistics.median(puts) * 1e3:.2f} ms, "
+        f"p99 {_percentile(puts, 99) * 1e3:.2f} ms"
     )
     print(f"replay: {audio:.1f} s of audio in {wall:.2f} s = {audio / wall:.0f}x real time")
 

@@ -8,6 +8,7 @@ features, the twist is zero and the reason says why.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -80,45 +81,48 @@ class ServoStage:
 
     def process(self, tracks: TdoaTracks) -> ServoOutput:
         now = tracks.time_s
-        confidence = tracks.confidences()
-        usable = np.array([s.state is not TrackState.LOST for s in tracks.sources]) & (
-            confidence >= self.supervisor.config.min_confidence
-        )
+        min_confidence = self.supervisor.config.min_confidence
+        usable_list = [
+            s.state is not TrackState.LOST and s.confidence >= min_confidence
+            for s in tracks.sources
+        ]
+        n_usable = sum(usable_list)
         n_lost = sum(s.state is TrackState.LOST for s in tracks.sources)
-        if int(usable.sum()) < self._n_required:
-            health = FeatureHealth(int(usable.sum()), self._n_required, n_lost, None, None)
+        if n_usable < self._n_required:
+            health = FeatureHealth(n_usable, self._n_required, n_lost, None, None)
             return self._output(now, self.supervisor.decide(health, now), None)
+        taus = tracks.taus()
+        weights = [
+            s.confidence if ok else 0.0 for s, ok in zip(tracks.sources, usable_list, strict=True)
+        ]
         try:
             distance = self.distances()
-            command = self.law.compute(
-                tracks.taus(), distance, np.where(usable, confidence, 0.0), stamp=now
-            )
+            command = self.law.compute(taus, distance, weights, stamp=now)
         except AuralServoError as exc:
             return self.hold(now, HoldReason.CONTROL_ERROR, str(exc))
-        rms = float(np.sqrt(np.mean(command.error[usable] ** 2)))
+        errors = [float(e) for e, ok in zip(command.error, usable_list, strict=True) if ok]
+        rms = math.sqrt(math.fsum(e * e for e in errors) / len(errors))
         health = FeatureHealth(
-            int(usable.sum()), self._n_required, n_lost, command.diagnostics.condition_number, rms
+            n_usable, self._n_required, n_lost, command.diagnostics.condition_number, rms
         )
         decision = self.supervisor.decide(health, now)
-        return self._output(now, decision, command, tracks, distance)
+        return self._output(now, decision, command, taus, distance)
 
     def _output(
         self,
         now: float,
         decision: Decision,
         command: VelocityCommand | None,
-        tracks: TdoaTracks | None = None,
+        taus: FloatArray | None = None,
         distance: FloatArray | None = None,
     ) -> ServoOutput:
-        if not decision.may_move or command is None or tracks is None:
+        if not decision.may_move or command is None or taus is None:
             return ServoOutput(now, decision, Twist2D.zero(now), command, self._zero_rate)
         twist = self.mounting.mic_to_base(command.u, stamp=now)
         if self.base_model is BaseModel.UNICYCLE:
             twist = Twist2D(twist.linear_x, 0.0, twist.angular_z, now)
         if not twist.is_finite():
             return self.hold(now, HoldReason.CONTROL_ERROR, "non-finite command")
-        features = TdoaFeatures.measured(
-            tracks.taus(), self.law.max_tau, self.law.config.tau_tolerance
-        )
+        features = TdoaFeatures.measured(taus, self.law.max_tau, self.law.config.tau_tolerance)
         rate = predicted_tau_rate(features, distance, command.u)
         return ServoOutput(now, decision, twist, command, rate)
