@@ -6,11 +6,13 @@ from service.tracking.identification import (
     Identity,
     SourceIdentity,
 )
+from service.tracking.phases import IdentificationPhases
 from service.tracking.tracker import TdoaTracker
 
 __all__ = [
     "AssociationMode",
     "IdentificationError",
+    "IdentificationPhases",
     "Identity",
     "SourceIdentity",
     "TdoaConfig",
