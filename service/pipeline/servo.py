@@ -53,12 +53,17 @@ class ServoStage:
         mounting: Mounting,
         base_model: BaseModel = BaseModel.HOLONOMIC,
         distance: DistanceProvider | None = None,
+        fall_back_to_desired: bool = False,
     ) -> None:
+        """``fall_back_to_desired``: when the provider's distances (an online estimate) make the
+        task ill-conditioned, use ell* for that hop instead of holding — holding would stop the
+        robot, and an estimate learnt from motion would then never improve."""
         self.law = law
         self.supervisor = supervisor
         self.mounting = mounting
         self.base_model = base_model
         self._distance = distance
+        self._fall_back = fall_back_to_desired
         n = law.interaction.desired.n
         self._n_required = min(n, 3 if base_model is BaseModel.HOLONOMIC else 2)
         self._zero_rate = np.zeros(n)
@@ -98,6 +103,12 @@ class ServoStage:
         try:
             distance = self.distances()
             command = self.law.compute(taus, distance, weights, stamp=now)
+            limit = self.supervisor.config.max_condition_number
+            if self._fall_back and command.diagnostics.condition_number > limit:
+                desired = self.law.interaction.desired_distance
+                retry = self.law.compute(taus, desired, weights, stamp=now)
+                if retry.diagnostics.condition_number < command.diagnostics.condition_number:
+                    command, distance = retry, desired
         except AuralServoError as exc:
             return self.hold(now, HoldReason.CONTROL_ERROR, str(exc))
         errors = [float(e) for e, ok in zip(command.error, usable_list, strict=True) if ok]

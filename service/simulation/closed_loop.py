@@ -139,7 +139,8 @@ def _servo_stage(
         DistanceMode.ESTIMATED: (lambda: estimator.distances) if estimator else None,
     }[settings.distance_mode]
     supervisor = Supervisor(settings.supervisor)
-    return ServoStage(law, supervisor, settings.mounting, model, provider)
+    estimated = settings.distance_mode is DistanceMode.ESTIMATED
+    return ServoStage(law, supervisor, settings.mounting, model, provider, estimated)
 
 
 def run_closed_loop(

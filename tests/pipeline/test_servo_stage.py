@@ -92,3 +92,27 @@ def test_impossible_tau_holds_never_non_finite(bad: float) -> None:
     out = make_stage().process(TdoaTracks(tracks.sample_index, tracks.time_s, broken))
     assert out.decision.reason is HoldReason.CONTROL_ERROR
     assert out.twist.is_finite() and np.array_equal(out.twist.as_array(), np.zeros(3))
+
+
+def test_an_ill_conditioned_online_estimate_falls_back_to_the_desired_distances() -> None:
+    """Distances far too large flatten J_tau (ill-conditioned): without the fall-back the stage
+    holds (and an estimator that learns from motion would never recover); with it, it servoes
+    on ell* for that hop."""
+    far = np.full(3, 1e3)
+    control = ControlConfig(strategy=InteractionStrategy.CURRENT)
+    start = DEFAULT_SCENE.start.to_pose()
+    held = make_stage(control, lambda: far).process(tracks_at(start, 1.0))
+    assert held.decision.reason is HoldReason.ILL_CONDITIONED
+    _, ell_star = directions_and_distances(HOME, SOURCES)
+    tau_star = ideal_tau(HOME, SOURCES, MICS)
+    law = ServoLaw.for_home(control, tau_star, MICS.max_tau, ell_star)
+    stage = ServoStage(
+        law,
+        Supervisor(SupervisorConfig()),
+        Mounting(),
+        distance=lambda: far,
+        fall_back_to_desired=True,
+    )
+    out = stage.process(tracks_at(start, 1.0))
+    assert out.decision.state is ServoState.SERVOING
+    assert out.command.diagnostics.condition_number < 200
