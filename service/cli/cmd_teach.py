@@ -26,18 +26,40 @@ def register(commands: argparse._SubParsersAction) -> None:
         default=5.0,
         help="seconds of all sources together after identification (default 5)",
     )
+    parser.add_argument(
+        "--sim-home",
+        nargs=3,
+        type=float,
+        metavar=("X", "Y", "THETA_DEG"),
+        help="simulated room only: hold its microphones at this mic-frame pose (the home) "
+        "and render as fast as possible, instead of the configured start pose",
+    )
     add_logging_arguments(parser)
     parser.set_defaults(handler=handle, log_level="warning", plain_logs=True)
+
+
+def _at_sim_home(config, pose: list[float]):  # -> ServiceConfig
+    from service.scene import PoseConfig
+    from service.sources import SimSourceConfig
+
+    if not isinstance(config.source, SimSourceConfig):
+        raise ConfigError("--sim-home needs a simulated-room source (source.type = 'sim')")
+    home = PoseConfig(x=pose[0], y=pose[1], theta_deg=pose[2])
+    source = config.source.model_copy(update={"start_pose": home, "realtime": False})
+    return config.model_copy(update={"source": source})
 
 
 def handle(args: argparse.Namespace) -> int:
     from service.home import save_home
     from service.pipeline.build import teach
     from service.sources import make_source
+
     setup_from_args(args)
     if not args.seconds > 0:
         raise ConfigError(f"--seconds must be positive, got {args.seconds}")
     config = config_from_args(args)
+    if args.sim_home is not None:
+        config = _at_sim_home(config, args.sim_home)
     if not args.out.parent.is_dir():
         raise ConfigError(f"{args.out.parent}: no such folder for the home file")
     with make_source(config.source) as source:

@@ -112,3 +112,24 @@ def test_replay_errors_are_one_line(home_file: Path, tmp_path: Path) -> None:
     assert one_channel.returncode == 2 and one_channel.stderr.count("\n") == 1
     bad_home = aural("replay", str(mono), "--home", str(tmp_path / "none.json"))
     assert bad_home.returncode == 2 and "no such home file" in bad_home.stderr
+
+
+def test_teach_holds_the_simulated_microphones_at_the_given_home(tmp_path: Path) -> None:
+    config = write_config(tmp_path / "start.toml", DEFAULT_SCENE.start.to_pose())
+    out = tmp_path / "home.json"
+    result = aural(
+        "teach",
+        "--config",
+        str(config),
+        "--out",
+        str(out),
+        "--seconds",
+        "2",
+        "--sim-home",
+        "3.1",
+        "1.75",
+        "10",
+    )
+    assert result.returncode == 0, result.stderr
+    truth = ideal_tau(HOME, SOURCES, MICS, FieldModel.NEAR)
+    np.testing.assert_allclose(load_home(out).tau_star(), truth, atol=10e-6)
