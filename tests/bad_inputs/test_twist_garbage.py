@@ -102,13 +102,14 @@ def test_garbage_is_counted_and_the_base_stays_stopped(rig) -> None:
     with TwistPublisher(sender, bus) as valid:
         assert valid.wait_for_matching(10)
         start = runner.adapter.pose
-        publisher = sender.declare_publisher(key)
-        for payload in (*MALFORMED.values(), *NON_FINITE.values()):
+        # BLOCK and one payload at a time: under load a burst of large puts may be dropped on
+        # the way (the test is about what the base does with what it receives)
+        publisher = sender.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+        for sent, payload in enumerate((*MALFORMED.values(), *NON_FINITE.values()), start=1):
             publisher.put(payload)
-        total = len(MALFORMED) + len(NON_FINITE)
-        assert runner.subscriber.wait_for(lambda c: c.received == total, 10), (
-            runner.subscriber.counts()
-        )
+            assert runner.subscriber.wait_for(lambda c, n=sent: c.received == n, 10), (
+                runner.subscriber.counts()
+            )
         counts = runner.subscriber.counts()
         assert (counts.malformed, counts.non_finite, counts.accepted) == (
             len(MALFORMED),
