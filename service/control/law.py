@@ -129,7 +129,20 @@ class ServoLaw:
     ) -> VelocityCommand:
         """Command for measured tau (n,) [s]; ``distance`` (n,) [m] for the strategies that need
         it; ``weights`` (n,) in [0, 1] (tracker confidences) give a weighted pseudo-inverse."""
-        features = TdoaFeatures.measured(tau, self.max_tau, self.config.tau_tolerance)
+        return self.compute_features(self.features(tau), distance, weights, stamp)
+
+    def features(self, tau: npt.ArrayLike) -> TdoaFeatures:
+        """Measured tau (n,) [s] as features, with this law's end-fire tolerance."""
+        return TdoaFeatures.measured(tau, self.max_tau, self.config.tau_tolerance)
+
+    def compute_features(
+        self,
+        features: TdoaFeatures,
+        distance: npt.ArrayLike | None = None,
+        weights: npt.ArrayLike | None = None,
+        stamp: float = 0.0,
+    ) -> VelocityCommand:
+        """``compute`` for features already built (the servo stage reuses them)."""
         error = features.error(self.interaction.desired)
         scale = 1.0 / self.max_tau
         task = self.interaction.matrix(features, distance) * scale @ self.dof.matrix

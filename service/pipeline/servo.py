@@ -96,17 +96,17 @@ class ServoStage:
         if n_usable < self._n_required:
             health = FeatureHealth(n_usable, self._n_required, n_lost, None, None)
             return self._output(now, self.supervisor.decide(health, now), None)
-        taus = tracks.taus()
         weights = [
             s.confidence if ok else 0.0 for s, ok in zip(tracks.sources, usable_list, strict=True)
         ]
         try:
+            features = self.law.features(tracks.taus())
             distance = self.distances()
-            command = self.law.compute(taus, distance, weights, stamp=now)
+            command = self.law.compute_features(features, distance, weights, stamp=now)
             limit = self.supervisor.config.max_condition_number
             if self._fall_back and command.diagnostics.condition_number > limit:
                 desired = self.law.interaction.desired_distance
-                retry = self.law.compute(taus, desired, weights, stamp=now)
+                retry = self.law.compute_features(features, desired, weights, stamp=now)
                 if retry.diagnostics.condition_number < command.diagnostics.condition_number:
                     command, distance = retry, desired
         except AuralServoError as exc:
@@ -117,23 +117,22 @@ class ServoStage:
             n_usable, self._n_required, n_lost, command.diagnostics.condition_number, rms
         )
         decision = self.supervisor.decide(health, now)
-        return self._output(now, decision, command, taus, distance)
+        return self._output(now, decision, command, features, distance)
 
     def _output(
         self,
         now: float,
         decision: Decision,
         command: VelocityCommand | None,
-        taus: FloatArray | None = None,
+        features: TdoaFeatures | None = None,
         distance: FloatArray | None = None,
     ) -> ServoOutput:
-        if not decision.may_move or command is None or taus is None:
+        if not decision.may_move or command is None or features is None:
             return ServoOutput(now, decision, Twist2D.zero(now), command, self._zero_rate)
         twist = self.mounting.mic_to_base(command.u, stamp=now)
         if self.base_model is BaseModel.UNICYCLE:
             twist = Twist2D(twist.linear_x, 0.0, twist.angular_z, now)
         if not twist.is_finite():
             return self.hold(now, HoldReason.CONTROL_ERROR, "non-finite command")
-        features = TdoaFeatures.measured(taus, self.law.max_tau, self.law.config.tau_tolerance)
         rate = predicted_tau_rate(features, distance, command.u)
         return ServoOutput(now, decision, twist, command, rate)
