@@ -18,9 +18,11 @@ it took them, counts them in ``dropped_frames`` and skips them in ``first_sample
 
 from __future__ import annotations
 
+import contextlib
 import enum
 import threading
 import time
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -57,15 +59,66 @@ def _sounddevice() -> Any:
     return sounddevice
 
 
+# PortAudio is not thread-safe: Pa_Terminate while a stream is closing in the helper thread,
+# or closing a stream Pa_Terminate already freed, is a use-after-free (it segfaulted CI).
+# ``_PORTAUDIO`` guards opening, rescanning and the count of streams still closing; rescan
+# waits until none is. A close itself runs outside it, because a stuck device can block it
+# for long, and opening another stream meanwhile is safe (Pa_CloseStream unlinks the stream
+# first). Each stream remembers the PortAudio generation it was opened in.
+_PORTAUDIO = threading.Condition()
+_PORTAUDIO_WAIT_S = 10.0
+_generation = 0
+_closing = 0
+
+
+@contextlib.contextmanager
+def _portaudio(what: str) -> Iterator[None]:
+    """Hold PortAudio for ``what``; SourceError if another thread keeps it for 10 s."""
+    if not _PORTAUDIO.acquire(timeout=_PORTAUDIO_WAIT_S):
+        raise SourceError(f"{what}: PortAudio is busy")
+    try:
+        yield
+    finally:
+        _PORTAUDIO.release()
+
+
 def rescan_devices() -> None:
     """Re-initialise PortAudio so it re-reads the ALSA configuration and device list.
 
     Kills every open PortAudio stream of the process (PortAudio has no hot-plug; the
-    sounddevice maintainers advise this private pair, issues #125 and #382).
+    sounddevice maintainers advise this private pair, issues #125 and #382). Waits for the
+    streams still closing in helper threads; SourceError if one is stuck for 10 s.
     """
+    global _generation
     sd = _sounddevice()
-    sd._terminate()
-    sd._initialize()
+    with _portaudio("cannot rescan capture devices"):
+        if not _PORTAUDIO.wait_for(lambda: _closing == 0, timeout=_PORTAUDIO_WAIT_S):
+            raise SourceError("cannot rescan capture devices: a capture stream is stuck closing")
+        _generation += 1
+        sd._terminate()
+        sd._initialize()
+
+
+def _start_closing(stream: Any, generation: int) -> threading.Thread | None:
+    """Close ``stream`` in a daemon thread; None if PortAudio already freed it (rescanned)."""
+    global _closing
+    with _PORTAUDIO:
+        if generation != _generation:
+            return None
+        _closing += 1
+    closer = threading.Thread(target=_close, args=(stream,), name="alsa-close", daemon=True)
+    closer.start()
+    return closer
+
+
+def _close(stream: Any) -> None:
+    global _closing
+    try:
+        stream.close(ignore_errors=True)
+    finally:
+        with _PORTAUDIO:
+            _closing -= 1
+            _PORTAUDIO.notify_all()
 
 
 def list_input_devices() -> list[dict[str, Any]]:
@@ -146,7 +199,8 @@ class AlsaSource(SourceBase):
         """Name of the input device ``device`` designates; SourceError if none or ambiguous."""
         sd = _sounddevice()
         try:
-            info = sd.query_devices(device, "input")
+            with _portaudio(f"capture device {device!r}"):
+                info = sd.query_devices(device, "input")
         except (ValueError, sd.PortAudioError) as exc:
             names = ", ".join(repr(d["name"]) for d in list_input_devices()) or "none"
             which = "default capture device" if device is None else f"capture device {device!r}"
@@ -156,7 +210,6 @@ class AlsaSource(SourceBase):
     def _open(self) -> None:
         sd = _sounddevice()
         cfg = self.config
-        n_channels = max(cfg.channels) + 1
         self._ring = CaptureRing(round(cfg.ring_seconds * cfg.sample_rate), cfg.dtype.value)
         self._read_pos = 0
         self._finished = threading.Event()
@@ -168,7 +221,20 @@ class AlsaSource(SourceBase):
             ring.write(indata, ch0, ch1)
             self._wake.set()
 
+        what = f"capture device {self.device_name!r}"
         try:
+            self._start_stream(sd, callback, what)
+        except (ValueError, sd.PortAudioError) as exc:
+            raise SourceError(f"{what}: cannot open: {exc}") from exc
+        self.state = DeviceState.RUNNING
+        self._opened_at = self.last_progress = time.monotonic()
+        self._seen_written = 0
+        self.stream_latency_s = float(self._stream.latency)
+
+    def _start_stream(self, sd: Any, callback: Any, what: str) -> None:
+        """Open and start the PortAudio stream (holding PortAudio; see _PORTAUDIO_LOCK)."""
+        cfg, n_channels = self.config, max(self.config.channels) + 1
+        with _portaudio(what):
             sd.check_input_settings(
                 device=self.device_name,
                 channels=n_channels,
@@ -186,21 +252,13 @@ class AlsaSource(SourceBase):
                 finished_callback=self._finished.set,
             )
             self._stream.start()
-        except (ValueError, sd.PortAudioError) as exc:
-            raise SourceError(f"capture device {self.device_name!r}: cannot open: {exc}") from exc
-        self.state = DeviceState.RUNNING
-        self._opened_at = self.last_progress = time.monotonic()
-        self._seen_written = 0
-        self.stream_latency_s = float(self._stream.latency)
+            self._generation = _generation
 
     def _teardown(self) -> None:
         """Close the stream in a helper thread: a stuck device may block close() for long."""
         stream, self._stream = self._stream, None
         if stream is not None:
-            self._closer = threading.Thread(
-                target=stream.close, kwargs={"ignore_errors": True}, name="alsa-close", daemon=True
-            )
-            self._closer.start()
+            self._closer = _start_closing(stream, self._generation)
 
     def close(self) -> None:
         """Close the stream, waiting at most ``close_timeout_s`` for a stuck device."""
@@ -282,8 +340,8 @@ class AlsaSource(SourceBase):
         self._backoff = min(2 * self._backoff, self.config.backoff_max_s)
         if self._closer is not None and self._closer.is_alive():
             raise DeviceLostError(f"capture device {self.device_name!r}: still closing")
-        rescan_devices()  # PortAudio caches its device list
         try:
+            rescan_devices()  # PortAudio caches its device list
             self._open()
         except SourceError as exc:
             raise DeviceLostError(f"{exc} (will retry in {self._backoff:.3g} s)") from exc

@@ -102,3 +102,22 @@ def test_stopped_device_is_detected_in_time_then_reopened(devices: Devices) -> N
         assert block is not None, "device was not reopened"
         assert source.stats.reopens == 1
         assert block.first_sample > last_start
+
+
+def test_rescan_while_a_stream_closes_in_the_background_does_not_crash(devices: Devices) -> None:
+    """close() hands the stream to a helper thread; rescanning at once used to free it under it.
+
+    Before PortAudio calls were serialised this segfaulted the interpreter now and then (CI
+    stop 9). Each round: open, read, close, rescan immediately, then open again.
+    """
+    from service.sources.alsa import rescan_devices
+
+    devices.start(mics=FifoWriter(devices.fifo("mics"), _noise(4, 1600), chunk=160, period_s=0.01))
+    config = AlsaSourceConfig(device="mics", block_size=160, close_timeout_s=0.01)
+    for _ in range(8):
+        source = make_source(config)
+        source.read()
+        source.close()  # returns at once; the close may still be running
+        rescan_devices()  # waits for it instead of terminating PortAudio under it
+    with make_source(config) as source:
+        assert source.read().n_frames == 160
