@@ -12,7 +12,9 @@ from service.errors import ConfigError
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.parametrize("name", ["simulation", "laptop-usb-mic", "robot-lan"])
+@pytest.mark.parametrize(
+    "name", ["simulation", "laptop-usb-mic", "robot-lan", "reverberant-room-48k"]
+)
 def test_shipped_examples_load(name: str) -> None:
     config = load_config(ROOT / "deploy" / "config" / f"{name}.toml")
     assert config.source_count() == 3

@@ -30,6 +30,10 @@ def register(commands: argparse._SubParsersAction) -> None:
         help="start poses per condition of a campaign (default: 99 for fig4 and rooms, "
         "30 for distance; 2-3 with --quick)",
     )
+    parser.add_argument(
+        "--sample-rate", type=int, default=48000,
+        help="microphone sample rate [Hz] (default 48000; 16000 biases tau ~5x more in reverb)",
+    )
     parser.set_defaults(handler=handle)
 
 
@@ -39,7 +43,8 @@ def handle(args: argparse.Namespace) -> int:
     if args.out.exists() and not args.out.is_dir():
         raise ConfigError(f"--out {args.out} exists and is not a folder")
     options = ExperimentOptions(
-        out=args.out, workers=args.workers, quick=args.quick, seed=args.seed, starts=args.starts
+        out=args.out, workers=args.workers, quick=args.quick, seed=args.seed, starts=args.starts,
+        sample_rate=args.sample_rate,
     )
     result = EXPERIMENTS[args.name](options)
     print(result.markdown)

@@ -74,6 +74,23 @@ class GccPhatConfig(BaseModel):
         0.001, ge=0.0, le=1.0, description="more clipped samples than this fraction: bad frame [1]"
     )
 
+    @classmethod
+    def for_sample_rate(cls, sample_rate: int, **overrides: object) -> GccPhatConfig:
+        """The defaults at another rate: the same 128 ms window and 32 ms hop, band to Nyquist.
+
+        At 48 kHz the band (50 Hz - 24 kHz) is three times that of 16 kHz, and the correlation
+        peak three times narrower: reflections bias it far less (docs/experiments.md, "Sample
+        rate": at gamma = 0.7 the static tau bias near the Fig. 4 home falls from 3-17 us to
+        0-2.5 us).
+        """
+        values: dict[str, object] = {
+            "frame_length": round(2048 * sample_rate / 16000),
+            "hop": round(512 * sample_rate / 16000),
+            "band_hz": (50.0, sample_rate / 2.0),
+        }
+        values.update(overrides)
+        return cls.model_validate(values)
+
     @model_validator(mode="after")
     def _consistent(self) -> GccPhatConfig:
         if self.hop > self.frame_length:

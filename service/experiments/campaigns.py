@@ -123,7 +123,7 @@ def _rates(groups: dict[str, list[RunRecord]]) -> dict[str, float]:
 def run_fig4(opts: ExperimentOptions) -> ExperimentResult:
     """99 starts (uniform, sources in front), home M(2.25, 1), -5 deg, gamma 1 / 0.9 / 0.8 / 0.7."""
     started = time.perf_counter()
-    setup3 = Setup(control=CURRENT)
+    setup3 = Setup(control=CURRENT, sample_rate=opts.sample_rate)
     sources = np.array([s.position for s in setup3.sources()])
     starts = uniform_starts(opts.n_starts(99, 3), sources, FIG4_HOME, opts.seed)
     reverbs = [Reverb(gamma=g) for g in PAPER_GAMMAS]
@@ -149,7 +149,7 @@ def run_fig4(opts: ExperimentOptions) -> ExperimentResult:
 
 
 def _rooms_plan(opts: ExperimentOptions) -> list[tuple[Condition, Sequence[Pose2D]]]:
-    four = Setup(n_sources=4)
+    four = Setup(n_sources=4, sample_rate=opts.sample_rate)
     sources4 = np.array([s.position for s in four.sources()])
     starts = uniform_starts(opts.n_starts(99, 2), sources4, FIG4_HOME, opts.seed)
     offsets = UNICYCLE_OFFSETS_QUICK_M if opts.quick else UNICYCLE_OFFSETS_M
@@ -158,7 +158,8 @@ def _rooms_plan(opts: ExperimentOptions) -> list[tuple[Condition, Sequence[Pose2
     for rt60 in ROOM_RT60S:
         for n in (3, 4):
             for base, base_starts in ((BaseModel.HOLONOMIC, starts), (BaseModel.UNICYCLE, line)):
-                setup = Setup(reverb=Reverb(rt60_s=rt60), n_sources=n, base=base, control=CURRENT)
+                setup = Setup(reverb=Reverb(rt60_s=rt60), n_sources=n, base=base, control=CURRENT,
+                              sample_rate=opts.sample_rate)
                 name = f"RT60 {rt60 * 1e3:.0f} ms, {n} sources, {base.value}"
                 plan.append((setup.condition(name, FIG4_HOME, opts.seed), base_starts))
     return plan
@@ -211,7 +212,7 @@ def run_distance(opts: ExperimentOptions) -> ExperimentResult:
     """ell from an online estimate vs ell* vs the true ell: typical task and a campaign."""
     started = time.perf_counter()
     _, files, traj_md = distance_trajectories(opts)
-    setups = distance_setups()
+    setups = distance_setups(sample_rate=opts.sample_rate)
     sources = np.array([s.position for s in setups[0][1].sources()])
     starts = uniform_starts(opts.n_starts(30, 2), sources, FIG4_HOME, opts.seed)
     plan = [(s.condition(name, FIG4_HOME, opts.seed), starts) for name, s in setups]

@@ -69,7 +69,7 @@ def _outcome(record: RunRecord) -> str:
 def run_fig3(opts: ExperimentOptions) -> ExperimentResult:
     """The typical homing task with the real interaction matrix L(s, ell) (true ell)."""
     started = time.perf_counter()
-    setup = Setup(reverb=Reverb(gamma=0.7), control=CURRENT)
+    setup = Setup(reverb=Reverb(gamma=0.7), control=CURRENT, sample_rate=opts.sample_rate)
     record = _single_runs([("fig3", setup)], opts)[0]
     run = record.run
     assert run is not None
@@ -109,7 +109,7 @@ def _ideal_poses(strategy: InteractionStrategy) -> np.ndarray:
 def run_fig5(opts: ExperimentOptions) -> ExperimentResult:
     """The typical task with the four interaction-matrix strategies (true ell where needed)."""
     started = time.perf_counter()
-    base = Setup(reverb=Reverb(gamma=0.7))
+    base = Setup(reverb=Reverb(gamma=0.7), sample_rate=opts.sample_rate)
     setups = [(s.value, replace(base, control=ControlConfig(strategy=s)))
               for s in InteractionStrategy]
     records = _single_runs(setups, opts)
@@ -160,18 +160,18 @@ DISTANCE_VARIANTS = (
 )
 
 
-def distance_setups(gamma: float = 0.7) -> list[tuple[str, Setup]]:
+def distance_setups(gamma: float = 0.7, sample_rate: int = 48000) -> list[tuple[str, Setup]]:
     """The three ways of filling ell in the interaction matrix, same room and law otherwise."""
     return [
         (label, Setup(reverb=Reverb(gamma=gamma), control=ControlConfig(strategy=strategy),
-                      distance_mode=mode))
+                      distance_mode=mode, sample_rate=sample_rate))
         for label, strategy, mode in DISTANCE_VARIANTS
     ]
 
 
 def distance_trajectories(opts: ExperimentOptions) -> tuple[list[RunRecord], tuple, str]:
     """Typical task with each distance variant: trajectory and ell_hat figures, CSV, table."""
-    setups = distance_setups()
+    setups = distance_setups(sample_rate=opts.sample_rate)
     records = _single_runs(setups, opts)
     sources = _sources(setups[0][1])
     curves = [(r.condition, r.run.poses, None) for r in records if r.run]

@@ -14,13 +14,15 @@ from service.errors import ConfigError
 class ExperimentOptions:
     """out: folder for PNG / CSV / markdown; workers: processes for campaigns; quick: reduced
     runs (CI); seed: base seed of every run; starts: number of start poses per condition of a
-    campaign (None = the experiment's default: 99 for fig4, fewer with ``quick``)."""
+    campaign (None = the experiment's default: 99 for fig4, fewer with ``quick``); sample_rate
+    [Hz] of the simulated microphones (the GCC window and band scale with it)."""
 
     out: Path
     workers: int = 1
     quick: bool = False
     seed: int = 0
     starts: int | None = None
+    sample_rate: int = 48000
 
     def __post_init__(self) -> None:
         if self.workers < 1:
@@ -29,6 +31,8 @@ class ExperimentOptions:
             raise ConfigError(f"starts must be >= 1, got {self.starts}")
         if self.seed < 0:
             raise ConfigError(f"seed must be >= 0, got {self.seed}")
+        if not 8000 <= self.sample_rate <= 96000:
+            raise ConfigError(f"sample rate must be 8000 ... 96000 Hz, got {self.sample_rate}")
 
     def n_starts(self, full: int, quick: int) -> int:
         if self.starts is not None:

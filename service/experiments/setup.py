@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 from adapters.config import SimBaseConfig
 from service.control.config import ControlConfig
+from service.dsp.config import GccPhatConfig
 from service.experiments.campaign import Condition
 from service.kinematics import BaseModel
 from service.messages import Pose2D
@@ -37,6 +38,9 @@ SUCCESS_POSITION_M = 0.05
 SUCCESS_HEADING_DEG = 2.0
 TIME_LIMIT_S = 20.0
 CONVERGED_ERROR_S = 1.0e-6
+# 48 kHz, not 16: the wider band makes the GCC peak narrower, and reflections bias it ~5x less
+# (docs/experiments.md, "Sample rate"). 16 kHz remains available (--sample-rate 16000).
+DEFAULT_SAMPLE_RATE = 48000
 
 
 @dataclass(frozen=True)
@@ -61,7 +65,7 @@ class Reverb:
 @dataclass(frozen=True)
 class Setup:
     """Everything but the start: reverb, number of sources (3 or 4), base model, SNR [dB],
-    law, where the law's distances come from."""
+    law, where the law's distances come from, sample rate [Hz]."""
 
     reverb: Reverb = field(default_factory=lambda: Reverb(gamma=0.7))
     n_sources: int = 3
@@ -70,6 +74,7 @@ class Setup:
     control: ControlConfig = field(default_factory=ControlConfig)
     distance_mode: DistanceMode = DistanceMode.TRUE
     identification_s: float = 0.6
+    sample_rate: int = DEFAULT_SAMPLE_RATE
 
     def sources(self) -> tuple[SimSourceSpec, ...]:
         positions = (*DEFAULT_SCENE.sources, FOURTH_SOURCE)[: self.n_sources]
@@ -85,6 +90,7 @@ class Setup:
             snr_db=self.snr_db,
             identification_s=self.identification_s,
             seed=seed,
+            sample_rate=self.sample_rate,
         )
 
     def loop_settings(self) -> LoopSettings:
@@ -98,7 +104,8 @@ class Setup:
         )
 
     def tdoa(self) -> TdoaConfig:
-        return TdoaConfig()
+        """Tracker defaults, the GCC window and band scaled to the sample rate."""
+        return TdoaConfig(gcc=GccPhatConfig.for_sample_rate(self.sample_rate))
 
     def condition(self, name: str, home: Pose2D, seed: int = 0) -> Condition:
         """The campaign condition for this set-up and home; ``seed`` drives the teaching."""

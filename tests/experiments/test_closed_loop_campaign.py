@@ -44,11 +44,12 @@ def test_quick_fig4_converges_at_every_paper_gamma(tmp_path: Path) -> None:
     rows = list(csv.DictReader((tmp_path / "fig4_runs.csv").open()))
     assert len(rows) == 8  # 2 starts x 4 gammas
     for row in rows:
-        # every run brought the mic frame from >= 0.3 m away to within 10 cm and 3 deg
-        assert float(row["position_error_m"]) < 0.10, row
-        assert float(row["heading_error_deg"]) < 3.0, row
-    # at gamma 1 and 0.9 every run succeeds (<= 5 cm, <= 2 deg)
-    assert all(int(r["success"]) for r in rows if r["condition"] in ("gamma 1", "gamma 0.9"))
+        # at 48 kHz every run, down to gamma 0.7, brings the mic frame from >= 0.3 m away to
+        # within 5 cm and 2 deg, and the supervisor declares it CONVERGED before the limit
+        assert int(row["success"]), row
+        assert float(row["position_error_m"]) < 0.05, row
+        assert float(row["heading_error_deg"]) < 2.0, row
+        assert row["converged_at_s"] != "", row
     assert set(result.rates) == {"gamma 1", "gamma 0.9", "gamma 0.8", "gamma 0.7"}
     assert (tmp_path / "fig4.png").stat().st_size > 10_000
     assert "T30" in (tmp_path / "fig4_summary.md").read_text()
@@ -65,3 +66,19 @@ def test_cli_names_are_the_experiments() -> None:
     from service.experiments import EXPERIMENTS
 
     assert set(NAMES) == set(EXPERIMENTS)
+
+
+def test_cli_rejects_a_bad_sample_rate(tmp_path: Path, capsys) -> None:
+    code = main(["experiment", "fig3", "--out", str(tmp_path), "--sample-rate", "1000"])
+    assert code == 2
+    assert "sample rate" in capsys.readouterr().err
+
+
+def test_setup_scales_the_gcc_window_with_the_sample_rate() -> None:
+    for rate in (16000, 48000):
+        setup = Setup(sample_rate=rate)
+        gcc = setup.tdoa().gcc
+        assert setup.room_config().sample_rate == rate
+        assert gcc.frame_length / rate == pytest.approx(0.128)  # the same 128 ms window
+        assert gcc.hop / rate == pytest.approx(0.032)  # and 32 ms hop at every rate
+        assert gcc.band_hz == (50.0, rate / 2)
