@@ -55,6 +55,11 @@ class GccPhatConfig(BaseModel):
         1.5, ge=0.0, le=16.0, description="search beyond |tau| <= d/c by this much [samples]"
     )
     max_peaks: int = Field(6, ge=1, le=64, description="peaks returned per hop, highest first")
+    clean_sidelobes: bool = Field(
+        True,
+        description="PHAT: remove each found peak's correlation kernel before picking the next "
+        "(CLEAN), so that a loud source's sidelobes do not hide a weak source",
+    )
     min_peak_separation_samples: float = Field(
         1.0, gt=0.0, description="minimum distance between returned peaks [samples]"
     )

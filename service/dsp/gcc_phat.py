@@ -72,6 +72,7 @@ class GccResult:
     lag_s : age of the estimate relative to the last sample (window centre plus averaging
         memory) [s]; a tau moving at rate r is seen as tau - r lag_s.
     check : why the frame gave no estimate (k = 0), or OK.
+    cleaned : the peaks were picked with each higher peak's kernel removed (no sidelobes).
     """
 
     taus: FloatArray
@@ -80,6 +81,7 @@ class GccResult:
     band_power: FloatArray
     lag_s: float
     check: FrameCheck
+    cleaned: bool = False  # peaks picked with the sidelobes of the higher ones removed
 
     @property
     def valid(self) -> bool:
@@ -134,6 +136,9 @@ class GccPhat:
         self._alpha = 10.0 / (max_tau * sample_rate)
         self._min_sep = config.min_peak_separation_samples / config.grid_step_samples
         self._block_reach = int(np.ceil(self._min_sep)) - 1
+        self._clean = config.clean_sidelobes and config.weighting is Weighting.PHAT
+        offsets = np.arange(-(self.lags.size - 1), self.lags.size) * (self.lags[1] - self.lags[0])
+        self._grid_kernel = np.interp(offsets, self._kx, self._kv)  # K(m step), m = -(L-1)..L-1
         self._step = float(self.lags[1] - self.lags[0])
         self._lag_list = self.lags.tolist()
         self._avg: npt.NDArray[np.complex64] | None = None
@@ -234,7 +239,9 @@ class GccPhat:
         order = sorted(range(len(hl)), key=hl.__getitem__, reverse=True)  # stable, highest first
         if order != list(range(len(hl))):
             taus, heights, bands = taus[order], heights[order], bands[order]
-        return GccResult(taus, heights, bands, band_power, self.lag_s(), FrameCheck.OK)
+        return GccResult(
+            taus, heights, bands, band_power, self.lag_s(), FrameCheck.OK, self._clean
+        )
 
     def deflate(self, taus: FloatArray, heights: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Joint refinement of the peaks known to be sources: remove the bias that each one's
@@ -307,6 +314,8 @@ class GccPhat:
 
     def _pick(self, curve: FloatArray) -> npt.NDArray[np.intp]:
         """Indices of local maxima, highest first, min separation and relative height applied."""
+        if self._clean:
+            return self._pick_clean(curve)
         cfg = self.config
         mid = curve[1:-1]
         cand_arr = np.flatnonzero((mid > curve[:-2]) & (mid >= curve[2:]))
@@ -330,6 +339,33 @@ class GccPhat:
             if len(kept) == cfg.max_peaks:
                 break
             blocked.update(range(i - reach, i + reach + 1))
+        return np.array(kept, dtype=np.intp)
+
+    def _pick_clean(self, curve: FloatArray) -> npt.NDArray[np.intp]:
+        """``_pick`` by CLEAN: take the highest local maximum, subtract its height times the
+        kernel K(lag - lag_peak) from the curve, repeat. A loud source's sidelobes (up to ~0.12
+        of its height) go with it, and a weak source beside it stays visible; the heights and
+        lags returned are still refined on the original curve."""
+        cfg, n = self.config, curve.size
+        residual, kernel, centre = curve.copy(), self._grid_kernel, curve.size - 1
+        blocked = np.zeros(n, dtype=bool)
+        reach = max(self._block_reach, 1)
+        kept: list[int] = []
+        floor = -np.inf
+        while len(kept) < cfg.max_peaks:
+            mid = residual[1:-1]
+            cand = np.flatnonzero((mid > residual[:-2]) & (mid >= residual[2:]) & ~blocked[1:-1])
+            if cand.size == 0:
+                break
+            j = int(cand[np.argmax(mid[cand])]) + 1
+            height = float(residual[j])
+            if not kept:
+                floor = cfg.min_relative_height * height
+            elif height < floor:
+                break
+            kept.append(j)
+            residual -= height * kernel[centre - j : centre - j + n]
+            blocked[max(0, j - reach) : j + reach + 1] = True
         return np.array(kept, dtype=np.intp)
 
     def _refine(

@@ -124,12 +124,13 @@ def _strong(result: GccResult, cfg: TrackerConfig) -> GccResult:
     if result.heights.size == 0:
         return result
     heights = result.heights.tolist()
-    floor = max(cfg.min_height, cfg.min_relative_height * max(heights))
+    relative = cfg.min_relative_height_cleaned if result.cleaned else cfg.min_relative_height
+    floor = max(cfg.min_height, relative * max(heights))
     if all(h >= floor for h in heights):
         return result
     keep = result.heights >= floor
     return GccResult(result.taus[keep], result.heights[keep], result.band_coherence[keep],
-                     result.band_power, result.lag_s, result.check)
+                     result.band_power, result.lag_s, result.check, result.cleaned)
 
 
 def _drop_merged(tracks: Sequence[Track], rows: list[int], picks: list[Pick | None],
@@ -167,18 +168,31 @@ def associate_identified(
         for y_row, r in zip(y.tolist(), reach, strict=True):
             claimed = [c or abs(v) <= r for c, v in zip(claimed, y_row, strict=True)]
         _drop_merged(tracks, rows, picks, cfg.merge_separation_s)
-    for i in range(len(tracks)):
-        if i in rows:
-            continue
-        floor = max(cfg.reacquire_height, cfg.reacquire_relative * heights[0])
-        free = [j for j, (c, h) in enumerate(zip(claimed, heights, strict=True))
-                if not c and h >= floor]
-        if not free:
-            break
-        j = free[0]  # peaks come highest first
-        picks[i] = (taus[j], heights[j], res.lag_s)
-        claimed[j] = True
+    _reacquire(tracks, [i for i in range(len(tracks)) if i not in rows], res, claimed, picks,
+               cfg)
     return picks
+
+
+def _reacquire(tracks: Sequence[Track], waiting: list[int], res: GccResult,
+               claimed: list[bool], picks: list[Pick | None], cfg: TrackerConfig) -> None:
+    """Lost tracks take the free peaks nearest their last (predicted) tau, jointly; tracks that
+    never started take the highest free peak. Taking the highest peak for a lost track too
+    swapped identities after a gap where every track was lost (the sources' heights, not
+    their lags, decided who got which)."""
+    taus, heights = res.taus.tolist(), res.heights.tolist()
+    floor = max(cfg.reacquire_height, cfg.reacquire_relative * heights[0])
+    free = [j for j, (c, h) in enumerate(zip(claimed, heights, strict=True))
+            if not c and h >= floor]
+    lost = [i for i in waiting if tracks[i].started]
+    if lost and free:
+        cost = np.abs(np.subtract.outer([tracks[i].tau for i in lost], [taus[j] for j in free]))
+        for a, b in zip(*linear_sum_assignment(cost), strict=True):
+            j = free[int(b)]
+            picks[lost[int(a)]] = (taus[j], heights[j], res.lag_s)
+            claimed[j] = True
+        free = [j for j in free if not claimed[j]]
+    for i, j in zip([i for i in waiting if not tracks[i].started], free, strict=False):
+        picks[i] = (taus[j], heights[j], res.lag_s)  # peaks come highest first
 
 
 def associate_bands(

@@ -51,6 +51,11 @@ class TrackerConfig(BaseModel):
         description="... and so are peaks lower than this fraction of the hop's highest: a "
         "strong source's kernel sidelobes reach ~0.12 of its peak [1]",
     )
+    min_relative_height_cleaned: float = Field(
+        0.03, ge=0.0, le=1.0,
+        description="... when the front-end removed the sidelobes (gcc.clean_sidelobes): a "
+        "source 0.5 m away is ~18x higher than one 2.3 m away [1]",
+    )
     gate_sigmas: float = Field(
         4.0, gt=0.0, description="gate on the normalised innovation |z - z_pred| / sqrt(S) [1]"
     )

@@ -118,3 +118,44 @@ def test_joint_refinement_removes_the_mutual_sidelobe_bias() -> None:
     assert raw_err > 2e-6  # the bias is real
     assert np.abs(refined - taus).max() < raw_err / 2
     assert np.all(amps > 0)
+
+
+def _weighted_pair(taus: list[float], gains: list[float], n: int, seed: int) -> np.ndarray:
+    """(n, 2) float32: white sources of the given amplitude gains and delays, 30 dB noise."""
+    rng = np.random.default_rng(seed)
+    big = 2 * n
+    freqs = np.fft.rfftfreq(big, 1 / FS)
+    out = np.zeros((big, 2))
+    for tau, gain in zip(taus, gains, strict=True):
+        spec = gain * np.fft.rfft(rng.standard_normal(big))
+        out[:, 0] += np.fft.irfft(spec, big)
+        out[:, 1] += np.fft.irfft(spec * np.exp(-2j * np.pi * freqs * tau), big)
+    out = out[n // 2 : n // 2 + n]
+    out += rng.standard_normal(out.shape) * out.std() * 10 ** (-30 / 20)
+    return (0.1 * out / out.std()).astype(np.float32)
+
+
+def test_clean_removes_the_sidelobes_that_outrank_a_weak_source() -> None:
+    """A source 4x quieter in amplitude (16x in power, like 0.6 m vs 2.3 m away) peaks at ~1/15
+    of the loud one, below the loud one's sidelobes (~0.12). Plain picking returns those
+    sidelobes ranked above it (so a tracker must ignore low peaks); CLEAN (each found peak's
+    kernel removed before the next is picked) returns only the two sources."""
+    loud, weak = 4.3 / FS, -7.9 / FS  # 269 us and -494 us
+    x = _weighted_pair([loud, weak], [1.0, 0.25], 2048 * 8, seed=3)
+    results = {}
+    for clean in (False, True):
+        gcc = GccPhat(GccPhatConfig(clean_sidelobes=clean), FS, MICS.max_tau)
+        for k in range(0, x.shape[0] - 2048 + 1, 512):
+            res = gcc.process(x[k : k + 2048])
+        assert res.cleaned is clean
+        assert abs(res.taus[0] - loud) < 2e-6
+        results[clean] = res
+    plain = results[False].taus
+    near_weak = int(np.argmin(np.abs(plain - weak)))
+    sidelobes = [t for t in plain[:near_weak] if min(abs(t - loud), abs(t - weak)) > 60e-6]
+    assert len(sidelobes) >= 3, plain  # the sidelobes outrank the weak source
+    cleaned = results[True].taus
+    assert cleaned.size == 2, cleaned
+    # the weak lag is refined on the original curve, where the loud source's kernel tail
+    # bends it: within half a grid step (7.8 us) plus that bias; trackers trust low peaks less
+    assert abs(cleaned[1] - weak) < 10e-6
