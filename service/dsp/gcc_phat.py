@@ -23,6 +23,7 @@ import numpy.typing as npt
 
 from service.dsp.config import GccPhatConfig, Weighting
 from service.dsp.kernel import kernel_tables
+from service.dsp.peaks import pick_clean, pick_maxima
 from service.errors import ConfigError
 
 FloatArray = npt.NDArray[np.float64]
@@ -314,59 +315,12 @@ class GccPhat:
 
     def _pick(self, curve: FloatArray) -> npt.NDArray[np.intp]:
         """Indices of local maxima, highest first, min separation and relative height applied."""
-        if self._clean:
-            return self._pick_clean(curve)
         cfg = self.config
-        mid = curve[1:-1]
-        cand_arr = np.flatnonzero((mid > curve[:-2]) & (mid >= curve[2:]))
-        if cand_arr.size == 0:
-            return cand_arr
-        values = mid[cand_arr].tolist()  # a few dozen maxima at most: plain Python from here
-        # stable, highest first (reverse=True keeps equal keys in their original order)
-        order = sorted(range(len(values)), key=values.__getitem__, reverse=True)
-        floor = cfg.min_relative_height * values[order[0]]
-        where = cand_arr.tolist()
-        cand = [where[j] + 1 for j in order if values[j] >= floor]
-        if self._min_sep <= 2.0:  # distinct grid maxima are always >= 2 steps apart
-            return np.array(cand[: cfg.max_peaks], dtype=np.intp)
-        reach = self._block_reach  # grid points a kept peak blocks on each side
-        kept: list[int] = []
-        blocked: set[int] = set()
-        for i in cand[: 4 * cfg.max_peaks]:
-            if i in blocked:
-                continue
-            kept.append(i)
-            if len(kept) == cfg.max_peaks:
-                break
-            blocked.update(range(i - reach, i + reach + 1))
-        return np.array(kept, dtype=np.intp)
-
-    def _pick_clean(self, curve: FloatArray) -> npt.NDArray[np.intp]:
-        """``_pick`` by CLEAN: take the highest local maximum, subtract its height times the
-        kernel K(lag - lag_peak) from the curve, repeat. A loud source's sidelobes (up to ~0.12
-        of its height) go with it, and a weak source beside it stays visible; the heights and
-        lags returned are still refined on the original curve."""
-        cfg, n = self.config, curve.size
-        residual, kernel, centre = curve.copy(), self._grid_kernel, curve.size - 1
-        blocked = np.zeros(n, dtype=bool)
-        reach = max(self._block_reach, 1)
-        kept: list[int] = []
-        floor = -np.inf
-        while len(kept) < cfg.max_peaks:
-            mid = residual[1:-1]
-            cand = np.flatnonzero((mid > residual[:-2]) & (mid >= residual[2:]) & ~blocked[1:-1])
-            if cand.size == 0:
-                break
-            j = int(cand[np.argmax(mid[cand])]) + 1
-            height = float(residual[j])
-            if not kept:
-                floor = cfg.min_relative_height * height
-            elif height < floor:
-                break
-            kept.append(j)
-            residual -= height * kernel[centre - j : centre - j + n]
-            blocked[max(0, j - reach) : j + reach + 1] = True
-        return np.array(kept, dtype=np.intp)
+        if self._clean:
+            return pick_clean(curve, self._grid_kernel, cfg.max_peaks, cfg.min_relative_height,
+                              max(self._block_reach, 1))
+        return pick_maxima(curve, cfg.max_peaks, cfg.min_relative_height, self._min_sep,
+                           self._block_reach)
 
     def _refine(
         self,

@@ -1,0 +1,73 @@
+"""Peak picking on the GCC lag grid: plain local maxima, or CLEAN (sidelobes removed).
+
+``curve`` is the correlation R (n_lags,) on a uniform lag grid; both pickers return grid
+indices (k,) highest first, k <= ``max_peaks``; the caller refines lags and heights.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def pick_maxima(
+    curve: FloatArray, max_peaks: int, min_relative: float, min_sep: float, block_reach: int
+) -> npt.NDArray[np.intp]:
+    """Local maxima at least ``min_relative`` of the highest, highest first; a kept maximum
+    blocks ``block_reach`` grid points on each side when ``min_sep`` [grid steps] > 2."""
+    mid = curve[1:-1]
+    cand_arr = np.flatnonzero((mid > curve[:-2]) & (mid >= curve[2:]))
+    if cand_arr.size == 0:
+        return cand_arr
+    values = mid[cand_arr].tolist()  # a few dozen maxima at most: plain Python from here
+    # stable, highest first (reverse=True keeps equal keys in their original order)
+    order = sorted(range(len(values)), key=values.__getitem__, reverse=True)
+    floor = min_relative * values[order[0]]
+    where = cand_arr.tolist()
+    cand = [where[j] + 1 for j in order if values[j] >= floor]
+    if min_sep <= 2.0:  # distinct grid maxima are always >= 2 steps apart
+        return np.array(cand[:max_peaks], dtype=np.intp)
+    kept: list[int] = []
+    blocked: set[int] = set()
+    for i in cand[: 4 * max_peaks]:
+        if i in blocked:
+            continue
+        kept.append(i)
+        if len(kept) == max_peaks:
+            break
+        blocked.update(range(i - block_reach, i + block_reach + 1))
+    return np.array(kept, dtype=np.intp)
+
+
+def pick_clean(
+    curve: FloatArray, grid_kernel: FloatArray, max_peaks: int, min_relative: float,
+    block_reach: int,
+) -> npt.NDArray[np.intp]:
+    """CLEAN: take the highest local maximum, subtract its height times the kernel
+    K(lag - lag_peak) from the curve, repeat. A loud source's sidelobes (up to ~0.12 of its
+    height) go with it, and a weak source beside it stays visible.
+
+    grid_kernel : (2 n_lags - 1,) K(m step) for m = -(n_lags - 1) ... n_lags - 1.
+    """
+    n = curve.size
+    residual, centre = curve.copy(), n - 1
+    blocked = np.zeros(n, dtype=bool)
+    kept: list[int] = []
+    floor = -np.inf
+    while len(kept) < max_peaks:
+        mid = residual[1:-1]
+        cand = np.flatnonzero((mid > residual[:-2]) & (mid >= residual[2:]) & ~blocked[1:-1])
+        if cand.size == 0:
+            break
+        j = int(cand[np.argmax(mid[cand])]) + 1
+        height = float(residual[j])
+        if not kept:
+            floor = min_relative * height
+        elif height < floor:
+            break
+        kept.append(j)
+        residual -= height * grid_kernel[centre - j : centre - j + n]
+        blocked[max(0, j - block_reach) : j + block_reach + 1] = True
+    return np.array(kept, dtype=np.intp)
