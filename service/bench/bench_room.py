@@ -1,10 +1,10 @@
 """``aural-servo bench room``: speed and accuracy of the simulated room's fast renderer.
 
-For each RT60 it renders the default scene (3 sources, 16 kHz) while the microphones move on
-every block, once with the fast renderer and once with the naive one (rebuild the
-pyroomacoustics room and ``compute_rir()`` at every RIR update), side by side in the same run,
-and prints their real-time factors (audio time / wall time, one process). It also prints the
-relative L2 error of the fast RIRs against pyroomacoustics' own at the same poses.
+For each RT60 it renders the default scene (3 sources, ``--sample-rate``, 16 kHz by default)
+while the microphones move on every block, once with the fast renderer and once with the naive
+one (rebuild the pyroomacoustics room and ``compute_rir()`` at every RIR update), side by side in
+the same run, and prints their real-time factors (audio time / wall time, one process). It also
+prints the relative L2 error of the fast RIRs against pyroomacoustics' own at the same poses.
 """
 
 from __future__ import annotations
@@ -77,13 +77,20 @@ def rir_error(config: SimSourceConfig, poses: list[Pose2D]) -> tuple[float, int]
 
 
 def run(
-    rt60s: list[float], seconds: float, naive_seconds: float, block: int, update_s: float
+    rt60s: list[float],
+    seconds: float,
+    naive_seconds: float,
+    block: int,
+    update_s: float,
+    sample_rate: int = 16000,
 ) -> list[RoomBenchRow]:
+    """One row per RT60 [s]; ``block`` [samples] at ``sample_rate`` [Hz]."""
     rows = []
     poses = [DEFAULT_SCENE.start.to_pose(), DEFAULT_SCENE.home.to_pose(), Pose2D(2.6, 1.4, 0.7)]
     for rt60 in rt60s:
         base = SimSourceConfig(
             room=RoomConfig(rt60_s=rt60),
+            sample_rate=sample_rate,
             block_size=block,
             rir_update_s=update_s,
             identification_s=0.0,
@@ -103,11 +110,11 @@ def run(
 
 
 def _print(rows: list[RoomBenchRow], args: argparse.Namespace) -> None:
-    every = max(1, int(args.update_s * 16000 // args.block))
+    every = max(1, int(args.update_s * args.sample_rate // args.block))
     print(
-        f"simulated room: default scene, 3 sources, 16 kHz, block {args.block} samples, "
-        f"moving every block, RIR update every {every} block(s) = "
-        f"{every * args.block / 16:.0f} ms of audio, one process"
+        f"simulated room: default scene, 3 sources, {args.sample_rate / 1000:g} kHz, "
+        f"block {args.block} samples, moving every block, RIR update every {every} block(s) = "
+        f"{every * args.block / args.sample_rate * 1e3:.0f} ms of audio, one process"
     )
     print(
         "RT60 [ms] | absorption | order | images kept | fast RTF | naive RTF | speed-up | "
@@ -123,7 +130,10 @@ def _print(rows: list[RoomBenchRow], args: argparse.Namespace) -> None:
 
 
 def _handler(args: argparse.Namespace) -> int:
-    _print(run(args.rt60, args.seconds, args.naive_seconds, args.block, args.update_s), args)
+    rows = run(
+        args.rt60, args.seconds, args.naive_seconds, args.block, args.update_s, args.sample_rate
+    )
+    _print(rows, args)
     return 0
 
 
@@ -149,6 +159,9 @@ def register(benches: argparse._SubParsersAction) -> None:
         help="audio rendered by the naive renderer per RT60 [s]",
     )
     parser.add_argument("--block", type=int, default=320, help="block size [samples]")
+    parser.add_argument(
+        "--sample-rate", type=int, default=16000, help="sample rate of the room [Hz]"
+    )
     parser.add_argument(
         "--update-s", type=float, default=0.064, help="longest audio time between RIR updates [s]"
     )

@@ -13,14 +13,22 @@ fitted once): the RIR is then the sum over powers p of (impulse train weighted b
 (f - 1/2)^p) convolved with coefficient filter p, done with one batch of FFTs. A 10 Hz
 second-order Butterworth high-pass run forwards and backwards follows, as in pyroomacoustics.
 
-``BlockConvolver`` renders blocks by overlap-save on the dry-signal history; when the RIRs
-change it renders the block with the old and the new RIRs and crossfades (raised cosine) over
-the block, so the output stays continuous; with constant RIRs it is a plain convolution.
+Each update reuses per-instance scratch arrays (the trains are laid out already zero-padded
+to the FFT length) and runs the high-pass with its initial-state vector computed once: the same
+operations as before, so the RIRs are bit-identical to the straightforward rendering.
+
+``BlockConvolver`` renders blocks by uniformly partitioned overlap-save: the RIRs are cut into
+block-long partitions whose spectra (FFT size ~2 blocks) multiply a frequency-domain delay line
+of the last input frames, so a block costs one short FFT per source and microphone instead of
+FFTs of the whole history. When the RIRs change it renders the block with the old and the new
+RIRs and crossfades (raised cosine) over the block, so the output stays continuous; with
+constant RIRs it is a plain convolution (to rounding).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
@@ -86,6 +94,17 @@ def _prune(
     return images[:, keep], damping[keep]
 
 
+@dataclass
+class _TrainBuffers:
+    """Scratch of ``FastRirs._trains`` for one number of receivers (N = all images)."""
+
+    dist: FloatArray  # (n_mics, N) [m]
+    u: FloatArray  # (n_mics, N) fractional delay - 1/2
+    cell: npt.NDArray[np.int64]  # (n_mics, N) flat index of each image's sample in trains
+    row_start: npt.NDArray[np.int64]  # (n_mics, N) flat index of each image's row start
+    trains: FloatArray  # (P + 1, n_mics * n_sources * nfft)
+
+
 class FastRirs:
     """RIRs (n_mics, n_sources, length) for any receiver positions, images computed once.
 
@@ -114,42 +133,81 @@ class FastRirs:
             owner.append(np.full(damp.size, s))
         self.n_sources = len(images)
         self.n_images = tuple(int(d.size) for d in damping)
-        self._images = np.concatenate(images, axis=1)  # (3, N) all sources' images
+        self._images = np.ascontiguousarray(np.concatenate(images, axis=1))  # (3, N) all images
         self._norm2 = np.sum(self._images**2, axis=0)
-        self._damping = np.concatenate(damping)
+        self._damping = np.concatenate(damping).astype(float)  # float32 -> float64 is exact
         self._owner = np.concatenate(owner)
         reach = float(np.linalg.norm(self._images - centre[:, None], axis=0).max())
         self.length = math.ceil((reach + float(np.linalg.norm(centre))) / self.c * fs) + FDL + 2
         self._nfft = sfft.next_fast_len(self.length + FDL, real=True)
         self._coef_spectra = sfft.rfft(_farrow_coefficients(), self._nfft, axis=1)  # (P+1, F)
         self._hpf = sps.butter(2, 10.0, "highpass", fs=fs, output="sos")
+        self._hpf_zi = sps.sosfilt_zi(self._hpf)[:, None, :]  # (sections, 1, 2)
+        # sosfiltfilt's default odd padding: 3 * (2 * sections + 1 - common zero coefficients)
+        zeros = min(int(np.sum(self._hpf[:, 2] == 0)), int(np.sum(self._hpf[:, 5] == 0)))
+        self._hpf_edge = 3 * (2 * len(self._hpf) + 1 - zeros)
+        self._work: dict[int, _TrainBuffers] = {}
+
+    def _buffers(self, n_mics: int) -> _TrainBuffers:
+        """Scratch arrays for ``n_mics`` receivers, allocated once (fresh ones cost page faults)."""
+        if n_mics not in self._work:
+            n_rirs = n_mics * self.n_sources
+            first = (np.arange(n_mics)[:, None] * self.n_sources + self._owner) * self._nfft
+            self._work[n_mics] = _TrainBuffers(
+                dist=np.empty((n_mics, self._owner.size)),
+                u=np.empty((n_mics, self._owner.size)),
+                cell=np.empty((n_mics, self._owner.size), dtype=np.int64),
+                row_start=first,
+                trains=np.empty((FARROW_DEGREE + 1, n_rirs * self._nfft)),
+            )
+        return self._work[n_mics]
 
     def _trains(self, mics: FloatArray) -> FloatArray:
-        """Farrow impulse trains (n_mics * n_sources, P + 1, length) at receivers (n_mics, 3)."""
-        n_terms, n_rirs = FARROW_DEGREE + 1, len(mics) * self.n_sources
-        d2 = self._norm2 - 2.0 * (mics @ self._images) + np.sum(mics**2, axis=1)[:, None]
-        dist = np.sqrt(np.maximum(d2, 1e-12))  # (n_mics, N)
-        delay = dist * (self.fs / self.c) + FDL2
-        whole = np.floor(delay)
-        u = delay - whole - 0.5
-        cell = (np.arange(len(mics))[:, None] * self.n_sources + self._owner) * self.length
-        cell = (cell + whole.astype(np.int64)).ravel()
-        term = (self._damping / dist).ravel()
-        u = u.ravel()
-        trains = np.empty((n_terms, n_rirs * self.length))
-        for p in range(n_terms):
-            trains[p] = np.bincount(cell, term, minlength=n_rirs * self.length)
-            term = term * u
-        return trains.reshape(n_terms, n_rirs, self.length).transpose(1, 0, 2)
+        """Farrow impulse trains (P + 1, n_mics * n_sources, nfft) at receivers (n_mics, 3).
+
+        Row k = mic * n_sources + source holds the train in its first ``length`` samples and
+        zeros after (the FFT padding, so no copy is needed before the transform). The array is
+        a reused buffer, valid until the next call.
+        """
+        w = self._buffers(len(mics))
+        dist, u, cell = w.dist, w.u, w.cell
+        # |img|^2 - 2 mic.img + |mic|^2 as before, in place (same operations, same rounding)
+        np.matmul(mics, self._images, out=dist)
+        dist *= -2.0
+        dist += self._norm2
+        dist += np.sum(mics**2, axis=1)[:, None]
+        np.sqrt(np.maximum(dist, 1e-12, out=dist), out=dist)
+        np.multiply(dist, self.fs / self.c, out=u)
+        u += FDL2  # u: delay [samples], then its fractional part - 1/2
+        np.floor(u, out=cell, casting="unsafe")
+        u -= cell
+        u -= 0.5
+        cell += w.row_start
+        term = np.divide(self._damping, dist).ravel()
+        flat_cell, flat_u, n_cells = cell.ravel(), u.ravel(), w.trains.shape[1]
+        for p in range(FARROW_DEGREE + 1):
+            w.trains[p] = np.bincount(flat_cell, term, minlength=n_cells)
+            term *= flat_u
+        return w.trains.reshape(FARROW_DEGREE + 1, -1, self._nfft)
+
+    def _highpass(self, x: FloatArray) -> FloatArray:
+        """``sosfiltfilt(self._hpf, x, axis=1)`` (n, length), same steps, zi computed once."""
+        edge = self._hpf_edge
+        ext = np.concatenate(  # scipy's odd_ext
+            (2 * x[:, :1] - x[:, edge:0:-1], x, 2 * x[:, -1:] - x[:, -2 : -(edge + 2) : -1]),
+            axis=1,
+        )
+        y, _ = sps.sosfilt(self._hpf, ext, axis=1, zi=self._hpf_zi * ext[:, :1])
+        y, _ = sps.sosfilt(self._hpf, y[:, ::-1], axis=1, zi=self._hpf_zi * y[:, -1:])
+        return y[:, ::-1][:, edge:-edge]
 
     def rirs(self, mics: npt.ArrayLike) -> FloatArray:
         """RIRs (n_mics, n_sources, length) float64 for receivers ``mics`` (n_mics, 3) [m]."""
         mics = np.atleast_2d(np.asarray(mics, dtype=float))
-        spectra = np.einsum(
-            "kpf,pf->kf", sfft.rfft(self._trains(mics), self._nfft, axis=2), self._coef_spectra
-        )
-        h = sfft.irfft(spectra, self._nfft, axis=1)[:, FDL2 : FDL2 + self.length]
-        h = sps.sosfiltfilt(self._hpf, h, axis=1)
+        spectra = sfft.rfft(self._trains(mics), axis=2, workers=1)  # (P+1, n_rirs, F)
+        spectra = np.einsum("pkf,pf->kf", spectra, self._coef_spectra)
+        h = sfft.irfft(spectra, self._nfft, axis=1, workers=1)[:, FDL2 : FDL2 + self.length]
+        h = self._highpass(h)
         return h.reshape(len(mics), self.n_sources, self.length)
 
 
@@ -162,36 +220,56 @@ class BlockConvolver:
     """Convolves blocks of dry source signals with time-varying RIRs (overlap-save).
 
     rirs : (n_mics, n_sources, length) float; blocks are (n_sources, block) -> (block, n_mics).
+    Uniformly partitioned overlap-save: the RIRs are cut into ``block``-sample partitions and
+    the spectra of the last input frames are kept in a frequency-domain delay line, so each
+    block costs one short FFT per source instead of an FFT of the whole history.
     """
 
     def __init__(self, rirs: FloatArray, block: int) -> None:
-        _, n_src, length = rirs.shape
+        n_mics, n_src, length = rirs.shape
         self.block = block
-        self._nfft = sfft.next_fast_len(length + block - 1, real=True)
-        self._history = np.zeros((n_src, self._nfft))
+        self._parts = max(1, -(-length // block))  # partitions covering the RIRs
+        # frame >= 2 blocks: its last block of circular output is free of wrap-around
+        self._nfft = sfft.next_fast_len(2 * block, real=True)
+        self._frame = np.zeros((n_src, self._nfft))  # last nfft input samples
+        # frame spectra, stored twice so that [newest : newest + parts] is newest-first
+        self._delay_line = np.zeros((n_src, 2 * self._parts, self._nfft // 2 + 1), complex)
+        self._newest = 0
+        # partitions zero-padded to nfft; the padding is written once, never touched again
+        self._padded = np.zeros((n_mics, n_src, self._parts, self._nfft))
         self._spectra = self._transform(rirs)
         self._fade = crossfade_window(block)
 
     def _transform(self, rirs: FloatArray) -> npt.NDArray[np.complex128]:
-        if rirs.shape[2] + self.block - 1 > self._nfft:
+        """Partition spectra (n_mics, n_sources, parts, nfft // 2 + 1) of ``rirs``."""
+        length, b, k = rirs.shape[2], self.block, self._parts
+        if length > k * b:
             raise ValueError("RIRs longer than the convolver was built for")
-        return sfft.rfft(rirs, self._nfft, axis=2)
+        full = length // b  # whole partitions; the rest goes into the next one
+        self._padded[:, :, :full, :b] = rirs[:, :, : full * b].reshape(*rirs.shape[:2], full, b)
+        if full < k:
+            self._padded[:, :, full, : length - full * b] = rirs[:, :, full * b :]
+            self._padded[:, :, full, length - full * b : b] = 0.0
+        self._padded[:, :, full + 1 :, :b] = 0.0  # shorter RIRs than at construction
+        return sfft.rfft(self._padded, axis=3, workers=1)
 
-    def _render(
-        self, x_spec: npt.NDArray[np.complex128], spectra: npt.NDArray[np.complex128]
-    ) -> FloatArray:
-        y = sfft.irfft(np.einsum("sf,msf->mf", x_spec, spectra), self._nfft, axis=1)
+    def _render(self, spectra: npt.NDArray[np.complex128]) -> FloatArray:
+        recent = self._delay_line[:, self._newest : self._newest + self._parts]
+        y = sfft.irfft(np.einsum("skf,mskf->mf", recent, spectra), self._nfft, axis=1, workers=1)
         return y[:, -self.block :].T
 
     def process(self, dry: FloatArray, new_rirs: FloatArray | None = None) -> FloatArray:
         """Render one block; with ``new_rirs`` crossfade from the current RIRs to them."""
-        self._history = np.roll(self._history, -self.block, axis=1)
-        self._history[:, -self.block :] = dry
-        x_spec = sfft.rfft(self._history, axis=1)
-        out = self._render(x_spec, self._spectra)
+        self._frame[:, : -self.block] = self._frame[:, self.block :].copy()
+        self._frame[:, -self.block :] = dry
+        self._newest = (self._newest - 1) % self._parts  # partition k meets k blocks ago
+        spectrum = sfft.rfft(self._frame, axis=1, workers=1)
+        self._delay_line[:, self._newest] = spectrum
+        self._delay_line[:, self._newest + self._parts] = spectrum
+        out = self._render(self._spectra)
         if new_rirs is not None:
             new_spectra = self._transform(new_rirs)
-            out += self._fade[:, None] * (self._render(x_spec, new_spectra) - out)
+            out += self._fade[:, None] * (self._render(new_spectra) - out)
             self._spectra = new_spectra
         return out
 
