@@ -90,7 +90,8 @@ def test_bad_stretch_holds_at_once_with_a_reason_then_resumes(
         assert state == "hold" and reason in HOLD_REASONS, (t, state, reason)
         assert not np.any(twist), (t, twist)
     after = [r for r in records if r[0] >= BAD_TO + FRAME_S + 0.2]
-    assert after and all(r[1] == "servoing" for r in after), [r[:3] for r in after if r[1] != "servoing"][:5]
+    stopped = [r[:3] for r in after if r[1] != "servoing"]
+    assert after and not stopped, stopped[:5]
 
 
 def test_dc_offset_changes_nothing(clean: np.ndarray, home, tmp_path: Path) -> None:
