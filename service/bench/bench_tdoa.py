@@ -268,7 +268,10 @@ def run_layout(x: np.ndarray, n_src: int, t_id: float, cfg: TdoaConfig, truth_at
             tr_err.append(tr_tau[-1] - truths[-1])
     recs["tracker"].errors.extend(tr_err)
     recs["tracker"].switches += _switches(np.array(tr_err), np.array(truths), np.array(tr_tau))
-    plain = GccPhat(GccPhatConfig(forgetting=0.0, min_forgetting=0.0, max_peaks=n_src), FS, D / C)
+    # the baseline is plain GCC-PHAT: the n largest local maxima of one frame, no CLEAN
+    plain_cfg = GccPhatConfig(forgetting=0.0, min_forgetting=0.0, max_peaks=n_src,
+                              clean_sidelobes=False)
+    plain = GccPhat(plain_cfg, FS, D / C)
     _frames(plain.process, lambda r: r.taus, x, scored, frame_len, mix0, truth_at, 1,
             recs["plain"])
     if srp_every > 0:
