@@ -17,6 +17,7 @@ from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, Settings
 
 from service.bus.config import BusConfig
 from service.control.config import ControlConfig
+from service.dsp.config import GccPhatConfig
 from service.errors import ConfigError
 from service.geometry import SPEED_OF_SOUND, MicPair
 from service.kinematics import BaseModel as KinematicModel
@@ -156,8 +157,30 @@ def load_config(path: Path | None = None, **overrides: Any) -> ServiceConfig:
         config = ServiceConfig(**data)
     except ValidationError as exc:
         raise ConfigError(_format_error(origin, exc)) from None
+    config = _gcc_at_source_rate(config)
     _check_consistency(config, origin)
     return config
+
+
+def _gcc_at_source_rate(config: ServiceConfig) -> ServiceConfig:
+    """The GCC window, hop and band that the file did not set, scaled to the source's rate.
+
+    The defaults (2048 / 512 samples, 50-8000 Hz) are for 16 kHz; at 48 kHz they would give a
+    43 ms window and a third of the band. Unset values keep their durations (128 ms / 32 ms)
+    and the band goes to Nyquist, as ``GccPhatConfig.for_sample_rate``. A file that sets the
+    window or the hop keeps both as they are.
+    """
+    gcc, rate = config.tdoa.gcc, config.source.sample_rate
+    if rate == 16000:
+        return config
+    scaled = GccPhatConfig.for_sample_rate(rate)
+    given = gcc.model_fields_set
+    names = ["band_hz"] if {"frame_length", "hop"} & given else ["frame_length", "hop", "band_hz"]
+    update = {name: getattr(scaled, name) for name in names if name not in given}
+    if not update:
+        return config
+    new_gcc = GccPhatConfig.model_validate({**gcc.model_dump(), **update})
+    return config.model_copy(update={"tdoa": config.tdoa.model_copy(update={"gcc": new_gcc})})
 
 
 def _check_consistency(config: ServiceConfig, origin: str) -> None:

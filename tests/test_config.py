@@ -63,3 +63,18 @@ def test_mistakes_name_their_path(tmp_path: Path, text: str, message: str) -> No
 def test_missing_file(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="no such configuration file"):
         load_config(tmp_path / "absent.toml")
+
+
+def test_gcc_defaults_follow_the_source_rate(tmp_path: Path) -> None:
+    """At 48 kHz the unset window, hop and band keep their 16 kHz durations and reach Nyquist;
+    what the file sets is kept (a set window keeps the default hop)."""
+    alsa = '[source]\ntype = "alsa"\nsample_rate = 48000\nblock_size = 960\n'
+    path = tmp_path / "c.toml"
+    path.write_text("n_sources = 3\n" + alsa)
+    gcc = load_config(path).tdoa.gcc
+    assert (gcc.frame_length, gcc.hop, gcc.band_hz) == (6144, 1536, (50.0, 24000.0))
+    path.write_text("n_sources = 3\n" + alsa + "[tdoa.gcc]\nframe_length = 4096\n")
+    gcc = load_config(path).tdoa.gcc
+    assert (gcc.frame_length, gcc.hop, gcc.band_hz) == (4096, 512, (50.0, 24000.0))
+    path.write_text("n_sources = 3\n" + alsa.replace("48000", "16000"))
+    assert load_config(path).tdoa.gcc == load_config().tdoa.gcc
