@@ -14,8 +14,8 @@ fitted once): the RIR is then the sum over powers p of (impulse train weighted b
 second-order Butterworth high-pass run forwards and backwards follows, as in pyroomacoustics.
 
 Each update reuses per-instance scratch arrays (the trains are laid out already zero-padded
-to the FFT length) and runs the high-pass with its initial-state vector computed once: the same
-operations as before, so the RIRs are bit-identical to the straightforward rendering.
+to the FFT length): the same operations as before, so the RIRs are bit-identical to the
+straightforward rendering.
 
 ``BlockConvolver`` renders blocks by uniformly partitioned overlap-save: the RIRs are cut into
 block-long partitions whose spectra (FFT size ~2 blocks) multiply a frequency-domain delay line
@@ -142,10 +142,6 @@ class FastRirs:
         self._nfft = sfft.next_fast_len(self.length + FDL, real=True)
         self._coef_spectra = sfft.rfft(_farrow_coefficients(), self._nfft, axis=1)  # (P+1, F)
         self._hpf = sps.butter(2, 10.0, "highpass", fs=fs, output="sos")
-        self._hpf_zi = sps.sosfilt_zi(self._hpf)[:, None, :]  # (sections, 1, 2)
-        # sosfiltfilt's default odd padding: 3 * (2 * sections + 1 - common zero coefficients)
-        zeros = min(int(np.sum(self._hpf[:, 2] == 0)), int(np.sum(self._hpf[:, 5] == 0)))
-        self._hpf_edge = 3 * (2 * len(self._hpf) + 1 - zeros)
         self._work: dict[int, _TrainBuffers] = {}
 
     def _buffers(self, n_mics: int) -> _TrainBuffers:
@@ -190,24 +186,13 @@ class FastRirs:
             term *= flat_u
         return w.trains.reshape(FARROW_DEGREE + 1, -1, self._nfft)
 
-    def _highpass(self, x: FloatArray) -> FloatArray:
-        """``sosfiltfilt(self._hpf, x, axis=1)`` (n, length), same steps, zi computed once."""
-        edge = self._hpf_edge
-        ext = np.concatenate(  # scipy's odd_ext
-            (2 * x[:, :1] - x[:, edge:0:-1], x, 2 * x[:, -1:] - x[:, -2 : -(edge + 2) : -1]),
-            axis=1,
-        )
-        y, _ = sps.sosfilt(self._hpf, ext, axis=1, zi=self._hpf_zi * ext[:, :1])
-        y, _ = sps.sosfilt(self._hpf, y[:, ::-1], axis=1, zi=self._hpf_zi * y[:, -1:])
-        return y[:, ::-1][:, edge:-edge]
-
     def rirs(self, mics: npt.ArrayLike) -> FloatArray:
         """RIRs (n_mics, n_sources, length) float64 for receivers ``mics`` (n_mics, 3) [m]."""
         mics = np.atleast_2d(np.asarray(mics, dtype=float))
         spectra = sfft.rfft(self._trains(mics), axis=2, workers=1)  # (P+1, n_rirs, F)
         spectra = np.einsum("pkf,pf->kf", spectra, self._coef_spectra)
         h = sfft.irfft(spectra, self._nfft, axis=1, workers=1)[:, FDL2 : FDL2 + self.length]
-        h = self._highpass(h)
+        h = sps.sosfiltfilt(self._hpf, h, axis=1)
         return h.reshape(len(mics), self.n_sources, self.length)
 
 

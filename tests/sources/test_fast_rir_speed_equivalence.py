@@ -1,7 +1,7 @@
 """The faster renderer renders what the straightforward algorithms render.
 
 ``BlockConvolver`` is a uniformly partitioned overlap-save (FFT of 2 blocks, frequency-domain
-delay line); ``FastRirs`` reuses scratch buffers and runs its own copy of ``sosfiltfilt``.
+delay line); ``FastRirs`` reuses scratch buffers.
 Each is checked against the direct computation.
 """
 
@@ -100,9 +100,3 @@ def test_fast_rirs_equal_the_straightforward_rendering(fs: int) -> None:
         assert got.shape == expected.shape
         assert np.max(np.abs(got - expected)) <= 1e-12 * np.max(np.abs(expected))
     np.testing.assert_array_equal(fast.rirs(MICS), first)
-
-
-def test_highpass_is_sosfiltfilt() -> None:
-    fast = FastRirs(DEFAULT_SCENE.room_size, SOURCES[:1], 0.9, 2, 48000, 343.0)
-    x = np.random.default_rng(3).standard_normal((4, 2000))
-    np.testing.assert_array_equal(fast._highpass(x), sps.sosfiltfilt(fast._hpf, x, axis=1))
