@@ -31,7 +31,7 @@ def register(commands: argparse._SubParsersAction) -> None:
         "30 for distance; 2-3 with --quick)",
     )
     parser.add_argument(
-        "--sample-rate", type=int, default=48000,
+        "--sample-rate", type=int, default=None,
         help="microphone sample rate [Hz] (default 48000; 16000 biases tau ~5x more in reverb)",
     )
     parser.set_defaults(handler=handle)
@@ -39,12 +39,13 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 def handle(args: argparse.Namespace) -> int:
     from service.experiments import EXPERIMENTS, ExperimentOptions
+    from service.experiments.options import DEFAULT_SAMPLE_RATE
 
     if args.out.exists() and not args.out.is_dir():
         raise ConfigError(f"--out {args.out} exists and is not a folder")
     options = ExperimentOptions(
         out=args.out, workers=args.workers, quick=args.quick, seed=args.seed, starts=args.starts,
-        sample_rate=args.sample_rate,
+        sample_rate=DEFAULT_SAMPLE_RATE if args.sample_rate is None else args.sample_rate,
     )
     result = EXPERIMENTS[args.name](options)
     print(result.markdown)

@@ -14,7 +14,12 @@ from service.control.config import ControlConfig
 from service.control.interaction import InteractionStrategy
 from service.experiments import plots
 from service.experiments.campaign import RunRecord, execute, make_specs, run_spec, teach
-from service.experiments.options import ExperimentOptions, ExperimentResult, finish
+from service.experiments.options import (
+    DEFAULT_SAMPLE_RATE,
+    ExperimentOptions,
+    ExperimentResult,
+    finish,
+)
 from service.experiments.report import markdown_table, write_csv
 from service.experiments.setup import FIG3_HOME, FIG3_START, Reverb, Setup
 from service.geometry import FieldModel, MicPair, directions_and_distances, ideal_tau
@@ -160,7 +165,9 @@ DISTANCE_VARIANTS = (
 )
 
 
-def distance_setups(gamma: float = 0.7, sample_rate: int = 48000) -> list[tuple[str, Setup]]:
+def distance_setups(
+    gamma: float = 0.7, sample_rate: int = DEFAULT_SAMPLE_RATE
+) -> list[tuple[str, Setup]]:
     """The three ways of filling ell in the interaction matrix, same room and law otherwise."""
     return [
         (label, Setup(reverb=Reverb(gamma=gamma), control=ControlConfig(strategy=strategy),

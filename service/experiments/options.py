@@ -9,6 +9,10 @@ from pathlib import Path
 
 from service.errors import ConfigError
 
+# 48 kHz, not 16: the wider band makes the GCC peak narrower, and reflections bias it ~5x less
+# (docs/experiments.md, "Sample rate"). 16 kHz remains available (--sample-rate 16000).
+DEFAULT_SAMPLE_RATE = 48000
+
 
 @dataclass(frozen=True)
 class ExperimentOptions:
@@ -22,7 +26,7 @@ class ExperimentOptions:
     quick: bool = False
     seed: int = 0
     starts: int | None = None
-    sample_rate: int = 48000
+    sample_rate: int = DEFAULT_SAMPLE_RATE
 
     def __post_init__(self) -> None:
         if self.workers < 1:

@@ -16,6 +16,7 @@ from adapters.config import SimBaseConfig
 from service.control.config import ControlConfig
 from service.dsp.config import GccPhatConfig
 from service.experiments.campaign import Condition
+from service.experiments.options import DEFAULT_SAMPLE_RATE
 from service.kinematics import BaseModel
 from service.messages import Pose2D
 from service.pipeline.supervisor import SupervisorConfig
@@ -38,9 +39,6 @@ SUCCESS_POSITION_M = 0.05
 SUCCESS_HEADING_DEG = 2.0
 TIME_LIMIT_S = 20.0
 CONVERGED_ERROR_S = 1.0e-6
-# 48 kHz, not 16: the wider band makes the GCC peak narrower, and reflections bias it ~5x less
-# (docs/experiments.md, "Sample rate"). 16 kHz remains available (--sample-rate 16000).
-DEFAULT_SAMPLE_RATE = 48000
 
 
 @dataclass(frozen=True)
