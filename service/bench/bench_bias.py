@@ -13,12 +13,12 @@ from __future__ import annotations
 
 import argparse
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
 from service.errors import ConfigError
+from service.experiments.campaign import execute
 from service.experiments.setup import FIG4_HOME, Reverb, Setup
 from service.geometry import MicPair, ideal_tau
 from service.messages import FloatArray, Pose2D
@@ -87,8 +87,7 @@ def _handler(args: argparse.Namespace) -> int:
     jobs = [(args.gamma, rate, cm / 100.0, args.seconds)
             for rate in args.rates for cm in args.offsets_cm]
     began = time.perf_counter()
-    with ProcessPoolExecutor(args.workers) as pool:
-        points = list(pool.map(_measure, jobs))
+    points = execute(_measure, jobs, args.workers, "bias")
     _print(points, args.gamma, args.seconds, time.perf_counter() - began)
     return 0
 
