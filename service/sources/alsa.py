@@ -188,6 +188,7 @@ class AlsaSource(SourceBase):
         self.state = DeviceState.CLOSED
         self._overflows = self._dropped = self._losses = self._reopens = 0
         self._backoff = config.backoff_initial_s
+        self._lost_because = ""
         self._next_attempt = 0.0
         self._closer: threading.Thread | None = None
         self._wake = threading.Event()
@@ -329,6 +330,7 @@ class AlsaSource(SourceBase):
         self.state = DeviceState.LOST
         self._backoff = self.config.backoff_initial_s
         self._next_attempt = self.lost_at + self._backoff
+        self._lost_because = why
         raise DeviceLostError(f"capture device {self.device_name!r}: {why}")
 
     def _reopen(self) -> None:
@@ -336,15 +338,21 @@ class AlsaSource(SourceBase):
         delay = self._next_attempt - time.monotonic()
         if delay > 0:
             threading.Event().wait(delay)
-        self._next_attempt = time.monotonic() + self._backoff
+        retry_in = self._backoff
+        self._next_attempt = time.monotonic() + retry_in
         self._backoff = min(2 * self._backoff, self.config.backoff_max_s)
+        # each message keeps the cause of the loss: the status shows only the latest one
+        lost = f"lost ({self._lost_because})"
         if self._closer is not None and self._closer.is_alive():
-            raise DeviceLostError(f"capture device {self.device_name!r}: still closing")
+            raise DeviceLostError(
+                f"capture device {self.device_name!r} {lost}: still closing, "
+                f"will retry in {retry_in:.3g} s"
+            )
         try:
             rescan_devices()  # PortAudio caches its device list
             self._open()
         except SourceError as exc:
-            raise DeviceLostError(f"{exc} (will retry in {self._backoff:.3g} s)") from exc
+            raise DeviceLostError(f"{exc}; {lost}, will retry in {retry_in:.3g} s") from exc
         gap = round((self._opened_at - self.lost_at) * self.sample_rate)
         self._dropped += gap
         self._skip(gap)
