@@ -5,6 +5,9 @@ Latency: a paced simulated room feeds the threaded runner; each twist published 
 latency of a hop is (time received) - (time the block completing its analysis window arrived).
 The analysis window itself (frame_length / rate) comes on top and is stated separately.
 Replay: the synchronous pipeline over a rendered recording, as fast as possible.
+Paced compute: the same blocks through a fresh synchronous pipeline twice, back to back and
+with one hop of sleep before each push (what the daemon sees: a block every 32 ms), so that the
+cost of a hop's data and code going cold between hops on this host is printed side by side.
 """
 
 from __future__ import annotations
@@ -123,6 +126,30 @@ def measure_replay(seconds: float, folder: Path) -> tuple[float, float]:
     return summary.audio_s, summary.wall_s
 
 
+def measure_paced_compute(seconds: float, folder: Path) -> dict[str, list[float]]:
+    """Per-push compute [s] of the synchronous pipeline, back to back and paced (a sleep of
+    one block before each push), over the same rendered blocks (identification skipped)."""
+    config = _config(free_port(), realtime=False)
+    home = teach_in_room(config, DEFAULT_SCENE.home.to_pose())
+    path = render_recording(config, folder / "paced.wav", 3 * IDENTIFY_S + seconds)
+    wav = config.model_copy(update={"source": WavSourceConfig(path=path, block_size=512)})
+    with make_source(wav.source) as source:
+        blocks = list(iter(source.read, None))
+    skip = int(3 * IDENTIFY_S * wav.source.sample_rate / 512)
+    pause = 512 / wav.source.sample_rate
+    out: dict[str, list[float]] = {}
+    for label, gap in (("back to back", 0.0), ("paced", pause)):
+        pipeline, costs = build_pipeline(wav, home), []
+        for block in blocks:
+            if gap:
+                time.sleep(gap)
+            started = time.perf_counter()
+            pipeline.push(block)
+            costs.append(time.perf_counter() - started)
+        out[label] = costs[skip:]
+    return out
+
+
 def _percentile(values: list[float], q: float) -> float:
     return float(np.percentile(values, q)) if values else float("nan")
 
@@ -131,6 +158,7 @@ def main(seconds: float, replay_seconds: float) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         latencies, puts, lost = measure_latency(seconds, Path(tmp))
         audio, wall = measure_replay(replay_seconds, Path(tmp))
+        paced = measure_paced_compute(min(seconds, 10.0), Path(tmp))
     window_ms = ServiceConfig().tdoa.gcc.frame_length / 16.0
     print(f"hop -> twist received on <ns>/cmd_vel over Zenoh loopback, {len(latencies)} hops:")
     print(
@@ -143,6 +171,12 @@ def main(seconds: float, replay_seconds: float) -> None:
         f"p99 {_percentile(puts, 99) * 1e3:.2f} ms"
     )
     print(f"replay: {audio:.1f} s of audio in {wall:.2f} s = {audio / wall:.0f}x real time")
+    print("one hop's compute (synchronous pipeline, same blocks), back to back vs paced:")
+    for label, costs in paced.items():
+        print(
+            f"  {label:>12}: median {statistics.median(costs) * 1e3:.2f} ms, "
+            f"p99 {_percentile(costs, 99) * 1e3:.2f} ms"
+        )
 
 
 def register(benches: argparse._SubParsersAction) -> None:

@@ -11,11 +11,13 @@ package and builds its own room, tracker and law from the specs) with a tqdm bar
 
 from __future__ import annotations
 
+import contextlib
 import math
 import multiprocessing
+import os
 import sys
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, replace
 from typing import TypeVar
 
@@ -173,7 +175,7 @@ def execute(fn: Callable[[T], R], items: Sequence[T], workers: int, desc: str) -
                 bar.update()
             return out
         ctx = multiprocessing.get_context("spawn")
-        with ctx.Pool(min(workers, len(items))) as pool:
+        with _one_blas_thread_per_worker(), ctx.Pool(min(workers, len(items))) as pool:
             results: dict[int, R] = {}
             for i, result in pool.imap_unordered(_Indexed(fn), enumerate(items), chunksize=1):
                 results[i] = result
@@ -181,6 +183,24 @@ def execute(fn: Callable[[T], R], items: Sequence[T], workers: int, desc: str) -
         return [results[i] for i in range(len(items))]
     finally:
         bar.close()
+
+
+# Spawned workers read these when they import numpy. Without them every worker's OpenBLAS
+# starts one thread per core for the GCC lag-basis product (5.8 MB at 48 kHz), and N workers
+# on N cores oversubscribe: 14 fig4 runs took 38.6 s instead of 18.2 s on 2 cores.
+_BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextlib.contextmanager
+def _one_blas_thread_per_worker() -> Iterator[None]:
+    """Set the BLAS thread variables to 1 while workers start (a user's own setting wins)."""
+    added = [name for name in _BLAS_THREAD_VARIABLES if name not in os.environ]
+    os.environ.update(dict.fromkeys(added, "1"))
+    try:
+        yield
+    finally:
+        for name in added:
+            os.environ.pop(name, None)
 
 
 @dataclass(frozen=True)

@@ -4,6 +4,7 @@ variant of Fig. 4 (convergence checked), the CLI."""
 from __future__ import annotations
 
 import csv
+import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -23,6 +24,17 @@ def short_condition():
     setup = Setup(reverb=Reverb(gamma=0.9), control=CURRENT)
     cond = setup.condition("short", FIG3_HOME, seed=5)
     return replace(cond, settings=replace(cond.settings, max_time_s=1.5))
+
+
+@pytest.mark.timeout(60)
+def test_workers_run_one_blas_thread_each_unless_the_user_says(monkeypatch) -> None:
+    # N workers on N cores, each with a multi-threaded OpenBLAS, halve the campaign throughput
+    for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setenv("MKL_NUM_THREADS", "3")
+    names = ["OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"]
+    assert execute(os.getenv, names, 2, "env") == ["1", "1", "3"]
+    assert "OPENBLAS_NUM_THREADS" not in os.environ  # this process is left as it was
 
 
 @pytest.mark.timeout(60)
