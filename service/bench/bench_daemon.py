@@ -132,7 +132,9 @@ def measure_paced_compute(seconds: float, folder: Path) -> dict[str, list[float]
     config = _config(free_port(), realtime=False)
     home = teach_in_room(config, DEFAULT_SCENE.home.to_pose())
     path = render_recording(config, folder / "paced.wav", 3 * IDENTIFY_S + seconds)
-    wav = config.model_copy(update={"source": WavSourceConfig(path=path, block_size=512)})
+    wav = config.model_copy(
+        update={"source": WavSourceConfig(path=path, block_size=512), "n_sources": 3}
+    )
     with make_source(wav.source) as source:
         blocks = list(iter(source.read, None))
     skip = int(3 * IDENTIFY_S * wav.source.sample_rate / 512)
