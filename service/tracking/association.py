@@ -54,6 +54,7 @@ def assign(
     gate_s: FloatArray,
     miss_cost: float,
     extra_cost: FloatArray | None = None,
+    best_variance: FloatArray | None = None,
 ) -> IntArray:
     """Peak index for each track (n,), -1 for a missed detection.
 
@@ -61,11 +62,16 @@ def assign(
     allowed : (n, k) bool, False where a pair may never match (another band, a lost track).
     gate_s : (n,) gate half-width [s] on |y|.
     extra_cost : (n, k) added cost (signature mismatch times its weight), or None.
+    best_variance : (n,) S of a full-confidence peak per track; when given, the cost is the
+        Gaussian negative log-likelihood y^2 / S + ln(S / best): without the log term a weak
+        peak (large S) costs less than a strong one at the same distance.
     """
     n, k = innovation.shape
     if n == 0 or k == 0:
         return np.full(n, -1, dtype=np.intp)
     cost = innovation * innovation / variance
+    if best_variance is not None:
+        cost = cost + np.log(variance / best_variance[:, None])
     if extra_cost is not None:
         cost = cost + extra_cost
     ok = allowed & (np.abs(innovation) <= gate_s[:, None])
@@ -105,8 +111,9 @@ def _live(tracks: Sequence[Track]) -> list[int]:
 def _innovations(
     tracks: Sequence[Track], rows: list[int], result: GccResult, u: FloatArray,
     cfg: TrackerConfig, meas_var: MeasVar,
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """y (n, k) [s], S (n, k) [s^2] and gate half-widths (n,) [s] of live tracks vs peaks."""
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """y (n, k) [s], S (n, k) [s^2], gate half-widths (n,) [s] and the S of a full-confidence
+    peak (n,) [s^2] of live tracks vs peaks."""
     taus, rates = result.taus.tolist(), u.tolist()
     shift = [result.lag_s * rates[i] - tracks[i].tau for i in rows]  # (n,) [s]
     y = np.array([[z + c for z in taus] for c in shift])
@@ -116,7 +123,7 @@ def _innovations(
     r1 = float(meas_var(1.0))
     lo, hi = cfg.gate_min_s, cfg.gate_max_s
     width = [min(max(cfg.gate_sigmas * math.sqrt(max(p + r1, 0.0)), lo), hi) for p in p00]
-    return y, s, np.array(width)
+    return y, s, np.array(width), np.array([p + r1 for p in p00])
 
 
 def _strong(result: GccResult, cfg: TrackerConfig) -> GccResult:
@@ -155,11 +162,12 @@ def associate_identified(
     taus, heights = res.taus.tolist(), res.heights.tolist()
     claimed = [False] * len(taus)
     if rows:
-        y, s, gate = _innovations(tracks, rows, res, u, cfg, meas_var)
+        y, s, gate, best = _innovations(tracks, rows, res, u, cfg, meas_var)
         extra = None
         if profiles is not None and cfg.signature_weight > 0:
             extra = cfg.signature_weight * signature_cost(res.band_coherence, profiles[rows])
-        chosen = assign(y, s, np.ones_like(y, dtype=bool), gate, cfg.gate_sigmas**2, extra)
+        chosen = assign(y, s, np.ones_like(y, dtype=bool), gate, cfg.gate_sigmas**2, extra,
+                        best if cfg.likelihood_cost else None)
         for row, j in enumerate(chosen.tolist()):
             if j >= 0:
                 picks[rows[row]] = (taus[j], heights[j], res.lag_s)
@@ -207,8 +215,9 @@ def associate_bands(
         if res.taus.size == 0:
             continue
         if i in live:
-            y, s, gate = _innovations(tracks, [i], res, u, cfg, meas_var)
-            j = int(assign(y, s, np.ones_like(y, dtype=bool), gate, cfg.gate_sigmas**2)[0])
+            y, s, gate, best = _innovations(tracks, [i], res, u, cfg, meas_var)
+            j = int(assign(y, s, np.ones_like(y, dtype=bool), gate, cfg.gate_sigmas**2, None,
+                           best if cfg.likelihood_cost else None)[0])
         else:
             j = 0 if res.heights[0] >= cfg.reacquire_height else -1  # own band: no sidelobe rule
         if j >= 0:

@@ -82,6 +82,10 @@ class TrackerConfig(BaseModel):
         True, description="refine the peaks given to tracks jointly, removing the bias each "
         "source's correlation kernel puts on the others",
     )
+    likelihood_cost: bool = Field(
+        True, description="assignment cost y^2/S + ln(S/S_best) (the Gaussian negative "
+        "log-likelihood) instead of y^2/S, which favours weak peaks at equal distance",
+    )
     signature_weight: float = Field(
         4.0, ge=0.0,
         description="cost of a full spectral-signature mismatch, in squared sigmas [1]",

@@ -75,3 +75,17 @@ def test_signature_breaks_a_tie_in_tau() -> None:
     s = np.full_like(y, (10e-6) ** 2)
     got = assign(y, s, np.ones_like(y, dtype=bool), np.full(2, 60e-6), 16.0, 4.0 * sig)
     assert got.tolist() == [1, 0]
+
+
+def test_at_equal_distance_the_stronger_peak_wins_with_the_likelihood_cost() -> None:
+    # one track, a weak peak 10 us below and a strong one 11 us above its prediction (a
+    # reverberant room at gamma 0.7: the direct path and an early reflection)
+    y = np.array([[-10e-6, 11e-6]])
+    best = np.array([(8e-6) ** 2 + (4e-6) ** 2])  # full-confidence peak + the track's p00
+    s = np.array([[(32e-6) ** 2, (9e-6) ** 2]]) + (4e-6) ** 2  # weak: 4x the std
+    gate = np.array([60e-6])
+    assert assign(y, s, np.ones_like(y, dtype=bool), gate, 16.0).tolist() == [0]  # y^2/S alone
+    assert assign(y, s, np.ones_like(y, dtype=bool), gate, 16.0, None, best).tolist() == [1]
+    # the log term never makes a lone peak inside the gate worse than a miss at 4 sigmas
+    lone = assign(y[:, :1], s[:, :1], np.ones((1, 1), dtype=bool), gate, 16.0, None, best)
+    assert lone.tolist() == [0]
