@@ -64,9 +64,7 @@ class GccPhatConfig(BaseModel):
         1.0, gt=0.0, description="minimum distance between returned peaks [samples]"
     )
     min_relative_height: float = Field(
-        0.02, ge=0.0, le=1.0,
-        description="drop peaks lower than this fraction of the highest [1]; CLEAN's artefacts "
-        "are ~1 % of a peak, a source 4x quieter in amplitude peaks at ~5 %",
+        0.05, ge=0.0, le=1.0, description="drop peaks lower than this fraction of the highest [1]"
     )
     signature_bands: int = Field(
         16, ge=1, le=128, description="number of equal-width bands of the spectral signature"

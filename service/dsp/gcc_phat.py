@@ -138,8 +138,9 @@ class GccPhat:
         self._min_sep = config.min_peak_separation_samples / config.grid_step_samples
         self._block_reach = int(np.ceil(self._min_sep)) - 1
         self._clean = config.clean_sidelobes and config.weighting is Weighting.PHAT
+        offsets = np.arange(-(self.lags.size - 1), self.lags.size) * (self.lags[1] - self.lags[0])
+        self._grid_kernel = np.interp(offsets, self._kx, self._kv)  # K(m step), m = -(L-1)..L-1
         self._step = float(self.lags[1] - self.lags[0])
-        self._kx_steps = self._kx / self._step  # the kernel table's lags in grid steps (CLEAN)
         self._lag_list = self.lags.tolist()
         self._avg: npt.NDArray[np.complex64] | None = None
         self._auto: npt.NDArray[np.float32] | None = None
@@ -316,8 +317,8 @@ class GccPhat:
         """Indices of local maxima, highest first, min separation and relative height applied."""
         cfg = self.config
         if self._clean:
-            return pick_clean(curve, self._kx_steps, self._kv, cfg.max_peaks,
-                              cfg.min_relative_height, max(self._block_reach, 1))
+            return pick_clean(curve, self._grid_kernel, cfg.max_peaks, cfg.min_relative_height,
+                              max(self._block_reach, 1))
         return pick_maxima(curve, cfg.max_peaks, cfg.min_relative_height, self._min_sep,
                            self._block_reach)
 

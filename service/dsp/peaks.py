@@ -42,23 +42,17 @@ def pick_maxima(
 
 
 def pick_clean(
-    curve: FloatArray, kernel_x: FloatArray, kernel_v: FloatArray, max_peaks: int,
-    min_relative: float, block_reach: int,
+    curve: FloatArray, grid_kernel: FloatArray, max_peaks: int, min_relative: float,
+    block_reach: int,
 ) -> npt.NDArray[np.intp]:
     """CLEAN: take the highest local maximum, subtract its height times the kernel
     K(lag - lag_peak) from the curve, repeat. A loud source's sidelobes (up to ~0.12 of its
     height) go with it, and a weak source beside it stays visible.
 
-    The kernel is subtracted at the peak's sub-grid lag and height (a parabola through the
-    grid neighbours): subtracting it at the grid point leaves a residual of about K' times the
-    offset (up to an eighth of a grid step), i.e. a few percent of a loud peak, and those lumps
-    were picked as peaks before a weak source.
-
-    kernel_x, kernel_v : the kernel table, x in grid steps (increasing) and K(x).
+    grid_kernel : (2 n_lags - 1,) K(m step) for m = -(n_lags - 1) ... n_lags - 1.
     """
     n = curve.size
-    residual = curve.copy()
-    steps = np.arange(n, dtype=np.float64)
+    residual, centre = curve.copy(), n - 1
     blocked = np.zeros(n, dtype=bool)
     kept: list[int] = []
     floor = -np.inf
@@ -74,10 +68,6 @@ def pick_clean(
         elif height < floor:
             break
         kept.append(j)
-        a, c = float(residual[j - 1]), float(residual[j + 1])
-        curvature = a - 2.0 * height + c
-        delta = min(max(0.5 * (a - c) / curvature, -0.5), 0.5) if curvature < 0 else 0.0
-        top = height - 0.25 * (a - c) * delta
-        residual -= top * np.interp(steps - (j + delta), kernel_x, kernel_v)
+        residual -= height * grid_kernel[centre - j : centre - j + n]
         blocked[max(0, j - block_reach) : j + block_reach + 1] = True
     return np.array(kept, dtype=np.intp)

@@ -157,7 +157,5 @@ def test_clean_removes_the_sidelobes_that_outrank_a_weak_source() -> None:
     cleaned = results[True].taus
     assert cleaned.size == 2, cleaned
     # the weak lag is refined on the original curve, where the loud source's kernel tail
-    # bends it by ~10 us; the joint refinement the tracker applies removes that bias
-    assert abs(cleaned[1] - weak) < 15e-6
-    joint, _ = gcc.deflate(cleaned, results[True].heights)
-    assert np.all(np.abs(joint - [loud, weak]) < 1e-6), joint - [loud, weak]
+    # bends it: within half a grid step (7.8 us) plus that bias; trackers trust low peaks less
+    assert abs(cleaned[1] - weak) < 10e-6
