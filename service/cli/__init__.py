@@ -12,6 +12,7 @@ import argparse
 import importlib
 import os
 import pkgutil
+import signal
 import sys
 from collections.abc import Sequence
 
@@ -66,4 +67,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def run() -> None:
+    # A parent that starts us in the background (a script's `cmd &`, some CI runners) passes
+    # SIGINT ignored, and Python then installs no KeyboardInterrupt handler: `kill -INT` did
+    # nothing while the base waited for its router. Every command must stop on SIGINT, so the
+    # handler is installed whatever was inherited.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     sys.exit(main())

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import socket
 import subprocess
 import sys
@@ -39,9 +40,12 @@ sys.exit(args.handler(args))
 """
 
 
-def spawn_base(port: int, *extra: str, full_cli: bool = False) -> subprocess.Popen[str]:
+def spawn_base(
+    port: int, *extra: str, full_cli: bool = False, sigint_ignored: bool = False
+) -> subprocess.Popen[str]:
     """``aural-servo base --sim`` as a client of the router on ``port``; ``full_cli``: through
-    ``python -m service`` exactly as a user runs it."""
+    ``python -m service`` exactly as a user runs it; ``sigint_ignored``: started with SIGINT
+    ignored, as a shell's background job is."""
     launcher = ["-m", "service"] if full_cli else ["-c", _BASE_ONLY]
     options = ["--sim", "--print-every", "0", "-e", endpoint(port), "--connect-timeout", "30"]
     return subprocess.Popen(
@@ -49,7 +53,12 @@ def spawn_base(port: int, *extra: str, full_cli: bool = False) -> subprocess.Pop
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=_ignore_sigint if sigint_ignored else None,
     )
+
+
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def stop_process(proc: subprocess.Popen[str], timeout: float = 20.0) -> tuple[str, str]:
