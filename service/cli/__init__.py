@@ -10,18 +10,14 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import os
 import pkgutil
 import signal
 import sys
 from collections.abc import Sequence
 
-# Before numpy is imported (the commands import it): one BLAS thread. The pipeline has its own
-# threads, and OpenBLAS's spinning workers only compete with them: at 48 kHz two closed-loop
-# runs took 3.11 s wall (10.0 s CPU with the teaching) with the default threads, 2.73 s
-# (5.2 s CPU) with one. A user's own setting wins.
-for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_name, "1")
+from service.blas import default_to_one_blas_thread
+
+default_to_one_blas_thread()  # before any command imports numpy
 
 from service import __version__  # noqa: E402
 from service.errors import AuralServoError  # noqa: E402

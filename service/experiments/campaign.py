@@ -24,6 +24,7 @@ from typing import TypeVar
 import numpy as np
 from tqdm import tqdm
 
+from service.blas import default_to_one_blas_thread
 from service.control.config import ControlConfig
 from service.messages import FloatArray, Pose2D
 from service.simulation.closed_loop import (
@@ -185,17 +186,11 @@ def execute(fn: Callable[[T], R], items: Sequence[T], workers: int, desc: str) -
         bar.close()
 
 
-# Spawned workers read these when they import numpy. Without them every worker's OpenBLAS
-# starts one thread per core for the GCC lag-basis product (5.8 MB at 48 kHz), and N workers
-# on N cores oversubscribe: 14 fig4 runs took 38.6 s instead of 18.2 s on 2 cores.
-_BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-
-
 @contextlib.contextmanager
 def _one_blas_thread_per_worker() -> Iterator[None]:
-    """Set the BLAS thread variables to 1 while workers start (a user's own setting wins)."""
-    added = [name for name in _BLAS_THREAD_VARIABLES if name not in os.environ]
-    os.environ.update(dict.fromkeys(added, "1"))
+    """One BLAS thread in the workers spawned inside the block (they read the variables when
+    they import numpy); this process's environment is restored after."""
+    added = default_to_one_blas_thread()
     try:
         yield
     finally:

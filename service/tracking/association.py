@@ -121,9 +121,10 @@ def _innovations(
     r = meas_var(result.heights).tolist()
     s = np.array([[p + v for v in r] for p in p00])
     r1 = float(meas_var(1.0))
+    best = [p + r1 for p in p00]  # S of a full-confidence peak: the gate and the likelihood
     lo, hi = cfg.gate_min_s, cfg.gate_max_s
-    width = [min(max(cfg.gate_sigmas * math.sqrt(max(p + r1, 0.0)), lo), hi) for p in p00]
-    return y, s, np.array(width), np.array([p + r1 for p in p00])
+    width = [min(max(cfg.gate_sigmas * math.sqrt(max(b, 0.0)), lo), hi) for b in best]
+    return y, s, np.array(width), np.array(best)
 
 
 def _strong(result: GccResult, cfg: TrackerConfig) -> GccResult:
