@@ -22,6 +22,7 @@ import numpy as np
 import numpy.typing as npt
 
 from service.dsp.config import GccPhatConfig, Weighting
+from service.dsp.joint import JointRefiner
 from service.dsp.kernel import kernel_tables
 from service.dsp.peaks import pick_clean, pick_maxima
 from service.errors import ConfigError
@@ -129,11 +130,11 @@ class GccPhat:
         self._msin = np.ascontiguousarray(self._basis[:, 1::2]) * self._n32
         w32 = self._omega.astype(np.float32)
         self._jw32 = (1j * w32).astype(np.complex64)  # G j w: (-w gi, w gr)
-        self._mw2_32 = -((self._omega**2).astype(np.float32))  # G (-w^2), real
-        self._wts = np.empty((2 * sel.size, 2), dtype=np.float32)  # derivative weights, reused
+        self._mw2_32 = np.repeat(-(self._omega**2), 2).astype(np.float32)  # (Re, Im) x -w^2
         self._reach = reach
         self._kx, self._kv, self._kd = kernel_tables(self._omega, reach)
-        self._k2 = -float(np.mean(self._omega**2))  # K''(0)
+        k2 = -float(np.mean(self._omega**2))  # K''(0)
+        self._joint = JointRefiner(self._kx, self._kv, self._kd, k2, reach, self.sample_rate)
         self._alpha = 10.0 / (max_tau * sample_rate)
         self._min_sep = config.min_peak_separation_samples / config.grid_step_samples
         self._block_reach = int(np.ceil(self._min_sep)) - 1
@@ -223,8 +224,10 @@ class GccPhat:
             self._age = lam * (self._age + self.config.hop)
         # PHAT on averaged spectra: <X2 X1*> / <|X1||X2|>, linear in the sources' contributions
         floor = self.config.phat_epsilon * float(self._auto.sum()) / self._auto.size + 1e-30
-        g = self._avg / (self._auto + floor)
-        gv = g.view(np.float32)  # interleaved (Re, Im) per bin
+        scale = np.reciprocal(self._auto + floor)
+        # real products on the interleaved (Re, Im) view: a complex / real division costs 5x more
+        gv = (self._avg.view(np.float32).reshape(-1, 2) * scale[:, None]).reshape(-1)
+        g = gv.view(np.complex64)
         if measure_power:
             power = 0.5 * (np.abs(x1) ** 2 + np.abs(x2) ** 2)
             band_power = np.add.reduceat(power, self._edges) / self._counts
@@ -245,68 +248,13 @@ class GccPhat:
         )
 
     def deflate(self, taus: FloatArray, heights: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Joint refinement of the peaks known to be sources: remove the bias that each one's
-        kernel puts on the others (PHAT only; other weightings are returned unchanged).
-
-        With G = <X2 X1*> / <|X1||X2|>, sources at lags tau_q give R(tau) ~ sum_q a_q K(tau -
-        tau_q), K(x) = mean_k cos(w_k x). The amplitudes solve K(tau_p - tau_q) a = heights;
-        each observed peak then moves to where its own term alone would peak:
-        tau_p = obs_p + sum_{q != p} a_q K'(obs_p - tau_q) / (a_p K''(0)). Two passes; no
-        change when two peaks are within 1.5 samples, and at most 0.25 sample.
-        taus (k,) [s], heights (k,) -> refined taus (k,) [s], amplitudes (k,).
+        """Joint refinement of the peaks known to be sources (``service.dsp.joint``): remove
+        the bias that each one's kernel puts on the others. PHAT only; other weightings are
+        returned unchanged. taus (k,) [s], heights (k,) -> refined taus (k,) [s], amplitudes.
         """
-        if self.config.weighting is not Weighting.PHAT or taus.size < 2:
+        if self.config.weighting is not Weighting.PHAT:
             return taus, heights
-        t = taus.tolist()
-        gap = min([1.0] + [abs(a - b) for i, a in enumerate(t) for b in t[i + 1 :]])  # [s]
-        if gap * self.sample_rate < 1.5:  # merged main lobes: the model does not hold
-            return taus, heights
-        if len(t) <= 3:
-            return self._deflate_small(t, taus, heights)
-        cap = 0.25 / self.sample_rate  # sidelobe biases are a fraction of a sample
-        est = taus
-        amp = heights
-        col = taus[:, None]
-        for _ in range(2):
-            diff = col - est
-            try:
-                amp = np.linalg.solve(np.interp(diff, self._kx, self._kv), heights)
-            except np.linalg.LinAlgError:
-                return taus, heights
-            if any(a <= 0 for a in amp.tolist()):
-                return taus, heights
-            slope = np.interp(diff, self._kx, self._kd) * amp
-            slope.ravel()[:: taus.size + 1] = 0.0  # no self term
-            shift = slope.sum(axis=1) / (amp * self._k2)
-            est = taus + np.minimum(np.maximum(shift, -cap), cap)
-        return np.minimum(np.maximum(est, -self._reach), self._reach), amp
-
-    def _deflate_small(
-        self, t: list[float], taus: FloatArray, heights: FloatArray
-    ) -> tuple[FloatArray, FloatArray]:
-        """``deflate`` for 2 or 3 peaks: the kernel lookups stay in np.interp, the per-peak sums
-        use floats (with a zero diagonal every summation order gives the same bits)."""
-        cap, reach, k2 = 0.25 / self.sample_rate, self._reach, self._k2
-        col, est, amp = taus[:, None], taus, heights
-        for _ in range(2):
-            diff = col - est
-            try:
-                amp = np.linalg.solve(np.interp(diff, self._kx, self._kv), heights)
-            except np.linalg.LinAlgError:
-                return taus, heights
-            a = amp.tolist()
-            if any(v <= 0 for v in a):
-                return taus, heights
-            slopes = np.interp(diff, self._kx, self._kd).tolist()
-            new = []
-            for p, (row, tp) in enumerate(zip(slopes, t, strict=True)):
-                total = 0.0
-                for q, k1 in enumerate(row):
-                    if q != p:
-                        total += k1 * a[q]
-                new.append(tp + min(max(total / (a[p] * k2), -cap), cap))
-            est = np.array(new)
-        return np.array([min(max(e, -reach), reach) for e in est.tolist()]), amp
+        return self._joint.refine(taus, heights)
 
     def _nonlin_curve(self, g: npt.NDArray[np.complex64]) -> FloatArray:
         re = self._cos * g.real + self._msin * g.imag
@@ -354,10 +302,9 @@ class GccPhat:
         if self.config.weighting is Weighting.PHAT:
             # dR = sum w (-sin gr - cos gi), d2R = sum w^2 (-cos gr + sin gi), from the same rows
             g = gv.view(np.complex64)
-            wts = self._wts
-            wts[:, 0] = (g * self._jw32).view(np.float32)  # (-w gi, w gr) per bin
-            wts[:, 1] = (g * self._mw2_32).view(np.float32)  # (-w^2 gr, -w^2 gi) per bin
-            d12 = (rows @ wts).tolist()
+            slope = rows @ (g * self._jw32).view(np.float32)  # weights (-w gi, w gr) per bin
+            bend = rows @ (gv * self._mw2_32)  # weights (-w^2 gr, -w^2 gi) per bin
+            d12 = zip(slope.tolist(), bend.tolist(), strict=True)
             lags, reach = self._lag_list, self._reach
             tau_l, h_l = [], []
             for j, h, (d1, d2) in zip(idx.tolist(), heights.tolist(), d12, strict=True):

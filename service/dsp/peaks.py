@@ -53,15 +53,20 @@ def pick_clean(
     """
     n = curve.size
     residual, centre = curve.copy(), n - 1
-    blocked = np.zeros(n, dtype=bool)
+    # views of the residual, updated in place: one comparison per side per pass
+    mid, left, right = residual[1:-1], residual[:-2], residual[2:]
+    free = np.ones(n - 2, dtype=bool)  # interior points not blocked by a kept peak
+    is_max, higher = np.empty(n - 2, dtype=bool), np.empty(n - 2, dtype=bool)
     kept: list[int] = []
     floor = -np.inf
     while len(kept) < max_peaks:
-        mid = residual[1:-1]
-        cand = np.flatnonzero((mid > residual[:-2]) & (mid >= residual[2:]) & ~blocked[1:-1])
-        if cand.size == 0:
+        np.greater(mid, left, out=is_max)
+        is_max &= np.greater_equal(mid, right, out=higher)
+        is_max &= free
+        best = int(np.where(is_max, mid, -np.inf).argmax())  # first of the highest, as before
+        if not is_max[best]:
             break
-        j = int(cand[np.argmax(mid[cand])]) + 1
+        j = best + 1
         height = float(residual[j])
         if not kept:
             floor = min_relative * height
@@ -69,5 +74,5 @@ def pick_clean(
             break
         kept.append(j)
         residual -= height * grid_kernel[centre - j : centre - j + n]
-        blocked[max(0, j - block_reach) : j + block_reach + 1] = True
+        free[max(0, j - block_reach - 1) : j + block_reach] = False
     return np.array(kept, dtype=np.intp)

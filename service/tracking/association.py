@@ -66,36 +66,51 @@ def assign(
         Gaussian negative log-likelihood y^2 / S + ln(S / best): without the log term a weak
         peak (large S) costs less than a strong one at the same distance.
     """
-    n, k = innovation.shape
+    picked = assign_rows(
+        np.asarray(innovation, dtype=float).tolist(), np.asarray(variance, dtype=float).tolist(),
+        np.asarray(allowed, dtype=bool).tolist(), np.asarray(gate_s, dtype=float).tolist(),
+        miss_cost, None if extra_cost is None else np.asarray(extra_cost, dtype=float).tolist(),
+        None if best_variance is None else np.asarray(best_variance, dtype=float).tolist(),
+    )
+    return np.array(picked, dtype=np.intp)
+
+
+def assign_rows(
+    y: list[list[float]], s: list[list[float]], allowed: list[list[bool]] | None,
+    gate_s: list[float], miss_cost: float, extra: list[list[float]] | None = None,
+    best: list[float] | None = None,
+) -> list[int]:
+    """``assign`` on nested lists (allowed None: every pair). A few tracks by a few peaks:
+    plain floats are several times cheaper than numpy at this size; scipy only on contention."""
+    n = len(y)
+    k = len(y[0]) if n else 0
     if n == 0 or k == 0:
-        return np.full(n, -1, dtype=np.intp)
-    cost = innovation * innovation / variance
-    if best_variance is not None:
-        cost = cost + np.log(variance / best_variance[:, None])
-    if extra_cost is not None:
-        cost = cost + extra_cost
-    ok = allowed & (np.abs(innovation) <= gate_s[:, None])
-    ok_rows = ok.tolist()  # a few tracks by a few peaks: plain Python is cheaper from here
-    per_row = [sum(r) for r in ok_rows]
+        return [-1] * n
+    cost, ok = [], []
+    for i, (y_row, s_row) in enumerate(zip(y, s, strict=True)):
+        gate, free = gate_s[i], None if allowed is None else allowed[i]
+        log_best = math.log(best[i]) if best is not None else 0.0
+        c_row = [v * v / w for v, w in zip(y_row, s_row, strict=True)]
+        if best is not None:
+            c_row = [c + math.log(w) - log_best for c, w in zip(c_row, s_row, strict=True)]
+        if extra is not None:
+            c_row = [c + e for c, e in zip(c_row, extra[i], strict=True)]
+        cost.append(c_row)
+        ok.append([abs(v) <= gate and (free is None or free[j]) for j, v in enumerate(y_row)])
+    per_row = [sum(r) for r in ok]
     if max(per_row) == 0:
-        return np.full(n, -1, dtype=np.intp)
-    per_col = [sum(c) for c in zip(*ok_rows, strict=True)]
+        return [-1] * n
+    per_col = [sum(c) for c in zip(*ok, strict=True)]
     if max(per_row) <= 1 and max(per_col) <= 1:  # no contention: no search
-        costs = cost.tolist()
-        picked = [-1] * n
-        for i, row in enumerate(ok_rows):
-            if per_row[i]:
-                j = row.index(True)
-                if costs[i][j] < miss_cost:
-                    picked[i] = j
-        return np.array(picked, dtype=np.intp)
-    out = np.full(n, -1, dtype=np.intp)
+        return [r.index(True) if per_row[i] and cost[i][r.index(True)] < miss_cost else -1
+                for i, r in enumerate(ok)]
     full = np.full((n, k + n), _FORBIDDEN)
     full[:, :k] = np.where(ok, cost, _FORBIDDEN)
     full[np.arange(n), k + np.arange(n)] = miss_cost
     rows, cols = linear_sum_assignment(full)
+    out = [-1] * n
     for i, j in zip(rows.tolist(), cols.tolist(), strict=True):
-        if j < k and ok_rows[i][j]:
+        if j < k and ok[i][j]:
             out[i] = j
     return out
 
@@ -111,20 +126,20 @@ def _live(tracks: Sequence[Track]) -> list[int]:
 def _innovations(
     tracks: Sequence[Track], rows: list[int], result: GccResult, u: FloatArray,
     cfg: TrackerConfig, meas_var: MeasVar,
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+) -> tuple[list[list[float]], list[list[float]], list[float], list[float]]:
     """y (n, k) [s], S (n, k) [s^2], gate half-widths (n,) [s] and the S of a full-confidence
-    peak (n,) [s^2] of live tracks vs peaks."""
+    peak (n,) [s^2] of live tracks vs peaks, as lists (see ``assign_rows``)."""
     taus, rates = result.taus.tolist(), u.tolist()
     shift = [result.lag_s * rates[i] - tracks[i].tau for i in rows]  # (n,) [s]
-    y = np.array([[z + c for z in taus] for c in shift])
+    y = [[z + c for z in taus] for c in shift]
     p00 = [tracks[i].p00 for i in rows]
     r = meas_var(result.heights).tolist()
-    s = np.array([[p + v for v in r] for p in p00])
+    s = [[p + v for v in r] for p in p00]
     r1 = float(meas_var(1.0))
     best = [p + r1 for p in p00]  # S of a full-confidence peak: the gate and the likelihood
     lo, hi = cfg.gate_min_s, cfg.gate_max_s
     width = [min(max(cfg.gate_sigmas * math.sqrt(max(b, 0.0)), lo), hi) for b in best]
-    return y, s, np.array(width), np.array(best)
+    return y, s, width, best
 
 
 def _strong(result: GccResult, cfg: TrackerConfig) -> GccResult:
@@ -166,15 +181,16 @@ def associate_identified(
         y, s, gate, best = _innovations(tracks, rows, res, u, cfg, meas_var)
         extra = None
         if profiles is not None and cfg.signature_weight > 0:
-            extra = cfg.signature_weight * signature_cost(res.band_coherence, profiles[rows])
-        chosen = assign(y, s, np.ones_like(y, dtype=bool), gate, cfg.gate_sigmas**2, extra,
-                        best if cfg.likelihood_cost else None)
-        for row, j in enumerate(chosen.tolist()):
+            mismatch = signature_cost(res.band_coherence, profiles[rows])
+            extra = (cfg.signature_weight * mismatch).tolist()
+        chosen = assign_rows(y, s, None, gate, cfg.gate_sigmas**2, extra,
+                             best if cfg.likelihood_cost else None)
+        for row, j in enumerate(chosen):
             if j >= 0:
                 picks[rows[row]] = (taus[j], heights[j], res.lag_s)
                 claimed[j] = True
-        reach = [max(g, min_separation_s) for g in gate.tolist()]
-        for y_row, r in zip(y.tolist(), reach, strict=True):
+        reach = [max(g, min_separation_s) for g in gate]
+        for y_row, r in zip(y, reach, strict=True):
             claimed = [c or abs(v) <= r for c, v in zip(claimed, y_row, strict=True)]
         _drop_merged(tracks, rows, picks, cfg.merge_separation_s)
     _reacquire(tracks, [i for i in range(len(tracks)) if i not in rows], res, claimed, picks,
@@ -217,8 +233,8 @@ def associate_bands(
             continue
         if i in live:
             y, s, gate, best = _innovations(tracks, [i], res, u, cfg, meas_var)
-            j = int(assign(y, s, np.ones_like(y, dtype=bool), gate, cfg.gate_sigmas**2, None,
-                           best if cfg.likelihood_cost else None)[0])
+            j = assign_rows(y, s, None, gate, cfg.gate_sigmas**2, None,
+                            best if cfg.likelihood_cost else None)[0]
         else:
             j = 0 if res.heights[0] >= cfg.reacquire_height else -1  # own band: no sidelobe rule
         if j >= 0:
