@@ -10,6 +10,8 @@ from pathlib import Path
 from service.errors import ConfigError
 
 NAMES = ("fig3", "fig4", "fig5", "rooms", "distance")  # = service.experiments.EXPERIMENTS
+# = service.control.interaction.InteractionStrategy values; literal: --help loads no numpy
+STRATEGIES = ("current", "desired-distance", "desired", "mean")
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -34,10 +36,17 @@ def register(commands: argparse._SubParsersAction) -> None:
         "--sample-rate", type=int, default=None,
         help="microphone sample rate [Hz] (default 48000; 16000 biases tau ~5x more in reverb)",
     )
+    parser.add_argument(
+        "--strategy", choices=STRATEGIES, default="current",
+        help="interaction matrix of fig3, fig4 and rooms (default current: the paper's "
+        "L(s, ell) with the true ell; desired-distance is the daemon's L(s, ell*)); fig5 and "
+        "distance compare strategies themselves",
+    )
     parser.set_defaults(handler=handle)
 
 
 def handle(args: argparse.Namespace) -> int:
+    from service.control.interaction import InteractionStrategy
     from service.experiments import EXPERIMENTS, ExperimentOptions
     from service.experiments.options import DEFAULT_SAMPLE_RATE
 
@@ -46,6 +55,7 @@ def handle(args: argparse.Namespace) -> int:
     options = ExperimentOptions(
         out=args.out, workers=args.workers, quick=args.quick, seed=args.seed, starts=args.starts,
         sample_rate=DEFAULT_SAMPLE_RATE if args.sample_rate is None else args.sample_rate,
+        strategy=InteractionStrategy(args.strategy),
     )
     result = EXPERIMENTS[args.name](options)
     print(result.markdown)

@@ -21,7 +21,6 @@ from service.experiments.campaign import (
     teach,
 )
 from service.experiments.figures import (
-    CURRENT,
     ROOM_XY,
     distance_setups,
     distance_trajectories,
@@ -123,7 +122,7 @@ def _rates(groups: dict[str, list[RunRecord]]) -> dict[str, float]:
 def run_fig4(opts: ExperimentOptions) -> ExperimentResult:
     """99 starts (uniform, sources in front), home M(2.25, 1), -5 deg, gamma 1 / 0.9 / 0.8 / 0.7."""
     started = time.perf_counter()
-    setup3 = Setup(control=CURRENT, sample_rate=opts.sample_rate)
+    setup3 = Setup(control=opts.control(), sample_rate=opts.sample_rate)
     sources = np.array([s.position for s in setup3.sources()])
     starts = uniform_starts(opts.n_starts(99, 3), sources, FIG4_HOME, opts.seed)
     reverbs = [Reverb(gamma=g) for g in PAPER_GAMMAS]
@@ -141,7 +140,7 @@ def run_fig4(opts: ExperimentOptions) -> ExperimentResult:
              "≥ 0.6 m from the sources, ≥ 0.3 m from the home; θ uniform in the part of "
              "−30…30° that keeps every source ≥ 20° off the microphone axis (front half plane). "
              "Home M(2.25, 1), θ* = −5°; SNR 20 dB; "
-             "L(s, ℓ) with the true ℓ (as in the paper).")
+             f"{opts.law_text()}.")
     md = _campaign_markdown("Fig. 4: robustness to reverberation", intro, groups)
     md += "\n\nReverberation of each γ, measured on the simulated RIRs at the home " \
           "(Schroeder backward integration, mean over sources and microphones):\n\n" + rt_md
@@ -158,8 +157,8 @@ def _rooms_plan(opts: ExperimentOptions) -> list[tuple[Condition, Sequence[Pose2
     for rt60 in ROOM_RT60S:
         for n in (3, 4):
             for base, base_starts in ((BaseModel.HOLONOMIC, starts), (BaseModel.UNICYCLE, line)):
-                setup = Setup(reverb=Reverb(rt60_s=rt60), n_sources=n, base=base, control=CURRENT,
-                              sample_rate=opts.sample_rate)
+                setup = Setup(reverb=Reverb(rt60_s=rt60), n_sources=n, base=base,
+                              control=opts.control(), sample_rate=opts.sample_rate)
                 name = f"RT60 {rt60 * 1e3:.0f} ms, {n} sources, {base.value}"
                 plan.append((setup.condition(name, FIG4_HOME, opts.seed), base_starts))
     return plan
@@ -185,7 +184,7 @@ def run_rooms(opts: ExperimentOptions) -> ExperimentResult:
              "home's forward axis (behind and ahead, offsets "
              f"{', '.join(f'{o:g}' for o in offsets)} m) "
              "with the home heading: the only homes a differential drive can reach with this "
-             "law (README, Brockett's condition). L(s, ℓ) with the true ℓ.")
+             f"law (README, Brockett's condition). {opts.law_text()}.")
     md = _campaign_markdown("Harder rooms, a fourth source, a unicycle base", intro, groups)
     md += "\n\nReverberation measured on the simulated RIRs at the home:\n\n" + rt_md
     return finish(opts, "rooms", md, tuple(files), started, _rates(groups))

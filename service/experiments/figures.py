@@ -72,23 +72,24 @@ def _outcome(record: RunRecord) -> str:
 
 
 def run_fig3(opts: ExperimentOptions) -> ExperimentResult:
-    """The typical homing task with the real interaction matrix L(s, ell) (true ell)."""
+    """The typical homing task, by default with the real interaction matrix L(s, ell)."""
     started = time.perf_counter()
-    setup = Setup(reverb=Reverb(gamma=0.7), control=CURRENT, sample_rate=opts.sample_rate)
+    setup = Setup(reverb=Reverb(gamma=0.7), control=opts.control(), sample_rate=opts.sample_rate)
     record = _single_runs([("fig3", setup)], opts)[0]
     run = record.run
     assert run is not None
     error_us = np.linalg.norm(run.taus - record.tau_star, axis=1) * 1e6
     png = plots.trajectory_figure(
         opts.path("fig3.png"), ROOM_XY, _sources(setup), FIG3_HOME, FIG3_START, run.times,
-        run.poses, error_us, run.twists, "Fig. 3 task, gamma 0.7, SNR 20 dB, L(s, ell)")
+        run.poses, error_us, run.twists,
+        f"Fig. 3 task, gamma 0.7, SNR 20 dB, {opts.strategy.value} interaction matrix")
     rows = _time_series_rows("fig3", run, record.tau_star)
     csv = write_csv(opts.path("fig3_timeseries.csv"), rows)
     md = "\n".join([
         "# Fig. 3: typical homing task",
         "",
         "Start M(2, 0.75), θ = −5°; home M*(3.1, 1.75), θ* = 10°; γ = 0.7; SNR 20 dB; "
-        "strategy L(s, ℓ) with the true ℓ; τ* taught in the room.",
+        f"interaction matrix {opts.law_text()}; τ* taught in the room.",
         "",
         f"Result: {_outcome(record)}.",
         "",

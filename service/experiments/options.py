@@ -7,11 +7,22 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from service.control.config import ControlConfig
+from service.control.interaction import InteractionStrategy
 from service.errors import ConfigError
 
 # 48 kHz, not 16: the wider band makes the GCC peak narrower, and reflections bias it ~5x less
 # (docs/experiments.md, "Sample rate"). 16 kHz remains available (--sample-rate 16000).
 DEFAULT_SAMPLE_RATE = 48000
+
+# the law of fig3 / fig4 / rooms, in the summaries (fig5 and distance compare laws themselves)
+LAW_TEXT = {
+    InteractionStrategy.CURRENT: "L(s, ℓ) with the true ℓ (as in the paper)",
+    InteractionStrategy.DESIRED_DISTANCE: "L(s, ℓ*) with ℓ* the distances at the home "
+    "(the daemon's default: no distance needs to be known)",
+    InteractionStrategy.DESIRED: "L(s*, ℓ*), constant",
+    InteractionStrategy.MEAN: "the mean of L(s, ℓ) with the true ℓ and L(s*, ℓ*)",
+}
 
 
 @dataclass(frozen=True)
@@ -19,7 +30,8 @@ class ExperimentOptions:
     """out: folder for PNG / CSV / markdown; workers: processes for campaigns; quick: reduced
     runs (CI); seed: base seed of every run; starts: number of start poses per condition of a
     campaign (None = the experiment's default: 99 for fig4, fewer with ``quick``); sample_rate
-    [Hz] of the simulated microphones (the GCC window and band scale with it)."""
+    [Hz] of the simulated microphones (the GCC window and band scale with it); strategy: the
+    interaction matrix of fig3, fig4 and rooms (default the paper's L(s, ell), true ell)."""
 
     out: Path
     workers: int = 1
@@ -27,6 +39,7 @@ class ExperimentOptions:
     seed: int = 0
     starts: int | None = None
     sample_rate: int = DEFAULT_SAMPLE_RATE
+    strategy: InteractionStrategy = InteractionStrategy.CURRENT
 
     def __post_init__(self) -> None:
         if self.workers < 1:
@@ -42,6 +55,13 @@ class ExperimentOptions:
         if self.starts is not None:
             return self.starts
         return quick if self.quick else full
+
+    def control(self) -> ControlConfig:
+        """The law of fig3, fig4 and rooms."""
+        return ControlConfig(strategy=self.strategy)
+
+    def law_text(self) -> str:
+        return LAW_TEXT[self.strategy]
 
     def path(self, name: str) -> Path:
         self.out.mkdir(parents=True, exist_ok=True)

@@ -80,6 +80,29 @@ def test_cli_names_are_the_experiments() -> None:
     assert set(NAMES) == set(EXPERIMENTS)
 
 
+def test_cli_strategies_are_the_interaction_strategies(tmp_path: Path, capsys) -> None:
+    from service.cli.cmd_experiment import STRATEGIES
+    from service.control.interaction import InteractionStrategy
+
+    assert tuple(s.value for s in InteractionStrategy) == STRATEGIES
+    with pytest.raises(SystemExit) as stop:  # a usage error: argparse exits, one line
+        main(["experiment", "fig4", "--out", str(tmp_path), "--strategy", "nearest"])
+    assert stop.value.code == 2
+    assert "--strategy" in capsys.readouterr().err
+
+
+def test_campaign_conditions_use_the_chosen_law(tmp_path: Path) -> None:
+    from service.control.interaction import InteractionStrategy
+    from service.experiments.campaigns import _rooms_plan
+
+    law = InteractionStrategy.DESIRED_DISTANCE
+    plan = _rooms_plan(ExperimentOptions(tmp_path, quick=True, strategy=law))
+    assert {cond.control.strategy for cond, _ in plan} == {law}
+    default = _rooms_plan(ExperimentOptions(tmp_path, quick=True))
+    assert {cond.control.strategy for cond, _ in default} == {InteractionStrategy.CURRENT}
+    assert "ℓ*" in ExperimentOptions(tmp_path, strategy=law).law_text()
+
+
 def test_cli_rejects_a_bad_sample_rate(tmp_path: Path, capsys) -> None:
     code = main(["experiment", "fig3", "--out", str(tmp_path), "--sample-rate", "1000"])
     assert code == 2
