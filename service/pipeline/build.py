@@ -2,7 +2,9 @@
 
 Teaching: with the robot at the home, the sources play in succession (identification) and
 then together; tau* of each source is the median of its tracked TDOA over ``seconds`` and its
-spread 1.4826 x the median absolute deviation.
+spread 1.4826 x the median absolute deviation (``taught_tau_star``: a median farther than
+``tracker.teach_max_jump_s`` from the tau identified alone means the track jumped to a
+reflection, and the identified tau is used).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from service.pipeline.servo import ServoStage
 from service.pipeline.supervisor import Supervisor
 from service.sources.base import FrameSource
 from service.tracking import TdoaTracker
+from service.tracking.identification import taught_tau_star
 from service.tracking.phases import IdentificationPhases
 
 log = logging.getLogger("aural_servo.build")
@@ -108,8 +111,15 @@ def teach(config: ServiceConfig, source: FrameSource, seconds: float) -> HomeFil
             f"(sources {np.flatnonzero(~tracked).tolist()} were not); the base's "
             f"{required_dof(config)} DOF need {needed}"
         )
-    tau_star = np.median(taus, axis=0)
-    spread = 1.4826 * np.median(np.abs(taus - tau_star), axis=0)
+    alone = [s.tau_s for s in tracker.identity_or_raise().sources]
+    max_jump = config.tdoa.tracker.teach_max_jump_s
+    tau_star, spread, jumped = taught_tau_star(taus, alone, max_jump)
+    if jumped.any():
+        log.warning(
+            "sources %s: the tracked tau moved more than %.0f us from the tau identified alone "
+            "(a reflection took over); tau* is the identified tau for them",
+            np.flatnonzero(jumped).tolist(), max_jump * 1e6,
+        )
     condition = home_condition_number(config, tau_star)
     if condition > config.supervisor.max_condition_number / 4:
         log.warning(

@@ -5,7 +5,9 @@ the hop's twist is applied to the simulated base for the block's duration. Deter
 seed, faster than real time.
 
 The home is taught in the room (the paper's protocol): the sources play in succession, then
-together, with the robot at home; tau* is the median of the tracked TDOAs over ``teach_s``.
+together, with the robot at home; tau* is the median of the tracked TDOAs over ``teach_s``
+(``tracking.identification.taught_tau_star``: a track that jumped to a reflection takes the tau
+identified alone).
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from service.simulation.ideal import pose_errors
 from service.sources.config import SimSourceConfig
 from service.sources.sim_room import SimRoomSource
 from service.tracking import Identity, TdoaConfig, TdoaTracker
+from service.tracking.identification import taught_tau_star
 from service.tracking.phases import IdentificationPhases
 
 
@@ -110,9 +113,8 @@ def teach_home(room: SimSourceConfig, tdoa: TdoaConfig, home: Pose2D, teach_s: f
         for tracks in tracker.push(block):
             if identifying is None:
                 samples.append(tracks.taus())
-    taus = np.array(samples)
-    median = np.median(taus, axis=0)
-    spread = 1.4826 * np.median(np.abs(taus - median), axis=0)
+    alone = [s.tau_s for s in tracker.identity_or_raise().sources]
+    median, spread, _ = taught_tau_star(samples, alone, tdoa.tracker.teach_max_jump_s)
     _, ell = directions_and_distances(home, np.array([s.position for s in room.sources]))
     return TaughtHome(home, median, spread, ell, tracker.identity_or_raise())
 

@@ -11,9 +11,12 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from service.dsp.gcc_phat import GccResult
 from service.errors import AuralServoError
+
+FloatArray = npt.NDArray[np.float64]
 
 FORMAT_VERSION = 1
 
@@ -128,3 +131,24 @@ class IdentificationAccumulator:
         spread = float(1.4826 * np.median(np.abs(taus - tau)))
         power = np.mean(self._power, axis=0)
         return SourceIdentity(tau, max(spread, 1e-6), tuple(float(p) for p in power), len(taus))
+
+
+def taught_tau_star(
+    taus: npt.ArrayLike, alone: npt.ArrayLike, max_jump_s: float
+) -> tuple[FloatArray, FloatArray, npt.NDArray[np.bool_]]:
+    """tau* (n,) [s], its spread (n,) [s] and which sources jumped (n,), from the tracked taus
+    (T, n) [s] of the together phase at the home and the taus (n,) [s] identified alone there.
+
+    tau* is the median of each column (the mixture's small bias included), spread 1.4826 x the
+    median absolute deviation around tau*. A median farther than ``max_jump_s`` (> 0) from the
+    identified tau is not a mixture bias: the track left the source's peak for another one (a
+    reflection of similar height), so that source takes its identified tau.
+    """
+    samples = np.asarray(taus, dtype=float)
+    ident = np.asarray(alone, dtype=float)
+    median = np.median(samples, axis=0)
+    jumped = (np.abs(median - ident) > max_jump_s) if max_jump_s > 0 else np.zeros_like(
+        median, dtype=bool)
+    tau_star = np.where(jumped, ident, median)
+    spread = 1.4826 * np.median(np.abs(samples - tau_star), axis=0)
+    return tau_star, spread, jumped
