@@ -3,7 +3,7 @@
 Teaching: with the robot at the home, the sources play in succession (identification) and
 then together; tau* of each source is the median of its tracked TDOA over ``seconds`` and its
 spread 1.4826 x the median absolute deviation (``taught_tau_star``: a median farther than
-``tracker.teach_max_jump_s`` from the tau identified alone means the track jumped to a
+``tracker.teach_max_jump_samples`` from the tau identified alone means the track jumped to a
 reflection, and the identified tau is used).
 """
 
@@ -112,7 +112,7 @@ def teach(config: ServiceConfig, source: FrameSource, seconds: float) -> HomeFil
             f"{required_dof(config)} DOF need {needed}"
         )
     alone = [s.tau_s for s in tracker.identity_or_raise().sources]
-    max_jump = config.tdoa.tracker.teach_max_jump_s
+    max_jump = config.tdoa.tracker.teach_max_jump_samples / tracker.sample_rate  # [s]
     tau_star, spread, jumped = taught_tau_star(taus, alone, max_jump)
     if jumped.any():
         log.warning(

@@ -114,7 +114,8 @@ def teach_home(room: SimSourceConfig, tdoa: TdoaConfig, home: Pose2D, teach_s: f
             if identifying is None:
                 samples.append(tracks.taus())
     alone = [s.tau_s for s in tracker.identity_or_raise().sources]
-    median, spread, _ = taught_tau_star(samples, alone, tdoa.tracker.teach_max_jump_s)
+    max_jump_s = tdoa.tracker.teach_max_jump_samples / room.sample_rate
+    median, spread, _ = taught_tau_star(samples, alone, max_jump_s)
     _, ell = directions_and_distances(home, np.array([s.position for s in room.sources]))
     return TaughtHome(home, median, spread, ell, tracker.identity_or_raise())
 

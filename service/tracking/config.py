@@ -111,11 +111,12 @@ class TrackerConfig(BaseModel):
         description="... and at least this fraction of the hop's highest peak (a strong "
         "source's kernel sidelobes reach ~0.12 of it) [1]",
     )
-    teach_max_jump_s: float = Field(
-        15e-6, ge=0.0,
+    teach_max_jump_samples: float = Field(
+        0.25, ge=0.0,
         description="teaching: a source whose median tau with all sources playing is farther "
         "than this from its tau identified alone at the home takes the identified tau (its "
-        "track jumped to a reflection, e.g. the floor/ceiling image pair); 0 = off [s]",
+        "track jumped to a reflection, e.g. the floor/ceiling image pair); 0 = off "
+        "[samples: 15.6 us at 16 kHz, 5.2 us at 48 kHz]",
     )
     identification_settle_hops: int = Field(
         4, ge=0, description="hops ignored at the start of each source's identification"
