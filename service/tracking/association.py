@@ -86,17 +86,7 @@ def assign_rows(
     k = len(y[0]) if n else 0
     if n == 0 or k == 0:
         return [-1] * n
-    cost, ok = [], []
-    for i, (y_row, s_row) in enumerate(zip(y, s, strict=True)):
-        gate, free = gate_s[i], None if allowed is None else allowed[i]
-        log_best = math.log(best[i]) if best is not None else 0.0
-        c_row = [v * v / w for v, w in zip(y_row, s_row, strict=True)]
-        if best is not None:
-            c_row = [c + math.log(w) - log_best for c, w in zip(c_row, s_row, strict=True)]
-        if extra is not None:
-            c_row = [c + e for c, e in zip(c_row, extra[i], strict=True)]
-        cost.append(c_row)
-        ok.append([abs(v) <= gate and (free is None or free[j]) for j, v in enumerate(y_row)])
+    cost, ok = _costs(y, s, allowed, gate_s, extra, best)
     per_row = [sum(r) for r in ok]
     if max(per_row) == 0:
         return [-1] * n
@@ -113,6 +103,25 @@ def assign_rows(
         if j < k and ok[i][j]:
             out[i] = j
     return out
+
+
+def _costs(
+    y: list[list[float]], s: list[list[float]], allowed: list[list[bool]] | None,
+    gate_s: list[float], extra: list[list[float]] | None, best: list[float] | None,
+) -> tuple[list[list[float]], list[list[bool]]]:
+    """Cost (n, k) of each pair (see ``assign``) and whether it passes the gate and is allowed."""
+    cost, ok = [], []
+    for i, (y_row, s_row) in enumerate(zip(y, s, strict=True)):
+        gate, free = gate_s[i], None if allowed is None else allowed[i]
+        c_row = [v * v / w for v, w in zip(y_row, s_row, strict=True)]
+        if best is not None:
+            log_best = math.log(best[i])
+            c_row = [c + math.log(w) - log_best for c, w in zip(c_row, s_row, strict=True)]
+        if extra is not None:
+            c_row = [c + e for c, e in zip(c_row, extra[i], strict=True)]
+        cost.append(c_row)
+        ok.append([abs(v) <= gate and (free is None or free[j]) for j, v in enumerate(y_row)])
+    return cost, ok
 
 
 Pick = tuple[float, float, float]  # (tau [s], height [1], lag [s]) given to one track
