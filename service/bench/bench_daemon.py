@@ -26,6 +26,7 @@ from service.bus import BusConfig, SessionMode, TwistPublisher, open_session
 from service.bus.keys import key_layout
 from service.config import IdentificationConfig, ServiceConfig
 from service.demo import free_port, teach_in_room
+from service.home import HomeFile
 from service.pipeline.build import build_pipeline
 from service.pipeline.runner import PipelineRunner
 from service.replay import replay_config, replay_to
@@ -58,14 +59,15 @@ def render_recording(config: ServiceConfig, path: Path, seconds: float) -> Path:
     return path
 
 
-def measure_latency(seconds: float, folder: Path) -> tuple[list[float], list[float], int]:
+def measure_latency(
+    seconds: float, folder: Path, home: HomeFile
+) -> tuple[list[float], list[float], int]:
     """Latencies [s] of the first publication of every hop after identification (arrival ->
     received, arrival -> put), and the number of twists that did not arrive. The audio is a
     recording paced at real time (a capture device's blocks cost nothing to produce; the room
     is rendered beforehand)."""
     port = free_port()
     rendered = _config(port, realtime=False)
-    home = teach_in_room(rendered, DEFAULT_SCENE.home.to_pose())
     wav = render_recording(rendered, folder / "latency.wav", 3 * IDENTIFY_S + seconds + 1.0)
     source = WavSourceConfig(path=wav, block_size=512, realtime=True)
     config = rendered.model_copy(update={"source": source, "n_sources": 3})
@@ -117,20 +119,20 @@ def measure_latency(seconds: float, folder: Path) -> tuple[list[float], list[flo
     return latencies[skip:], puts[skip:], max(0, len(ticks) + 1 - len(received))
 
 
-def measure_replay(seconds: float, folder: Path) -> tuple[float, float]:
+def measure_replay(seconds: float, folder: Path, home: HomeFile) -> tuple[float, float]:
     """(audio seconds, wall seconds) of a replay of a rendered recording."""
     config = _config(free_port(), realtime=False)
-    home = teach_in_room(config, DEFAULT_SCENE.home.to_pose())
     path = render_recording(config, folder / "replay.wav", seconds)
     summary = replay_to(replay_config(config, path, home, IDENTIFY_S), home, None)
     return summary.audio_s, summary.wall_s
 
 
-def measure_paced_compute(seconds: float, folder: Path) -> dict[str, list[float]]:
+def measure_paced_compute(
+    seconds: float, folder: Path, home: HomeFile
+) -> dict[str, list[float]]:
     """Per-push compute [s] of the synchronous pipeline, back to back and paced (a sleep of
     one block before each push), over the same rendered blocks (identification skipped)."""
     config = _config(free_port(), realtime=False)
-    home = teach_in_room(config, DEFAULT_SCENE.home.to_pose())
     path = render_recording(config, folder / "paced.wav", 3 * IDENTIFY_S + seconds)
     wav = config.model_copy(
         update={"source": WavSourceConfig(path=path, block_size=512), "n_sources": 3}
@@ -157,10 +159,12 @@ def _percentile(values: list[float], q: float) -> float:
 
 
 def main(seconds: float, replay_seconds: float) -> None:
+    # the room and its home are the same for the three measurements (teaching is not paced)
+    home = teach_in_room(_config(free_port(), realtime=False), DEFAULT_SCENE.home.to_pose())
     with tempfile.TemporaryDirectory() as tmp:
-        latencies, puts, lost = measure_latency(seconds, Path(tmp))
-        audio, wall = measure_replay(replay_seconds, Path(tmp))
-        paced = measure_paced_compute(min(seconds, 10.0), Path(tmp))
+        latencies, puts, lost = measure_latency(seconds, Path(tmp), home)
+        audio, wall = measure_replay(replay_seconds, Path(tmp), home)
+        paced = measure_paced_compute(min(seconds, 10.0), Path(tmp), home)
     window_ms = ServiceConfig().tdoa.gcc.frame_length / 16.0
     print(f"hop -> twist received on <ns>/cmd_vel over Zenoh loopback, {len(latencies)} hops:")
     print(

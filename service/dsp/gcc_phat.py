@@ -132,15 +132,15 @@ class GccPhat:
         self._jw32 = (1j * w32).astype(np.complex64)  # G j w: (-w gi, w gr)
         self._mw2_32 = np.repeat(-(self._omega**2), 2).astype(np.float32)  # (Re, Im) x -w^2
         self._reach = reach
-        self._kx, self._kv, self._kd = kernel_tables(self._omega, reach)
+        kx, kv, kd = kernel_tables(self._omega, reach)
         k2 = -float(np.mean(self._omega**2))  # K''(0)
-        self._joint = JointRefiner(self._kx, self._kv, self._kd, k2, reach, self.sample_rate)
+        self._joint = JointRefiner(kx, kv, kd, k2, reach, self.sample_rate)
         self._alpha = 10.0 / (max_tau * sample_rate)
         self._min_sep = config.min_peak_separation_samples / config.grid_step_samples
         self._block_reach = int(np.ceil(self._min_sep)) - 1
         self._clean = config.clean_sidelobes and config.weighting is Weighting.PHAT
         offsets = np.arange(-(self.lags.size - 1), self.lags.size) * (self.lags[1] - self.lags[0])
-        self._grid_kernel = np.interp(offsets, self._kx, self._kv)  # K(m step), m = -(L-1)..L-1
+        self._grid_kernel = np.interp(offsets, kx, kv)  # K(m step), m = -(L-1)..L-1
         self._step = float(self.lags[1] - self.lags[0])
         self._lag_list = self.lags.tolist()
         self._avg: npt.NDArray[np.complex64] | None = None

@@ -26,7 +26,7 @@ from service.pipeline.servo import ServoStage
 from service.pipeline.supervisor import Supervisor
 from service.sources.base import FrameSource
 from service.tracking import TdoaTracker
-from service.tracking.identification import taught_tau_star
+from service.tracking.identification import taught_tau_star_of
 from service.tracking.phases import IdentificationPhases
 
 log = logging.getLogger("aural_servo.build")
@@ -111,14 +111,13 @@ def teach(config: ServiceConfig, source: FrameSource, seconds: float) -> HomeFil
             f"(sources {np.flatnonzero(~tracked).tolist()} were not); the base's "
             f"{required_dof(config)} DOF need {needed}"
         )
-    alone = [s.tau_s for s in tracker.identity_or_raise().sources]
-    max_jump = config.tdoa.tracker.teach_max_jump_samples / tracker.sample_rate  # [s]
-    tau_star, spread, jumped = taught_tau_star(taus, alone, max_jump)
+    max_jump = config.tdoa.tracker.teach_max_jump_samples
+    tau_star, spread, jumped = taught_tau_star_of(taus, tracker.identity_or_raise(), max_jump)
     if jumped.any():
         log.warning(
-            "sources %s: the tracked tau moved more than %.0f us from the tau identified alone "
-            "(a reflection took over); tau* is the identified tau for them",
-            np.flatnonzero(jumped).tolist(), max_jump * 1e6,
+            "sources %s: the tracked tau moved more than %g sample from the tau identified "
+            "alone (a reflection took over); tau* is the identified tau for them",
+            np.flatnonzero(jumped).tolist(), max_jump,
         )
     condition = home_condition_number(config, tau_star)
     if condition > config.supervisor.max_condition_number / 4:

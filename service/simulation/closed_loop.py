@@ -35,7 +35,7 @@ from service.simulation.ideal import pose_errors
 from service.sources.config import SimSourceConfig
 from service.sources.sim_room import SimRoomSource
 from service.tracking import Identity, TdoaConfig, TdoaTracker
-from service.tracking.identification import taught_tau_star
+from service.tracking.identification import taught_tau_star_of
 from service.tracking.phases import IdentificationPhases
 
 
@@ -113,11 +113,10 @@ def teach_home(room: SimSourceConfig, tdoa: TdoaConfig, home: Pose2D, teach_s: f
         for tracks in tracker.push(block):
             if identifying is None:
                 samples.append(tracks.taus())
-    alone = [s.tau_s for s in tracker.identity_or_raise().sources]
-    max_jump_s = tdoa.tracker.teach_max_jump_samples / room.sample_rate
-    median, spread, _ = taught_tau_star(samples, alone, max_jump_s)
+    identity = tracker.identity_or_raise()
+    median, spread, _ = taught_tau_star_of(samples, identity, tdoa.tracker.teach_max_jump_samples)
     _, ell = directions_and_distances(home, np.array([s.position for s in room.sources]))
-    return TaughtHome(home, median, spread, ell, tracker.identity_or_raise())
+    return TaughtHome(home, median, spread, ell, identity)
 
 
 def _servo_stage(

@@ -133,6 +133,15 @@ class IdentificationAccumulator:
         return SourceIdentity(tau, max(spread, 1e-6), tuple(float(p) for p in power), len(taus))
 
 
+def taught_tau_star_of(
+    taus: npt.ArrayLike, identity: Identity, max_jump_samples: float
+) -> tuple[FloatArray, FloatArray, npt.NDArray[np.bool_]]:
+    """``taught_tau_star`` against the taus identified alone in ``identity``, the jump limit
+    given in samples of its rate."""
+    alone = [s.tau_s for s in identity.sources]
+    return taught_tau_star(taus, alone, max_jump_samples / identity.sample_rate)
+
+
 def taught_tau_star(
     taus: npt.ArrayLike, alone: npt.ArrayLike, max_jump_s: float
 ) -> tuple[FloatArray, FloatArray, npt.NDArray[np.bool_]]:

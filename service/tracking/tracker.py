@@ -310,19 +310,12 @@ class TdoaTracker:
         return confs
 
     def _meas_var(self, height: npt.ArrayLike) -> FloatArray:
-        """Measurement variance [s^2] of peaks of the given heights (lower: less trusted)."""
-        tcfg = self.config.tracker
-        if isinstance(height, float):  # the gate's reference variance: skip numpy
-            quality_1 = min(1.0, max(0.25, height / tcfg.full_confidence_height))
-            ratio = tcfg.measurement_std_s / quality_1
-            return np.float64(ratio * ratio)  # type: ignore[return-value]
-        heights = np.asarray(height, dtype=float)
-        if heights.ndim == 1 and heights.size <= 8:  # a few peaks: floats, same operations
-            std, full = tcfg.measurement_std_s, tcfg.full_confidence_height
-            ratios = [std / min(max(h / full, 0.25), 1.0) for h in heights.tolist()]
-            return np.array([v * v for v in ratios])
-        quality = np.minimum(np.maximum(heights / tcfg.full_confidence_height, 0.25), 1.0)
-        return (tcfg.measurement_std_s / quality) ** 2
+        """Measurement variance [s^2] of peaks of the given heights (lower: less trusted);
+        a few peaks per hop, so floats (``_meas_var_scalar``) rather than numpy."""
+        if isinstance(height, float):  # the gate's reference variance
+            return np.float64(self._meas_var_scalar(height))  # type: ignore[return-value]
+        heights = np.asarray(height, dtype=float).ravel().tolist()
+        return np.array([self._meas_var_scalar(h) for h in heights])
 
     def _meas_var_scalar(self, height: float) -> float:
         tcfg = self.config.tracker
