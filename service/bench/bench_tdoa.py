@@ -28,7 +28,7 @@ from scipy.optimize import linear_sum_assignment
 from service.bench.tdoa_scenes import (
     FS,
     RT60,
-    SAMPLE,
+    TOLERANCE_S,
     C,
     D,
     Layout,
@@ -55,17 +55,21 @@ class SrpPhat:
     gives tau = (d/c) cos(phi) whatever the array's pose in the room.
     """
 
-    def __init__(self, n_src: int) -> None:
+    def __init__(self, n_src: int, fs: int = FS) -> None:
         mics = mic_xyz(np.zeros(3), 0.0)[:2]
         self.n_src = n_src
+        self.nfft = round(256 * fs / FS)  # 16 ms snapshots at any rate
+        self.top_hz = fs / 2 - 100.0
         grid = np.linspace(0.0, math.pi, 181)
-        self.doa = pra.doa.algorithms["SRP"](mics, FS, 256, c=C, num_src=n_src, azimuth=grid)
-        self.win = np.hanning(256)
+        self.doa = pra.doa.algorithms["SRP"](mics, fs, self.nfft, c=C, num_src=n_src,
+                                             azimuth=grid)
+        self.win = np.hanning(self.nfft)
 
     def taus(self, frame: np.ndarray) -> np.ndarray:
-        blocks = frame[: frame.shape[0] // 256 * 256].reshape(-1, 256, 2) * self.win[None, :, None]
+        n = self.nfft
+        blocks = frame[: frame.shape[0] // n * n].reshape(-1, n, 2) * self.win[None, :, None]
         spec = np.fft.rfft(blocks, axis=1).transpose(2, 1, 0)  # (mics, freq, snapshots)
-        self.doa.locate_sources(spec, num_src=self.n_src, freq_range=[100.0, 7900.0])
+        self.doa.locate_sources(spec, num_src=self.n_src, freq_range=[100.0, self.top_hz])
         return D / C * np.cos(np.asarray(self.doa.azimuth_recon))
 
 
@@ -95,56 +99,57 @@ def _switches(errors: np.ndarray, truths: np.ndarray, taus: np.ndarray) -> int:
     n = truths.shape[1]
     count = 0
     for i in range(n):
-        other = np.abs(taus[:, i : i + 1] - np.delete(truths, i, axis=1)) <= SAMPLE
-        wrong = other.any(axis=1) & (np.abs(errors[:, i]) > SAMPLE)
+        other = np.abs(taus[:, i : i + 1] - np.delete(truths, i, axis=1)) <= TOLERANCE_S
+        wrong = other.any(axis=1) & (np.abs(errors[:, i]) > TOLERANCE_S)
         count += int(np.count_nonzero(wrong[1:] & ~wrong[:-1]) + wrong[0])
     return count
 
 
 def run_layout(x: np.ndarray, n_src: int, t_id: float, cfg: TdoaConfig, truth_at: Callable,
-               rate_at: Callable | None, srp_every: int, recs: dict[str, Record]) -> None:
+               rate_at: Callable | None, srp_every: int, recs: dict[str, Record],
+               fs: int = FS) -> None:
     """Identification then the mix; each method in its own pass over the same hops (so no
     method's timing suffers from another's cache footprint); appends to ``recs``.
 
     rate_at : t [s] -> tau_rate (n_src,) [s/s] given to the tracker, or None (motion unknown).
     """
-    tracker = TdoaTracker(cfg, n_src, D, FS)
-    n_id, hop, frame_len = int(t_id * FS), cfg.gcc.hop, cfg.gcc.frame_length
+    tracker = TdoaTracker(cfg, n_src, D, fs)
+    n_id, hop, frame_len = int(t_id * fs), cfg.gcc.hop, cfg.gcc.frame_length
     for i in range(n_src):
         tracker.begin_identification(i)
-        tracker.push(AudioBlock(x[i * n_id : (i + 1) * n_id], i * n_id, FS, 0.0))
+        tracker.push(AudioBlock(x[i * n_id : (i + 1) * n_id], i * n_id, fs, 0.0))
         tracker.end_identification()
     mix0 = n_src * n_id
     ends = list(range(mix0 + hop, x.shape[0] + 1, hop))
     scored = [e for e in ends if e - frame_len >= mix0 + frame_len]  # past the warm-up
     tr_err, tr_tau, truths = [], [], []
     for end in ends:
-        rate = rate_at((end - mix0) / FS) if rate_at is not None else None
+        rate = rate_at((end - mix0) / fs) if rate_at is not None else None
         c0, t0 = time.thread_time(), time.perf_counter()
-        out = tracker.push(AudioBlock(x[end - hop : end], end - hop, FS, 0.0), rate)
+        out = tracker.push(AudioBlock(x[end - hop : end], end - hop, fs, 0.0), rate)
         dt, dc = time.perf_counter() - t0, time.thread_time() - c0
         if end in scored:
             recs["tracker"].times.append(dt)
             recs["tracker"].cpu.append(dc)
-            truths.append(truth_at((end - mix0) / FS))
+            truths.append(truth_at((end - mix0) / fs))
             tr_tau.append(out[-1].taus())
             tr_err.append(tr_tau[-1] - truths[-1])
     recs["tracker"].errors.extend(tr_err)
     recs["tracker"].switches += _switches(np.array(tr_err), np.array(truths), np.array(tr_tau))
     # the baseline is plain GCC-PHAT: the n largest local maxima of one frame, no CLEAN
-    plain_cfg = GccPhatConfig(forgetting=0.0, min_forgetting=0.0, max_peaks=n_src,
-                              clean_sidelobes=False)
-    plain = GccPhat(plain_cfg, FS, D / C)
+    plain_cfg = GccPhatConfig.for_sample_rate(fs, forgetting=0.0, min_forgetting=0.0,
+                                              max_peaks=n_src, clean_sidelobes=False)
+    plain = GccPhat(plain_cfg, fs, D / C)
     _frames(plain.process, lambda r: r.taus, x, scored, frame_len, mix0, truth_at, 1,
-            recs["plain"])
+            recs["plain"], fs)
     if srp_every > 0:
-        srp = SrpPhat(n_src)
+        srp = SrpPhat(n_src, fs)
         _frames(srp.taus, lambda r: r, x, scored, frame_len, mix0, truth_at, srp_every,
-                recs["srp"])
+                recs["srp"], fs)
 
 
 def _frames(method: Callable, taus_of: Callable, x: np.ndarray, ends: list[int], frame_len: int,
-            mix0: int, truth_at: Callable, every: int, rec: Record) -> None:
+            mix0: int, truth_at: Callable, every: int, rec: Record, fs: int = FS) -> None:
     """A frame-by-frame baseline, scored against the truth at the window centre."""
     for k, end in enumerate(ends):
         if k % every:
@@ -154,13 +159,13 @@ def _frames(method: Callable, taus_of: Callable, x: np.ndarray, ends: list[int],
         est = taus_of(method(frame))
         rec.times.append(time.perf_counter() - t0)
         rec.cpu.append(time.thread_time() - c0)
-        rec.errors.append(_oracle(est, truth_at((end - frame_len / 2 - mix0) / FS)))
+        rec.errors.append(_oracle(est, truth_at((end - frame_len / 2 - mix0) / fs)))
 
 
 def summarise(rec: Record) -> dict[str, float]:
     """All-sources-within-one-sample share [%], inlier RMSE [us], switches, time [ms]."""
     err = np.array(rec.errors) if rec.errors else np.zeros((0, 1))
-    good = np.abs(err) <= SAMPLE
+    good = np.abs(err) <= TOLERANCE_S
     inl = err[good]
     times = np.array(rec.times) * 1e3 if rec.times else np.array([np.nan])
     cpu = np.array(rec.cpu) * 1e3 if rec.cpu else np.array([np.nan])
@@ -177,11 +182,11 @@ def summarise(rec: Record) -> dict[str, float]:
     }
 
 
-def crlb_us(cfg: TdoaConfig, snr_db: float = 20.0) -> float:
+def crlb_us(cfg: TdoaConfig, snr_db: float = 20.0, fs: int = FS) -> float:
     """Single-source CRLB std [us] for one frame (research/performance.md §2)."""
     rho = 10 ** (snr_db / 10)
-    t = cfg.gcc.frame_length / FS
-    f1, f2 = cfg.gcc.band_hz[0], min(cfg.gcc.band_hz[1], FS / 2)
+    t = cfg.gcc.frame_length / fs
+    f1, f2 = cfg.gcc.band_hz[0], min(cfg.gcc.band_hz[1], fs / 2)
     var = 3 * (1 + 2 * rho) / (8 * math.pi**2 * t * rho**2 * (f2**3 - f1**3))
     return math.sqrt(var) * 1e6
 
@@ -189,12 +194,14 @@ def crlb_us(cfg: TdoaConfig, snr_db: float = 20.0) -> float:
 def run_case(name: str, rt60: int, n_src: int, n_layouts: int, moving: bool, aided: bool,
              args: argparse.Namespace, cfg: TdoaConfig) -> dict:
     rng = np.random.default_rng(args.seed + 1000 * rt60 + 10 * n_src + int(moving))
+    fs = args.sample_rate
     recs = {k: Record() for k in ("tracker", "plain", "srp")}
     box = ((1.6, 2.95), (1.4, 2.15)) if moving else ((1.3, 3.25), (1.2, 2.35))
     for _ in range(n_layouts):
         lay = random_layout(rng, n_src, box)
         if moving:
-            x, pose = moving_signal(lay, rt60, args.t_id, args.t_mix, rng, 0.2, math.radians(20))
+            x, pose = moving_signal(lay, rt60, args.t_id, args.t_mix, rng, 0.2, math.radians(20),
+                                    fs)
 
             def truth_at(t: float, pose: Callable = pose, lay: Layout = lay) -> np.ndarray:
                 return true_taus(mic_xyz(*pose(t)), lay.sources)
@@ -203,13 +210,13 @@ def run_case(name: str, rt60: int, n_src: int, n_layouts: int, moving: bool, aid
                 return (truth_at(t + 1e-3) - truth_at(max(t - 1e-3, 0.0))) / 2e-3
 
             run_layout(x, n_src, args.t_id, cfg, truth_at, rate_at if aided else None,
-                       args.srp_every, recs)
+                       args.srp_every, recs, fs)
         else:
-            x = static_signal(lay, rt60, args.t_id, args.t_mix, rng)
+            x = static_signal(lay, rt60, args.t_id, args.t_mix, rng, fs)
             truth = true_taus(mic_xyz(lay.centre, lay.theta), lay.sources)
             still = np.zeros(n_src)  # the robot is commanded to stay: tau_rate = J_tau 0 = 0
             run_layout(x, n_src, args.t_id, cfg, lambda t, tr=truth: tr, lambda t, z=still: z,
-                       args.srp_every, recs)
+                       args.srp_every, recs, fs)
     return {"case": name, "rt60_ms": rt60, "n_src": n_src, "layouts": n_layouts,
             **{k: summarise(v) for k, v in recs.items()}}
 
@@ -234,7 +241,10 @@ def _print(row: dict) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    cfg = TdoaConfig()
+    fs = args.sample_rate
+    if not 8000 <= fs <= 96000:
+        raise ConfigError(f"--sample-rate must be 8000 ... 96000 Hz, got {fs}")
+    cfg = TdoaConfig(gcc=GccPhatConfig.for_sample_rate(fs))  # 128 ms / 32 ms, band to Nyquist
     n = args.layouts if args.layouts else (6 if args.quick else 100)
     try:
         rts = [int(r) for r in args.rt60.split(",")] if args.rt60 else (
@@ -243,9 +253,10 @@ def main(args: argparse.Namespace) -> int:
         raise ConfigError(f"--rt60 takes comma-separated integers [ms]: {exc}") from exc
     if not set(rts) <= set(RT60) or n < 1:
         raise ConfigError(f"--rt60 values must be among {sorted(RT60)}, --layouts >= 1")
-    print(f"TDOA bench: d = {D} m, fs = {FS} Hz, frame {cfg.gcc.frame_length} / hop "
+    print(f"TDOA bench: d = {D} m, fs = {fs} Hz, frame {cfg.gcc.frame_length} / hop "
           f"{cfg.gcc.hop}, SNR 20 dB, identification {args.t_id} s per source, mix "
-          f"{args.t_mix} s; single-source CRLB per frame {crlb_us(cfg):.3f} us")
+          f"{args.t_mix} s; single-source CRLB per frame {crlb_us(cfg, fs=fs):.3f} us; "
+          f"right tau: within {TOLERANCE_S * 1e6:.1f} us")
     cases = set(args.cases.split(","))
     if not cases <= CASES:
         raise ConfigError(f"--cases must be among {sorted(CASES)}")
@@ -254,7 +265,9 @@ def main(args: argparse.Namespace) -> int:
     if "single" in cases:
         rows.append(run_case("1 source", 0, 1, n_extra, False, False, args, cfg))
         _print(rows[-1])
-        print("  (3-source stochastic CRB for this frame: ~1.2-2.0 us, research/performance.md §2)")
+        if fs == FS:  # the research figure is for the 16 kHz frame
+            print("  (3-source stochastic CRB for this frame: ~1.2-2.0 us, "
+                  "research/performance.md §2)")
     for rt in rts if "static" in cases else []:
         rows.append(run_case("static", rt, 3, n, False, False, args, cfg))
         _print(rows[-1])
@@ -277,6 +290,9 @@ def register(benches: argparse._SubParsersAction) -> None:
     parser.add_argument("--layouts", type=int, default=0, help="layouts per static case")
     parser.add_argument("--rt60", default="", help="comma-separated RT60s [ms] from 0,75,150,300")
     parser.add_argument("--seed", type=int, default=2026, help="base random seed")
+    parser.add_argument("--sample-rate", type=int, default=FS,
+                        help="rendering and tracker rate [Hz] (default 16000; the GCC window "
+                        "and hop keep 128 / 32 ms, the band goes to Nyquist)")
     parser.add_argument("--t-id", type=float, default=1.0, help="identification per source [s]")
     parser.add_argument("--t-mix", type=float, default=2.0, help="all sources together [s]")
     parser.add_argument("--srp-every", type=int, default=1, help="run SRP on every k-th hop")
