@@ -60,11 +60,16 @@ class GccPhatConfig(BaseModel):
         description="PHAT: remove each found peak's correlation kernel before picking the next "
         "(CLEAN), so that a loud source's sidelobes do not hide a weak source",
     )
+    clean_subgrid_height: float = Field(
+        0.3, gt=0.0, le=1.0,
+        description="CLEAN removes peaks at least this high at their refined lag and height "
+        "(a near source's kernel then leaves ~1 % beside it instead of ~7 %) [1]",
+    )
     min_peak_separation_samples: float = Field(
         1.0, gt=0.0, description="minimum distance between returned peaks [samples]"
     )
     min_relative_height: float = Field(
-        0.05, ge=0.0, le=1.0, description="drop peaks lower than this fraction of the highest [1]"
+        0.02, ge=0.0, le=1.0, description="drop peaks lower than this fraction of the highest [1]"
     )
     signature_bands: int = Field(
         16, ge=1, le=128, description="number of equal-width bands of the spectral signature"

@@ -24,7 +24,7 @@ import numpy.typing as npt
 from service.dsp.config import GccPhatConfig, Weighting
 from service.dsp.joint import JointRefiner
 from service.dsp.kernel import kernel_tables
-from service.dsp.peaks import pick_clean, pick_maxima
+from service.dsp.peaks import SubGridKernel, pick_clean, pick_maxima
 from service.errors import ConfigError
 
 FloatArray = npt.NDArray[np.float64]
@@ -142,6 +142,7 @@ class GccPhat:
         offsets = np.arange(-(self.lags.size - 1), self.lags.size) * (self.lags[1] - self.lags[0])
         self._grid_kernel = np.interp(offsets, kx, kv)  # K(m step), m = -(L-1)..L-1
         self._step = float(self.lags[1] - self.lags[0])
+        self._subgrid = SubGridKernel(kx, kv, self._step, config.clean_subgrid_height)
         self._lag_list = self.lags.tolist()
         self._avg: npt.NDArray[np.complex64] | None = None
         self._auto: npt.NDArray[np.float32] | None = None
@@ -266,7 +267,7 @@ class GccPhat:
         cfg = self.config
         if self._clean:
             return pick_clean(curve, self._grid_kernel, cfg.max_peaks, cfg.min_relative_height,
-                              max(self._block_reach, 1))
+                              max(self._block_reach, 1), self._subgrid)
         return pick_maxima(curve, cfg.max_peaks, cfg.min_relative_height, self._min_sep,
                            self._block_reach)
 

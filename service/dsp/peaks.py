@@ -6,6 +6,8 @@ indices (k,) highest first, k <= ``max_peaks``; the caller refines lags and heig
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import numpy.typing as npt
 
@@ -41,13 +43,40 @@ def pick_maxima(
     return np.array(kept, dtype=np.intp)
 
 
+@dataclass(frozen=True)
+class SubGridKernel:
+    """The kernel K on a fine table (kx [s], kv), the lag-grid step [s], and the height from
+    which CLEAN removes a peak at its parabola-refined lag and height instead of its grid
+    point: a loud peak off the grid otherwise leaves ~7 % of itself beside it, enough to hide
+    a source 50 times weaker."""
+
+    kx: FloatArray
+    kv: FloatArray
+    step_s: float
+    min_height: float
+
+    def component(self, residual: FloatArray, j: int) -> FloatArray | None:
+        """height x K(lag - refined lag) over the grid, or None (edge, flat top, low peak)."""
+        if j < 1 or j > residual.size - 2:
+            return None
+        a, b, c = (float(v) for v in residual[j - 1 : j + 2])
+        denom = a - 2.0 * b + c
+        if b < self.min_height or denom >= 0.0:
+            return None
+        delta = min(max(0.5 * (a - c) / denom, -0.5), 0.5)
+        top = b - 0.25 * (a - c) * delta
+        x = (np.arange(residual.size) - (j + delta)) * self.step_s
+        return top * np.interp(x, self.kx, self.kv)
+
+
 def pick_clean(
     curve: FloatArray, grid_kernel: FloatArray, max_peaks: int, min_relative: float,
-    block_reach: int,
+    block_reach: int, subgrid: SubGridKernel | None = None,
 ) -> npt.NDArray[np.intp]:
     """CLEAN: take the highest local maximum, subtract its height times the kernel
     K(lag - lag_peak) from the curve, repeat. A loud source's sidelobes (up to ~0.12 of its
-    height) go with it, and a weak source beside it stays visible.
+    height) go with it, and a weak source beside it stays visible. Peaks at least
+    ``subgrid.min_height`` high are removed at their refined lag (``SubGridKernel``).
 
     grid_kernel : (2 n_lags - 1,) K(m step) for m = -(n_lags - 1) ... n_lags - 1.
     """
@@ -73,6 +102,10 @@ def pick_clean(
         elif height < floor:
             break
         kept.append(j)
-        residual -= height * grid_kernel[centre - j : centre - j + n]
+        fine = subgrid.component(residual, j) if subgrid is not None else None
+        if fine is not None:
+            residual -= fine
+        else:
+            residual -= height * grid_kernel[centre - j : centre - j + n]
         free[max(0, j - block_reach - 1) : j + block_reach] = False
     return np.array(kept, dtype=np.intp)

@@ -157,5 +157,8 @@ def test_clean_removes_the_sidelobes_that_outrank_a_weak_source() -> None:
     cleaned = results[True].taus
     assert cleaned.size == 2, cleaned
     # the weak lag is refined on the original curve, where the loud source's kernel tail
-    # bends it: within half a grid step (7.8 us) plus that bias; trackers trust low peaks less
-    assert abs(cleaned[1] - weak) < 10e-6
+    # bends it: within a grid step (15.6 us); the joint refinement then removes that bias
+    assert abs(cleaned[1] - weak) < 15.6e-6
+    refined, _ = GccPhat(GccPhatConfig(), FS, MICS.max_tau).deflate(cleaned, results[True].heights)
+    assert abs(refined[0] - loud) < 1e-6
+    assert abs(refined[1] - weak) < 2e-6
