@@ -61,7 +61,7 @@ class GccPhatConfig(BaseModel):
         "(CLEAN), so that a loud source's sidelobes do not hide a weak source",
     )
     clean_subgrid_height: float = Field(
-        0.3, gt=0.0, le=1.0,
+        0.5, gt=0.0, le=1.0,
         description="CLEAN removes peaks at least this high at their refined lag and height "
         "(a near source's kernel then leaves ~1 % beside it instead of ~7 %) [1]",
     )

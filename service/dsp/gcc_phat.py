@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from service.dsp.compiled import newton_and_bands, segment_stats, warm_up
 from service.dsp.config import GccPhatConfig, Weighting
 from service.dsp.joint import JointRefiner
 from service.dsp.kernel import kernel_tables
@@ -41,25 +42,17 @@ class FrameCheck(enum.Enum):
 
 
 def check_frame(frame: npt.NDArray[np.float32], config: GccPhatConfig) -> FrameCheck:
-    """Classify one analysis window (n, 2) or channel-major (2, n) float [FS] as usable or not.
-
-    Channel-major contiguous input (``frame.T`` copied) is ~10x faster in numpy.
-    """
+    """Classify one analysis window (n, 2) or channel-major (2, n) float [FS] as usable or not
+    (one compiled pass over the samples, ``compiled.segment_stats``)."""
     chans = frame if frame.shape[0] <= frame.shape[-1] else np.ascontiguousarray(frame.T)
-    if not np.isfinite(chans).all():
+    finite, var, clipped = segment_stats(np.ascontiguousarray(chans, dtype=np.float32),
+                                         config.clip_level)
+    if not finite:
         return FrameCheck.NON_FINITE
-    n = chans.shape[1]
-    centred = chans - chans[:, :1]  # removes a DC offset exactly before squaring in float32
-    mean = centred.sum(axis=1) / n
-    var = np.einsum("ij,ij->i", centred, centred) / n - mean * mean
-    power = var.tolist()
-    floor = float(var.dtype.type(config.silence_rms**2))  # compared at the power's precision
-    if any(p <= floor for p in power):
+    if float(var.min()) <= config.silence_rms**2:
         return FrameCheck.SILENT
-    if max(chans.max(), -chans.min()) >= config.clip_level:
-        limit = max(1, int(config.max_clipped_fraction * n))
-        if np.count_nonzero(np.abs(chans) >= config.clip_level) > limit:
-            return FrameCheck.CLIPPED
+    if clipped > max(1, int(config.max_clipped_fraction * chans.shape[1])):
+        return FrameCheck.CLIPPED
     return FrameCheck.OK
 
 
@@ -128,9 +121,6 @@ class GccPhat:
         self._n32 = np.float32(sel.size)
         self._cos = np.ascontiguousarray(self._basis[:, 0::2]) * self._n32
         self._msin = np.ascontiguousarray(self._basis[:, 1::2]) * self._n32
-        w32 = self._omega.astype(np.float32)
-        self._jw32 = (1j * w32).astype(np.complex64)  # G j w: (-w gi, w gr)
-        self._mw2_32 = np.repeat(-(self._omega**2), 2).astype(np.float32)  # (Re, Im) x -w^2
         self._reach = reach
         kx, kv, kd = kernel_tables(self._omega, reach)
         k2 = -float(np.mean(self._omega**2))  # K''(0)
@@ -143,6 +133,7 @@ class GccPhat:
         self._grid_kernel = np.interp(offsets, kx, kv)  # K(m step), m = -(L-1)..L-1
         self._step = float(self.lags[1] - self.lags[0])
         self._subgrid = SubGridKernel(kx, kv, self._step, config.clean_subgrid_height)
+        warm_up()  # compiled (or loaded) here, not at the first hop of a real-time loop
         self._lag_list = self.lags.tolist()
         self._avg: npt.NDArray[np.complex64] | None = None
         self._auto: npt.NDArray[np.float32] | None = None
@@ -286,25 +277,11 @@ class GccPhat:
         """
         if idx.size == 0:
             return np.zeros(0), np.zeros(0), np.zeros((0, self.n_bands))
-        rows = self._basis.take(idx, axis=0)  # (k, 2n): cos, -sin of w tau at the grid lags, / n
-        if with_bands:
-            g = gv.view(np.complex64)
-            contrib = self._cos.take(idx, axis=0)
-            contrib *= g.real.copy()  # contiguous copies: strided operands cost more
-            other = self._msin.take(idx, axis=0)
-            other *= g.imag.copy()
-            contrib += other  # cos gr + (-sin) gi per bin, (k, n) float32
-            bands = np.add.reduceat(contrib, self._edges, axis=1).astype(np.float64)
-            bands /= self._counts
-        else:
-            bands = np.zeros((idx.size, self.n_bands))
+        slope, bend, bands = newton_and_bands(idx, self._basis, gv, self._omega, self._edges,
+                                              float(self._n32), with_bands)
         step = self._step
         heights = curve[idx]
         if self.config.weighting is Weighting.PHAT:
-            # dR = sum w (-sin gr - cos gi), d2R = sum w^2 (-cos gr + sin gi), from the same rows
-            g = gv.view(np.complex64)
-            slope = rows @ (g * self._jw32).view(np.float32)  # weights (-w gi, w gr) per bin
-            bend = rows @ (gv * self._mw2_32)  # weights (-w^2 gr, -w^2 gi) per bin
             d12 = zip(slope.tolist(), bend.tolist(), strict=True)
             lags, reach = self._lag_list, self._reach
             tau_l, h_l = [], []

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from service.dsp.compiled import clean_pick
+
 FloatArray = npt.NDArray[np.float64]
 
 
@@ -55,18 +57,8 @@ class SubGridKernel:
     step_s: float
     min_height: float
 
-    def component(self, residual: FloatArray, j: int) -> FloatArray | None:
-        """height x K(lag - refined lag) over the grid, or None (edge, flat top, low peak)."""
-        if j < 1 or j > residual.size - 2:
-            return None
-        a, b, c = (float(v) for v in residual[j - 1 : j + 2])
-        denom = a - 2.0 * b + c
-        if b < self.min_height or denom >= 0.0:
-            return None
-        delta = min(max(0.5 * (a - c) / denom, -0.5), 0.5)
-        top = b - 0.25 * (a - c) * delta
-        x = (np.arange(residual.size) - (j + delta)) * self.step_s
-        return top * np.interp(x, self.kx, self.kv)
+
+_NO_SUBGRID = SubGridKernel(np.array([-1.0, 1.0]), np.zeros(2), 1.0, np.inf)
 
 
 def pick_clean(
@@ -77,35 +69,10 @@ def pick_clean(
     K(lag - lag_peak) from the curve, repeat. A loud source's sidelobes (up to ~0.12 of its
     height) go with it, and a weak source beside it stays visible. Peaks at least
     ``subgrid.min_height`` high are removed at their refined lag (``SubGridKernel``).
+    Compiled (``compiled.clean_pick``): the passes over the grid are its whole cost.
 
     grid_kernel : (2 n_lags - 1,) K(m step) for m = -(n_lags - 1) ... n_lags - 1.
     """
-    n = curve.size
-    residual, centre = curve.copy(), n - 1
-    # views of the residual, updated in place: one comparison per side per pass
-    mid, left, right = residual[1:-1], residual[:-2], residual[2:]
-    free = np.ones(n - 2, dtype=bool)  # interior points not blocked by a kept peak
-    is_max, higher = np.empty(n - 2, dtype=bool), np.empty(n - 2, dtype=bool)
-    kept: list[int] = []
-    floor = -np.inf
-    while len(kept) < max_peaks:
-        np.greater(mid, left, out=is_max)
-        is_max &= np.greater_equal(mid, right, out=higher)
-        is_max &= free
-        best = int(np.where(is_max, mid, -np.inf).argmax())  # first of the highest, as before
-        if not is_max[best]:
-            break
-        j = best + 1
-        height = float(residual[j])
-        if not kept:
-            floor = min_relative * height
-        elif height < floor:
-            break
-        kept.append(j)
-        fine = subgrid.component(residual, j) if subgrid is not None else None
-        if fine is not None:
-            residual -= fine
-        else:
-            residual -= height * grid_kernel[centre - j : centre - j + n]
-        free[max(0, j - block_reach - 1) : j + block_reach] = False
-    return np.array(kept, dtype=np.intp)
+    sub = subgrid if subgrid is not None else _NO_SUBGRID
+    return clean_pick(np.ascontiguousarray(curve, dtype=np.float64), grid_kernel, max_peaks,
+                      min_relative, block_reach, sub.kx, sub.kv, sub.step_s, sub.min_height)
