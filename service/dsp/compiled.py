@@ -124,6 +124,35 @@ def newton_and_bands(idx: npt.NDArray[np.intp], basis: npt.NDArray[np.float32],
 
 
 @numba.njit(cache=True, nogil=True)
+def phat_average(spec: npt.NDArray[np.complex64], start: int, avg: npt.NDArray[np.complex64],
+                 auto: npt.NDArray[np.float32], lam: float, first: bool, epsilon: float,
+                 gv: npt.NDArray[np.float32]) -> None:
+    """Recursive averaging and PHAT weighting of one hop (``GccPhat.process_spectra``).
+
+    spec (2, bins) the microphones' spectra, of which bins start ... start + n are the band;
+    avg (n,) <X2 X1*> and auto (n,) <|X1||X2|>, updated in place with forgetting ``lam``
+    (``first``: set to this hop's); gv (2 n,) receives avg / (auto + floor) interleaved
+    (Re, Im), the floor being ``epsilon`` times the mean of auto.
+    """
+    n = avg.size
+    total = 0.0
+    for m in range(n):
+        cross = spec[1, start + m] * np.conj(spec[0, start + m])
+        if first:  # not 0 x the old value: the arrays may hold anything
+            avg[m] = cross
+            auto[m] = abs(cross)
+        else:
+            avg[m] = lam * avg[m] + (1.0 - lam) * cross
+            auto[m] = lam * auto[m] + (1.0 - lam) * abs(cross)
+        total += auto[m]
+    floor = epsilon * total / n + 1e-30
+    for m in range(n):
+        scale = 1.0 / (auto[m] + floor)
+        gv[2 * m] = avg[m].real * scale
+        gv[2 * m + 1] = avg[m].imag * scale
+
+
+@numba.njit(cache=True, nogil=True)
 def segment_stats(chans: npt.NDArray[np.float32], clip_level: float) -> tuple[bool, FloatArray,
                                                                               int]:
     """One pass over channel-major samples (2, n): (all finite, per-channel variance (2,) of
@@ -158,3 +187,6 @@ def warm_up() -> None:
     newton_and_bands(np.array([1], dtype=np.intp), basis, np.zeros(4, dtype=np.float32),
                      np.ones(2), np.array([0], dtype=np.intp), 2.0, True)
     segment_stats(np.zeros((2, 4), dtype=np.float32), 0.99)
+    for dtype in (np.complex64, np.complex128):  # the tracker's spectra, and GccPhat.process's
+        phat_average(np.ones((2, 3), dtype=dtype), 1, np.zeros(2, dtype=np.complex64),
+                     np.zeros(2, dtype=np.float32), 0.9, True, 1e-3, np.zeros(4, dtype=np.float32))

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from service.dsp.compiled import newton_and_bands, segment_stats, warm_up
+from service.dsp.compiled import newton_and_bands, phat_average, segment_stats, warm_up
 from service.dsp.config import GccPhatConfig, Weighting
 from service.dsp.joint import JointRefiner
 from service.dsp.kernel import kernel_tables
@@ -202,25 +202,22 @@ class GccPhat:
         measure_power : also fill ``band_power`` (needed while identifying a source).
         with_bands : also fill ``band_coherence`` (zeros otherwise; the signatures need it).
         """
-        x1, x2 = spec[0, self._sel], spec[1, self._sel]
-        cross = (x2 * np.conj(x1)).astype(np.complex64, copy=False)
         lam = self.forgetting_for(tau_rate)
-        if self._avg is None or self._auto is None:
-            self._avg, self._auto = cross, np.abs(cross)  # |X2 X1*| = |X1| |X2|
+        first = self._avg is None or self._auto is None
+        if first:
+            self._avg = np.empty(self._omega.size, dtype=np.complex64)
+            self._auto = np.empty(self._omega.size, dtype=np.float32)
             self._age = 0.0
         else:
-            self._avg *= lam
-            self._avg += (1.0 - lam) * cross
-            self._auto *= lam
-            self._auto += (1.0 - lam) * np.abs(cross)
             self._age = lam * (self._age + self.config.hop)
-        # PHAT on averaged spectra: <X2 X1*> / <|X1||X2|>, linear in the sources' contributions
-        floor = self.config.phat_epsilon * float(self._auto.sum()) / self._auto.size + 1e-30
-        scale = np.reciprocal(self._auto + floor)
-        # real products on the interleaved (Re, Im) view: a complex / real division costs 5x more
-        gv = (self._avg.view(np.float32).reshape(-1, 2) * scale[:, None]).reshape(-1)
+        # PHAT on averaged spectra: <X2 X1*> / <|X1||X2|>, linear in the sources' contributions;
+        # the weighted cross-spectrum as interleaved (Re, Im) floats for the lag-basis product
+        gv = np.empty(2 * self._omega.size, dtype=np.float32)
+        phat_average(spec, self._sel.start, self._avg, self._auto, lam, first,
+                     self.config.phat_epsilon, gv)
         g = gv.view(np.complex64)
         if measure_power:
+            x1, x2 = spec[0, self._sel], spec[1, self._sel]
             power = 0.5 * (np.abs(x1) ** 2 + np.abs(x2) ** 2)
             band_power = np.add.reduceat(power, self._edges) / self._counts
         else:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from service.dsp.compiled import newton_and_bands, segment_stats
+from service.dsp.compiled import newton_and_bands, phat_average, segment_stats
 
 
 def test_segment_stats_matches_numpy_and_sees_a_last_bad_sample() -> None:
@@ -44,3 +44,25 @@ def test_newton_and_bands_matches_the_matrix_products() -> None:
     contrib = n * (rows[:, 0::2] * gr + rows[:, 1::2] * gi)
     counts = np.diff(np.append(edges, n))
     assert bands == pytest.approx(np.add.reduceat(contrib, edges, axis=1) / counts, rel=1e-6)
+
+
+def test_phat_average_matches_the_numpy_recursion() -> None:
+    rng = np.random.default_rng(2)
+    n, start, lam, eps = 30, 3, 0.9, 1e-3
+    avg = np.full(n, np.nan, dtype=np.complex64)  # whatever the buffer held before
+    auto = np.full(n, np.nan, dtype=np.float32)
+    gv = np.empty(2 * n, dtype=np.float32)
+    ref_avg = ref_auto = None
+    for hop in range(4):
+        spec = (rng.standard_normal((2, 40)) + 1j * rng.standard_normal((2, 40))).astype(
+            np.complex64
+        )
+        phat_average(spec, start, avg, auto, lam, hop == 0, eps, gv)
+        cross = spec[1, start : start + n] * np.conj(spec[0, start : start + n])
+        if ref_avg is None:
+            ref_avg, ref_auto = cross, np.abs(cross)
+        else:
+            ref_avg = lam * ref_avg + (1 - lam) * cross
+            ref_auto = lam * ref_auto + (1 - lam) * np.abs(cross)
+        weighted = ref_avg / (ref_auto + eps * ref_auto.mean() + 1e-30)
+        assert gv.view(np.complex64) == pytest.approx(weighted, rel=1e-5)
