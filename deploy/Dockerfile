@@ -8,7 +8,8 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     PYTHONUNBUFFERED=1 \
     PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
-    PATH=/opt/aural-servo/venv/bin:$PATH
+    PATH=/opt/aural-servo/venv/bin:$PATH \
+    NUMBA_CACHE_DIR=/var/lib/aural-servo/numba-cache
 
 # PortAudio for sounddevice (live capture). Every other dependency is a wheel from PyPI.
 RUN apt-get update \
