@@ -90,10 +90,9 @@ def _room(rt60: int, mics: np.ndarray, sources: np.ndarray, order: int | None = 
     for s in sources:
         room.add_source(s)
     room.add_microphone_array(mics)
-    if max_order == 0:  # the direct path only: an exact delay is cheap (module docstring)
-        with _frac_delay_taps(ANECHOIC_FRAC_DELAY_TAPS):
-            room.compute_rir()
-    else:
+    # the direct path only: an exact delay is cheap (module docstring)
+    exact = _frac_delay_taps(ANECHOIC_FRAC_DELAY_TAPS) if max_order == 0 else None
+    with exact or contextlib.nullcontext():
         room.compute_rir()
     return room
 
@@ -170,7 +169,7 @@ def moving_signal(layout: Layout, rt60: int, t_id: float, t_mix: float, rng: np.
         for s in range(n_src):
             late = _pad(full[m][s], length) - _pad(early0[m][s], length)
             wet[m] += fftconvolve(sig[s], late)[:n]
-    hop = round(512 * fs / 16000)  # 32 ms
+    hop = round(512 * fs / FS)  # 32 ms
     prev = None
     for start in range(0, n, hop):
         t = max(0.0, (start - mix0) / fs)

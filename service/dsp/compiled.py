@@ -89,18 +89,19 @@ def clean_pick(curve: FloatArray, grid_kernel: FloatArray, max_peaks: int, min_r
 @numba.njit(cache=True, nogil=True, fastmath=True)
 def newton_and_bands(idx: npt.NDArray[np.intp], basis: npt.NDArray[np.float32],
                      gv: npt.NDArray[np.float32], omega: FloatArray,
-                     edges: npt.NDArray[np.intp], n_bins_scale: float,
+                     band_of: npt.NDArray[np.intp], band_scale: FloatArray,
                      with_bands: bool) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Per peak p at grid index idx[p]: R' and R'' of the continuous correlation there, and
-    its correlation restricted to each band (``gcc_phat.GccPhat._refine``).
+    its correlation restricted to each band (``gcc_phat.GccPhat._refine``), in one pass.
 
     basis (n_lags, 2 n) interleaved (cos, -sin) / n; gv (2 n,) interleaved (Re, Im) of the
-    weighted cross-spectrum; omega (n,) [rad/s]; edges (n_bands,) first bin of each band.
-    Returns slope (k,), bend (k,), bands (k, n_bands) (zeros unless ``with_bands``).
+    weighted cross-spectrum; omega (n,) [rad/s]; band_of (n,) the band of each bin;
+    band_scale (n_bands,) n / bins in the band. Returns slope (k,), bend (k,), bands
+    (k, n_bands) (zeros unless ``with_bands``).
     """
-    k, n, nb = idx.size, omega.size, edges.size
+    k, n = idx.size, omega.size
     slope, bend = np.zeros(k), np.zeros(k)
-    bands = np.zeros((k, nb))
+    bands = np.zeros((k, band_scale.size))
     for p in range(k):
         row = basis[idx[p]]
         d1 = 0.0
@@ -108,18 +109,14 @@ def newton_and_bands(idx: npt.NDArray[np.intp], basis: npt.NDArray[np.float32],
         for m in range(n):
             c, s = float(row[2 * m]), float(row[2 * m + 1])  # cos / n, -sin / n
             gr, gi, w = float(gv[2 * m]), float(gv[2 * m + 1]), omega[m]
+            corr = c * gr + s * gi  # this bin's term of R at the grid lag
             d1 += w * (s * gr - c * gi)
-            d2 -= w * w * (c * gr + s * gi)
+            d2 -= w * w * corr
+            if with_bands:
+                bands[p, band_of[m]] += corr
         slope[p], bend[p] = d1, d2
         if with_bands:
-            for q in range(nb):
-                stop = edges[q + 1] if q + 1 < nb else n
-                acc = 0.0
-                for m in range(edges[q], stop):
-                    acc += float(row[2 * m]) * float(gv[2 * m]) + float(row[2 * m + 1]) * float(
-                        gv[2 * m + 1]
-                    )
-                bands[p, q] = acc * n_bins_scale / (stop - edges[q])
+            bands[p] *= band_scale
     return slope, bend, bands
 
 
@@ -185,7 +182,7 @@ def warm_up() -> None:
     clean_pick(curve, np.zeros(9), 2, 0.05, 1, table, np.cos(table), 0.1, 0.3)
     basis = np.zeros((5, 4), dtype=np.float32)
     newton_and_bands(np.array([1], dtype=np.intp), basis, np.zeros(4, dtype=np.float32),
-                     np.ones(2), np.array([0], dtype=np.intp), 2.0, True)
+                     np.ones(2), np.zeros(2, dtype=np.intp), np.ones(1), True)
     segment_stats(np.zeros((2, 4), dtype=np.float32), 0.99)
     for dtype in (np.complex64, np.complex128):  # the tracker's spectra, and GccPhat.process's
         phat_average(np.ones((2, 3), dtype=dtype), 1, np.zeros(2, dtype=np.complex64),

@@ -44,9 +44,9 @@ class FrameCheck(enum.Enum):
 def check_frame(frame: npt.NDArray[np.float32], config: GccPhatConfig) -> FrameCheck:
     """Classify one analysis window (n, 2) or channel-major (2, n) float [FS] as usable or not
     (one compiled pass over the samples, ``compiled.segment_stats``)."""
-    chans = frame if frame.shape[0] <= frame.shape[-1] else np.ascontiguousarray(frame.T)
-    finite, var, clipped = segment_stats(np.ascontiguousarray(chans, dtype=np.float32),
-                                         config.clip_level)
+    chans = frame if frame.shape[0] <= frame.shape[-1] else frame.T
+    chans = np.ascontiguousarray(chans, dtype=np.float32)
+    finite, var, clipped = segment_stats(chans, config.clip_level)
     if not finite:
         return FrameCheck.NON_FINITE
     if float(var.min()) <= config.silence_rms**2:
@@ -113,6 +113,8 @@ class GccPhat:
         self._omega = 2.0 * np.pi * freqs[sel]
         self._edges = _band_starts(sel.size, config.signature_bands)
         self._counts = np.diff(np.append(self._edges, sel.size))
+        self._band_of = np.repeat(np.arange(self._edges.size), self._counts)  # bin -> band
+        self._band_scale = sel.size / self._counts  # mean over a band's bins, times n
         step = config.grid_step_samples / sample_rate
         reach = max_tau + config.margin_samples / sample_rate
         half = int(np.ceil(reach / step))
@@ -135,6 +137,7 @@ class GccPhat:
         self._subgrid = SubGridKernel(kx, kv, self._step, config.clean_subgrid_height)
         warm_up()  # compiled (or loaded) here, not at the first hop of a real-time loop
         self._lag_list = self.lags.tolist()
+        self._gv = np.empty(2 * sel.size, dtype=np.float32)
         self._avg: npt.NDArray[np.complex64] | None = None
         self._auto: npt.NDArray[np.float32] | None = None
         self._age = 0.0
@@ -212,7 +215,7 @@ class GccPhat:
             self._age = lam * (self._age + self.config.hop)
         # PHAT on averaged spectra: <X2 X1*> / <|X1||X2|>, linear in the sources' contributions;
         # the weighted cross-spectrum as interleaved (Re, Im) floats for the lag-basis product
-        gv = np.empty(2 * self._omega.size, dtype=np.float32)
+        gv = self._gv  # rewritten every hop: nothing keeps it past the hop
         phat_average(spec, self._sel.start, self._avg, self._auto, lam, first,
                      self.config.phat_epsilon, gv)
         g = gv.view(np.complex64)
@@ -274,8 +277,8 @@ class GccPhat:
         """
         if idx.size == 0:
             return np.zeros(0), np.zeros(0), np.zeros((0, self.n_bands))
-        slope, bend, bands = newton_and_bands(idx, self._basis, gv, self._omega, self._edges,
-                                              float(self._n32), with_bands)
+        slope, bend, bands = newton_and_bands(idx, self._basis, gv, self._omega, self._band_of,
+                                              self._band_scale, with_bands)
         step = self._step
         heights = curve[idx]
         if self.config.weighting is Weighting.PHAT:

@@ -32,7 +32,9 @@ def test_newton_and_bands_matches_the_matrix_products() -> None:
     gv = rng.standard_normal(2 * n).astype(np.float32)
     edges = np.array([0, 10, 25], dtype=np.intp)
     idx = np.array([2, 5], dtype=np.intp)
-    slope, bend, bands = newton_and_bands(idx, basis, gv, omega, edges, float(n), True)
+    counts = np.diff(np.append(edges, n))
+    band_of = np.repeat(np.arange(edges.size), counts)
+    slope, bend, bands = newton_and_bands(idx, basis, gv, omega, band_of, n / counts, True)
     rows = basis[idx].astype(np.float64)
     g = gv.astype(np.float64)
     gr, gi = g[0::2], g[1::2]
@@ -42,7 +44,6 @@ def test_newton_and_bands_matches_the_matrix_products() -> None:
     assert slope == pytest.approx(rows @ w1, rel=1e-6)
     assert bend == pytest.approx(rows @ w2, rel=1e-6)
     contrib = n * (rows[:, 0::2] * gr + rows[:, 1::2] * gi)
-    counts = np.diff(np.append(edges, n))
     assert bands == pytest.approx(np.add.reduceat(contrib, edges, axis=1) / counts, rel=1e-6)
 
 
