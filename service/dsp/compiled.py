@@ -89,35 +89,88 @@ def clean_pick(curve: FloatArray, grid_kernel: FloatArray, max_peaks: int, min_r
 @numba.njit(cache=True, nogil=True, fastmath=True)
 def newton_and_bands(idx: npt.NDArray[np.intp], basis: npt.NDArray[np.float32],
                      gv: npt.NDArray[np.float32], omega: FloatArray,
-                     band_of: npt.NDArray[np.intp], band_scale: FloatArray,
+                     band_starts: npt.NDArray[np.intp], band_scale: FloatArray,
                      with_bands: bool) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Per peak p at grid index idx[p]: R' and R'' of the continuous correlation there, and
     its correlation restricted to each band (``gcc_phat.GccPhat._refine``), in one pass.
 
     basis (n_lags, 2 n) interleaved (cos, -sin) / n; gv (2 n,) interleaved (Re, Im) of the
-    weighted cross-spectrum; omega (n,) [rad/s]; band_of (n,) the band of each bin;
-    band_scale (n_bands,) n / bins in the band. Returns slope (k,), bend (k,), bands
-    (k, n_bands) (zeros unless ``with_bands``).
+    weighted cross-spectrum; omega (n,) [rad/s]; band_starts (n_bands,) the first bin of each
+    (contiguous) band; band_scale (n_bands,) n / bins in the band. Returns slope (k,),
+    bend (k,), bands (k, n_bands) (zeros unless ``with_bands``).
+
+    R' and R'' are the row's dot products with the cross-spectrum weighted by j w and -w^2
+    (built once per call) and a band's correlation its dot product with the cross-spectrum
+    over the band's bins: unit-stride float32 sums that the compiler vectorises (relative
+    error ~1e-7, the float32 of the data).
     """
-    k, n = idx.size, omega.size
+    k, n, n_bands = idx.size, omega.size, band_scale.size
+    w1, w2 = np.empty(2 * n, dtype=np.float32), np.empty(2 * n, dtype=np.float32)
+    for m in range(n):
+        gr, gi, w = gv[2 * m], gv[2 * m + 1], np.float32(omega[m])
+        w1[2 * m], w1[2 * m + 1] = -w * gi, w * gr
+        w2[2 * m], w2[2 * m + 1] = -w * w * gr, -w * w * gi
     slope, bend = np.zeros(k), np.zeros(k)
-    bands = np.zeros((k, band_scale.size))
+    bands = np.zeros((k, n_bands))
     for p in range(k):
         row = basis[idx[p]]
-        d1 = 0.0
-        d2 = 0.0
-        for m in range(n):
-            c, s = float(row[2 * m]), float(row[2 * m + 1])  # cos / n, -sin / n
-            gr, gi, w = float(gv[2 * m]), float(gv[2 * m + 1]), omega[m]
-            corr = c * gr + s * gi  # this bin's term of R at the grid lag
-            d1 += w * (s * gr - c * gi)
-            d2 -= w * w * corr
-            if with_bands:
-                bands[p, band_of[m]] += corr
+        d1 = np.float32(0.0)
+        d2 = np.float32(0.0)
+        for j in range(2 * n):
+            d1 += row[j] * w1[j]
+            d2 += row[j] * w2[j]
         slope[p], bend[p] = d1, d2
-        if with_bands:
-            bands[p] *= band_scale
+        if not with_bands:
+            continue
+        for b in range(n_bands):
+            start = 2 * band_starts[b]
+            count = (2 * band_starts[b + 1] if b + 1 < n_bands else 2 * n) - start
+            part, g = row[start : start + count], gv[start : start + count]
+            corr = np.float32(0.0)
+            for j in range(count):  # a loop from 0 over slices: the form that vectorises
+                corr += part[j] * g[j]
+            bands[p, b] = corr * band_scale[b]
     return slope, bend, bands
+
+
+@numba.njit(cache=True, nogil=True)
+def refine_peaks(idx: npt.NDArray[np.intp], curve: FloatArray, basis: npt.NDArray[np.float32],
+                 gv: npt.NDArray[np.float32], omega: FloatArray,
+                 band_starts: npt.NDArray[np.intp],
+                 band_scale: FloatArray, lags: FloatArray, reach: float, newton: bool,
+                 with_bands: bool) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Sub-sample lags (k,) [s], heights (k,) and band coherence (k, n_bands) of the peaks at
+    grid indices idx of ``curve`` (``gcc_phat.GccPhat._refine``), highest first (stable).
+
+    newton (PHAT): one Newton step from the grid point on the exact continuous correlation,
+    at most one grid step, the height corrected to second order; else a parabola through the
+    grid neighbours (at most half a step) and the grid height. Lags clamped to +-reach.
+    """
+    slope, bend, bands = newton_and_bands(idx, basis, gv, omega, band_starts, band_scale,
+                                          with_bands)
+    k, step = idx.size, lags[1] - lags[0]
+    taus, heights = np.empty(k), np.empty(k)
+    for p in range(k):
+        j, h = idx[p], curve[idx[p]]
+        if newton:
+            d1, d2 = slope[p], bend[p]
+            delta = min(max(-d1 / d2 if d2 < 0 else 0.0, -step), step)
+            h = h + d1 * delta + 0.5 * d2 * delta * delta
+        else:
+            delta = 0.0
+            if 0 < j < curve.size - 1:
+                a, c = curve[j - 1], curve[j + 1]
+                denom = a - 2.0 * h + c
+                if denom < 0:
+                    delta = min(max(0.5 * (a - c) / denom, -0.5), 0.5) * step
+        taus[p], heights[p] = min(max(lags[j] + delta, -reach), reach), h
+    order = np.arange(k)
+    for p in range(1, k):  # insertion sort, highest first; equal heights keep their order
+        q = p
+        while q > 0 and heights[order[q - 1]] < heights[order[q]]:
+            order[q - 1], order[q] = order[q], order[q - 1]
+            q -= 1
+    return taus[order], heights[order], bands[order]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -175,15 +228,90 @@ def segment_stats(chans: npt.NDArray[np.float32], clip_level: float) -> tuple[bo
     return True, var, clipped
 
 
+@numba.njit(cache=True, nogil=True)
+def _solve_amplitudes(m: FloatArray, b: FloatArray) -> tuple[bool, FloatArray]:
+    """(solved, x) with m x = b (k, k), by Gaussian elimination with partial pivoting;
+    not solved when |det m| < 1e-12 (m has a unit diagonal: nearly merged kernels)."""
+    k = b.size
+    a, x = m.copy(), b.copy()
+    det = 1.0
+    for c in range(k):
+        p = c + np.argmax(np.abs(a[c:, c]))
+        if p != c:
+            for j in range(k):
+                a[c, j], a[p, j] = a[p, j], a[c, j]
+            x[c], x[p] = x[p], x[c]
+            det = -det
+        det *= a[c, c]
+        if a[c, c] == 0.0:
+            return False, x
+        for r in range(c + 1, k):
+            f = a[r, c] / a[c, c]
+            for j in range(c, k):
+                a[r, j] -= f * a[c, j]
+            x[r] -= f * x[c]
+    if abs(det) < 1e-12:
+        return False, x
+    for c in range(k - 1, -1, -1):
+        total = x[c]
+        for j in range(c + 1, k):
+            total -= a[c, j] * x[j]
+        x[c] = total / a[c, c]
+    return True, x
+
+
+@numba.njit(cache=True, nogil=True)
+def joint_refine(taus: FloatArray, heights: FloatArray, x0: float, per: float, kv: FloatArray,
+                 kd: FloatArray, k2: float, reach: float, cap: float, sample_rate: float,
+                 min_gap_samples: float, passes: int) -> tuple[FloatArray, FloatArray]:
+    """Refined lags (k,) [s] and amplitudes (k,) of peaks known to be sources
+    (``joint.JointRefiner.refine``): ``passes`` rounds of solving K(t_p - est_q) a = heights
+    and moving each peak by the pull of the others' kernels, at most ``cap`` [s]. Unchanged
+    when fewer than two peaks, two nearer than ``min_gap_samples``, a singular system or an
+    amplitude that is not positive. Kernel tables kv, kd on x0 + i / per [s]."""
+    k = taus.size
+    if k < 2:
+        return taus, heights
+    for p in range(k):
+        for q in range(p + 1, k):
+            if abs(taus[p] - taus[q]) * sample_rate < min_gap_samples:
+                return taus, heights
+    est, amp = taus.copy(), heights
+    m, slope = np.empty((k, k)), np.empty((k, k))
+    for _ in range(passes):
+        for p in range(k):
+            for q in range(k):
+                m[p, q] = _kernel_at(taus[p] - est[q], x0, per, kv)
+                slope[p, q] = _kernel_at(taus[p] - est[q], x0, per, kd)
+        solved, amp = _solve_amplitudes(m, heights)
+        if not solved or amp.min() <= 0.0:
+            return taus, heights
+        new = np.empty(k)
+        for p in range(k):
+            pull = 0.0
+            for q in range(k):
+                if q != p:
+                    pull += slope[p, q] * amp[q]
+            new[p] = taus[p] + min(max(pull / (amp[p] * k2), -cap), cap)
+        est = new
+    for p in range(k):
+        est[p] = min(max(est[p], -reach), reach)
+    return est, amp
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) every kernel, on tiny inputs."""
     curve = np.array([0.0, 1.0, 0.2, 0.5, 0.0])
     table = np.linspace(-1.0, 1.0, 9)
     clean_pick(curve, np.zeros(9), 2, 0.05, 1, table, np.cos(table), 0.1, 0.3)
     basis = np.zeros((5, 4), dtype=np.float32)
-    newton_and_bands(np.array([1], dtype=np.intp), basis, np.zeros(4, dtype=np.float32),
-                     np.ones(2), np.zeros(2, dtype=np.intp), np.ones(1), True)
+    for newton in (True, False):
+        refine_peaks(np.array([1, 3], dtype=np.intp), curve, basis, np.zeros(4, np.float32),
+                     np.ones(2), np.zeros(1, dtype=np.intp), np.ones(1), table[:5], 1.0,
+                     newton, True)
     segment_stats(np.zeros((2, 4), dtype=np.float32), 0.99)
+    joint_refine(np.array([-1e-4, 0.0, 2e-4]), np.array([0.5, 0.3, 0.2]), table[0], 4.0,
+                 np.cos(table), -np.sin(table), -1.0, 1.0, 1e-5, 16000.0, 1.5, 2)
     for dtype in (np.complex64, np.complex128):  # the tracker's spectra, and GccPhat.process's
         phat_average(np.ones((2, 3), dtype=dtype), 1, np.zeros(2, dtype=np.complex64),
                      np.zeros(2, dtype=np.float32), 0.9, True, 1e-3, np.zeros(4, dtype=np.float32))

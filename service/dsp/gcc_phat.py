@@ -20,8 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+import scipy.fft
 
-from service.dsp.compiled import newton_and_bands, phat_average, segment_stats, warm_up
+from service.dsp.compiled import phat_average, refine_peaks, segment_stats, warm_up
 from service.dsp.config import GccPhatConfig, Weighting
 from service.dsp.joint import JointRefiner
 from service.dsp.kernel import kernel_tables
@@ -113,7 +114,6 @@ class GccPhat:
         self._omega = 2.0 * np.pi * freqs[sel]
         self._edges = _band_starts(sel.size, config.signature_bands)
         self._counts = np.diff(np.append(self._edges, sel.size))
-        self._band_of = np.repeat(np.arange(self._edges.size), self._counts)  # bin -> band
         self._band_scale = sel.size / self._counts  # mean over a band's bins, times n
         step = config.grid_step_samples / sample_rate
         reach = max_tau + config.margin_samples / sample_rate
@@ -136,7 +136,6 @@ class GccPhat:
         self._step = float(self.lags[1] - self.lags[0])
         self._subgrid = SubGridKernel(kx, kv, self._step, config.clean_subgrid_height)
         warm_up()  # compiled (or loaded) here, not at the first hop of a real-time loop
-        self._lag_list = self.lags.tolist()
         self._gv = np.empty(2 * sel.size, dtype=np.float32)
         self._avg: npt.NDArray[np.complex64] | None = None
         self._auto: npt.NDArray[np.float32] | None = None
@@ -160,7 +159,7 @@ class GccPhat:
 
     def spectra(self, frame: npt.NDArray[np.float32]) -> ComplexArray:
         """(2, n_fft/2 + 1) complex spectra of the windowed frame (n_fft, 2)."""
-        return np.fft.rfft(np.ascontiguousarray(frame.T) * self.window, axis=1)
+        return scipy.fft.rfft(np.ascontiguousarray(frame.T) * self.window, axis=1)
 
     def forgetting_for(self, tau_rate: float | None) -> float:
         """Forgetting factor for an expected |tau_dot| [s/s] (None: the configured one)."""
@@ -179,7 +178,7 @@ class GccPhat:
         check = check_frame(chans, self.config)
         if check is not FrameCheck.OK:
             return self.empty(check)
-        return self.process_spectra(np.fft.rfft(chans * self.window, axis=1), tau_rate)
+        return self.process_spectra(scipy.fft.rfft(chans * self.window, axis=1), tau_rate)
 
     def empty(self, check: FrameCheck) -> GccResult:
         """The result of a hop that gives no estimate."""
@@ -229,12 +228,7 @@ class GccPhat:
             curve = (self._basis @ gv).astype(np.float64)
         else:
             curve = self._nonlin_curve(g)
-        idx = self._pick(curve)
-        taus, heights, bands = self._refine(idx, curve, gv, with_bands)
-        hl = heights.tolist()
-        order = sorted(range(len(hl)), key=hl.__getitem__, reverse=True)  # stable, highest first
-        if order != list(range(len(hl))):
-            taus, heights, bands = taus[order], heights[order], bands[order]
+        taus, heights, bands = self._refine(self._pick(curve), curve, gv, with_bands)
         return GccResult(
             taus, heights, bands, band_power, self.lag_s(), FrameCheck.OK, self._clean
         )
@@ -269,7 +263,8 @@ class GccPhat:
         gv: npt.NDArray[np.float32],
         with_bands: bool = True,
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Sub-sample lags (k,) [s], heights (k,) and band coherence (k, n_bands) of the peaks.
+        """Sub-sample lags (k,) [s], heights (k,) and band coherence (k, n_bands) of the peaks,
+        highest first (``compiled.refine_peaks``).
 
         PHAT: one Newton step from the grid point with the exact first and second derivatives
         of the continuous correlation (precomputed basis rows), the height corrected to second
@@ -277,29 +272,10 @@ class GccPhat:
         """
         if idx.size == 0:
             return np.zeros(0), np.zeros(0), np.zeros((0, self.n_bands))
-        slope, bend, bands = newton_and_bands(idx, self._basis, gv, self._omega, self._band_of,
-                                              self._band_scale, with_bands)
-        step = self._step
-        heights = curve[idx]
-        if self.config.weighting is Weighting.PHAT:
-            d12 = zip(slope.tolist(), bend.tolist(), strict=True)
-            lags, reach = self._lag_list, self._reach
-            tau_l, h_l = [], []
-            for j, h, (d1, d2) in zip(idx.tolist(), heights.tolist(), d12, strict=True):
-                delta = min(max(-d1 / d2 if d2 < 0 else 0.0, -step), step)
-                h_l.append(h + d1 * delta + 0.5 * d2 * delta * delta)
-                tau_l.append(min(max(lags[j] + delta, -reach), reach))
-            return np.array(tau_l), np.array(h_l), bands
-        else:
-            lo = np.clip(idx - 1, 0, curve.size - 1)
-            hi = np.clip(idx + 1, 0, curve.size - 1)
-            a, b, c = curve[lo], heights, curve[hi]
-            denom = a - 2 * b + c
-            inner = (lo < idx) & (hi > idx) & (denom < 0)
-            offset = np.where(inner, 0.5 * (a - c) / np.where(inner, denom, 1.0), 0.0)
-            delta = np.clip(offset, -0.5, 0.5) * step
-        taus = np.clip(self.lags[idx] + delta, -self._reach, self._reach)
-        return taus, heights, bands
+        return refine_peaks(idx, curve, self._basis, gv, self._omega, self._edges,
+                            self._band_scale, self.lags, self._reach,
+                            self.config.weighting is Weighting.PHAT, with_bands)
+
 
 def _lag_basis(lags: FloatArray, omega: FloatArray) -> npt.NDArray[np.float32]:
     """Float32 basis (n_lags, 2 n_bins), interleaved (cos, -sin) per bin and divided by n_bins,

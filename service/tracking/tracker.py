@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+import scipy.fft
 
 from service.dsp.gcc_phat import FrameCheck, GccPhat, GccResult, check_frame
 from service.dsp.ring_buffer import RingBuffer
@@ -36,6 +37,7 @@ from service.tracking.association import (
     associate_identified,
     expected_profiles,
 )
+from service.tracking.compiled import measurement_var, warm_up
 from service.tracking.config import AssociationMode, TdoaConfig
 from service.tracking.identification import (
     IdentificationAccumulator,
@@ -84,8 +86,8 @@ class TdoaTracker:
         self._ring = RingBuffer(gcfg.frame_length + gcfg.hop)
         self._frame = np.zeros((gcfg.frame_length, 2), dtype=np.float32)
         self._windowed = np.zeros((2, gcfg.frame_length), dtype=np.float32)
-        self._spectra = np.zeros((2, gcfg.frame_length // 2 + 1), dtype=np.complex64)
         self._tracks = [Track(reach=self._reach) for _ in range(self.n_sources)]
+        warm_up()  # the association kernels compiled (or loaded) now, not at a real-time hop
         self._learned: list[SourceIdentity | None] = [None] * self.n_sources
         self._profiles: FloatArray | None = None
         self._identifying: int | None = None
@@ -288,7 +290,7 @@ class TdoaTracker:
     def _analyse(self, frame: np.ndarray, rate_hint: float | None) -> list[GccResult]:
         gcc0 = self._gccs[0]  # every segment of the frame already passed the checks
         windowed = np.multiply(frame.T, gcc0.window, out=self._windowed)  # (2, n) channel-major
-        spec = np.fft.rfft(windowed, axis=1, out=self._spectra)  # reused: read within this hop
+        spec = scipy.fft.rfft(windowed, axis=1)  # float32 in, complex64 out; ~2x numpy's speed
         power = self._identifying is not None
         bands = self._profiles is not None
         return [g.process_spectra(spec, rate_hint, power, bands) for g in self._gccs]
@@ -309,18 +311,10 @@ class TdoaTracker:
             confs[self._identifying] = track.confidence
         return confs
 
-    def _meas_var(self, height: npt.ArrayLike) -> FloatArray:
-        """Measurement variance [s^2] of peaks of the given heights (lower: less trusted);
-        a few peaks per hop, so floats (``_meas_var_scalar``) rather than numpy."""
-        if isinstance(height, float):  # the gate's reference variance
-            return np.float64(self._meas_var_scalar(height))  # type: ignore[return-value]
-        heights = np.asarray(height, dtype=float).ravel().tolist()
-        return np.array([self._meas_var_scalar(h) for h in heights])
-
     def _meas_var_scalar(self, height: float) -> float:
+        """Measurement variance [s^2] of a peak of this height (lower: less trusted)."""
         tcfg = self.config.tracker
-        quality = min(1.0, max(0.25, height / tcfg.full_confidence_height))
-        return (tcfg.measurement_std_s / quality) ** 2
+        return measurement_var(height, tcfg.measurement_std_s, tcfg.full_confidence_height)
 
     def _conf(self, height: float) -> float:
         return min(1.0, max(0.0, height / self.config.tracker.full_confidence_height))
@@ -386,9 +380,9 @@ class TdoaTracker:
     def _associate(self, results: list[GccResult], u: FloatArray) -> list[Pick | None]:
         """(z [s], height, lag [s]) chosen for each track, or None."""
         if self.config.tracker.mode is AssociationMode.BAND_CODED:
-            return associate_bands(self._tracks, results, u, self.config.tracker, self._meas_var)
+            return associate_bands(self._tracks, results, u, self.config.tracker)
         return associate_identified(
-            self._tracks, results[0], u, self.config.tracker, self._meas_var, self._profiles,
+            self._tracks, results[0], u, self.config.tracker, self._profiles,
             self.config.gcc.min_peak_separation_samples / self.sample_rate,
         )
 

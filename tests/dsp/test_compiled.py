@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from service.dsp.compiled import newton_and_bands, phat_average, segment_stats
+from service.dsp.compiled import newton_and_bands, phat_average, refine_peaks, segment_stats
 
 
 def test_segment_stats_matches_numpy_and_sees_a_last_bad_sample() -> None:
@@ -33,8 +33,7 @@ def test_newton_and_bands_matches_the_matrix_products() -> None:
     edges = np.array([0, 10, 25], dtype=np.intp)
     idx = np.array([2, 5], dtype=np.intp)
     counts = np.diff(np.append(edges, n))
-    band_of = np.repeat(np.arange(edges.size), counts)
-    slope, bend, bands = newton_and_bands(idx, basis, gv, omega, band_of, n / counts, True)
+    slope, bend, bands = newton_and_bands(idx, basis, gv, omega, edges, n / counts, True)
     rows = basis[idx].astype(np.float64)
     g = gv.astype(np.float64)
     gr, gi = g[0::2], g[1::2]
@@ -67,3 +66,25 @@ def test_phat_average_matches_the_numpy_recursion() -> None:
             ref_auto = lam * ref_auto + (1 - lam) * np.abs(cross)
         weighted = ref_avg / (ref_auto + eps * ref_auto.mean() + 1e-30)
         assert gv.view(np.complex64) == pytest.approx(weighted, rel=1e-5)
+
+
+def test_refine_peaks_parabola_and_newton_steps_sorted_highest_first() -> None:
+    lags = np.arange(-8, 9) * 1e-5
+    curve = np.exp(-(((lags - 2.3e-5) / 2e-5) ** 2)) + 0.5 * np.exp(-(((lags + 5e-5) / 2e-5) ** 2))
+    idx = np.array([3, 10], dtype=np.intp)  # the lower peak first: the result is re-ordered
+    n = 6
+    basis = np.zeros((lags.size, 2 * n), dtype=np.float32)
+    gv = np.zeros(2 * n, dtype=np.float32)
+    taus, heights, _ = refine_peaks(idx, curve, basis, gv, np.ones(n),
+                                    np.zeros(1, dtype=np.intp), np.ones(1), lags, 7e-5, False,
+                                    False)
+    a, b, c = curve[9], curve[10], curve[11]
+    want = lags[10] + 0.5 * (a - c) / (a - 2 * b + c) * 1e-5
+    assert taus[0] == pytest.approx(want, rel=1e-12) and heights[0] == curve[10]
+    assert taus[1] == pytest.approx(lags[3] + 0.5 * (curve[2] - curve[4]) /
+                                    (curve[2] - 2 * curve[3] + curve[4]) * 1e-5, rel=1e-12)
+    # Newton on a zero cross-spectrum: no step (R'' = 0), heights kept, equal ones in order
+    flat = np.full(lags.size, 0.25)
+    taus, heights, _ = refine_peaks(idx, flat, basis, gv, np.ones(n), np.zeros(1, dtype=np.intp),
+                                    np.ones(1), lags, 7e-5, True, False)
+    assert taus.tolist() == [lags[3], lags[10]] and heights.tolist() == [0.25, 0.25]
