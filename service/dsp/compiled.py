@@ -310,6 +310,7 @@ def warm_up() -> None:
                      np.ones(2), np.zeros(1, dtype=np.intp), np.ones(1), table[:5], 1.0,
                      newton, True)
     segment_stats(np.zeros((2, 4), dtype=np.float32), 0.99)
+    segment_stats(np.zeros((4, 2), dtype=np.float32).T, 0.99)  # a ring's view, transposed
     joint_refine(np.array([-1e-4, 0.0, 2e-4]), np.array([0.5, 0.3, 0.2]), table[0], 4.0,
                  np.cos(table), -np.sin(table), -1.0, 1.0, 1e-5, 16000.0, 1.5, 2)
     for dtype in (np.complex64, np.complex128):  # the tracker's spectra, and GccPhat.process's

@@ -45,8 +45,9 @@ class FrameCheck(enum.Enum):
 def check_frame(frame: npt.NDArray[np.float32], config: GccPhatConfig) -> FrameCheck:
     """Classify one analysis window (n, 2) or channel-major (2, n) float [FS] as usable or not
     (one compiled pass over the samples, ``compiled.segment_stats``)."""
-    chans = frame if frame.shape[0] <= frame.shape[-1] else frame.T
-    chans = np.ascontiguousarray(chans, dtype=np.float32)
+    chans = frame if frame.shape[0] <= frame.shape[-1] else frame.T  # a view: no copy
+    if chans.dtype != np.float32:
+        chans = chans.astype(np.float32)
     finite, var, clipped = segment_stats(chans, config.clip_level)
     if not finite:
         return FrameCheck.NON_FINITE

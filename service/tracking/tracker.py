@@ -356,12 +356,13 @@ class TdoaTracker:
         """Measurement-variance factor per track: large when another live track is so near
         that the two sources' correlation peaks pull on each other."""
         tcfg = self.config.tracker
-        live = [t for t in self._tracks if t.started and t.state is not TrackState.LOST]
-        out = []
-        for t in self._tracks:
-            near = any(o is not t and abs(o.tau - t.tau) < tcfg.interference_separation_s
-                       for o in live)
-            out.append(tcfg.interference_inflation if near else 1.0)
+        taus = [t.tau for t in self._tracks]
+        live = [i for i, t in enumerate(self._tracks)
+                if t.started and t.state is not TrackState.LOST]
+        sep, out = tcfg.interference_separation_s, [1.0] * len(taus)
+        for i, tau in enumerate(taus):
+            if any(j != i and abs(taus[j] - tau) < sep for j in live):
+                out[i] = tcfg.interference_inflation
         return out
 
     def _joint(self, picks: list[Pick | None]) -> list[Pick | None]:
