@@ -87,66 +87,102 @@ def clean_pick(curve: FloatArray, grid_kernel: FloatArray, max_peaks: int, min_r
 
 
 @numba.njit(cache=True, nogil=True, fastmath=True)
-def newton_and_bands(idx: npt.NDArray[np.intp], basis: npt.NDArray[np.float32],
+def lag_curve(half_basis: npt.NDArray[np.float32],
+              gv: npt.NDArray[np.float32]) -> FloatArray:
+    """R on the whole symmetric lag grid (2 h - 1,) from the basis rows of the lags >= 0
+    (h, 2 n) and the weighted cross-spectrum gv (2 n,) interleaved (Re, Im).
+
+    A row is (cos, -sin)(w tau) / n; at -tau the sines change sign, so with E and O the sums
+    over the cosine and sine columns R(tau) = E + O and R(-tau) = E - O: half the basis read
+    per hop for the same products (float32 sums, as BLAS's).
+    """
+    h, n2 = half_basis.shape
+    curve = np.empty(2 * h - 1)
+    for r in range(h):
+        row = half_basis[r]
+        even = np.float32(0.0)
+        odd = np.float32(0.0)
+        for m in range(n2 // 2):
+            even += row[2 * m] * gv[2 * m]
+            odd += row[2 * m + 1] * gv[2 * m + 1]
+        curve[h - 1 + r] = even + odd
+        curve[h - 1 - r] = even - odd
+    return curve
+
+
+@numba.njit(cache=True, nogil=True, fastmath=True)
+def newton_and_bands(idx: npt.NDArray[np.intp], half_basis: npt.NDArray[np.float32],
                      gv: npt.NDArray[np.float32], omega: FloatArray,
                      band_starts: npt.NDArray[np.intp], band_scale: FloatArray,
                      with_bands: bool) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Per peak p at grid index idx[p]: R' and R'' of the continuous correlation there, and
-    its correlation restricted to each band (``gcc_phat.GccPhat._refine``), in one pass.
+    """Per peak p at grid index idx[p] of the symmetric lag grid (``lag_curve``): R' and R''
+    of the continuous correlation there, and its correlation restricted to each band
+    (``gcc_phat.GccPhat._refine``), in one pass.
 
-    basis (n_lags, 2 n) interleaved (cos, -sin) / n; gv (2 n,) interleaved (Re, Im) of the
-    weighted cross-spectrum; omega (n,) [rad/s]; band_starts (n_bands,) the first bin of each
-    (contiguous) band; band_scale (n_bands,) n / bins in the band. Returns slope (k,),
-    bend (k,), bands (k, n_bands) (zeros unless ``with_bands``).
+    half_basis (h, 2 n) interleaved (cos, -sin) / n of the lags >= 0 (grid index h - 1 is
+    lag 0); gv (2 n,) interleaved (Re, Im) of the weighted cross-spectrum; omega (n,)
+    [rad/s]; band_starts (n_bands,) the first bin of each (contiguous) band; band_scale
+    (n_bands,) n / bins in the band. Returns slope (k,), bend (k,), bands (k, n_bands)
+    (zeros unless ``with_bands``).
 
     R' and R'' are the row's dot products with the cross-spectrum weighted by j w and -w^2
     (built once per call) and a band's correlation its dot product with the cross-spectrum
     over the band's bins: unit-stride float32 sums that the compiler vectorises (relative
-    error ~1e-7, the float32 of the data).
+    error ~1e-7, the float32 of the data). A negative lag reads the row of its opposite with
+    the conjugate cross-spectrum: R, R'' and the bands are those, R' changes sign.
     """
     k, n, n_bands = idx.size, omega.size, band_scale.size
-    w1, w2 = np.empty(2 * n, dtype=np.float32), np.empty(2 * n, dtype=np.float32)
-    for m in range(n):
-        gr, gi, w = gv[2 * m], gv[2 * m + 1], np.float32(omega[m])
-        w1[2 * m], w1[2 * m + 1] = -w * gi, w * gr
-        w2[2 * m], w2[2 * m + 1] = -w * w * gr, -w * w * gi
+    zero = half_basis.shape[0] - 1
+    gvs = np.empty((2, 2 * n), dtype=np.float32)  # gv and its conjugate
+    w1s, w2s = np.empty((2, 2 * n), dtype=np.float32), np.empty((2, 2 * n), dtype=np.float32)
+    for c in range(2):
+        sign = np.float32(1.0 - 2.0 * c)
+        for m in range(n):
+            gr, gi, w = gv[2 * m], sign * gv[2 * m + 1], np.float32(omega[m])
+            gvs[c, 2 * m], gvs[c, 2 * m + 1] = gr, gi
+            w1s[c, 2 * m], w1s[c, 2 * m + 1] = -w * gi, w * gr
+            w2s[c, 2 * m], w2s[c, 2 * m + 1] = -w * w * gr, -w * w * gi
     slope, bend = np.zeros(k), np.zeros(k)
     bands = np.zeros((k, n_bands))
     for p in range(k):
-        row = basis[idx[p]]
+        c = 1 if idx[p] < zero else 0
+        row, g = half_basis[abs(idx[p] - zero)], gvs[c]
+        w1, w2 = w1s[c], w2s[c]
         d1 = np.float32(0.0)
         d2 = np.float32(0.0)
         for j in range(2 * n):
             d1 += row[j] * w1[j]
             d2 += row[j] * w2[j]
-        slope[p], bend[p] = d1, d2
+        slope[p], bend[p] = -d1 if c else d1, d2
         if not with_bands:
             continue
         for b in range(n_bands):
             start = 2 * band_starts[b]
             count = (2 * band_starts[b + 1] if b + 1 < n_bands else 2 * n) - start
-            part, g = row[start : start + count], gv[start : start + count]
+            part, gb = row[start : start + count], g[start : start + count]
             corr = np.float32(0.0)
             for j in range(count):  # a loop from 0 over slices: the form that vectorises
-                corr += part[j] * g[j]
+                corr += part[j] * gb[j]
             bands[p, b] = corr * band_scale[b]
     return slope, bend, bands
 
 
 @numba.njit(cache=True, nogil=True)
-def refine_peaks(idx: npt.NDArray[np.intp], curve: FloatArray, basis: npt.NDArray[np.float32],
+def refine_peaks(idx: npt.NDArray[np.intp], curve: FloatArray,
+                 half_basis: npt.NDArray[np.float32],
                  gv: npt.NDArray[np.float32], omega: FloatArray,
                  band_starts: npt.NDArray[np.intp],
                  band_scale: FloatArray, lags: FloatArray, reach: float, newton: bool,
                  with_bands: bool) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Sub-sample lags (k,) [s], heights (k,) and band coherence (k, n_bands) of the peaks at
-    grid indices idx of ``curve`` (``gcc_phat.GccPhat._refine``), highest first (stable).
+    grid indices idx of ``curve`` (``gcc_phat.GccPhat._refine``), highest first (stable);
+    half_basis as in ``newton_and_bands``, lags (2 h - 1,) [s] the grid.
 
     newton (PHAT): one Newton step from the grid point on the exact continuous correlation,
     at most one grid step, the height corrected to second order; else a parabola through the
     grid neighbours (at most half a step) and the grid height. Lags clamped to +-reach.
     """
-    slope, bend, bands = newton_and_bands(idx, basis, gv, omega, band_starts, band_scale,
+    slope, bend, bands = newton_and_bands(idx, half_basis, gv, omega, band_starts, band_scale,
                                           with_bands)
     k, step = idx.size, lags[1] - lags[0]
     taus, heights = np.empty(k), np.empty(k)
@@ -304,7 +340,8 @@ def warm_up() -> None:
     curve = np.array([0.0, 1.0, 0.2, 0.5, 0.0])
     table = np.linspace(-1.0, 1.0, 9)
     clean_pick(curve, np.zeros(9), 2, 0.05, 1, table, np.cos(table), 0.1, 0.3)
-    basis = np.zeros((5, 4), dtype=np.float32)
+    basis = np.zeros((3, 4), dtype=np.float32)
+    lag_curve(basis, np.zeros(4, dtype=np.float32))
     for newton in (True, False):
         refine_peaks(np.array([1, 3], dtype=np.intp), curve, basis, np.zeros(4, np.float32),
                      np.ones(2), np.zeros(1, dtype=np.intp), np.ones(1), table[:5], 1.0,

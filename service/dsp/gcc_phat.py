@@ -5,8 +5,9 @@ and x2 that of microphone 2 (column 1), the cross-spectrum is G = X2 conj(X1) an
 correlation R(tau) = mean_k Re(G_k exp(j w_k tau)) peaks at tau = t2 - t1, positive when the
 source is nearer microphone 1 (it reaches microphone 1 first).
 
-Peaks are searched on a coarse lag grid (|tau| <= d/c + margin) by a matrix product with a
-precomputed cos/sin basis restricted to the band, then refined by two Newton steps on the exact
+Peaks are searched on a coarse lag grid (|tau| <= d/c + margin) by products with a
+precomputed cos/sin basis restricted to the band (its rows for the lags >= 0 only: at -tau the
+sines change sign, ``compiled.lag_curve``), then refined by two Newton steps on the exact
 continuous correlation (PHAT) or by a parabola (NONLIN). A peak's height is R at the refined lag,
 in [-1, 1] (1 = one perfectly coherent source), and its band coherence is the same sum restricted
 to each signature band: the spectral fingerprint of whatever produced the peak.
@@ -22,7 +23,7 @@ import numpy as np
 import numpy.typing as npt
 import scipy.fft
 
-from service.dsp.compiled import phat_average, refine_peaks, segment_stats, warm_up
+from service.dsp.compiled import lag_curve, phat_average, refine_peaks, segment_stats, warm_up
 from service.dsp.config import GccPhatConfig, Weighting
 from service.dsp.joint import JointRefiner
 from service.dsp.kernel import kernel_tables
@@ -120,10 +121,11 @@ class GccPhat:
         reach = max_tau + config.margin_samples / sample_rate
         half = int(np.ceil(reach / step))
         self.lags = np.arange(-half, half + 1) * step
-        self._basis = _lag_basis(self.lags, self._omega)
-        self._n32 = np.float32(sel.size)
-        self._cos = np.ascontiguousarray(self._basis[:, 0::2]) * self._n32
-        self._msin = np.ascontiguousarray(self._basis[:, 1::2]) * self._n32
+        self._half_basis = _lag_basis(self.lags[half:], self._omega)  # lags >= 0
+        if config.weighting is Weighting.NONLIN:
+            basis = _lag_basis(self.lags, self._omega) * np.float32(sel.size)
+            self._cos = np.ascontiguousarray(basis[:, 0::2])
+            self._msin = np.ascontiguousarray(basis[:, 1::2])
         self._reach = reach
         kx, kv, kd = kernel_tables(self._omega, reach)
         k2 = -float(np.mean(self._omega**2))  # K''(0)
@@ -226,7 +228,7 @@ class GccPhat:
         else:
             band_power = np.zeros(self.n_bands)
         if self.config.weighting is Weighting.PHAT:
-            curve = (self._basis @ gv).astype(np.float64)
+            curve = lag_curve(self._half_basis, gv)
         else:
             curve = self._nonlin_curve(g)
         taus, heights, bands = self._refine(self._pick(curve), curve, gv, with_bands)
@@ -273,7 +275,7 @@ class GccPhat:
         """
         if idx.size == 0:
             return np.zeros(0), np.zeros(0), np.zeros((0, self.n_bands))
-        return refine_peaks(idx, curve, self._basis, gv, self._omega, self._edges,
+        return refine_peaks(idx, curve, self._half_basis, gv, self._omega, self._edges,
                             self._band_scale, self.lags, self._reach,
                             self.config.weighting is Weighting.PHAT, with_bands)
 

@@ -5,7 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from service.dsp.compiled import newton_and_bands, phat_average, refine_peaks, segment_stats
+from service.dsp.compiled import (
+    lag_curve,
+    newton_and_bands,
+    phat_average,
+    refine_peaks,
+    segment_stats,
+)
 
 
 def test_segment_stats_matches_numpy_and_sees_a_last_bad_sample() -> None:
@@ -24,26 +30,33 @@ def test_segment_stats_matches_numpy_and_sees_a_last_bad_sample() -> None:
     assert segment_stats(dc, 0.99)[1].tolist() == [0.0, 0.0]  # DC is exactly zero variance
 
 
-def test_newton_and_bands_matches_the_matrix_products() -> None:
+def _half_basis(lags: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """(cos, -sin)(w tau) / n of the lags >= 0, interleaved per bin, float32."""
+    phase = np.outer(lags[lags.size // 2 :], omega)
+    out = np.empty((phase.shape[0], 2 * omega.size))
+    out[:, 0::2], out[:, 1::2] = np.cos(phase), -np.sin(phase)
+    return (out / omega.size).astype(np.float32)
+
+
+def test_curve_and_newton_terms_match_the_continuous_correlation() -> None:
     rng = np.random.default_rng(1)
-    n, lags = 40, 9
+    n = 40
     omega = np.linspace(100.0, 20000.0, n)
-    basis = rng.standard_normal((lags, 2 * n)).astype(np.float32)
+    lags = np.arange(-6, 7) * 2e-5  # symmetric grid, index 6 is lag 0
+    basis = _half_basis(lags, omega)
     gv = rng.standard_normal(2 * n).astype(np.float32)
+    g = gv.astype(np.float64)[0::2] + 1j * gv.astype(np.float64)[1::2]
+    phase = np.exp(1j * np.outer(lags, omega))
+    assert lag_curve(basis, gv) == pytest.approx((phase @ g).real / n, abs=1e-6)
     edges = np.array([0, 10, 25], dtype=np.intp)
-    idx = np.array([2, 5], dtype=np.intp)
     counts = np.diff(np.append(edges, n))
+    idx = np.array([1, 6, 11], dtype=np.intp)  # a negative lag, zero, a positive lag
     slope, bend, bands = newton_and_bands(idx, basis, gv, omega, edges, n / counts, True)
-    rows = basis[idx].astype(np.float64)
-    g = gv.astype(np.float64)
-    gr, gi = g[0::2], g[1::2]
-    w1 = np.empty(2 * n)
-    w1[0::2], w1[1::2] = -omega * gi, omega * gr
-    w2 = np.repeat(-(omega**2), 2) * g
-    assert slope == pytest.approx(rows @ w1, rel=1e-6)
-    assert bend == pytest.approx(rows @ w2, rel=1e-6)
-    contrib = n * (rows[:, 0::2] * gr + rows[:, 1::2] * gi)
-    assert bands == pytest.approx(np.add.reduceat(contrib, edges, axis=1) / counts, rel=1e-6)
+    terms = phase[idx] * g / n  # the bins' terms of R at each lag
+    assert slope == pytest.approx((terms * 1j * omega).real.sum(axis=1), rel=1e-5)
+    assert bend == pytest.approx((-terms * omega**2).real.sum(axis=1), rel=1e-5)
+    want = np.add.reduceat(n * terms.real, edges, axis=1) / counts
+    assert bands == pytest.approx(want, rel=1e-5, abs=1e-6)
 
 
 def test_phat_average_matches_the_numpy_recursion() -> None:
@@ -73,7 +86,7 @@ def test_refine_peaks_parabola_and_newton_steps_sorted_highest_first() -> None:
     curve = np.exp(-(((lags - 2.3e-5) / 2e-5) ** 2)) + 0.5 * np.exp(-(((lags + 5e-5) / 2e-5) ** 2))
     idx = np.array([3, 10], dtype=np.intp)  # the lower peak first: the result is re-ordered
     n = 6
-    basis = np.zeros((lags.size, 2 * n), dtype=np.float32)
+    basis = np.zeros((lags.size // 2 + 1, 2 * n), dtype=np.float32)
     gv = np.zeros(2 * n, dtype=np.float32)
     taus, heights, _ = refine_peaks(idx, curve, basis, gv, np.ones(n),
                                     np.zeros(1, dtype=np.intp), np.ones(1), lags, 7e-5, False,
