@@ -194,7 +194,9 @@ class TdoaTracker:
         """Feed one block; one TdoaTracks per hop completed inside it.
 
         tau_rate : (n_sources,) predicted d tau/dt [s/s] = J_tau u from the commanded velocity,
-            or None when the motion is unknown (non-finite entries count as unknown).
+            or None when the motion is unknown (non-finite entries count as unknown). An entry
+            of exactly 0 says the array is commanded still: the sources being static, that
+            track's unexplained rate is reset (``Track.hold_still``).
         """
         samples = np.asarray(block.samples)
         if samples.ndim != 2 or samples.shape[1] != 2:
@@ -325,6 +327,8 @@ class TdoaTracker:
         ul, kl = u.tolist(), known.tolist()
         for i, t in enumerate(self._tracks):
             noise = tcfg.rate_noise_aided if kl[i] else tcfg.rate_noise_free
+            if kl[i] and ul[i] == 0.0 and t.state is not TrackState.TRACKING:
+                t.hold_still()  # commanded still, no measurement: static sources do not move
             t.predict(dt, ul[i], noise, tcfg.tau_noise)
         valid = all(r.valid for r in results)
         picks = self._associate(results, u) if valid else [None] * self.n_sources

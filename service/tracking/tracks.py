@@ -48,6 +48,16 @@ class Track:
         self.started = True
         self.coast_s = 0.0
 
+    def hold_still(self) -> None:
+        """The array is commanded still (a given input rate of exactly 0) and this track got
+        no measurement: static sources do not move, so it coasts with b = 0. Without this a
+        track coasting through a hold drifted on the b it learnt while moving — b absorbs
+        the motion prior's error, e.g. the desired distances in J_tau — onto another source
+        (Fig. 4 run 76 at gamma 0.9 with L(s, ell*): 250 us in 2 s of HOLD, the identities
+        swapped). A track with measurements keeps its b (they correct it): resetting every
+        track's b and its variance lost three other Fig. 4 runs with L(s, ell)."""
+        self.rate_bias = 0.0
+
     def predict(self, dt: float, u: float, rate_noise: float, tau_noise: float) -> None:
         """Propagate by ``dt`` [s] with input rate ``u`` [s/s] (white-acceleration noise)."""
         if not self.started or dt <= 0.0:

@@ -1,5 +1,6 @@
 """TdoaTracker end to end: identification, streaming equivalence, bad blocks, crossing sources."""
 
+import copy
 import itertools
 import math
 
@@ -215,3 +216,29 @@ def test_identify_runs_the_whole_protocol(mix) -> None:
     identity = tracker.identify(blocks)
     np.testing.assert_allclose(identity.taus(), TAUS[:2], atol=3e-6)
     assert all(s.n_hops > 0 and len(s.band_power) == 16 for s in identity.sources)
+
+
+def test_a_coasting_track_holds_still_when_the_array_is_commanded_still(mix) -> None:
+    # the array turns with no motion given (the track learns the whole rate as its own), then
+    # the audio goes silent: with the motion unknown the track coasts on that rate; told that
+    # the array is still (tau_rate = 0: static sources, J_tau 0 = 0) it stays where it was
+    omega, n_id, n_turn = math.radians(20.0), int(0.5 * FS), int(1.5 * FS)
+
+    def tau_fn(t: np.ndarray) -> np.ndarray:
+        return A * np.cos(math.radians(70.0) - omega * t)
+
+    tracker = TdoaTracker(TdoaConfig(), 1, D, FS)
+    tracker.begin_identification(0)
+    push_all(tracker, mix([const(float(tau_fn(np.zeros(1))[0]))], n_id, seed=60), 0)
+    tracker.end_identification()
+    push_all(tracker, mix([tau_fn], n_turn, seed=61), n_id)
+    rate = float(A * omega * math.sin(math.radians(70.0) - omega * n_turn / FS))
+    unknown = copy.deepcopy(tracker)
+    silence = np.zeros((int(0.5 * FS), 2), dtype=np.float32)
+    still = push_all(tracker, silence, n_id + n_turn, rate=np.zeros(1))
+    coasting = push_all(unknown, silence, n_id + n_turn)
+    # the first hop's window still ends in the turn's audio; the next ones see only silence
+    assert all(o.sources[0].state is TrackState.COASTING for o in still[1:] + coasting[1:])
+    assert abs(still[-1].sources[0].tau_s - still[1].sources[0].tau_s) < 1e-9
+    drift = coasting[-1].sources[0].tau_s - coasting[1].sources[0].tau_s
+    assert drift == pytest.approx(rate * (len(coasting) - 2) * 512 / FS, rel=0.5)
