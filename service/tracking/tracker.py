@@ -196,7 +196,8 @@ class TdoaTracker:
         tau_rate : (n_sources,) predicted d tau/dt [s/s] = J_tau u from the commanded velocity,
             or None when the motion is unknown (non-finite entries count as unknown). An entry
             of exactly 0 says the array is commanded still: the sources being static, that
-            track's unexplained rate is reset (``Track.hold_still``).
+            track coasts without its unexplained rate while it has no measurement
+            (``Track.hold_still``).
         """
         samples = np.asarray(block.samples)
         if samples.ndim != 2 or samples.shape[1] != 2:
