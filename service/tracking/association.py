@@ -74,14 +74,17 @@ def assign(
 Pick = tuple[float, float, float]  # (tau [s], height [1], lag [s]) given to one track
 
 
-def _limits(cfg: TrackerConfig, cleaned: bool, min_separation_s: float) -> FloatArray:
-    """The thresholds of ``compiled.associate_peaks``, in its order."""
+def _limits(cfg: TrackerConfig, cleaned: bool, min_separation_s: float
+            ) -> compiled.AssociationLimits:
+    """The thresholds of the association kernels for a hop (cleaned: CLEAN picked its peaks)."""
     relative = cfg.min_relative_height_cleaned if cleaned else cfg.min_relative_height
-    return np.array([
-        cfg.min_height, relative, cfg.measurement_std_s, cfg.full_confidence_height,
-        cfg.gate_sigmas, cfg.gate_min_s, cfg.gate_max_s, cfg.signature_weight, min_separation_s,
-        cfg.merge_separation_s, cfg.reacquire_height, cfg.reacquire_relative,
-    ])
+    return compiled.AssociationLimits(
+        float(cfg.min_height), float(relative), float(cfg.measurement_std_s),
+        float(cfg.full_confidence_height), float(cfg.gate_sigmas), float(cfg.gate_min_s),
+        float(cfg.gate_max_s), float(cfg.signature_weight), float(min_separation_s),
+        float(cfg.merge_separation_s), float(cfg.reacquire_height),
+        float(cfg.reacquire_relative),
+    )
 
 
 def _track_arrays(tracks: Sequence[Track]) -> tuple[FloatArray, FloatArray, BoolArray, BoolArray]:
@@ -142,7 +145,7 @@ def associate_bands(
         if result.taus.size == 0:
             continue
         limits = _limits(cfg, result.cleaned, 0.0)
-        strong = compiled.strong_peaks(result.heights, limits[0], limits[1])
+        strong = compiled.strong_peaks(result.heights, limits.min_height, limits.relative_height)
         if strong.size == 0:
             continue
         z, h = result.taus[strong], result.heights[strong]

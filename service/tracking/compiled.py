@@ -12,6 +12,7 @@ documented in ``association``, which calls these kernels; units are those of its
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -22,6 +23,23 @@ IntArray = npt.NDArray[np.intp]
 BoolArray = npt.NDArray[np.bool_]
 
 FORBIDDEN = 1e9  # cost of a pair that may never match (a finite cost keeps the solver exact)
+
+
+class AssociationLimits(NamedTuple):
+    """The association's thresholds (``TrackerConfig``), as one argument of the kernels."""
+
+    min_height: float  # a peak lower than this is never a source
+    relative_height: float  # ... nor one lower than this share of the hop's highest
+    measurement_std_s: float  # [s] of a full-confidence peak
+    full_confidence_height: float  # a peak this high has full confidence
+    gate_sigmas: float  # gate half-width in innovation sigmas; a miss costs its square
+    gate_min_s: float  # [s] the gate is clamped to [gate_min_s, gate_max_s]
+    gate_max_s: float
+    signature_weight: float  # weight of the signature mismatch in the cost (0: unused)
+    min_separation_s: float  # [s] a live track claims the peaks this near, at least
+    merge_separation_s: float  # [s] tracks nearer than this take no peak
+    reacquire_height: float  # a lost or new track takes only peaks this high ...
+    reacquire_relative: float  # ... and this share of the hop's highest
 
 
 @numba.njit(cache=True, nogil=True)
@@ -155,21 +173,22 @@ def measurement_var(height: float, std: float, full_height: float) -> float:
 
 @numba.njit(cache=True, nogil=True)
 def innovations(z: FloatArray, h: FloatArray, lag_s: float, tau: FloatArray, p00: FloatArray,
-                u: FloatArray, limits: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray,
-                                                           FloatArray]:
+                u: FloatArray, limits: AssociationLimits
+                ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """Innovation y (n, k) [s] and its variance S (n, k) [s^2] of peaks (z [s], heights h) for
     tracks (tau [s], p00 [s^2], input rate u [s/s], each (n,)), the gate half-width (n,) [s] and
     the S of a full-confidence peak (n,) [s^2]. The peaks are lag_s old: z + lag_s u is
-    compared with tau. limits as in ``associate_peaks``."""
+    compared with tau."""
     n, k = tau.size, z.size
-    std, full, sigmas = limits[2], limits[3], limits[4]
+    std, full, sigmas = limits.measurement_std_s, limits.full_confidence_height, limits.gate_sigmas
     y, s = np.empty((n, k)), np.empty((n, k))
     gate, best = np.empty(n), np.empty(n)
     r1 = measurement_var(1.0, std, full)
     for a in range(n):
         shift = lag_s * u[a] - tau[a]
         best[a] = p00[a] + r1  # S of a full-confidence peak: the gate and the likelihood
-        gate[a] = min(max(sigmas * math.sqrt(max(best[a], 0.0)), limits[5]), limits[6])
+        width = sigmas * math.sqrt(max(best[a], 0.0))
+        gate[a] = min(max(width, limits.gate_min_s), limits.gate_max_s)
         for j in range(k):
             y[a, j] = z[j] + shift
             s[a, j] = p00[a] + measurement_var(h[j], std, full)
@@ -186,19 +205,16 @@ def strong_peaks(heights: FloatArray, min_height: float, relative: float) -> Int
 @numba.njit(cache=True, nogil=True)
 def associate_peaks(taus: FloatArray, heights: FloatArray, band_coherence: FloatArray,
                     lag_s: float, tau: FloatArray, p00: FloatArray, started: BoolArray,
-                    live: BoolArray, u: FloatArray, profiles: FloatArray, limits: FloatArray,
+                    live: BoolArray, u: FloatArray, profiles: FloatArray, limits: AssociationLimits,
                     use_best: bool) -> IntArray:
     """Peak index (into ``taus``) given to each track (n,), or -1 (``associate_identified``).
 
     taus, heights (k,) highest first, band_coherence (k, n_bands); tracks: tau, p00, u (n,),
     started / live (n,) bool; profiles (n, n_bands), empty when signatures are not used.
-    limits: (min_height, relative_height, measurement_std_s, full_confidence_height,
-    gate_sigmas, gate_min_s, gate_max_s, signature_weight, min_separation_s,
-    merge_separation_s, reacquire_height, reacquire_relative).
     """
     n = tau.size
     picks = np.full(n, -1, dtype=np.intp)
-    strong = strong_peaks(heights, limits[0], limits[1])
+    strong = strong_peaks(heights, limits.min_height, limits.relative_height)
     k = strong.size
     if k == 0:
         return picks
@@ -218,38 +234,39 @@ def associate_peaks(taus: FloatArray, heights: FloatArray, band_coherence: Float
 @numba.njit(cache=True, nogil=True)
 def _assign_live(z: FloatArray, h: FloatArray, bands: FloatArray, lag_s: float,
                  tau: FloatArray, p00: FloatArray, u: FloatArray, profiles: FloatArray,
-                 rows: IntArray, limits: FloatArray, use_best: bool, picks: IntArray,
+                 rows: IntArray, limits: AssociationLimits, use_best: bool, picks: IntArray,
                  claimed: BoolArray) -> None:
     """Global assignment of the strong peaks (z, h) to the live tracks ``rows``; claims the
     peaks within reach of a live track; merged tracks take nothing."""
     n, k = rows.size, z.size
     y, s, gate, best = innovations(z, h, lag_s, tau[rows], p00[rows], u[rows], limits)
-    if profiles.shape[0] and limits[7] > 0:
-        extra = limits[7] * signature_mismatch(bands, profiles[rows])
+    if profiles.shape[0] and limits.signature_weight > 0:
+        extra = limits.signature_weight * signature_mismatch(bands, profiles[rows])
     else:
         extra = np.zeros((n, k))
-    chosen = gated_assignment(y, s, np.ones((n, k), dtype=np.bool_), gate, limits[4] ** 2,
+    chosen = gated_assignment(y, s, np.ones((n, k), dtype=np.bool_), gate, limits.gate_sigmas ** 2,
                               extra, best, use_best)
     for a in range(n):
         if chosen[a] >= 0:
             picks[rows[a]] = chosen[a]
             claimed[chosen[a]] = True
-        reach = max(gate[a], limits[8])
+        reach = max(gate[a], limits.min_separation_s)
         for j in range(k):
             claimed[j] |= abs(y[a, j]) <= reach
     for a in range(n):  # tracks closer than the merge separation take no peak this hop
         for b in range(n):
-            if b != a and abs(tau[rows[a]] - tau[rows[b]]) < limits[9]:
+            if b != a and abs(tau[rows[a]] - tau[rows[b]]) < limits.merge_separation_s:
                 picks[rows[a]] = -1
                 break
 
 
 @numba.njit(cache=True, nogil=True)
 def _reacquire(z: FloatArray, h: FloatArray, tau: FloatArray, started: BoolArray,
-               live: BoolArray, limits: FloatArray, picks: IntArray, claimed: BoolArray) -> None:
+               live: BoolArray, limits: AssociationLimits, picks: IntArray,
+               claimed: BoolArray) -> None:
     """Lost tracks take the free peaks nearest their last tau, jointly; never-started tracks
     then take the highest free peaks, in track order."""
-    floor = max(limits[10], limits[11] * h[0])
+    floor = max(limits.reacquire_height, limits.reacquire_relative * h[0])
     free = np.nonzero(~claimed & (h >= floor))[0]
     lost = np.nonzero(~live & started)[0]
     if lost.size and free.size:
@@ -273,7 +290,7 @@ def _reacquire(z: FloatArray, h: FloatArray, tau: FloatArray, started: BoolArray
 def warm_up() -> None:
     """Compile (or load from the cache) every kernel, on tiny inputs."""
     one, two = np.zeros(1), np.zeros(2)
-    limits = np.array([0.05, 0.1, 5e-6, 0.3, 4.0, 2e-5, 6e-5, 0.0, 6e-5, 1e-5, 0.08, 0.5])
+    limits = AssociationLimits(0.05, 0.1, 5e-6, 0.3, 4.0, 2e-5, 6e-5, 0.0, 6e-5, 1e-5, 0.08, 0.5)
     associate_peaks(np.array([1e-4, -2e-4]), np.array([0.5, 0.2]), np.zeros((2, 3)), 0.07, one,
                     one + 1e-10, one > -1, one > -1, one, np.zeros((0, 3)), limits, True)
     associate_peaks(two, two, np.zeros((2, 3)), 0.0, two, two, two > 0, two > 0, two,

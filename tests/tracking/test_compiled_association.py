@@ -6,14 +6,18 @@ from scipy.optimize import linear_sum_assignment
 
 from service.tracking.compiled import (
     FORBIDDEN,
+    AssociationLimits,
     associate_peaks,
     gated_assignment,
     min_cost_assignment,
 )
 
-# min_height, relative, std, full height, gate sigmas, gate min/max, signature weight,
-# min separation, merge separation, reacquire height, reacquire relative
-LIMITS = np.array([0.02, 0.1, 5e-6, 0.3, 4.0, 20e-6, 60e-6, 0.0, 60e-6, 10e-6, 0.08, 0.5])
+LIMITS = AssociationLimits(
+    min_height=0.02, relative_height=0.1, measurement_std_s=5e-6, full_confidence_height=0.3,
+    gate_sigmas=4.0, gate_min_s=20e-6, gate_max_s=60e-6, signature_weight=0.0,
+    min_separation_s=60e-6, merge_separation_s=10e-6, reacquire_height=0.08,
+    reacquire_relative=0.5,
+)
 NO_PROFILES = np.zeros((0, 4))
 
 
