@@ -72,11 +72,11 @@ class Mounting:
 
     def mic_to_base(self, u: FloatArray, stamp: float = 0.0) -> Twist2D:
         """Base-frame twist that moves the mic frame with u = (vx, vy, wz) given in F_M."""
-        u = np.asarray(u, dtype=float).reshape(3)
-        w = float(u[2])
-        v_mic_in_base = _rot(self.yaw) @ u[:2]
-        v_base = v_mic_in_base - w * np.array([-self.offset_y, self.offset_x])
-        return Twist2D(float(v_base[0]), float(v_base[1]), w, stamp)
+        vx, vy, w = np.asarray(u, dtype=float).reshape(3).tolist()
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        # R(yaw) (vx, vy), minus the lever arm's w x offset; plain floats: numpy costs more here
+        return Twist2D(c * vx - s * vy + w * self.offset_y, s * vx + c * vy - w * self.offset_x,
+                       w, stamp)
 
     def base_to_mic(self, twist: Twist2D) -> FloatArray:
         """u = (vx, vy, wz) (3,) of the mic frame in F_M for a base-frame twist."""

@@ -106,7 +106,7 @@ def measure_latency(
             runner.run(stop)
             timer.cancel()
         deadline = time.monotonic() + 1.0
-        while len(received) < len(ticks) + 1 and time.monotonic() < deadline:
+        while len(received) < len(ticks) and time.monotonic() < deadline:
             time.sleep(0.01)
         sub.undeclare()
     latencies, puts, seen = [], [], set()
@@ -116,7 +116,7 @@ def measure_latency(
             latencies.append(got - arrival)
             puts.append(put - arrival)
     skip = int(3 * IDENTIFY_S / 0.032)
-    return latencies[skip:], puts[skip:], max(0, len(ticks) + 1 - len(received))
+    return latencies[skip:], puts[skip:], max(0, len(ticks) - len(received))
 
 
 def measure_replay(seconds: float, folder: Path, home: HomeFile) -> tuple[float, float]:

@@ -12,7 +12,7 @@ the source.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -111,7 +111,11 @@ def jacobian_tau(tau: npt.ArrayLike, ell: npt.ArrayLike, max_tau: float) -> Floa
     tau must already lie in [-A, A] (see clamp_tau); at end-fire the row is zero.
     """
     t, _ = clamp_tau(tau, max_tau)
-    dist = _distances(ell, t.size)
+    return _tau_rows(t, _distances(ell, t.size), max_tau)
+
+
+def _tau_rows(t: FloatArray, dist: FloatArray, max_tau: float) -> FloatArray:
+    """J_tau (n, 3) for tau (n,) [s] already in [-A, A] and checked distances (n,) [m]."""
     root = max_tau**2 - t * t
     np.maximum(root, 0.0, out=root)
     np.sqrt(root, out=root)
@@ -134,6 +138,10 @@ class TdoaFeatures:
     tau: FloatArray
     degenerate: npt.NDArray[np.bool_]
     max_tau: float
+    # J_tau per distance vector: a hop asks for the same one twice (the law, the motion prior)
+    _jacobians: dict[tuple[float, ...], FloatArray] = field(
+        default_factory=dict, init=False, repr=False, compare=False
+    )
 
     @classmethod
     def measured(cls, tau: npt.ArrayLike, max_tau: float, tolerance: float = 0.05) -> TdoaFeatures:
@@ -150,8 +158,16 @@ class TdoaFeatures:
         return np.arccos(self.tau / self.max_tau)
 
     def interaction(self, ell: npt.ArrayLike) -> FloatArray:
-        """J_tau (n, 3) at these features for distances ell (n,) [m] (or one ell for all)."""
-        return jacobian_tau(self.tau, ell, self.max_tau)
+        """J_tau (n, 3) at these features for distances ell (n,) [m] (or one ell for all);
+        read-only (it is kept for the next call with the same distances)."""
+        dist = _distances(ell, self.n)
+        key = tuple(dist.tolist())
+        matrix = self._jacobians.get(key)
+        if matrix is None:
+            matrix = _tau_rows(self.tau, dist, self.max_tau)  # tau was clamped when built
+            matrix.setflags(write=False)
+            self._jacobians[key] = matrix
+        return matrix
 
     def error(self, desired: TdoaFeatures) -> FloatArray:
         """e = tau - tau* (n,) [s] (eq. 2)."""

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from service.control.compiled import svd_pseudo_inverse, warm_up
 from service.control.config import ControlConfig
 from service.control.features import TdoaFeatures
 from service.control.interaction import InteractionModel
@@ -38,25 +39,21 @@ class PseudoInverse:
 def pseudo_inverse(
     task: FloatArray, rank_tolerance: float = 1e-6, damping_threshold: float = 0.0
 ) -> PseudoInverse:
-    """Moore-Penrose pseudo-inverse through the SVD; damped least squares with factor
-    mu = damping_threshold when the smallest singular value falls below it."""
-    u, s, vt = np.linalg.svd(task, full_matrices=False)
+    """Moore-Penrose pseudo-inverse of a finite task (k, m) through the SVD; damped least
+    squares with factor mu = damping_threshold when the smallest singular value falls below it
+    (``compiled.svd_pseudo_inverse``)."""
+    matrix, s, rank, damped = svd_pseudo_inverse(
+        np.ascontiguousarray(task, dtype=float), rank_tolerance, damping_threshold
+    )
     values = s.tolist()  # a handful of singular values: plain floats are cheaper
     largest = values[0] if values else 0.0
     if largest <= 0.0:
         raise ControlError("the interaction matrix is zero: no feature carries information")
-    threshold = rank_tolerance * largest
-    rank = sum(1 for v in values if v > threshold)
     smallest = values[-1]
     condition = (
         min(largest / smallest, MAX_CONDITION_NUMBER) if smallest > 0 else (MAX_CONDITION_NUMBER)
     )
-    damped = smallest < damping_threshold
-    if damped:
-        inverse_s = s / (s**2 + damping_threshold**2)
-    else:
-        inverse_s = np.array([1.0 / max(v, 1e-300) if v > threshold else 0.0 for v in values])
-    return PseudoInverse(vt.T @ (inverse_s[:, None] * u.T), rank, s, condition, damped)
+    return PseudoInverse(matrix, int(rank), s, condition, bool(damped))
 
 
 @dataclass(frozen=True)
@@ -78,7 +75,8 @@ class DofSelection:
 
 def saturate(q: FloatArray, limits: FloatArray) -> tuple[FloatArray, bool]:
     """Scale the whole command so that every |q_i| <= limits_i; keeps its direction."""
-    ratio = float((np.abs(q) / limits).max()) if q.size else 0.0
+    values, bounds = q.tolist(), limits.tolist()  # two or three entries: plain floats
+    ratio = max((abs(v) / b for v, b in zip(values, bounds, strict=True)), default=0.0)
     if ratio <= 1.0:
         return q, False
     return q / ratio, True
@@ -100,6 +98,8 @@ class ServoLaw:
         self._limits = np.array(
             [config.max_angular_speed if a else config.max_linear_speed for a in self.dof.angular]
         )
+        self._all_dof = bool(np.array_equal(self.dof.matrix, np.eye(3)))  # q = u: no products
+        warm_up()  # compiled (or loaded) here, not at the first hop of a real-time loop
 
     @classmethod
     def for_home(
@@ -145,7 +145,9 @@ class ServoLaw:
         """``compute`` for features already built (the servo stage reuses them)."""
         error = features.error(self.interaction.desired)
         scale = 1.0 / self.max_tau
-        task = self.interaction.matrix(features, distance) * scale @ self.dof.matrix
+        task = self.interaction.matrix(features, distance) * scale
+        if not self._all_dof:
+            task = task @ self.dof.matrix
         root_w = np.sqrt(self._weights(weights, features.n))
         inverse = pseudo_inverse(
             root_w[:, None] * task, self.config.rank_tolerance, self.config.damping_threshold
@@ -154,7 +156,7 @@ class ServoLaw:
         normalised_error = math.sqrt(float(scaled_error.dot(scaled_error)))  # = np.linalg.norm
         gain = self._gain(normalised_error)
         q, saturated = saturate(-gain * inverse.matrix @ (root_w * error * scale), self._limits)
-        u = self.dof.matrix @ q
+        u = q if self._all_dof else self.dof.matrix @ q
         if not np.isfinite(u).all():
             raise ControlError("the control law produced a non-finite command")
         diagnostics = ControlDiagnostics(

@@ -109,6 +109,17 @@ def test_bad_spacing_raises_project_error(spacing: float) -> None:
         MicPair(spacing)
 
 
+def test_interaction_is_the_jacobian_kept_read_only_per_distances() -> None:
+    features = TdoaFeatures.measured([-2e-4, 1e-4, 5e-4], A)
+    near, far = features.interaction([1.0, 2.0, 3.0]), features.interaction(4.0)
+    np.testing.assert_array_equal(near, jacobian_tau(features.tau, [1.0, 2.0, 3.0], A))
+    np.testing.assert_array_equal(far, jacobian_tau(features.tau, 4.0, A))
+    assert features.interaction(np.array([1.0, 2.0, 3.0])) is near  # the same distances: kept
+    assert not near.flags.writeable  # so that no caller can change the kept one
+    with pytest.raises(GeometryError):
+        features.interaction([1.0, -2.0, 3.0])
+
+
 def test_bad_distances_raise() -> None:
     with pytest.raises(GeometryError):
         jacobian_tau([1e-4, 2e-4], [1.0, 2.0, 3.0], A)

@@ -134,6 +134,27 @@ def test_damped_least_squares_near_a_singularity_stays_bounded() -> None:
     assert np.linalg.norm(plain.matrix) > 1e4
 
 
+@pytest.mark.parametrize("shape", [(1, 3), (2, 3), (3, 3), (5, 3), (4, 2), (1, 2)])
+def test_pseudo_inverse_matches_numpy_pinv_with_its_diagnostics(shape: tuple[int, int]) -> None:
+    rng = np.random.default_rng(sum(shape))
+    task = rng.normal(size=shape)
+    result = pseudo_inverse(task)
+    np.testing.assert_allclose(result.matrix, np.linalg.pinv(task), atol=1e-12)
+    s = np.linalg.svd(task, compute_uv=False)
+    np.testing.assert_allclose(result.singular_values, s, rtol=1e-12)
+    assert result.rank == min(shape)
+    assert result.condition_number == pytest.approx(s[0] / s[-1], rel=1e-12)
+
+
+def test_pseudo_inverse_of_a_rank_deficient_task_drops_the_null_direction() -> None:
+    task = np.array([[1.0, 2.0, 0.0], [2.0, 4.0, 0.0], [0.0, 0.0, 1.0]])  # rows 1, 2 parallel
+    result = pseudo_inverse(task)
+    assert result.rank == 2
+    np.testing.assert_allclose(result.matrix, np.linalg.pinv(task, rcond=1e-6), atol=1e-12)
+    with pytest.raises(ControlError, match="zero"):
+        pseudo_inverse(np.zeros((3, 3)))
+
+
 def test_adaptive_gain_is_large_near_goal_and_small_far() -> None:
     gain = AdaptiveGain(2.0, 0.4, 4.0)
     assert gain(0.0) == pytest.approx(2.0)
