@@ -5,9 +5,11 @@ Latency: a paced simulated room feeds the threaded runner; each twist published 
 latency of a hop is (time received) - (time the block completing its analysis window arrived).
 The analysis window itself (frame_length / rate) comes on top and is stated separately.
 Replay: the synchronous pipeline over a rendered recording, as fast as possible.
-Paced compute: the same blocks through a fresh synchronous pipeline twice, back to back and
-with one hop of sleep before each push (what the daemon sees: a block every 32 ms), so that the
-cost of a hop's data and code going cold between hops on this host is printed side by side.
+Paced compute: the same blocks through a fresh synchronous pipeline three times: back to back,
+with one hop of sleep before each push (what the daemon sees: a block every 32 ms), and paced
+with the runner's warm-up (``pipeline.warm()`` warm_lead_s before each push), so that the cost
+of a hop's data and code going cold between hops, and what the warm-up wins back, are printed
+side by side.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from service.config import IdentificationConfig, ServiceConfig
 from service.demo import free_port, teach_in_room
 from service.home import HomeFile
 from service.pipeline.build import build_pipeline
-from service.pipeline.runner import PipelineRunner
+from service.pipeline.runner import PipelineRunner, RunnerCounters
 from service.replay import replay_config, replay_to
 from service.scene import DEFAULT_SCENE
 from service.sources import RoomConfig, SimSourceConfig, WavSourceConfig, make_source
@@ -60,14 +62,18 @@ def render_recording(config: ServiceConfig, path: Path, seconds: float) -> Path:
 
 
 def measure_latency(
-    seconds: float, folder: Path, home: HomeFile
-) -> tuple[list[float], list[float], int]:
+    seconds: float, folder: Path, home: HomeFile, warm_lead_s: float | None = None
+) -> tuple[list[float], list[float], int, RunnerCounters]:
     """Latencies [s] of the first publication of every hop after identification (arrival ->
-    received, arrival -> put), and the number of twists that did not arrive. The audio is a
-    recording paced at real time (a capture device's blocks cost nothing to produce; the room
-    is rendered beforehand)."""
+    received, arrival -> put), the number of twists that did not arrive, and the runner's
+    counters. The audio is a recording paced at real time (a capture device's blocks cost
+    nothing to produce; the room is rendered beforehand). ``warm_lead_s`` overrides the
+    supervisor's (0: no warm-up)."""
     port = free_port()
     rendered = _config(port, realtime=False)
+    if warm_lead_s is not None:
+        supervisor = rendered.supervisor.model_copy(update={"warm_lead_s": warm_lead_s})
+        rendered = rendered.model_copy(update={"supervisor": supervisor})
     wav = render_recording(rendered, folder / "latency.wav", 3 * IDENTIFY_S + seconds + 1.0)
     source = WavSourceConfig(path=wav, block_size=512, realtime=True)
     config = rendered.model_copy(update={"source": source, "n_sources": 3})
@@ -103,7 +109,7 @@ def measure_latency(
 
             timer = threading.Timer(3 * IDENTIFY_S + seconds, stop.set)
             timer.start()
-            runner.run(stop)
+            counters = runner.run(stop)
             timer.cancel()
         deadline = time.monotonic() + 1.0
         while len(received) < len(ticks) and time.monotonic() < deadline:
@@ -116,7 +122,7 @@ def measure_latency(
             latencies.append(got - arrival)
             puts.append(put - arrival)
     skip = int(3 * IDENTIFY_S / 0.032)
-    return latencies[skip:], puts[skip:], max(0, len(ticks) - len(received))
+    return latencies[skip:], puts[skip:], max(0, len(ticks) - len(received)), counters
 
 
 def measure_replay(seconds: float, folder: Path, home: HomeFile) -> tuple[float, float]:
@@ -140,12 +146,18 @@ def measure_paced_compute(
     with make_source(wav.source) as source:
         blocks = list(iter(source.read, None))
     skip = int(3 * IDENTIFY_S * wav.source.sample_rate / 512)
-    pause = 512 / wav.source.sample_rate
+    pause, lead = 512 / wav.source.sample_rate, wav.supervisor.warm_lead_s
     out: dict[str, list[float]] = {}
-    for label, gap in (("back to back", 0.0), ("paced", pause)):
+    for label, gap, warm in (
+        ("back to back", 0.0, False), ("paced", pause, False), ("paced, warmed", pause, True)
+    ):
         pipeline, costs = build_pipeline(wav, home), []
         for block in blocks:
-            if gap:
+            if warm:
+                time.sleep(pause - lead)
+                pipeline.warm()
+                time.sleep(max(0.0, lead - 0.5e-3))  # the warm-up takes ~0.5 ms of the lead
+            elif gap:
                 time.sleep(gap)
             started = time.perf_counter()
             pipeline.push(block)
@@ -162,25 +174,32 @@ def main(seconds: float, replay_seconds: float) -> None:
     # the room and its home are the same for the three measurements (teaching is not paced)
     home = teach_in_room(_config(free_port(), realtime=False), DEFAULT_SCENE.home.to_pose())
     with tempfile.TemporaryDirectory() as tmp:
-        latencies, puts, lost = measure_latency(seconds, Path(tmp), home)
+        runs = {
+            label: measure_latency(seconds, Path(tmp), home, lead)
+            for label, lead in (("warm-up on", None), ("warm-up off", 0.0))
+        }
         audio, wall = measure_replay(replay_seconds, Path(tmp), home)
         paced = measure_paced_compute(min(seconds, 10.0), Path(tmp), home)
     window_ms = ServiceConfig().tdoa.gcc.frame_length / 16.0
-    print(f"hop -> twist received on <ns>/cmd_vel over Zenoh loopback, {len(latencies)} hops:")
-    print(
-        f"  median {statistics.median(latencies) * 1e3:.2f} ms, "
-        f"p99 {_percentile(latencies, 99) * 1e3:.2f} ms, max {max(latencies) * 1e3:.2f} ms "
-        f"(+ the {window_ms:.0f} ms analysis window); twists lost: {lost}"
-    )
-    print(
-        f"  of which block arrival -> twist put: median {statistics.median(puts) * 1e3:.2f} ms, "
-        f"p99 {_percentile(puts, 99) * 1e3:.2f} ms"
-    )
+    for label, (latencies, puts, lost, counters) in runs.items():
+        print(
+            f"hop -> twist received on <ns>/cmd_vel over Zenoh loopback, {label} "
+            f"({counters.warm_ups} warm-ups), {len(latencies)} hops:"
+        )
+        print(
+            f"  median {statistics.median(latencies) * 1e3:.2f} ms, "
+            f"p99 {_percentile(latencies, 99) * 1e3:.2f} ms, max {max(latencies) * 1e3:.2f} ms "
+            f"(+ the {window_ms:.0f} ms analysis window); twists lost: {lost}"
+        )
+        print(
+            f"  of which block arrival -> twist put: median {statistics.median(puts) * 1e3:.2f} "
+            f"ms, p99 {_percentile(puts, 99) * 1e3:.2f} ms"
+        )
     print(f"replay: {audio:.1f} s of audio in {wall:.2f} s = {audio / wall:.0f}x real time")
     print("one hop's compute (synchronous pipeline, same blocks), back to back vs paced:")
     for label, costs in paced.items():
         print(
-            f"  {label:>12}: median {statistics.median(costs) * 1e3:.2f} ms, "
+            f"  {label:>13}: median {statistics.median(costs) * 1e3:.2f} ms, "
             f"p99 {_percentile(costs, 99) * 1e3:.2f} ms"
         )
 

@@ -236,6 +236,22 @@ class GccPhat:
             taus, heights, bands, band_power, self.lag_s(), FrameCheck.OK, self._clean
         )
 
+    def warm(self) -> GccResult | None:
+        """The last hop's peaks again, from the weighted cross-spectrum that hop left, changing
+        no state (None before the first hop). The result is worthless; the point is that this
+        hop's code and data (the lag basis alone is ~0.36 MB) are in the caches again when the
+        next hop comes (``PipelineRunner``'s warm-up)."""
+        if self._avg is None:
+            return None
+        gv = self._gv
+        if self.config.weighting is Weighting.PHAT:
+            curve = lag_curve(self._half_basis, gv)
+        else:
+            curve = self._nonlin_curve(gv.view(np.complex64))
+        taus, heights, bands = self._refine(self._pick(curve), curve, gv, True)
+        return GccResult(taus, heights, bands, np.zeros(self.n_bands), self.lag_s(),
+                         FrameCheck.OK, self._clean)
+
     def deflate(self, taus: FloatArray, heights: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Joint refinement of the peaks known to be sources (``service.dsp.joint``): remove
         the bias that each one's kernel puts on the others. PHAT only; other weightings are

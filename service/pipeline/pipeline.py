@@ -91,6 +91,7 @@ class ServicePipeline:
         self._tau_rate: np.ndarray | None = None
         self._last_u = np.zeros(3)
         self._last_time: float | None = None
+        self._last_tracks: TdoaTracks | None = None
 
     @property
     def identified(self) -> bool:
@@ -104,7 +105,17 @@ class ServicePipeline:
             block, None if self._identifying is not None else self._tau_rate
         )
         tracker_s = (time.perf_counter() - started) / max(len(all_tracks), 1)
+        if all_tracks:
+            self._last_tracks = all_tracks[-1]
         return [self._servo(tracks, tracker_s, block.wall_time) for tracks in all_tracks]
+
+    def warm(self) -> None:
+        """Run the last hop's computations again without changing any state, so that the next
+        hop finds its code and data in the caches (the threaded runner calls it shortly before
+        the next block is due; nothing else needs it)."""
+        self.tracker.warm()
+        if self._last_tracks is not None and self._identifying is None and self.identified:
+            self.servo.warm(self._last_tracks)
 
     def _servo(self, tracks: TdoaTracks, tracker_s: float, arrival_s: float) -> HopResult:
         started = time.perf_counter()

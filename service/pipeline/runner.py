@@ -3,7 +3,12 @@
 capture thread:    source.read() -> bounded block queue (full: the oldest block is dropped
                    and counted, so audio is never blocked)
 processing thread: queue -> pipeline.push(block) -> latest hop result, published at once; a
-                   stage that raises ends the run (reason "pipeline_failed", the error kept)
+                   stage that raises ends the run (reason "pipeline_failed", the error kept).
+                   Idle, it calls pipeline.warm() once warm_lead_s before the next block is
+                   due (one block after the last one arrived): a hop that comes after 30 ms
+                   of idling finds its code and data out of the caches and costs ~2x (see
+                   ``aural-servo bench daemon``); the warm-up recomputes the last hop, changing
+                   nothing, outside the queue's lock (capture never waits for it)
 caller's thread:   publishes the twist at a fixed rate, zeros included, so that a base's
                    command timeout never fires while the service is healthy; a zero twist
                    audio_timeout_s after the last hop when no other came (it wakes for that
@@ -37,6 +42,8 @@ class HopResultLike(Protocol):
 class BlockPipeline(Protocol):
     def push(self, block: AudioBlock) -> list[Any]: ...
 
+    def warm(self) -> None: ...
+
 
 class BlockSource(Protocol):
     def read(self) -> AudioBlock | None: ...
@@ -53,6 +60,8 @@ class RunnerCounters:
     twists_published: int = 0
     zero_twists: int = 0
     processing_s: float = 0.0
+    warm_ups: int = 0
+    warm_s: float = 0.0
     audio_s: float = 0.0
     end_reason: str = ""
     device_losses: int = 0
@@ -95,6 +104,8 @@ class PipelineRunner:
         self._last_sent = -math.inf
         self._on_sent = on_sent
         self._latest: tuple[float, Any] | None = None
+        self._next_due: float | None = None  # monotonic time the next block should arrive
+        self._warmed_for: float | None = None  # the _next_due that was warmed for (or skipped)
         self._stale: tuple[float, Any] | None = None  # latest hop whose staleness was handled
         self.counters = RunnerCounters()
 
@@ -130,6 +141,7 @@ class PipelineRunner:
                 self._queue.popleft()
                 self.counters.blocks_dropped += 1
             self._queue.append(block)
+            self._next_due = block.wall_time + block.n_frames / block.sample_rate
             self.counters.blocks_in += 1
             self.counters.queue_high_water = max(self.counters.queue_high_water, len(self._queue))
             self._ready.notify()
@@ -150,10 +162,35 @@ class PipelineRunner:
             self._done.set()
 
     def _next_block(self) -> AudioBlock | None:
-        with self._ready:
-            while not self._queue and not self._source_done.is_set():
-                self._ready.wait(0.1)
-            return self._queue.popleft() if self._queue else None
+        """The oldest queued block, None once the source has ended and the queue is empty;
+        while waiting, the warm-up when it is due (run outside the lock)."""
+        while True:
+            with self._ready:
+                while not self._queue and not self._source_done.is_set():
+                    wait = self._until_warm_up()
+                    if wait <= 0.0:
+                        break
+                    self._ready.wait(min(wait, 0.1))
+                else:
+                    return self._queue.popleft() if self._queue else None
+                due = self._next_due
+            self._warm_up(due)
+
+    def _until_warm_up(self) -> float:
+        """Seconds until the warm-up for the next block is due (inf: none pending)."""
+        due, lead = self._next_due, self._config.warm_lead_s
+        if due is None or lead <= 0.0 or due == self._warmed_for:
+            return math.inf
+        return due - lead - time.monotonic()
+
+    def _warm_up(self, due: float | None) -> None:
+        self._warmed_for = due
+        if due is None or due - time.monotonic() < 0.5 * self._config.warm_lead_s:
+            return  # woken too late: a warm-up now would delay the block it is meant for
+        started = time.perf_counter()
+        self._pipeline.warm()
+        self.counters.warm_s += time.perf_counter() - started
+        self.counters.warm_ups += 1
 
     def _push(self, block: AudioBlock) -> None:
         started = time.perf_counter()
@@ -268,5 +305,6 @@ class PipelineRunner:
             "queue_high_water": c.queue_high_water,
             "realtime_factor": round(c.realtime_factor, 2),
             "device_losses": c.device_losses,
+            "warm_ups": c.warm_ups,
         }
         return status

@@ -84,6 +84,20 @@ class ServoStage:
         decision = self.supervisor.identifying()
         return ServoOutput(time_s, decision, Twist2D.zero(time_s), None, self._zero_rate)
 
+    def warm(self, tracks: TdoaTracks) -> None:
+        """The control law again on ``tracks`` (the last hop's), changing no state: the next
+        hop then finds the law's code in the caches. Tracks it cannot use are skipped."""
+        taus = [s.tau_s for s in tracks.sources]
+        if not all(math.isfinite(t) for t in taus):
+            return
+        try:
+            features = self.law.features(taus)
+            command = self.law.compute_features(features, self.distances())
+        except AuralServoError:
+            return
+        self.mounting.mic_to_base(command.u)
+        predicted_tau_rate(features, self.distances(), command.u)
+
     def process(self, tracks: TdoaTracks) -> ServoOutput:
         now = tracks.time_s
         min_confidence = self.supervisor.config.min_confidence

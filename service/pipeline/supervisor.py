@@ -63,6 +63,14 @@ class SupervisorConfig(BaseModel):
     publish_rate_hz: float = Field(
         20.0, gt=0, le=1000, description="twist publication rate, zeros included [Hz]"
     )
+    warm_lead_s: float = Field(
+        0.002,
+        ge=0,
+        le=0.02,
+        description="this long before the next block is due, the runner recomputes the last hop "
+        "(no state changes) so that the next one finds its code and data in the caches [s]; "
+        "0 never does",
+    )
 
 
 @dataclass(frozen=True)

@@ -281,6 +281,23 @@ class TdoaTracker:
         index = end_index - 1
         return TdoaTracks(index, index / self.sample_rate, sources)
 
+    def warm(self) -> None:
+        """Run the last hop's analysis and association again on the data it left (the ring's
+        window, the front-ends' weighted spectra, the tracks), changing no state: its only
+        effect is that the next hop finds its code and data in the caches (a hop after 30 ms
+        idle costs ~2x one back to back here; see ``PipelineRunner``)."""
+        gcfg = self.config.gcc
+        if self._ring.total_written < gcfg.frame_length:
+            return
+        frame = self._ring.latest(gcfg.frame_length, out=self._frame)  # scratch of the hop
+        windowed = np.multiply(frame.T, self._gccs[0].window, out=self._windowed)
+        scipy.fft.rfft(windowed, axis=1)
+        results = [g.warm() for g in self._gccs]
+        if self._identifying is None and all(r is not None for r in results):
+            picks = self._associate(results, np.zeros(self.n_sources))  # type: ignore[arg-type]
+            if self.config.tracker.joint_refinement and len(self._gccs) == 1:
+                self._joint(picks)
+
     def _rate_hint(self, u: FloatArray, known: npt.NDArray[np.bool_]) -> float | None:
         """Largest expected |tau_dot| [s/s] of a live track (sets the averaging memory)."""
         ul = u.tolist()

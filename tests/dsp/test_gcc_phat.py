@@ -64,6 +64,24 @@ def test_three_sources_give_three_highest_peaks() -> None:
     assert np.all(np.abs(res.taus) <= MICS.max_tau + 1.5 / FS + 1e-12)
 
 
+@pytest.mark.parametrize("weighting", [Weighting.PHAT, Weighting.NONLIN])
+def test_a_warm_up_recomputes_the_last_hop_and_changes_nothing(weighting: Weighting) -> None:
+    taus = [-400e-6, 50e-6, 380e-6]
+    x = delayed_pair(taus, 2048 * 4, seed=11)
+    cfg = GccPhatConfig(weighting=weighting)
+    gcc, twin = GccPhat(cfg, FS, MICS.max_tau), GccPhat(cfg, FS, MICS.max_tau)
+    assert gcc.warm() is None  # no hop yet
+    for k in range(0, x.shape[0] - 2048 + 1, 512):
+        last = gcc.process(x[k : k + 2048])
+        warm = gcc.warm()
+        assert warm is not None
+        np.testing.assert_array_equal(warm.taus, last.taus)
+        np.testing.assert_array_equal(warm.heights, last.heights)
+        twin_result = twin.process(x[k : k + 2048])  # never warmed: the same hops
+        np.testing.assert_array_equal(twin_result.taus, last.taus)
+        assert twin_result.lag_s == last.lag_s
+
+
 def test_nonlin_weighting_finds_the_delay() -> None:
     tau = 4.4 / FS
     cfg = GccPhatConfig(weighting=Weighting.NONLIN, grid_step_samples=0.1)

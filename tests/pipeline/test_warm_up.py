@@ -1,0 +1,85 @@
+"""The runner's warm-up: the last hop recomputed before the next block, changing nothing."""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+import pytest
+from daemon_recordings import IDENTIFY_S, render, room_config, write_wav
+
+from service.config import IdentificationConfig, ServiceConfig
+from service.home import HomeFile
+from service.pipeline.build import build_pipeline
+from service.pipeline.runner import PipelineRunner
+from service.pipeline.supervisor import ServoState
+from service.scene import DEFAULT_SCENE
+from service.sources import WavSourceConfig, make_source
+
+HOME = HomeFile(
+    created_utc="2026-12-16T00:00:00Z",
+    spacing_m=0.2,
+    speed_of_sound=343.0,
+    sample_rate=16000,
+    tau_star_s=(4.99e-4, 5.1e-5, -2.7e-4),
+    tau_spread_s=(1e-6,) * 3,
+    condition_number=10.0,
+)
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Identification (1 s per source), then 2 s of the three sources at the start pose."""
+    samples = render(room_config(DEFAULT_SCENE.start.to_pose()), [], 3 * IDENTIFY_S + 2.0)
+    return write_wav(tmp_path_factory.mktemp("warm") / "start.wav", samples)
+
+
+def wav_config(path: Path, realtime: bool = False, warm_lead_s: float = 0.002) -> ServiceConfig:
+    config = ServiceConfig(
+        source=WavSourceConfig(path=path, block_size=512, realtime=realtime),
+        n_sources=3,
+        identification=IdentificationConfig(seconds_per_source=IDENTIFY_S),
+    )
+    supervisor = config.supervisor.model_copy(update={"warm_lead_s": warm_lead_s})
+    return config.model_copy(update={"supervisor": supervisor})
+
+
+def test_warming_before_every_block_changes_no_hop(recording: Path) -> None:
+    """Two pipelines over the same blocks, one warmed (twice) before each: every hop's tracks,
+    decision and twist are the same, through identification and servoing."""
+    config = wav_config(recording)
+    with make_source(config.source) as source:
+        blocks = list(iter(source.read, None))
+    plain, warmed = build_pipeline(config, HOME), build_pipeline(config, HOME)
+    states = set()
+    for block in blocks:
+        warmed.warm()
+        warmed.warm()
+        expected, got = plain.push(block), warmed.push(block)
+        assert len(got) == len(expected)
+        for a, b in zip(expected, got, strict=True):
+            assert b.tracks == a.tracks
+            assert b.servo.decision == a.servo.decision
+            assert b.twist == a.twist
+            states.add(a.servo.decision.state)
+    assert ServoState.IDENTIFYING in states and ServoState.SERVOING in states
+
+
+@pytest.mark.parametrize("lead", [0.002, 0.0])
+def test_the_runner_warms_up_between_blocks_only_when_asked(recording: Path, lead: float) -> None:
+    config = wav_config(recording, realtime=True, warm_lead_s=lead)
+    statuses: list[dict] = []
+    with make_source(config.source) as source:
+        runner = PipelineRunner(
+            source, build_pipeline(config, HOME), lambda _t: None, statuses.append,
+            config.supervisor, status_every=1,
+        )
+        counters = runner.run(threading.Event())
+    assert counters.end_reason == "end_of_stream"
+    if lead:
+        # one warm-up per block gap, but those the thread woke too late for
+        assert counters.warm_ups >= 0.5 * counters.blocks_in
+        assert counters.warm_s / counters.warm_ups < 0.02
+    else:
+        assert counters.warm_ups == 0
+    assert statuses[-1]["runner"]["warm_ups"] == counters.warm_ups
