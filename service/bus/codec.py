@@ -1,8 +1,9 @@
 """Every wire format of aural-servo, in one module.
 
 * Twists, odometry and poses: ROS 2 CDR (little-endian, 4-byte encapsulation header
-  ``00 01 00 00``) serialised by rosbags with the Jazzy type store; what zenoh-bridge-ros2dds
-  forwards to DDS and what rmw_zenoh_cpp carries. A geometry_msgs/msg/Twist is 52 bytes.
+  ``00 01 00 00``) serialised by rosbags with the Jazzy type store (twists, sent every hop,
+  are packed with ``struct`` into the same bytes); what zenoh-bridge-ros2dds forwards to DDS
+  and what rmw_zenoh_cpp carries. A geometry_msgs/msg/Twist is 52 bytes.
 * The rmw_zenoh attachment: 33 bytes, int64 LE sequence number (from 1) | int64 LE source
   timestamp [ns since the UNIX epoch] | 0x10 | 16-byte GID (rmw_zenoh_cpp 0.1.2+ Humble,
   0.2.4+ Jazzy, 0.6.0+ Kilted/Rolling; older releases used a 77-byte key/value form).
@@ -126,15 +127,27 @@ def encode_twist(
     frame_id: str = "base_link",
 ) -> bytes:
     """CDR bytes of geometry_msgs/msg/Twist (52 bytes) or TwistStamped (header stamp_ns [ns since
-    the UNIX epoch], frame_id). Refuses non-finite twists: they must never reach a robot."""
+    the UNIX epoch], frame_id). Refuses non-finite twists: they must never reach a robot.
+
+    Packed with ``struct`` (the bytes rosbags makes, checked by the tests): a twist goes out
+    every hop, and rosbags' message objects cost ~40 us there against ~2 us."""
     if not twist.is_finite():
         raise BusError(f"refusing to encode a non-finite twist: {twist}")
+    values = (twist.linear_x, twist.linear_y, 0.0, 0.0, 0.0, twist.angular_z)
     if twist_type is TwistType.TWIST:
-        return _serialize(_twist_msg(twist), TWIST)
-    stamped = typestore().types[TWIST_STAMPED](
-        header=_header(stamp_ns, frame_id), twist=_twist_msg(twist)
-    )
-    return _serialize(stamped, TWIST_STAMPED)
+        return _TWIST_STRUCT.pack(CDR_LE_HEADER, *values)
+    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    name = frame_id.encode() + b"\x00"
+    pad = -(12 + len(name)) % 8  # the float64s align to 8 after the encapsulation header
+    try:
+        header = struct.pack("<4siII", CDR_LE_HEADER, sec, nanosec, len(name))
+    except struct.error as exc:
+        raise BusError(f"stamp {stamp_ns} ns does not fit a ROS 2 Time: {exc}") from exc
+    return header + name + bytes(pad) + _VALUES_STRUCT.pack(*values)
+
+
+_TWIST_STRUCT = struct.Struct("<4s6d")
+_VALUES_STRUCT = struct.Struct("<6d")
 
 
 def decode_twist(

@@ -56,6 +56,31 @@ def test_twist_stamped_carries_stamp_and_frame() -> None:
     assert codec.decode_twist_stamp_ns(raw) == stamp_ns
 
 
+@pytest.mark.parametrize("frame_id", ["", "b", "base", "base_link", "robot_1/base_footprint"])
+@pytest.mark.parametrize("stamp_ns", [0, 1_765_000_000_123_456_789, 999_999_999])
+def test_twist_bytes_are_the_ones_rosbags_serialises(frame_id: str, stamp_ns: int) -> None:
+    twist = Twist2D(0.2, -0.1, 0.4)
+    types = JAZZY.types
+    body = types[TWIST](
+        linear=types["geometry_msgs/msg/Vector3"](x=0.2, y=-0.1, z=0.0),
+        angular=types["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.4),
+    )
+    sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+    header = types["std_msgs/msg/Header"](
+        stamp=types["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec), frame_id=frame_id
+    )
+    stamped = types[TWIST_STAMPED](header=header, twist=body)
+    assert codec.encode_twist(twist) == bytes(JAZZY.serialize_cdr(body, TWIST))
+    raw = codec.encode_twist(twist, TwistType.TWIST_STAMPED, stamp_ns=stamp_ns, frame_id=frame_id)
+    assert raw == bytes(JAZZY.serialize_cdr(stamped, TWIST_STAMPED))
+    assert codec.decode_twist(raw, TwistType.TWIST_STAMPED) == twist
+
+
+def test_a_stamp_beyond_ros_time_is_a_bus_error() -> None:
+    with pytest.raises(BusError, match="ROS 2 Time"):
+        codec.encode_twist(Twist2D(0.1, 0.0, 0.0), TwistType.TWIST_STAMPED, stamp_ns=2**31 * 10**9)
+
+
 @pytest.mark.parametrize("theta", [0.0, 0.7, -2.9, math.pi - 1e-9])
 def test_odometry_and_pose_decode_with_rosbags(theta: float) -> None:
     pose, twist = Pose2D(1.5, -0.25, theta), Twist2D(0.1, 0.0, -0.3)
