@@ -155,7 +155,7 @@ def measure_paced_compute(
         for block in blocks:
             if warm:
                 time.sleep(pause - lead)
-                pipeline.warm()
+                pipeline.warm(block.n_frames)
                 time.sleep(max(0.0, lead - 0.5e-3))  # the warm-up takes ~0.5 ms of the lead
             elif gap:
                 time.sleep(gap)

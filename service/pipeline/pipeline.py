@@ -109,13 +109,18 @@ class ServicePipeline:
             self._last_tracks = all_tracks[-1]
         return [self._servo(tracks, tracker_s, block.wall_time) for tracks in all_tracks]
 
-    def warm(self) -> None:
+    def warm(self, next_block_frames: int) -> bool:
         """Run the last hop's computations again without changing any state, so that the next
-        hop finds its code and data in the caches (the threaded runner calls it shortly before
-        the next block is due; nothing else needs it)."""
+        hop finds its code and data in the caches, when a block of ``next_block_frames``
+        samples pushed next completes a hop (otherwise nothing: that block only fills the
+        ring). Returns whether it did. The threaded runner calls it shortly before the next
+        block is due; nothing else needs it."""
+        if not self.tracker.hop_within(next_block_frames):
+            return False
         self.tracker.warm()
         if self._last_tracks is not None and self._identifying is None and self.identified:
             self.servo.warm(self._last_tracks)
+        return True
 
     def _servo(self, tracks: TdoaTracks, tracker_s: float, arrival_s: float) -> HopResult:
         started = time.perf_counter()

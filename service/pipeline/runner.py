@@ -5,7 +5,8 @@ capture thread:    source.read() -> bounded block queue (full: the oldest block 
 processing thread: queue -> pipeline.push(block) -> latest hop result, published at once; a
                    stage that raises ends the run (reason "pipeline_failed", the error kept).
                    Idle, it calls pipeline.warm() once warm_lead_s before the next block is
-                   due (one block after the last one arrived): a hop that comes after 30 ms
+                   due (one block after the last one arrived; the pipeline recomputes only
+                   if that block completes a hop): a hop that comes after 30 ms
                    of idling finds its code and data out of the caches and costs ~2x (see
                    ``aural-servo bench daemon``); the warm-up recomputes the last hop, changing
                    nothing, outside the queue's lock (capture never waits for it)
@@ -42,7 +43,7 @@ class HopResultLike(Protocol):
 class BlockPipeline(Protocol):
     def push(self, block: AudioBlock) -> list[Any]: ...
 
-    def warm(self) -> None: ...
+    def warm(self, next_block_frames: int) -> bool: ...
 
 
 class BlockSource(Protocol):
@@ -106,6 +107,7 @@ class PipelineRunner:
         self._latest: tuple[float, Any] | None = None
         self._next_due: float | None = None  # monotonic time the next block should arrive
         self._warmed_for: float | None = None  # the _next_due that was warmed for (or skipped)
+        self._next_frames = 0  # frames of the last block in, as many expected in the next
         self._stale: tuple[float, Any] | None = None  # latest hop whose staleness was handled
         self.counters = RunnerCounters()
 
@@ -142,6 +144,7 @@ class PipelineRunner:
                 self.counters.blocks_dropped += 1
             self._queue.append(block)
             self._next_due = block.wall_time + block.n_frames / block.sample_rate
+            self._next_frames = block.n_frames
             self.counters.blocks_in += 1
             self.counters.queue_high_water = max(self.counters.queue_high_water, len(self._queue))
             self._ready.notify()
@@ -188,9 +191,9 @@ class PipelineRunner:
         if due is None or due - time.monotonic() < 0.5 * self._config.warm_lead_s:
             return  # woken too late: a warm-up now would delay the block it is meant for
         started = time.perf_counter()
-        self._pipeline.warm()
-        self.counters.warm_s += time.perf_counter() - started
-        self.counters.warm_ups += 1
+        if self._pipeline.warm(self._next_frames):  # only before a block that completes a hop
+            self.counters.warm_s += time.perf_counter() - started
+            self.counters.warm_ups += 1
 
     def _push(self, block: AudioBlock) -> None:
         started = time.perf_counter()

@@ -281,6 +281,10 @@ class TdoaTracker:
         index = end_index - 1
         return TdoaTracks(index, index / self.sample_rate, sources)
 
+    def hop_within(self, frames: int) -> bool:
+        """Whether a block of ``frames`` samples, pushed next, completes a hop."""
+        return self._next_end - self._ring.total_written <= frames
+
     def warm(self) -> None:
         """Run the last hop's analysis and association again on the data it left (the ring's
         window, the front-ends' weighted spectra, the tracks), changing no state: its only

@@ -53,8 +53,8 @@ def test_warming_before_every_block_changes_no_hop(recording: Path) -> None:
     plain, warmed = build_pipeline(config, HOME), build_pipeline(config, HOME)
     states = set()
     for block in blocks:
-        warmed.warm()
-        warmed.warm()
+        warmed.warm(block.n_frames)
+        warmed.warm(2 * block.n_frames)
         expected, got = plain.push(block), warmed.push(block)
         assert len(got) == len(expected)
         for a, b in zip(expected, got, strict=True):
@@ -63,6 +63,20 @@ def test_warming_before_every_block_changes_no_hop(recording: Path) -> None:
             assert b.twist == a.twist
             states.add(a.servo.decision.state)
     assert ServoState.IDENTIFYING in states and ServoState.SERVOING in states
+
+
+def test_a_warm_up_runs_only_before_a_block_that_completes_a_hop(recording: Path) -> None:
+    """Blocks of 320 frames, hops of 512: warm(320) says yes exactly before the blocks that
+    complete a hop (the others only fill the ring: nothing to warm for)."""
+    config = wav_config(recording).model_copy(
+        update={"source": WavSourceConfig(path=recording, block_size=320)}
+    )
+    with make_source(config.source) as source:
+        blocks = list(iter(source.read, None))
+    pipeline = build_pipeline(config, HOME)
+    said = [(pipeline.warm(block.n_frames), bool(pipeline.push(block))) for block in blocks]
+    assert all(warmed == hop for warmed, hop in said)
+    assert 0.5 * len(blocks) < sum(hop for _, hop in said) < 0.7 * len(blocks)  # 320 / 512
 
 
 @pytest.mark.parametrize("lead", [0.002, 0.0])
