@@ -24,7 +24,7 @@ from service.kinematics import BaseModel as KinematicModel
 from service.kinematics import Mounting
 from service.pipeline.supervisor import SupervisorConfig
 from service.sources.config import SimSourceConfig, SourceConfig
-from service.tracking.config import TdoaConfig
+from service.tracking.config import AssociationMode, TdoaConfig
 
 ENV_PREFIX = "AURAL_SERVO__"
 
@@ -183,6 +183,23 @@ def _gcc_at_source_rate(config: ServiceConfig) -> ServiceConfig:
     return config.model_copy(update={"tdoa": config.tdoa.model_copy(update={"gcc": new_gcc})})
 
 
+def _check_sim_identification(config: ServiceConfig, source: SimSourceConfig, origin: str) -> None:
+    """The simulated sources play alone for as long as the service identifies each one; with
+    band-coded sources the service identifies nothing, so they must all play from the start."""
+    if config.tdoa.tracker.mode is AssociationMode.BAND_CODED:
+        if source.identification_s != 0:
+            raise ConfigError(
+                f"{origin}: source.identification_s must be 0 with band-coded sources "
+                f"(tdoa.tracker.mode): they are told apart by their bands, not identified"
+            )
+    elif not math.isclose(source.identification_s, config.identification.seconds_per_source):
+        raise ConfigError(
+            f"{origin}: source.identification_s ({source.identification_s} s) differs from "
+            f"identification.seconds_per_source "
+            f"({config.identification.seconds_per_source} s)"
+        )
+
+
 def _check_consistency(config: ServiceConfig, origin: str) -> None:
     """Cross-section checks that one section's model cannot make on its own."""
     source = config.source
@@ -200,12 +217,7 @@ def _check_consistency(config: ServiceConfig, origin: str) -> None:
                 f"{origin}: source.mic_spacing ({source.mic_spacing} m) differs from "
                 f"microphones.spacing_m ({config.microphones.spacing_m} m)"
             )
-        if not math.isclose(source.identification_s, config.identification.seconds_per_source):
-            raise ConfigError(
-                f"{origin}: source.identification_s ({source.identification_s} s) differs from "
-                f"identification.seconds_per_source "
-                f"({config.identification.seconds_per_source} s)"
-            )
+        _check_sim_identification(config, source, origin)
     try:
         config.source_count()
     except ConfigError as exc:

@@ -4,7 +4,9 @@ Teaching: with the robot at the home, the sources play in succession (identifica
 then together; tau* of each source is the median of its tracked TDOA over ``seconds`` and its
 spread 1.4826 x the median absolute deviation (``taught_tau_star``: a median farther than
 ``tracker.teach_max_jump_samples`` from the tau identified alone means the track jumped to a
-reflection, and the identified tau is used).
+reflection, and the identified tau is used). Band-coded sources (``tdoa.tracker.mode =
+"band_coded"``) have their identity by construction: no phase, all sources play from the start,
+and tau* is the median over the hops where each source was tracked.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from service.pipeline.servo import ServoStage
 from service.pipeline.supervisor import Supervisor
 from service.sources.base import FrameSource
 from service.tracking import TdoaTracker
+from service.tracking.config import AssociationMode
 from service.tracking.identification import taught_tau_star_of
 from service.tracking.phases import IdentificationPhases
 
@@ -47,6 +50,11 @@ def build_tracker(config: ServiceConfig) -> TdoaTracker:
     )
 
 
+def band_coded(config: ServiceConfig) -> bool:
+    """Whether each source owns a band (identity by construction, no identification phase)."""
+    return config.tdoa.tracker.mode is AssociationMode.BAND_CODED
+
+
 def required_dof(config: ServiceConfig) -> int:
     """DOF the base has: 3 for a holonomic base, 2 for a unicycle."""
     return 3 if config.microphones.base_model is BaseModel.HOLONOMIC else 2
@@ -62,7 +70,9 @@ def build_pipeline(
     home.check_matches(mics.spacing_m, config.source.sample_rate, config.source_count())
     tracker = build_tracker(config)
     identify_seconds: float | None = config.identification.seconds_per_source
-    if config.identification.from_home:
+    if band_coded(config):
+        identify_seconds = None  # each band is one source: nothing to learn
+    elif config.identification.from_home:
         if not home.identity:
             raise ConfigError("identification.from_home is set but the home file has none")
         tracker.load_identity(home.identity)
@@ -96,29 +106,11 @@ def teach(config: ServiceConfig, source: FrameSource, seconds: float) -> HomeFil
     with the condition number when the home is near a singular configuration.
     """
     tracker = build_tracker(config)
-    per_source = config.identification.seconds_per_source
-    n = tracker.n_sources
-    taus, good = _record(tracker, source, per_source, n * per_source + seconds, config)
-    if len(taus) < 5:
-        raise ConfigError(
-            f"teaching saw only {len(taus)} hops with all sources playing: give more seconds"
-        )
-    tracked = good.mean(axis=0) >= TRACKED_FRACTION
-    needed = required_dof(config)
-    if int(tracked.sum()) < needed:
-        raise ConfigError(
-            f"only {int(tracked.sum())} of {n} sources were tracked reliably at home "
-            f"(sources {np.flatnonzero(~tracked).tolist()} were not); the base's "
-            f"{required_dof(config)} DOF need {needed}"
-        )
-    max_jump = config.tdoa.tracker.teach_max_jump_samples
-    tau_star, spread, jumped = taught_tau_star_of(taus, tracker.identity_or_raise(), max_jump)
-    if jumped.any():
-        log.warning(
-            "sources %s: the tracked tau moved more than %g sample from the tau identified "
-            "alone (a reflection took over); tau* is the identified tau for them",
-            np.flatnonzero(jumped).tolist(), max_jump,
-        )
+    per_source = None if band_coded(config) else config.identification.seconds_per_source
+    end_s = seconds if per_source is None else tracker.n_sources * per_source + seconds
+    taus, good = _record(tracker, source, per_source, end_s, config)
+    _check_tracked(config, good)
+    tau_star, spread, identity = _tau_star(config, tracker, taus, good)
     condition = home_condition_number(config, tau_star)
     if condition > config.supervisor.max_condition_number / 4:
         log.warning(
@@ -135,19 +127,68 @@ def teach(config: ServiceConfig, source: FrameSource, seconds: float) -> HomeFil
         tau_star_s=tuple(float(v) for v in tau_star),
         tau_spread_s=tuple(float(v) for v in spread),
         condition_number=condition,
-        identity=tracker.identity_or_raise().to_dict(),
+        identity=identity,
     )
+
+
+def _check_tracked(config: ServiceConfig, good: np.ndarray) -> None:
+    """Refuse a home where fewer sources were tracked (``good`` (T, n)) than the DOF need."""
+    if len(good) < 5:
+        raise ConfigError(
+            f"teaching saw only {len(good)} hops with all sources playing: give more seconds"
+        )
+    tracked = good.mean(axis=0) >= TRACKED_FRACTION
+    needed = required_dof(config)
+    if int(tracked.sum()) < needed:
+        raise ConfigError(
+            f"only {int(tracked.sum())} of {good.shape[1]} sources were tracked reliably at "
+            f"home (sources {np.flatnonzero(~tracked).tolist()} were not); the base's "
+            f"{needed} DOF need {needed}"
+        )
+
+
+def _tau_star(
+    config: ServiceConfig, tracker: TdoaTracker, taus: FloatArray, good: np.ndarray
+) -> tuple[FloatArray, FloatArray, dict]:
+    """tau* (n,) [s], spread (n,) [s] and the identity to keep in the home file."""
+    if band_coded(config):
+        tau_star, spread = tracked_median(taus, good)
+        return tau_star, spread, {}
+    known = tracker.identity_or_raise()
+    max_jump = config.tdoa.tracker.teach_max_jump_samples
+    tau_star, spread, jumped = taught_tau_star_of(taus, known, max_jump)
+    if jumped.any():
+        log.warning(
+            "sources %s: the tracked tau moved more than %g sample from the tau identified "
+            "alone (a reflection took over); tau* is the identified tau for them",
+            np.flatnonzero(jumped).tolist(), max_jump,
+        )
+    return tau_star, spread, known.to_dict()
+
+
+def tracked_median(taus: FloatArray, good: np.ndarray) -> tuple[FloatArray, FloatArray]:
+    """tau* (n,) [s] and spread (n,) [s] (1.4826 x the MAD) of each column of taus (T, n) over
+    the hops where that source was tracked (``good`` (T, n); all hops if it never was)."""
+    columns = [
+        taus[good[:, i], i] if good[:, i].any() else taus[:, i] for i in range(taus.shape[1])
+    ]
+    tau_star = np.array([np.median(c) for c in columns])
+    spread = np.array(
+        [1.4826 * np.median(np.abs(c - t)) for c, t in zip(columns, tau_star, strict=True)]
+    )
+    return tau_star, spread
 
 
 def _record(
     tracker: TdoaTracker,
     source: FrameSource,
-    per_source: float,
+    per_source: float | None,
     end_s: float,
     config: ServiceConfig,
 ) -> tuple[FloatArray, np.ndarray]:
-    """Run identification on the schedule, then collect (taus, usable flags) until ``end_s``."""
-    phases = IdentificationPhases(tracker, per_source)
+    """Run identification on the schedule (none when ``per_source`` is None), then collect
+    (taus, usable flags) until ``end_s`` [s of stream]."""
+    phases = None if per_source is None else IdentificationPhases(tracker, per_source)
     first: int | None = None
     taus, good = [], []
     min_conf = config.supervisor.min_confidence
@@ -155,7 +196,7 @@ def _record(
         first = block.first_sample if first is None else first
         if (block.first_sample - first) / block.sample_rate >= end_s:
             break
-        identifying = phases.advance(block)
+        identifying = None if phases is None else phases.advance(block)
         for tracks in tracker.push(block):
             if identifying is None:
                 taus.append(tracks.taus())
@@ -165,6 +206,6 @@ def _record(
                         for s in tracks.sources
                     ]
                 )
-    if not phases.done:
+    if phases is not None and not phases.done:
         raise ConfigError("the source ended during identification: record longer")
     return np.array(taus), np.array(good, dtype=bool).reshape(-1, tracker.n_sources)

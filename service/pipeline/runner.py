@@ -108,6 +108,7 @@ class PipelineRunner:
         self._next_due: float | None = None  # monotonic time the next block should arrive
         self._warmed_for: float | None = None  # the _next_due that was warmed for (or skipped)
         self._next_frames = 0  # frames of the last block in, as many expected in the next
+        self._warm_failed = False
         self._stale: tuple[float, Any] | None = None  # latest hop whose staleness was handled
         self.counters = RunnerCounters()
 
@@ -182,16 +183,24 @@ class PipelineRunner:
     def _until_warm_up(self) -> float:
         """Seconds until the warm-up for the next block is due (inf: none pending)."""
         due, lead = self._next_due, self._config.warm_lead_s
-        if due is None or lead <= 0.0 or due == self._warmed_for:
+        if due is None or lead <= 0.0 or due == self._warmed_for or self._warm_failed:
             return math.inf
         return due - lead - time.monotonic()
 
     def _warm_up(self, due: float | None) -> None:
+        """One warm-up; one that raises is recorded and none is tried again this run (it only
+        saves time: it must never stop the robot)."""
         self._warmed_for = due
         if due is None or due - time.monotonic() < 0.5 * self._config.warm_lead_s:
             return  # woken too late: a warm-up now would delay the block it is meant for
         started = time.perf_counter()
-        if self._pipeline.warm(self._next_frames):  # only before a block that completes a hop
+        try:
+            warmed = self._pipeline.warm(self._next_frames)  # only before a hop's last block
+        except Exception as exc:  # any failure: warm-ups off, the hops go on
+            self._warm_failed = True
+            self.counters.errors.append(f"warm-up disabled: {type(exc).__name__}: {exc}")
+            return
+        if warmed:
             self.counters.warm_s += time.perf_counter() - started
             self.counters.warm_ups += 1
 

@@ -34,23 +34,33 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return write_wav(tmp_path_factory.mktemp("warm") / "start.wav", samples)
 
 
-def wav_config(path: Path, realtime: bool = False, warm_lead_s: float = 0.002) -> ServiceConfig:
+def wav_config(
+    path: Path, realtime: bool = False, warm_lead_s: float = 0.002, band_coded: bool = False
+) -> ServiceConfig:
     config = ServiceConfig(
         source=WavSourceConfig(path=path, block_size=512, realtime=realtime),
         n_sources=3,
         identification=IdentificationConfig(seconds_per_source=IDENTIFY_S),
     )
     supervisor = config.supervisor.model_copy(update={"warm_lead_s": warm_lead_s})
-    return config.model_copy(update={"supervisor": supervisor})
+    tdoa = config.tdoa
+    if band_coded:
+        bands = ((300.0, 2500.0), (2500.0, 5000.0), (5000.0, 7800.0))
+        settings = tdoa.tracker.model_dump() | {"mode": "band_coded", "source_bands_hz": bands}
+        tracker = type(tdoa.tracker).model_validate(settings)
+        tdoa = tdoa.model_copy(update={"tracker": tracker})
+    return config.model_copy(update={"supervisor": supervisor, "tdoa": tdoa})
 
 
-def test_warming_before_every_block_changes_no_hop(recording: Path) -> None:
+@pytest.mark.parametrize("band_coded", [False, True], ids=["identified", "band-coded"])
+def test_warming_before_every_block_changes_no_hop(recording: Path, band_coded: bool) -> None:
     """Two pipelines over the same blocks, one warmed (twice) before each: every hop's tracks,
     decision and twist are the same, through identification and servoing."""
-    config = wav_config(recording)
+    config = wav_config(recording, band_coded=band_coded)
     with make_source(config.source) as source:
         blocks = list(iter(source.read, None))
     plain, warmed = build_pipeline(config, HOME), build_pipeline(config, HOME)
+    assert len(warmed.tracker._gccs) == (3 if band_coded else 1)  # one front-end per band
     states = set()
     for block in blocks:
         warmed.warm(block.n_frames)
@@ -62,7 +72,8 @@ def test_warming_before_every_block_changes_no_hop(recording: Path) -> None:
             assert b.servo.decision == a.servo.decision
             assert b.twist == a.twist
             states.add(a.servo.decision.state)
-    assert ServoState.IDENTIFYING in states and ServoState.SERVOING in states
+    assert (ServoState.IDENTIFYING in states) is not band_coded  # band-coded: no phase
+    assert ServoState.SERVOING in states
 
 
 def test_a_warm_up_runs_only_before_a_block_that_completes_a_hop(recording: Path) -> None:
@@ -97,3 +108,23 @@ def test_the_runner_warms_up_between_blocks_only_when_asked(recording: Path, lea
     else:
         assert counters.warm_ups == 0
     assert statuses[-1]["runner"]["warm_ups"] == counters.warm_ups
+
+
+def test_a_warm_up_that_raises_turns_warm_ups_off_and_the_run_goes_on(recording: Path) -> None:
+    config = wav_config(recording, realtime=True)
+    pipeline = build_pipeline(config, HOME)
+    calls = []
+
+    def broken_warm(frames: int) -> bool:
+        calls.append(frames)
+        raise RuntimeError("cache on fire")
+
+    pipeline.warm = broken_warm  # type: ignore[method-assign]
+    twists: list = []
+    with make_source(config.source) as source:
+        runner = PipelineRunner(source, pipeline, twists.append, None, config.supervisor)
+        counters = runner.run(threading.Event())
+    assert counters.end_reason == "end_of_stream"  # not pipeline_failed
+    assert len(calls) == 1 and counters.warm_ups == 0
+    assert counters.errors == ["warm-up disabled: RuntimeError: cache on fire"]
+    assert counters.hops > 100 and len(twists) > 100
