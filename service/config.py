@@ -99,7 +99,8 @@ class _Sections(BaseSettings):
 
 
 class IdentificationConfig(BaseModel):
-    """The identification phase at start-up: each source alone in turn, then all together."""
+    """The identification phase at start-up: each source alone in turn, then all together
+    (band-coded sources, ``tdoa.tracker.mode = "band_coded"``, have none)."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
