@@ -61,26 +61,38 @@ def render_recording(config: ServiceConfig, path: Path, seconds: float) -> Path:
     return path
 
 
-def measure_latency(
-    seconds: float, folder: Path, home: HomeFile, warm_lead_s: float | None = None
-) -> tuple[list[float], list[float], int, RunnerCounters]:
-    """Latencies [s] of the first publication of every hop after identification (arrival ->
-    received, arrival -> put), the number of twists that did not arrive, and the runner's
-    counters. The audio is a recording paced at real time (a capture device's blocks cost
-    nothing to produce; the room is rendered beforehand). ``warm_lead_s`` overrides the
-    supervisor's (0: no warm-up)."""
-    port = free_port()
+def _paced_recording(
+    seconds: float, folder: Path, port: int, warm_lead_s: float | None
+) -> ServiceConfig:
+    """The config of a rendered recording played at real time, with the bus on ``port``;
+    ``warm_lead_s`` overrides the supervisor's (0: no warm-up)."""
     rendered = _config(port, realtime=False)
     if warm_lead_s is not None:
         supervisor = rendered.supervisor.model_copy(update={"warm_lead_s": warm_lead_s})
         rendered = rendered.model_copy(update={"supervisor": supervisor})
     wav = render_recording(rendered, folder / "latency.wav", 3 * IDENTIFY_S + seconds + 1.0)
     source = WavSourceConfig(path=wav, block_size=512, realtime=True)
-    config = rendered.model_copy(update={"source": source, "n_sources": 3})
+    return rendered.model_copy(update={"source": source, "n_sources": 3})
+
+
+def measure_latency(
+    seconds: float, folder: Path, home: HomeFile, warm_lead_s: float | None = None
+) -> tuple[list[float], list[float], int, RunnerCounters]:
+    """Latencies [s] of the first publication of every hop after identification (arrival ->
+    received, arrival -> put), the number of twists that did not arrive, and the runner's
+    counters. The audio is a recording paced at real time (a capture device's blocks cost
+    nothing to produce; the room is rendered beforehand)."""
+    port = free_port()
+    config = _paced_recording(seconds, folder, port, warm_lead_s)
     router = BusConfig(mode=SessionMode.ROUTER, listen=(f"tcp/127.0.0.1:{port}",))
     received: list[float] = []
     ticks: list[tuple[int, float, float]] = []  # (hop, arrival of its last block, put time)
-    stop = threading.Event()
+
+    def on_sent(result) -> None:  # called right after each twist is put
+        now = time.monotonic()
+        hop = (result.tracks.sample_index, result.arrival_s) if result else (-1, -1.0)
+        ticks.append((*hop, now))
+
     with open_session(router), open_session(config.bus) as listener:
         sub = listener.declare_subscriber(
             key_layout(config.bus).cmd_vel, lambda _s: received.append(time.monotonic())
@@ -91,22 +103,9 @@ def measure_latency(
             make_source(config.source) as source,
         ):
             publisher.wait_for_matching(5.0)
-
-            def on_sent(result) -> None:  # called right after each twist is put
-                now = time.monotonic()
-                ticks.append(
-                    (result.tracks.sample_index, result.arrival_s, now) if result else (-1, -1, now)
-                )
-
-            runner = PipelineRunner(
-                source,
-                build_pipeline(config, home),
-                publisher.publish,
-                None,
-                config.supervisor,
-                on_sent=on_sent,
-            )
-
+            runner = PipelineRunner(source, build_pipeline(config, home), publisher.publish,
+                                    None, config.supervisor, on_sent=on_sent)
+            stop = threading.Event()
             timer = threading.Timer(3 * IDENTIFY_S + seconds, stop.set)
             timer.start()
             counters = runner.run(stop)
@@ -115,6 +114,15 @@ def measure_latency(
         while len(received) < len(ticks) and time.monotonic() < deadline:
             time.sleep(0.01)
         sub.undeclare()
+    latencies, puts = _first_publications(ticks, received)
+    return latencies, puts, max(0, len(ticks) - len(received)), counters
+
+
+def _first_publications(
+    ticks: list[tuple[int, float, float]], received: list[float]
+) -> tuple[list[float], list[float]]:
+    """(arrival -> received, arrival -> put) [s] of each hop's first twist, identification
+    skipped; the heartbeat's repeats and the final zero are left out."""
     latencies, puts, seen = [], [], set()
     for (key, arrival, put), got in zip(ticks, received, strict=False):
         if arrival > 0 and key not in seen:
@@ -122,7 +130,7 @@ def measure_latency(
             latencies.append(got - arrival)
             puts.append(put - arrival)
     skip = int(3 * IDENTIFY_S / 0.032)
-    return latencies[skip:], puts[skip:], max(0, len(ticks) - len(received)), counters
+    return latencies[skip:], puts[skip:]
 
 
 def measure_replay(seconds: float, folder: Path, home: HomeFile) -> tuple[float, float]:
@@ -184,7 +192,8 @@ def main(seconds: float, replay_seconds: float) -> None:
     for label, (latencies, puts, lost, counters) in runs.items():
         print(
             f"hop -> twist received on <ns>/cmd_vel over Zenoh loopback, {label} "
-            f"({counters.warm_ups} warm-ups), {len(latencies)} hops:"
+            f"({counters.warm_ups} warm-ups, {counters.warm_overruns} overran), "
+            f"{len(latencies)} hops:"
         )
         print(
             f"  median {statistics.median(latencies) * 1e3:.2f} ms, "

@@ -146,6 +146,7 @@ class TdoaFeatures:
     @classmethod
     def measured(cls, tau: npt.ArrayLike, max_tau: float, tolerance: float = 0.05) -> TdoaFeatures:
         clamped, degenerate = clamp_tau(tau, max_tau, tolerance)
+        clamped.setflags(write=False)  # the kept Jacobians hold for this tau only
         return cls(clamped, degenerate, max_tau)
 
     @property

@@ -42,8 +42,11 @@ def pseudo_inverse(
     """Moore-Penrose pseudo-inverse of a finite task (k, m) through the SVD; damped least
     squares with factor mu = damping_threshold when the smallest singular value falls below it
     (``compiled.svd_pseudo_inverse``)."""
+    # a writable float64 copy and float scalars: any other types would make numba compile
+    # another version of the kernel (~2 s) inside the loop
     matrix, s, rank, damped = svd_pseudo_inverse(
-        np.ascontiguousarray(task, dtype=float), rank_tolerance, damping_threshold
+        np.array(task, dtype=np.float64, order="C"), float(rank_tolerance),
+        float(damping_threshold),
     )
     values = s.tolist()  # a handful of singular values: plain floats are cheaper
     largest = values[0] if values else 0.0

@@ -14,6 +14,7 @@ from __future__ import annotations
 import datetime as dt
 import logging
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -149,9 +150,17 @@ def _check_tracked(config: ServiceConfig, good: np.ndarray) -> None:
 
 def _tau_star(
     config: ServiceConfig, tracker: TdoaTracker, taus: FloatArray, good: np.ndarray
-) -> tuple[FloatArray, FloatArray, dict]:
+) -> tuple[FloatArray, FloatArray, dict[str, Any]]:
     """tau* (n,) [s], spread (n,) [s] and the identity to keep in the home file."""
     if band_coded(config):
+        share = good.mean(axis=0)
+        weak = np.flatnonzero(share < TRACKED_FRACTION)
+        if weak.size:  # no tau identified alone to fall back on, as the other mode has
+            raise ConfigError(
+                f"band-coded sources {weak.tolist()} were not tracked reliably at home "
+                f"({', '.join(f'{100 * share[i]:.0f} %' for i in weak)} of the hops): check "
+                f"their bands (tdoa.tracker.source_bands_hz) and that they play"
+            )
         tau_star, spread = tracked_median(taus, good)
         return tau_star, spread, {}
     known = tracker.identity_or_raise()
@@ -168,10 +177,8 @@ def _tau_star(
 
 def tracked_median(taus: FloatArray, good: np.ndarray) -> tuple[FloatArray, FloatArray]:
     """tau* (n,) [s] and spread (n,) [s] (1.4826 x the MAD) of each column of taus (T, n) over
-    the hops where that source was tracked (``good`` (T, n); all hops if it never was)."""
-    columns = [
-        taus[good[:, i], i] if good[:, i].any() else taus[:, i] for i in range(taus.shape[1])
-    ]
+    the hops where that source was tracked (``good`` (T, n), at least one per column)."""
+    columns = [taus[good[:, i], i] for i in range(taus.shape[1])]
     tau_star = np.array([np.median(c) for c in columns])
     spread = np.array(
         [1.4826 * np.median(np.abs(c - t)) for c, t in zip(columns, tau_star, strict=True)]

@@ -19,6 +19,7 @@ caller's thread:   publishes the twist at a fixed rate, zeros included, so that 
 from __future__ import annotations
 
 import collections
+import logging
 import math
 import threading
 import time
@@ -32,6 +33,8 @@ from service.pipeline.supervisor import HoldReason, SupervisorConfig
 from service.sources.alsa import DeviceLostError
 
 FAILED_REASONS = (HoldReason.PIPELINE_FAILED.value, HoldReason.SOURCE_FAILED.value)
+MAX_WARM_OVERRUNS = 5  # warm-ups are turned off past this many overruns (and 10 % of them)
+log = logging.getLogger("aural_servo.runner")
 
 
 class HopResultLike(Protocol):
@@ -63,6 +66,8 @@ class RunnerCounters:
     processing_s: float = 0.0
     warm_ups: int = 0
     warm_s: float = 0.0
+    warm_overruns: int = 0  # warm-ups that a block arrived during, or longer than the lead
+    warm_error: str = ""  # why warm-ups were turned off ("" while they run)
     audio_s: float = 0.0
     end_reason: str = ""
     device_losses: int = 0
@@ -188,21 +193,35 @@ class PipelineRunner:
         return due - lead - time.monotonic()
 
     def _warm_up(self, due: float | None) -> None:
-        """One warm-up; one that raises is recorded and none is tried again this run (it only
-        saves time: it must never stop the robot)."""
+        """One warm-up. One that raises, or overruns too often (a block arrived during it, or
+        it took longer than the lead: it delays the hops it should speed up), turns warm-ups
+        off for the run, with the reason in the counters and one warning (it only saves time:
+        it must never stop or slow the robot)."""
         self._warmed_for = due
-        if due is None or due - time.monotonic() < 0.5 * self._config.warm_lead_s:
+        lead = self._config.warm_lead_s
+        if due is None or due - time.monotonic() < 0.5 * lead:
             return  # woken too late: a warm-up now would delay the block it is meant for
         started = time.perf_counter()
         try:
             warmed = self._pipeline.warm(self._next_frames)  # only before a hop's last block
         except Exception as exc:  # any failure: warm-ups off, the hops go on
-            self._warm_failed = True
-            self.counters.errors.append(f"warm-up disabled: {type(exc).__name__}: {exc}")
+            self._stop_warming(f"{type(exc).__name__}: {exc}")
             return
-        if warmed:
-            self.counters.warm_s += time.perf_counter() - started
-            self.counters.warm_ups += 1
+        if not warmed:
+            return
+        took = time.perf_counter() - started
+        c = self.counters
+        c.warm_s += took
+        c.warm_ups += 1
+        if self._queue or took > lead:
+            c.warm_overruns += 1
+            if c.warm_overruns > MAX_WARM_OVERRUNS and c.warm_overruns > 0.1 * c.warm_ups:
+                self._stop_warming(f"{c.warm_overruns} of {c.warm_ups} warm-ups overran")
+
+    def _stop_warming(self, reason: str) -> None:
+        self._warm_failed = True
+        self.counters.warm_error = reason
+        log.warning("cache warm-up turned off: %s", reason)
 
     def _push(self, block: AudioBlock) -> None:
         started = time.perf_counter()
@@ -318,5 +337,7 @@ class PipelineRunner:
             "realtime_factor": round(c.realtime_factor, 2),
             "device_losses": c.device_losses,
             "warm_ups": c.warm_ups,
+            "warm_overruns": c.warm_overruns,
+            "warm_error": c.warm_error,
         }
         return status

@@ -30,11 +30,13 @@ def aural(*args: str) -> subprocess.CompletedProcess[str]:
     )
 
 
-def band_config(path: Path, pose: Pose2D) -> Path:
-    """Three band-noise sources, each in its own band, all playing from the first sample."""
+def band_config(path: Path, pose: Pose2D, silent: int | None = None, extra: str = "") -> Path:
+    """Three band-noise sources, each in its own band, all playing from the first sample
+    (``silent``: that one never plays)."""
     sources = "".join(
         f"[[source.sources]]\nposition = [{x}, {y}]\n"
         f'signal = {{ kind = "band", low_hz = {lo}, high_hz = {hi}, seed_offset = {i} }}\n'
+        + ("off_intervals = [[0.0, 100.0]]\n" if i == silent else "")
         for i, ((x, y), (lo, hi)) in enumerate(zip(SOURCES.tolist(), BANDS, strict=True))
     )
     bands = ", ".join(f"[{lo}, {hi}]" for lo, hi in BANDS)
@@ -48,7 +50,7 @@ def band_config(path: Path, pose: Pose2D) -> Path:
         f"{sources}"
         "[tdoa.tracker]\n"
         'mode = "band_coded"\n'
-        f"source_bands_hz = [{bands}]\n"
+        f"source_bands_hz = [{bands}]\n" + extra
     )
     return path
 
@@ -93,3 +95,18 @@ def test_replay_of_band_coded_sources_servos_from_the_start(
     assert np.median(np.abs(taus - truth), axis=0).max() < 25e-6  # each band, its own source
     twists = np.array([r["twist"] for r in records])
     assert np.all(np.isfinite(twists)) and np.abs(twists).max() > 0
+
+
+def test_teaching_refuses_a_band_coded_source_never_heard(tmp_path: Path) -> None:
+    """Two sources are enough for a unicycle, but a band-coded source that is not tracked has
+    no tau* worth storing (its band's track takes noise peaks; the identified mode falls back
+    on the tau identified alone)."""
+    config = band_config(
+        tmp_path / "silent.toml", HOME, silent=2, extra='[microphones]\nbase_model = "unicycle"\n'
+    )
+    result = aural(
+        "teach", "--config", str(config), "--out", str(tmp_path / "h.json"), "--seconds", "2"
+    )
+    assert result.returncode == 2
+    assert "not tracked reliably" in result.stderr and "[2]" in result.stderr
+    assert result.stderr.count("\n") == 1

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -11,7 +12,7 @@ from daemon_recordings import IDENTIFY_S, render, room_config, write_wav
 from service.config import IdentificationConfig, ServiceConfig
 from service.home import HomeFile
 from service.pipeline.build import build_pipeline
-from service.pipeline.runner import PipelineRunner
+from service.pipeline.runner import MAX_WARM_OVERRUNS, PipelineRunner
 from service.pipeline.supervisor import ServoState
 from service.scene import DEFAULT_SCENE
 from service.sources import WavSourceConfig, make_source
@@ -126,5 +127,25 @@ def test_a_warm_up_that_raises_turns_warm_ups_off_and_the_run_goes_on(recording:
         counters = runner.run(threading.Event())
     assert counters.end_reason == "end_of_stream"  # not pipeline_failed
     assert len(calls) == 1 and counters.warm_ups == 0
-    assert counters.errors == ["warm-up disabled: RuntimeError: cache on fire"]
+    assert counters.warm_error == "RuntimeError: cache on fire" and not counters.errors
     assert counters.hops > 100 and len(twists) > 100
+
+
+def test_warm_ups_that_delay_the_blocks_are_turned_off(recording: Path) -> None:
+    """A warm-up slower than its lead would delay every hop it precedes: after a few such
+    overruns the runner stops warming and says why."""
+    config = wav_config(recording, realtime=True)
+    pipeline = build_pipeline(config, HOME)
+    real_warm = pipeline.warm
+
+    def slow_warm(frames: int) -> bool:
+        time.sleep(0.004)  # twice the 2 ms lead
+        return real_warm(frames)
+
+    pipeline.warm = slow_warm  # type: ignore[method-assign]
+    with make_source(config.source) as source:
+        runner = PipelineRunner(source, pipeline, lambda _t: None, None, config.supervisor)
+        counters = runner.run(threading.Event())
+    assert counters.end_reason == "end_of_stream"
+    assert counters.warm_ups == counters.warm_overruns == MAX_WARM_OVERRUNS + 1
+    assert "overran" in counters.warm_error
