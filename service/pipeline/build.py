@@ -133,12 +133,15 @@ def teach(config: ServiceConfig, source: FrameSource, seconds: float) -> HomeFil
 
 
 def _check_tracked(config: ServiceConfig, good: np.ndarray) -> None:
-    """Refuse a home where fewer sources were tracked (``good`` (T, n)) than the DOF need."""
+    """Refuse a home where fewer sources were tracked (``good`` (T, n)) than the DOF need; with
+    band-coded sources, where any is not (no tau identified alone to fall back on, as the
+    identified mode has)."""
     if len(good) < 5:
         raise ConfigError(
             f"teaching saw only {len(good)} hops with all sources playing: give more seconds"
         )
-    tracked = good.mean(axis=0) >= TRACKED_FRACTION
+    share = good.mean(axis=0)
+    tracked = share >= TRACKED_FRACTION
     needed = required_dof(config)
     if int(tracked.sum()) < needed:
         raise ConfigError(
@@ -146,21 +149,20 @@ def _check_tracked(config: ServiceConfig, good: np.ndarray) -> None:
             f"home (sources {np.flatnonzero(~tracked).tolist()} were not); the base's "
             f"{needed} DOF need {needed}"
         )
+    if band_coded(config) and not tracked.all():
+        weak = np.flatnonzero(~tracked)
+        raise ConfigError(
+            f"band-coded sources {weak.tolist()} were not tracked reliably at home "
+            f"({', '.join(f'{100 * share[i]:.0f} %' for i in weak)} of the hops): check "
+            f"their bands (tdoa.tracker.source_bands_hz) and that they play"
+        )
 
 
 def _tau_star(
     config: ServiceConfig, tracker: TdoaTracker, taus: FloatArray, good: np.ndarray
 ) -> tuple[FloatArray, FloatArray, dict[str, Any]]:
     """tau* (n,) [s], spread (n,) [s] and the identity to keep in the home file."""
-    if band_coded(config):
-        share = good.mean(axis=0)
-        weak = np.flatnonzero(share < TRACKED_FRACTION)
-        if weak.size:  # no tau identified alone to fall back on, as the other mode has
-            raise ConfigError(
-                f"band-coded sources {weak.tolist()} were not tracked reliably at home "
-                f"({', '.join(f'{100 * share[i]:.0f} %' for i in weak)} of the hops): check "
-                f"their bands (tdoa.tracker.source_bands_hz) and that they play"
-            )
+    if band_coded(config):  # every source tracked (_check_tracked)
         tau_star, spread = tracked_median(taus, good)
         return tau_star, spread, {}
     known = tracker.identity_or_raise()

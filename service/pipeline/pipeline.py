@@ -118,7 +118,7 @@ class ServicePipeline:
         if not self.tracker.hop_within(next_block_frames):
             return False
         self.tracker.warm()
-        if self._last_tracks is not None and self._identifying is None and self.identified:
+        if self._last_tracks is not None and self.identified:
             self.servo.warm(self._last_tracks)
         return True
 

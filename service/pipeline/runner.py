@@ -113,7 +113,6 @@ class PipelineRunner:
         self._next_due: float | None = None  # monotonic time the next block should arrive
         self._warmed_for: float | None = None  # the _next_due that was warmed for (or skipped)
         self._next_frames = 0  # frames of the last block in, as many expected in the next
-        self._warm_failed = False
         self._stale: tuple[float, Any] | None = None  # latest hop whose staleness was handled
         self.counters = RunnerCounters()
 
@@ -188,7 +187,7 @@ class PipelineRunner:
     def _until_warm_up(self) -> float:
         """Seconds until the warm-up for the next block is due (inf: none pending)."""
         due, lead = self._next_due, self._config.warm_lead_s
-        if due is None or lead <= 0.0 or due == self._warmed_for or self._warm_failed:
+        if due is None or lead <= 0.0 or due == self._warmed_for or self.counters.warm_error:
             return math.inf
         return due - lead - time.monotonic()
 
@@ -219,8 +218,7 @@ class PipelineRunner:
                 self._stop_warming(f"{c.warm_overruns} of {c.warm_ups} warm-ups overran")
 
     def _stop_warming(self, reason: str) -> None:
-        self._warm_failed = True
-        self.counters.warm_error = reason
+        self.counters.warm_error = reason  # non-empty: no more warm-ups this run
         log.warning("cache warm-up turned off: %s", reason)
 
     def _push(self, block: AudioBlock) -> None:

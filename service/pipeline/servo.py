@@ -87,16 +87,14 @@ class ServoStage:
     def warm(self, tracks: TdoaTracks) -> None:
         """The control law again on ``tracks`` (the last hop's), changing no state: the next
         hop then finds the law's code in the caches. Tracks it cannot use are skipped."""
-        taus = [s.tau_s for s in tracks.sources]
-        if not all(math.isfinite(t) for t in taus):
-            return
+        distance = self.distances()
         try:
-            features = self.law.features(taus)
-            command = self.law.compute_features(features, self.distances())
+            features = self.law.features(tracks.taus())  # non-finite or beyond A: GeometryError
+            command = self.law.compute_features(features, distance)
         except AuralServoError:
             return
         self.mounting.mic_to_base(command.u)
-        predicted_tau_rate(features, self.distances(), command.u)
+        predicted_tau_rate(features, distance, command.u)
 
     def process(self, tracks: TdoaTracks) -> ServoOutput:
         now = tracks.time_s

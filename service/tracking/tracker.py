@@ -44,7 +44,7 @@ from service.tracking.identification import (
     Identity,
     SourceIdentity,
 )
-from service.tracking.tracks import Track
+from service.tracking.tracks import Track, crowding
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -286,21 +286,15 @@ class TdoaTracker:
         return self._next_end - self._ring.total_written <= frames
 
     def warm(self) -> None:
-        """Run the last hop's analysis and association again on the data it left (the ring's
-        window, the front-ends' weighted spectra, the tracks), changing no state: its only
-        effect is that the next hop finds its code and data in the caches (a hop after 30 ms
-        idle costs ~2x one back to back here; see ``PipelineRunner``)."""
+        """The last hop's analysis and association again on the data it left, changing no
+        state: the next hop finds its code and data in the caches (``PipelineRunner``)."""
         gcfg = self.config.gcc
         if self._ring.total_written < gcfg.frame_length:
             return
-        frame = self._ring.latest(gcfg.frame_length, out=self._frame)  # scratch of the hop
-        windowed = np.multiply(frame.T, self._gccs[0].window, out=self._windowed)
-        scipy.fft.rfft(windowed, axis=1)
+        self._spectra(self._ring.latest(gcfg.frame_length, out=self._frame))  # hop's scratch
         results = [g.warm() for g in self._gccs]
         if self._identifying is None and all(r is not None for r in results):
-            picks = self._associate(results, np.zeros(self.n_sources))  # type: ignore[arg-type]
-            if self.config.tracker.joint_refinement and len(self._gccs) == 1:
-                self._joint(picks)
+            self._picks(results, np.zeros(self.n_sources))  # type: ignore[arg-type]
 
     def _rate_hint(self, u: FloatArray, known: npt.NDArray[np.bool_]) -> float | None:
         """Largest expected |tau_dot| [s/s] of a live track (sets the averaging memory)."""
@@ -312,12 +306,15 @@ class TdoaTracker:
         return max(rates) if known.any() or max(rates) > 0 else None
 
     def _analyse(self, frame: np.ndarray, rate_hint: float | None) -> list[GccResult]:
-        gcc0 = self._gccs[0]  # every segment of the frame already passed the checks
-        windowed = np.multiply(frame.T, gcc0.window, out=self._windowed)  # (2, n) channel-major
-        spec = scipy.fft.rfft(windowed, axis=1)  # float32 in, complex64 out; ~2x numpy's speed
+        spec = self._spectra(frame)  # every segment of the frame already passed the checks
         power = self._identifying is not None
         bands = self._profiles is not None
         return [g.process_spectra(spec, rate_hint, power, bands) for g in self._gccs]
+
+    def _spectra(self, frame: np.ndarray) -> np.ndarray:
+        """(2, n_bins) complex64 spectra of the windowed frame (n, 2) (scratch buffers)."""
+        windowed = np.multiply(frame.T, self._gccs[0].window, out=self._windowed)  # (2, n)
+        return scipy.fft.rfft(windowed, axis=1)  # float32 in, complex64 out; ~2x numpy's speed
 
     def _identify_hop(self, result: GccResult, dt: float) -> list[float]:
         assert self._identifying is not None and self._accumulator is not None
@@ -353,11 +350,10 @@ class TdoaTracker:
                 t.hold_still()  # commanded still, no measurement: static sources do not move
             t.predict(dt, ul[i], noise, tcfg.tau_noise)
         valid = all(r.valid for r in results)
-        picks = self._associate(results, u) if valid else [None] * self.n_sources
-        if self.config.tracker.joint_refinement and len(self._gccs) == 1:
-            picks = self._joint(picks)
+        picks = self._picks(results, u) if valid else [None] * self.n_sources
         confs = []
-        crowd = self._crowding()
+        crowd = crowding(self._tracks, tcfg.interference_separation_s,
+                         tcfg.interference_inflation)
         for i, t in enumerate(self._tracks):
             pick = picks[i]
             if pick is not None:
@@ -378,19 +374,6 @@ class TdoaTracker:
                 confs.append(0.0)
         return confs
 
-    def _crowding(self) -> list[float]:
-        """Measurement-variance factor per track: large when another live track is so near
-        that the two sources' correlation peaks pull on each other."""
-        tcfg = self.config.tracker
-        taus = [t.tau for t in self._tracks]
-        live = [i for i, t in enumerate(self._tracks)
-                if t.started and t.state is not TrackState.LOST]
-        sep, out = tcfg.interference_separation_s, [1.0] * len(taus)
-        for i, tau in enumerate(taus):
-            if any(j != i and abs(taus[j] - tau) < sep for j in live):
-                out[i] = tcfg.interference_inflation
-        return out
-
     def _joint(self, picks: list[Pick | None]) -> list[Pick | None]:
         """Refine the peaks given to tracks jointly (their kernels bias one another)."""
         idx = [i for i, p in enumerate(picks) if p is not None]
@@ -403,6 +386,13 @@ class TdoaTracker:
         for i, tau in zip(idx, refined.tolist(), strict=True):
             out[i] = (tau, picks[i][1], picks[i][2])  # type: ignore[index]
         return out
+
+    def _picks(self, results: list[GccResult], u: FloatArray) -> list[Pick | None]:
+        """The peak each track takes, jointly refined when that is configured."""
+        picks = self._associate(results, u)
+        if self.config.tracker.joint_refinement and len(self._gccs) == 1:
+            picks = self._joint(picks)
+        return picks
 
     def _associate(self, results: list[GccResult], u: FloatArray) -> list[Pick | None]:
         """(z [s], height, lag [s]) chosen for each track, or None."""

@@ -98,3 +98,16 @@ class Track:
         std = self.std if math.isfinite(self.std) else self.reach
         conf = 0.0 if self.state is TrackState.LOST else min(1.0, max(0.0, confidence))
         return SourceTdoa(tau, std, conf, self.state)
+
+
+def crowding(tracks: list[Track], separation_s: float, inflation: float) -> list[float]:
+    """Measurement-variance factor per track: ``inflation`` when another live track is within
+    ``separation_s`` [s], so near that the two sources' correlation peaks pull on each other;
+    1 otherwise."""
+    taus = [t.tau for t in tracks]
+    live = [i for i, t in enumerate(tracks) if t.started and t.state is not TrackState.LOST]
+    out = [1.0] * len(taus)
+    for i, tau in enumerate(taus):
+        if any(j != i and abs(taus[j] - tau) < separation_s for j in live):
+            out[i] = inflation
+    return out

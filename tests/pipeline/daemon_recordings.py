@@ -8,12 +8,24 @@ from pathlib import Path
 import numpy as np
 import soundfile as sf
 
+from service.home import HomeFile
 from service.messages import Pose2D
 from service.scene import PoseConfig
 from service.sources import RoomConfig, SimSourceConfig
 from service.sources.sim_room import SimRoomSource
 
 IDENTIFY_S = 1.0
+
+# A home taught in the default scene (its tau* rounded), for tests that only need a valid one.
+SCENE_HOME = HomeFile(
+    created_utc="2026-12-13T00:00:00Z",
+    spacing_m=0.2,
+    speed_of_sound=343.0,
+    sample_rate=16000,
+    tau_star_s=(4.99e-4, 5.1e-5, -2.7e-4),
+    tau_spread_s=(1e-6,) * 3,
+    condition_number=10.0,
+)
 
 
 def room_config(pose: Pose2D, **update) -> SimSourceConfig:

@@ -10,10 +10,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from daemon_recordings import render, room_config, write_wav
+from daemon_recordings import SCENE_HOME, render, room_config, write_wav
 
 from service.config import ServiceConfig
-from service.home import HomeFile
 from service.messages import Twist2D
 from service.pipeline.build import build_pipeline
 from service.pipeline.runner import PipelineRunner
@@ -61,15 +60,7 @@ def test_runner_holds_still_on_bad_audio_and_never_sends_non_finite(tmp_path: Pa
             )
         }
     )
-    home = HomeFile(
-        created_utc="2026-12-13T00:00:00Z",
-        spacing_m=0.2,
-        speed_of_sound=343.0,
-        sample_rate=16000,
-        tau_star_s=(4.99e-4, 5.1e-5, -2.7e-4),
-        tau_spread_s=(1e-6,) * 3,
-        condition_number=10.0,
-    )
+    home = SCENE_HOME
     twists: list[Twist2D] = []
     statuses: list[dict] = []
     with make_source(config.source) as source:

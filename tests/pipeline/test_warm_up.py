@@ -7,25 +7,16 @@ import time
 from pathlib import Path
 
 import pytest
-from daemon_recordings import IDENTIFY_S, render, room_config, write_wav
+from daemon_recordings import IDENTIFY_S, SCENE_HOME, render, room_config, write_wav
 
 from service.config import IdentificationConfig, ServiceConfig
-from service.home import HomeFile
 from service.pipeline.build import build_pipeline
 from service.pipeline.runner import MAX_WARM_OVERRUNS, PipelineRunner
 from service.pipeline.supervisor import ServoState
 from service.scene import DEFAULT_SCENE
 from service.sources import WavSourceConfig, make_source
 
-HOME = HomeFile(
-    created_utc="2026-12-16T00:00:00Z",
-    spacing_m=0.2,
-    speed_of_sound=343.0,
-    sample_rate=16000,
-    tau_star_s=(4.99e-4, 5.1e-5, -2.7e-4),
-    tau_spread_s=(1e-6,) * 3,
-    condition_number=10.0,
-)
+HOME = SCENE_HOME
 
 
 @pytest.fixture(scope="module")
