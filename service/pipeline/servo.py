@@ -105,14 +105,16 @@ class ServoStage:
         ]
         n_usable = sum(usable_list)
         n_lost = sum(s.state is TrackState.LOST for s in tracks.sources)
-        if n_usable < self._n_required:
+        if n_usable < self._n_required and not self.supervisor.allows_partial(
+            n_usable, self._n_required
+        ):
             health = FeatureHealth(n_usable, self._n_required, n_lost, None, None)
             return self._output(now, self.supervisor.decide(health, now), None)
         weights = [
             s.confidence if ok else 0.0 for s, ok in zip(tracks.sources, usable_list, strict=True)
         ]
         try:
-            features = self.law.features(tracks.taus())
+            features = self.law.features(self._feature_taus(tracks, usable_list, n_usable))
             distance = self.distances()
             command = self.law.compute_features(features, distance, weights, stamp=now)
             limit = self.supervisor.config.max_condition_number
@@ -129,7 +131,22 @@ class ServoStage:
             n_usable, self._n_required, n_lost, command.diagnostics.condition_number, rms
         )
         decision = self.supervisor.decide(health, now)
-        return self._output(now, decision, command, features, distance)
+        detail = ""
+        if decision.may_move and n_usable < self._n_required:
+            missing = ", ".join(f"S{i + 1}" for i, ok in enumerate(usable_list) if not ok)
+            detail = f"partial task: {n_usable} of {self._n_required} features ({missing} missing)"
+        return self._output(now, decision, command, features, distance, detail)
+
+    def _feature_taus(self, tracks: TdoaTracks, usable: list[bool], n_usable: int) -> FloatArray:
+        """Measured tau (n,) [s]; an untrusted track's (weight 0: it only gets its motion
+        prior from it) clamped to [-A, A], where a coasting track may have drifted beyond."""
+        taus = tracks.taus()
+        if n_usable < len(usable):
+            limit = self.law.max_tau
+            for i, ok in enumerate(usable):
+                if not ok:
+                    taus[i] = min(max(float(taus[i]), -limit), limit)
+        return taus
 
     def _output(
         self,
@@ -138,6 +155,7 @@ class ServoStage:
         command: VelocityCommand | None,
         features: TdoaFeatures | None = None,
         distance: FloatArray | None = None,
+        detail: str = "",
     ) -> ServoOutput:
         if not decision.may_move or command is None or features is None:
             return ServoOutput(now, decision, Twist2D.zero(now), command, self._zero_rate)
@@ -147,4 +165,4 @@ class ServoStage:
         if not twist.is_finite():
             return self.hold(now, HoldReason.CONTROL_ERROR, "non-finite command")
         rate = predicted_tau_rate(features, distance, command.u)
-        return ServoOutput(now, decision, twist, command, rate)
+        return ServoOutput(now, decision, twist, command, rate, detail)

@@ -2,7 +2,8 @@
 
 States: IDENTIFYING (sources playing in succession), SERVOING, HOLD (a feature is lost, the
 confidence is too low, the task is ill-conditioned, the audio failed, or the law refused ->
-zero twist, with the reason), CONVERGED (error under a threshold for a while -> zero twist),
+zero twist, with the reason; one feature short, the others servo for ``partial_task_s``
+first), CONVERGED (error under a threshold for a while -> zero twist),
 FAULT (the source ended or cannot be reopened -> zero twist until the process exits).
 """
 
@@ -57,6 +58,14 @@ class SupervisorConfig(BaseModel):
     resume_factor: float = Field(
         3.0, ge=1, description="leave CONVERGED when the RMS error exceeds this x threshold [1]"
     )
+    partial_task_s: float = Field(
+        2.0,
+        ge=0,
+        description="when one of the features the DOF need is lost or untrusted, servo on the "
+        "others for up to this long before holding: the minimum-norm motion that reduces "
+        "their errors moves the robot off a pose where a loud source masks a weak one, and "
+        "the missing track coasts on the motion prior meanwhile [s]; 0 holds at once",
+    )
     audio_timeout_s: float = Field(
         0.2, gt=0, description="HOLD when no hop arrived for this long [s]"
     )
@@ -95,12 +104,27 @@ class Decision:
 
 
 class Supervisor:
-    """Explicit state machine over hop times [s] (stream or monotonic clock, one per instance)."""
+    """Explicit state machine over hop times [s] (stream or monotonic clock, one per instance).
+
+    A *partial task* (one feature short of what the DOF need, ``partial_task_s`` > 0) servoes
+    for at most ``partial_task_s`` in a row; the time restarts only once every needed feature
+    is back. It never counts towards CONVERGED, and a CONVERGED robot stays so while the
+    features it still has stay within the resume threshold."""
 
     def __init__(self, config: SupervisorConfig) -> None:
         self.config = config
         self.state = ServoState.IDENTIFYING
         self._below_since: float | None = None
+        self._partial_since: float | None = None
+
+    def allows_partial(self, n_usable: int, n_required: int) -> bool:
+        """Whether a task of ``n_usable`` features (of ``n_required``) may be worth computing."""
+        return (
+            self.config.partial_task_s > 0
+            and n_usable >= 1
+            and n_usable == n_required - 1
+            and self.state is not ServoState.FAULT
+        )
 
     def fault(self, reason: HoldReason) -> Decision:
         self.state = ServoState.FAULT
@@ -120,7 +144,10 @@ class Supervisor:
         """Decision for one hop at time ``now`` [s], given the health of its features."""
         if self.state is ServoState.FAULT:
             return Decision(self.state, HoldReason.SOURCE_FAILED)
-        if health.n_usable < health.n_required:
+        partial = health.n_usable < health.n_required
+        if not partial:
+            self._partial_since = None
+        elif not self._partial_allowed(health, now):
             lost = health.n_lost > 0
             return self.hold(HoldReason.FEATURE_LOST if lost else HoldReason.LOW_CONFIDENCE)
         cond = health.condition_number
@@ -128,7 +155,25 @@ class Supervisor:
             return self.hold(HoldReason.CONTROL_ERROR)
         if cond > self.config.max_condition_number:
             return self.hold(HoldReason.ILL_CONDITIONED)
+        if partial:
+            return self._partial(health.rms_error_s)
         return self._converged_or_servoing(health.rms_error_s, now)
+
+    def _partial_allowed(self, health: FeatureHealth, now: float) -> bool:
+        if not self.allows_partial(health.n_usable, health.n_required):
+            return False
+        if self._partial_since is None:
+            self._partial_since = now
+        return now - self._partial_since <= self.config.partial_task_s
+
+    def _partial(self, rms_error: float) -> Decision:
+        """SERVOING on the features there are; never the start of CONVERGED."""
+        self._below_since = None
+        resume = self.config.resume_factor * self.config.converged_error_s
+        if self.state is ServoState.CONVERGED and rms_error <= resume:
+            return Decision(self.state, HoldReason.CONVERGED)
+        self.state = ServoState.SERVOING
+        return Decision(self.state, HoldReason.NONE)
 
     def _converged_or_servoing(self, rms_error: float, now: float) -> Decision:
         threshold = self.config.converged_error_s

@@ -124,6 +124,30 @@ def test_weighted_pseudo_inverse_discounts_an_unreliable_source() -> None:
     assert np.linalg.norm(weighted - clean) < 0.1 * np.linalg.norm(unweighted - clean)
 
 
+def test_a_feature_of_weight_zero_is_left_out_of_the_task() -> None:
+    """Its zero row is not in the pseudo-inverse (rank 2, the condition of the two others),
+    its error neither moves the robot nor sets the gain: the command is the law's on the
+    two other features alone."""
+    law = home_law(adaptive_gain=AdaptiveGainConfig(), max_linear_speed=10, max_angular_speed=10)
+    pose = Pose2D(HOME.x - 0.3, HOME.y + 0.2, HOME.theta + 0.1)
+    _, ell = directions_and_distances(pose, SOURCES)
+    tau = ideal_tau(pose, SOURCES, MICS)
+    partial = law.compute(tau, ell, weights=[1.0, 0.0, 1.0])
+    d = partial.diagnostics
+    assert d.rank == 2 and len(d.singular_values) == 2
+    assert d.condition_number == pytest.approx(d.singular_values[0] / d.singular_values[1])
+    _, ell_star = directions_and_distances(HOME, SOURCES)
+    keep = [0, 2]
+    two = ServoLaw.for_home(
+        law.config, ideal_tau(HOME, SOURCES, MICS)[keep], MICS.max_tau, ell_star[keep]
+    ).compute(tau[keep], ell[keep])
+    np.testing.assert_allclose(partial.u, two.u, rtol=1e-12, atol=1e-15)
+    assert partial.diagnostics.gain == pytest.approx(two.diagnostics.gain)
+    changed = tau.copy()
+    changed[1] = -tau[1]
+    np.testing.assert_array_equal(law.compute(changed, ell, weights=[1.0, 0.0, 1.0]).u, partial.u)
+
+
 def test_damped_least_squares_near_a_singularity_stays_bounded() -> None:
     task = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 1.0, 1e-4]])
     plain = pseudo_inverse(task)

@@ -50,19 +50,71 @@ def test_servoing_away_from_home_gives_a_finite_moving_twist_and_a_motion_prior(
     assert np.any(out.tau_rate != 0)
 
 
-def test_a_lost_feature_holds_with_a_zero_twist() -> None:
-    states = [TrackState.TRACKING, TrackState.LOST, TrackState.TRACKING]
-    out = make_stage().process(
-        tracks_at(DEFAULT_SCENE.start.to_pose(), 1.0, (0.9, 0.0, 0.9), states)
+S2_LOST = [TrackState.TRACKING, TrackState.LOST, TrackState.TRACKING]
+
+
+def test_a_lost_feature_holds_with_a_zero_twist_without_a_partial_task() -> None:
+    out = make_stage(partial_task_s=0.0).process(
+        tracks_at(DEFAULT_SCENE.start.to_pose(), 1.0, (0.9, 0.0, 0.9), S2_LOST)
     )
     assert out.decision.state is ServoState.HOLD
     assert out.decision.reason is HoldReason.FEATURE_LOST
     assert np.array_equal(out.twist.as_array(), np.zeros(3))
 
 
-def test_low_confidence_holds() -> None:
-    out = make_stage().process(tracks_at(DEFAULT_SCENE.start.to_pose(), 1.0, (0.9, 0.1, 0.9)))
-    assert out.decision.reason is HoldReason.LOW_CONFIDENCE
+def test_two_lost_features_of_three_hold_at_once() -> None:
+    states = [TrackState.TRACKING, TrackState.LOST, TrackState.LOST]
+    out = make_stage().process(
+        tracks_at(DEFAULT_SCENE.start.to_pose(), 1.0, (0.9, 0.0, 0.0), states)
+    )
+    assert out.decision.reason is HoldReason.FEATURE_LOST
+    assert np.array_equal(out.twist.as_array(), np.zeros(3))
+
+
+def test_one_lost_feature_servoes_on_the_others_then_holds() -> None:
+    """The partial task: the two trusted features' errors decrease under the command (their
+    predicted rates oppose them), the lost one takes no part; after ``partial_task_s`` of it
+    in a row the stage holds, and the time restarts once every feature is back."""
+    stage = make_stage(partial_task_s=0.5)
+    start = DEFAULT_SCENE.start.to_pose()
+    first = stage.process(tracks_at(start, 1.0, (0.9, 0.0, 0.9), S2_LOST))
+    assert first.decision.state is ServoState.SERVOING
+    assert first.detail == "partial task: 2 of 3 features (S2 missing)"
+    assert first.command is not None and first.command.diagnostics.rank == 2
+    assert first.command.diagnostics.condition_number < 200
+    trusted = [0, 2]
+    assert np.all(first.tau_rate[trusted] * first.command.error[trusted] < 0)
+    assert first.twist.is_finite() and np.linalg.norm(first.twist.as_array()) > 0.01
+    still = stage.process(tracks_at(start, 1.5, (0.9, 0.0, 0.9), S2_LOST))
+    assert still.decision.state is ServoState.SERVOING
+    held = stage.process(tracks_at(start, 1.6, (0.9, 0.0, 0.9), S2_LOST))
+    assert held.decision.reason is HoldReason.FEATURE_LOST
+    assert np.array_equal(held.twist.as_array(), np.zeros(3))
+    assert stage.process(tracks_at(start, 1.7)).detail == ""  # all back: full task
+    again = stage.process(tracks_at(start, 1.8, (0.9, 0.0, 0.9), S2_LOST))
+    assert again.decision.state is ServoState.SERVOING and again.detail.startswith("partial")
+
+
+def test_a_low_confidence_feature_also_gives_a_partial_task() -> None:
+    start = DEFAULT_SCENE.start.to_pose()
+    out = make_stage().process(tracks_at(start, 1.0, (0.9, 0.1, 0.9)))
+    assert out.decision.state is ServoState.SERVOING and "S2 missing" in out.detail
+    held = make_stage(partial_task_s=0.0).process(tracks_at(start, 1.0, (0.9, 0.1, 0.9)))
+    assert held.decision.reason is HoldReason.LOW_CONFIDENCE
+    assert np.array_equal(held.twist.as_array(), np.zeros(3))
+
+
+def test_a_partial_task_never_converges_and_a_converged_robot_stays_still() -> None:
+    stage = make_stage(converged_hold_s=0.2, partial_task_s=5.0)
+    at_home_s2_lost = [
+        stage.process(tracks_at(HOME, 0.1 * k, (0.9, 0.0, 0.9), S2_LOST)).decision.state
+        for k in range(10)
+    ]
+    assert set(at_home_s2_lost) == {ServoState.SERVOING}
+    states = [stage.process(tracks_at(HOME, 1.0 + 0.1 * k)).decision.state for k in range(5)]
+    assert states[-1] is ServoState.CONVERGED
+    out = stage.process(tracks_at(HOME, 2.0, (0.9, 0.0, 0.9), S2_LOST))
+    assert out.decision.state is ServoState.CONVERGED
     assert np.array_equal(out.twist.as_array(), np.zeros(3))
 
 
