@@ -58,13 +58,19 @@ class SupervisorConfig(BaseModel):
     resume_factor: float = Field(
         3.0, ge=1, description="leave CONVERGED when the RMS error exceeds this x threshold [1]"
     )
+    partial_after_s: float = Field(
+        1.0,
+        ge=0,
+        description="when one of the features the DOF need is lost or untrusted, hold this "
+        "long first: a still array lets its track come back on the direct path [s]",
+    )
     partial_task_s: float = Field(
         2.0,
         ge=0,
-        description="when one of the features the DOF need is lost or untrusted, servo on the "
-        "others for up to this long before holding: the minimum-norm motion that reduces "
-        "their errors moves the robot off a pose where a loud source masks a weak one, and "
-        "the missing track coasts on the motion prior meanwhile [s]; 0 holds at once",
+        description="... then, if it is still missing, servo on the others for up to this long "
+        "before holding again: the minimum-norm motion that reduces their errors moves the "
+        "robot off a pose where a loud source masks a weak one, and the missing track coasts "
+        "on the motion prior meanwhile [s]; 0 never servoes without every feature",
     )
     audio_timeout_s: float = Field(
         0.2, gt=0, description="HOLD when no hop arrived for this long [s]"
@@ -106,16 +112,17 @@ class Decision:
 class Supervisor:
     """Explicit state machine over hop times [s] (stream or monotonic clock, one per instance).
 
-    A *partial task* (one feature short of what the DOF need, ``partial_task_s`` > 0) servoes
-    for at most ``partial_task_s`` in a row; the time restarts only once every needed feature
-    is back. It never counts towards CONVERGED, and a CONVERGED robot stays so while the
-    features it still has stay within the resume threshold."""
+    A *partial task* (one feature short of what the DOF need) holds for ``partial_after_s``,
+    then servoes on the other features for at most ``partial_task_s``, then holds; the clock
+    restarts only once every needed feature is back. It never counts towards CONVERGED, and a
+    CONVERGED robot stays so while the features it still has stay within the resume
+    threshold."""
 
     def __init__(self, config: SupervisorConfig) -> None:
         self.config = config
         self.state = ServoState.IDENTIFYING
         self._below_since: float | None = None
-        self._partial_since: float | None = None
+        self._short_since: float | None = None
 
     def allows_partial(self, n_usable: int, n_required: int) -> bool:
         """Whether a task of ``n_usable`` features (of ``n_required``) may be worth computing."""
@@ -146,7 +153,7 @@ class Supervisor:
             return Decision(self.state, HoldReason.SOURCE_FAILED)
         partial = health.n_usable < health.n_required
         if not partial:
-            self._partial_since = None
+            self._short_since = None
         elif not self._partial_allowed(health, now):
             lost = health.n_lost > 0
             return self.hold(HoldReason.FEATURE_LOST if lost else HoldReason.LOW_CONFIDENCE)
@@ -160,11 +167,14 @@ class Supervisor:
         return self._converged_or_servoing(health.rms_error_s, now)
 
     def _partial_allowed(self, health: FeatureHealth, now: float) -> bool:
+        """Short of a feature since ``_short_since``: one short, within the partial window."""
+        if self._short_since is None:
+            self._short_since = now
         if not self.allows_partial(health.n_usable, health.n_required):
             return False
-        if self._partial_since is None:
-            self._partial_since = now
-        return now - self._partial_since <= self.config.partial_task_s
+        short_for = now - self._short_since
+        after = self.config.partial_after_s
+        return after <= short_for <= after + self.config.partial_task_s
 
     def _partial(self, rms_error: float) -> Decision:
         """SERVOING on the features there are; never the start of CONVERGED."""

@@ -71,33 +71,40 @@ def test_two_lost_features_of_three_hold_at_once() -> None:
     assert np.array_equal(out.twist.as_array(), np.zeros(3))
 
 
-def test_one_lost_feature_servoes_on_the_others_then_holds() -> None:
-    """The partial task: the two trusted features' errors decrease under the command (their
-    predicted rates oppose them), the lost one takes no part; after ``partial_task_s`` of it
-    in a row the stage holds, and the time restarts once every feature is back."""
-    stage = make_stage(partial_task_s=0.5)
+def test_one_lost_feature_holds_then_servoes_on_the_others_then_holds() -> None:
+    """The partial task: held for ``partial_after_s`` (a still array lets the track come
+    back), then the two trusted features' errors decrease under the command (their predicted
+    rates oppose them) while the lost one takes no part; after ``partial_task_s`` of it the
+    stage holds, and the clock restarts once every feature is back."""
+    stage = make_stage(partial_after_s=0.2, partial_task_s=0.5)
     start = DEFAULT_SCENE.start.to_pose()
-    first = stage.process(tracks_at(start, 1.0, (0.9, 0.0, 0.9), S2_LOST))
-    assert first.decision.state is ServoState.SERVOING
-    assert first.detail == "partial task: 2 of 3 features (S2 missing)"
-    assert first.command is not None and first.command.diagnostics.rank == 2
-    assert first.command.diagnostics.condition_number < 200
+
+    def s2_lost_at(t: float):
+        return stage.process(tracks_at(start, t, (0.9, 0.0, 0.9), S2_LOST))
+
+    first = s2_lost_at(1.0)
+    assert first.decision.reason is HoldReason.FEATURE_LOST
+    assert np.array_equal(first.twist.as_array(), np.zeros(3))
+    moving = s2_lost_at(1.25)
+    assert moving.decision.state is ServoState.SERVOING
+    assert moving.detail == "partial task: 2 of 3 features (S2 missing)"
+    assert moving.command is not None and moving.command.diagnostics.rank == 2
+    assert moving.command.diagnostics.condition_number < 200
     trusted = [0, 2]
-    assert np.all(first.tau_rate[trusted] * first.command.error[trusted] < 0)
-    assert first.twist.is_finite() and np.linalg.norm(first.twist.as_array()) > 0.01
-    still = stage.process(tracks_at(start, 1.5, (0.9, 0.0, 0.9), S2_LOST))
-    assert still.decision.state is ServoState.SERVOING
-    held = stage.process(tracks_at(start, 1.6, (0.9, 0.0, 0.9), S2_LOST))
+    assert np.all(moving.tau_rate[trusted] * moving.command.error[trusted] < 0)
+    assert moving.twist.is_finite() and np.linalg.norm(moving.twist.as_array()) > 0.01
+    assert s2_lost_at(1.65).decision.state is ServoState.SERVOING
+    held = s2_lost_at(1.8)
     assert held.decision.reason is HoldReason.FEATURE_LOST
     assert np.array_equal(held.twist.as_array(), np.zeros(3))
-    assert stage.process(tracks_at(start, 1.7)).detail == ""  # all back: full task
-    again = stage.process(tracks_at(start, 1.8, (0.9, 0.0, 0.9), S2_LOST))
-    assert again.decision.state is ServoState.SERVOING and again.detail.startswith("partial")
+    assert stage.process(tracks_at(start, 1.9)).detail == ""  # all back: the full task
+    assert s2_lost_at(2.0).decision.reason is HoldReason.FEATURE_LOST  # the clock restarted
+    assert s2_lost_at(2.25).detail.startswith("partial task")
 
 
 def test_a_low_confidence_feature_also_gives_a_partial_task() -> None:
     start = DEFAULT_SCENE.start.to_pose()
-    out = make_stage().process(tracks_at(start, 1.0, (0.9, 0.1, 0.9)))
+    out = make_stage(partial_after_s=0.0).process(tracks_at(start, 1.0, (0.9, 0.1, 0.9)))
     assert out.decision.state is ServoState.SERVOING and "S2 missing" in out.detail
     held = make_stage(partial_task_s=0.0).process(tracks_at(start, 1.0, (0.9, 0.1, 0.9)))
     assert held.decision.reason is HoldReason.LOW_CONFIDENCE
@@ -105,7 +112,7 @@ def test_a_low_confidence_feature_also_gives_a_partial_task() -> None:
 
 
 def test_a_partial_task_never_converges_and_a_converged_robot_stays_still() -> None:
-    stage = make_stage(converged_hold_s=0.2, partial_task_s=5.0)
+    stage = make_stage(converged_hold_s=0.2, partial_after_s=0.0, partial_task_s=5.0)
     at_home_s2_lost = [
         stage.process(tracks_at(HOME, 0.1 * k, (0.9, 0.0, 0.9), S2_LOST)).decision.state
         for k in range(10)
