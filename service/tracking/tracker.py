@@ -44,7 +44,7 @@ from service.tracking.identification import (
     Identity,
     SourceIdentity,
 )
-from service.tracking.tracks import Track, crowding
+from service.tracking.tracks import Track, crowding, merged_and_heard
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -354,6 +354,7 @@ class TdoaTracker:
         confs = []
         crowd = crowding(self._tracks, tcfg.interference_separation_s,
                          tcfg.interference_inflation)
+        merged = merged_and_heard(self._tracks, picks, results[0], tcfg) if valid else None
         for i, t in enumerate(self._tracks):
             pick = picks[i]
             if pick is not None:
@@ -365,7 +366,8 @@ class TdoaTracker:
                 t.state, t.confidence = TrackState.TRACKING, self._conf(h)
                 confs.append(t.confidence)
                 continue
-            if t.started and t.coast_s <= tcfg.lost_after_s and t.state is not TrackState.LOST:
+            kept = t.coast_s <= tcfg.lost_after_s or (merged is not None and merged[i])
+            if t.started and kept and t.state is not TrackState.LOST:
                 t.state = TrackState.COASTING
                 fade = max(0.0, 1.0 - t.coast_s / tcfg.lost_after_s)
                 confs.append(t.confidence * fade if valid else 0.0)

@@ -16,9 +16,15 @@ The maths is written with plain floats: for a 2x2 state this is ~10x faster than
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from service.messages import SourceTdoa, TrackState
+
+if TYPE_CHECKING:
+    from service.dsp.gcc_phat import GccResult
+    from service.tracking.config import TrackerConfig
 
 
 @dataclass
@@ -110,4 +116,31 @@ def crowding(tracks: list[Track], separation_s: float, inflation: float) -> list
     for i, tau in enumerate(taus):
         if any(j != i and abs(taus[j] - tau) < separation_s for j in live):
             out[i] = inflation
+    return out
+
+
+def merged_and_heard(
+    tracks: list[Track], picks: Sequence[object | None], result: GccResult, cfg: TrackerConfig
+) -> list[bool] | None:
+    """Per track: live, without a peak this hop, predicted within ``merge_separation_s`` [s]
+    of another live track, and a peak at least ``min_height`` high lies that near it.
+
+    Such a track coasts without becoming lost: two sources that close give one merged peak
+    that neither may take (its position is biased), and once lost after ``lost_after_s`` they
+    re-acquired whatever free peak was nearest — in the bench's moving array two sources
+    crossing, or meeting at end-fire, lost both tracks and one came back on a reflection or on
+    a third source 200 us away. None when every track took a peak (the common case)."""
+    if all(p is not None for p in picks):
+        return None
+    live = [t.started and t.state is not TrackState.LOST for t in tracks]
+    heard = [z for z, h in zip(result.taus.tolist(), result.heights.tolist(), strict=True)
+             if h >= cfg.min_height]
+    sep = cfg.merge_separation_s
+    out = []
+    for i, t in enumerate(tracks):
+        near_track = any(
+            live[j] and j != i and abs(tracks[j].tau - t.tau) < sep for j in range(len(tracks))
+        )
+        out.append(picks[i] is None and live[i] and near_track
+                   and any(abs(z - t.tau) < sep for z in heard))
     return out
