@@ -242,3 +242,42 @@ def test_a_coasting_track_holds_still_when_the_array_is_commanded_still(mix) -> 
     assert abs(still[-1].sources[0].tau_s - still[1].sources[0].tau_s) < 1e-9
     drift = coasting[-1].sources[0].tau_s - coasting[1].sources[0].tau_s
     assert drift == pytest.approx(rate * (len(coasting) - 2) * 512 / FS, rel=0.5)
+
+
+def test_sources_that_meet_for_longer_than_lost_after_keep_their_tracks(mix) -> None:
+    """Two sources 40 us apart for 1.6 s (> lost_after_s = 1 s) give one merged peak that
+    neither track may take: they coast on the given motion without becoming lost (a lost
+    track re-acquires the nearest free peak, whatever it is), and each takes its own source
+    again once they part."""
+    n_id, centre = int(0.5 * FS), 100e-6
+    t0, meet, part = 2 * n_id / FS, 1.0, 2.6  # the approach, the meeting, the parting [s]
+
+    def gap(t):  # 300 us apart, 40 us from `meet` to `part` (relative to t0), 300 us again
+        s = np.asarray(t) - t0
+        closing = np.clip(s / meet, 0.0, 1.0)
+        opening = np.clip((s - part) / meet, 0.0, 1.0)
+        return 300e-6 - 260e-6 * closing + 260e-6 * opening
+
+    def gap_rate(t: float) -> float:
+        s = t - t0
+        if 0 <= s < meet:
+            return -260e-6 / meet
+        return 260e-6 / meet if part <= s < part + meet else 0.0
+
+    taus = [lambda t: centre - gap(t) / 2, lambda t: centre + gap(t) / 2]
+    x = mix(taus, 2 * n_id + int((part + meet + 0.8) * FS), seed=41)
+    tracker = TdoaTracker(TdoaConfig(), 2, D, FS)
+    for i in range(2):
+        tracker.begin_identification(i)
+        push_all(tracker, mix([float(taus[i](0.0))], n_id, seed=50 + i), i * n_id)
+        tracker.end_identification()
+    states, errors = [], []
+    for pos in range(2 * n_id, x.shape[0], 512):
+        t = (pos + 512) / FS
+        rate = np.array([-gap_rate(t) / 2, gap_rate(t) / 2])
+        for o in tracker.push(AudioBlock(x[pos : pos + 512], pos, FS, 0.0), rate):
+            states.append([s.state for s in o.sources])
+            errors.append(o.taus() - np.array([f(np.array(o.time_s)) for f in taus]))
+    assert all(s is not TrackState.LOST for row in states for s in row)
+    late = np.abs(np.array(errors[-15:]))  # parted 300 us again
+    assert np.all(late < 20e-6)

@@ -89,3 +89,33 @@ def test_at_equal_distance_the_stronger_peak_wins_with_the_likelihood_cost() -> 
     # the log term never makes a lone peak inside the gate worse than a miss at 4 sigmas
     lone = assign(y[:, :1], s[:, :1], np.ones((1, 1), dtype=bool), gate, 16.0, None, best)
     assert lone.tolist() == [0]
+
+
+def _live(tau: float) -> Track:
+    track = Track(reach=1e-3)
+    track.start(tau, 5e-6, 1e-5)
+    track.state = TrackState.COASTING
+    return track
+
+
+def test_merged_tracks_are_kept_only_while_a_peak_is_heard_near_them() -> None:
+    from service.dsp.gcc_phat import FrameCheck, GccResult
+    from service.tracking.config import TrackerConfig
+    from service.tracking.tracks import merged_and_heard
+
+    def result(taus, heights) -> GccResult:
+        return GccResult(np.array(taus), np.array(heights), np.zeros((len(taus), 1)),
+                         np.zeros(1), 0.07, FrameCheck.OK)
+
+    cfg = TrackerConfig()
+    tracks = [_live(100e-6), _live(140e-6), _live(-300e-6)]
+    picks = [None, None, (-300e-6, 0.3, 0.07)]
+    heard = result([120e-6, -300e-6], [0.4, 0.3])
+    assert merged_and_heard(tracks, picks, heard, cfg) == [True, True, False]
+    silent = result([-300e-6], [0.3])  # the pair's sources stopped: they may become lost
+    assert merged_and_heard(tracks, picks, silent, cfg) == [False, False, False]
+    weak = result([120e-6, -300e-6], [cfg.min_height / 2, 0.3])
+    assert merged_and_heard(tracks, picks, weak, cfg) == [False, False, False]
+    apart = [_live(100e-6), _live(300e-6), _live(-300e-6)]  # no other track that near
+    assert merged_and_heard(apart, picks, heard, cfg) == [False, False, False]
+    assert merged_and_heard(tracks, [(0.0, 0.3, 0.07)] * 3, heard, cfg) is None
