@@ -154,16 +154,17 @@ class ServoLaw:
         root_w = np.sqrt(self._weights(weights, features.n))
         scaled_error = error * scale
         task = root_w[:, None] * task
+        weighted = root_w * error * scale
         if weights is not None and min(root_w.tolist()) == 0.0:
             # a feature of weight 0 is not part of the task: its zero row would only add a
             # zero singular value (rank and condition of a task it does not belong to), and
             # its error must not set the gain
             used = root_w > 0.0
-            task, scaled_error, root_w = task[used], scaled_error[used], root_w[used]
+            task, scaled_error, weighted = task[used], scaled_error[used], weighted[used]
         inverse = pseudo_inverse(task, self.config.rank_tolerance, self.config.damping_threshold)
         normalised_error = math.sqrt(float(scaled_error.dot(scaled_error)))  # = np.linalg.norm
         gain = self._gain(normalised_error)
-        q, saturated = saturate(-gain * inverse.matrix @ (root_w * scaled_error), self._limits)
+        q, saturated = saturate(-gain * inverse.matrix @ weighted, self._limits)
         u = q if self._all_dof else self.dof.matrix @ q
         if not np.isfinite(u).all():
             raise ControlError("the control law produced a non-finite command")

@@ -99,8 +99,8 @@ class ServoStage:
     def process(self, tracks: TdoaTracks) -> ServoOutput:
         now = tracks.time_s
         min_confidence = self.supervisor.config.min_confidence
-        usable_list = [
-            s.state is not TrackState.LOST and s.confidence >= min_confidence
+        usable_list = [  # a confidence of 0 is a weight of 0: no part of the task
+            s.state is not TrackState.LOST and s.confidence >= min_confidence and s.confidence > 0
             for s in tracks.sources
         ]
         n_usable = sum(usable_list)

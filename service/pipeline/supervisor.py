@@ -2,8 +2,8 @@
 
 States: IDENTIFYING (sources playing in succession), SERVOING, HOLD (a feature is lost, the
 confidence is too low, the task is ill-conditioned, the audio failed, or the law refused ->
-zero twist, with the reason; one feature short, the others servo for ``partial_task_s``
-first), CONVERGED (error under a threshold for a while -> zero twist),
+zero twist, with the reason; one feature short, after ``partial_after_s`` the others servo
+for up to ``partial_task_s``), CONVERGED (error under a threshold for a while -> zero twist),
 FAULT (the source ended or cannot be reopened -> zero twist until the process exits).
 """
 
@@ -109,26 +109,56 @@ class Decision:
         return self.state is ServoState.SERVOING
 
 
+@dataclass
+class PartialTaskClock:
+    """When a task one feature short may servo: from ``after_s`` to ``after_s + task_s`` [s]
+    after the first hop one short. The episode ends only once the full task has been back for
+    ``after_s``: a feature that flickers back for a hop does not buy another ``task_s``."""
+
+    after_s: float
+    task_s: float
+    short_since: float | None = None
+    full_since: float | None = None
+
+    def full(self, now: float) -> None:
+        if self.full_since is None:
+            self.full_since = now
+        if now - self.full_since >= self.after_s:
+            self.short_since = None
+
+    def interrupted(self) -> None:
+        """A hop more than one feature short: no partial task, and not the full task."""
+        self.full_since = None
+
+    def is_open(self, now: float) -> bool:
+        self.full_since = None
+        if self.short_since is None:
+            self.short_since = now
+        short_for = now - self.short_since
+        return self.after_s <= short_for <= self.after_s + self.task_s
+
+
 class Supervisor:
     """Explicit state machine over hop times [s] (stream or monotonic clock, one per instance).
 
-    A *partial task* (one feature short of what the DOF need) holds for ``partial_after_s``,
-    then servoes on the other features for at most ``partial_task_s``, then holds; the clock
-    restarts only once every needed feature is back. It never counts towards CONVERGED, and a
-    CONVERGED robot stays so while the features it still has stay within the resume
-    threshold."""
+    A *partial task* (at least two features, one short of what the DOF need) holds for
+    ``partial_after_s``, then servoes on the features there are for at most
+    ``partial_task_s``, then holds (``PartialTaskClock``). It never counts towards CONVERGED,
+    and a CONVERGED robot that loses a feature stays CONVERGED while the errors of the others
+    stay within the resume threshold."""
 
     def __init__(self, config: SupervisorConfig) -> None:
         self.config = config
         self.state = ServoState.IDENTIFYING
         self._below_since: float | None = None
-        self._short_since: float | None = None
+        self._partial = PartialTaskClock(config.partial_after_s, config.partial_task_s)
 
     def allows_partial(self, n_usable: int, n_required: int) -> bool:
-        """Whether a task of ``n_usable`` features (of ``n_required``) may be worth computing."""
+        """Whether ``n_usable`` features (of ``n_required``) may make a partial task: two at
+        least (one constraint for two or three DOF is not a task worth driving)."""
         return (
             self.config.partial_task_s > 0
-            and n_usable >= 1
+            and n_usable >= 2
             and n_usable == n_required - 1
             and self.state is not ServoState.FAULT
         )
@@ -151,39 +181,36 @@ class Supervisor:
         """Decision for one hop at time ``now`` [s], given the health of its features."""
         if self.state is ServoState.FAULT:
             return Decision(self.state, HoldReason.SOURCE_FAILED)
-        partial = health.n_usable < health.n_required
-        if not partial:
-            self._short_since = None
-        elif not self._partial_allowed(health, now):
-            lost = health.n_lost > 0
-            return self.hold(HoldReason.FEATURE_LOST if lost else HoldReason.LOW_CONFIDENCE)
+        short = health.n_usable < health.n_required
+        if short:
+            early = self._short_of_a_feature(health, now)
+            if early is not None:
+                return early
+        else:
+            self._partial.full(now)
         cond = health.condition_number
         if cond is None or health.rms_error_s is None:
             return self.hold(HoldReason.CONTROL_ERROR)
         if cond > self.config.max_condition_number:
             return self.hold(HoldReason.ILL_CONDITIONED)
-        if partial:
-            return self._partial(health.rms_error_s)
+        if short:  # SERVOING on the features there are; never the start of CONVERGED
+            self._below_since = None
+            self.state = ServoState.SERVOING
+            return Decision(self.state, HoldReason.NONE)
         return self._converged_or_servoing(health.rms_error_s, now)
 
-    def _partial_allowed(self, health: FeatureHealth, now: float) -> bool:
-        """Short of a feature since ``_short_since``: one short, within the partial window."""
-        if self._short_since is None:
-            self._short_since = now
+    def _short_of_a_feature(self, health: FeatureHealth, now: float) -> Decision | None:
+        """HOLD, CONVERGED kept, or None when the partial task may go on to the checks."""
+        reason = HoldReason.FEATURE_LOST if health.n_lost > 0 else HoldReason.LOW_CONFIDENCE
         if not self.allows_partial(health.n_usable, health.n_required):
-            return False
-        short_for = now - self._short_since
-        after = self.config.partial_after_s
-        return after <= short_for <= after + self.config.partial_task_s
-
-    def _partial(self, rms_error: float) -> Decision:
-        """SERVOING on the features there are; never the start of CONVERGED."""
-        self._below_since = None
+            self._partial.interrupted()
+            return self.hold(reason)
+        is_open = self._partial.is_open(now)
         resume = self.config.resume_factor * self.config.converged_error_s
-        if self.state is ServoState.CONVERGED and rms_error <= resume:
+        rms = health.rms_error_s
+        if self.state is ServoState.CONVERGED and rms is not None and rms <= resume:
             return Decision(self.state, HoldReason.CONVERGED)
-        self.state = ServoState.SERVOING
-        return Decision(self.state, HoldReason.NONE)
+        return None if is_open else self.hold(reason)
 
     def _converged_or_servoing(self, rms_error: float, now: float) -> Decision:
         threshold = self.config.converged_error_s

@@ -354,7 +354,8 @@ class TdoaTracker:
         confs = []
         crowd = crowding(self._tracks, tcfg.interference_separation_s,
                          tcfg.interference_inflation)
-        merged = merged_and_heard(self._tracks, picks, results[0], tcfg) if valid else None
+        moving = [k and v != 0.0 for k, v in zip(kl, ul, strict=True)]
+        merged = merged_and_heard(self._tracks, picks, results[0], tcfg, moving) if valid else None
         for i, t in enumerate(self._tracks):
             pick = picks[i]
             if pick is not None:

@@ -120,16 +120,20 @@ def crowding(tracks: list[Track], separation_s: float, inflation: float) -> list
 
 
 def merged_and_heard(
-    tracks: list[Track], picks: Sequence[object | None], result: GccResult, cfg: TrackerConfig
+    tracks: list[Track], picks: Sequence[object | None], result: GccResult, cfg: TrackerConfig,
+    moving: Sequence[bool],
 ) -> list[bool] | None:
     """Per track: live, without a peak this hop, predicted within ``merge_separation_s`` [s]
-    of another live track, and a peak at least ``min_height`` high lies that near it.
+    of another live track, a peak at least ``min_height`` high that near it, and ``moving``
+    (its given tau rate is not 0).
 
-    Such a track coasts without becoming lost: two sources that close give one merged peak
-    that neither may take (its position is biased), and once lost after ``lost_after_s`` they
-    re-acquired whatever free peak was nearest — in the bench's moving array two sources
-    crossing, or meeting at end-fire, lost both tracks and one came back on a reflection or on
-    a third source 200 us away. None when every track took a peak (the common case)."""
+    While the array moves, such a track coasts without
+    becoming lost: two sources that close give one merged peak that neither may take (its
+    position is biased), and once lost after ``lost_after_s`` they re-acquired whatever free
+    peak was nearest — in the bench's moving array two sources crossing, or meeting at
+    end-fire, lost both tracks and one came back on a reflection or on a third source 200 us
+    away. Held still they would stay merged for good (Fig. 4 run 17 then held throughout), so
+    there the old rule stands. None when every track took a peak (the common case)."""
     if all(p is not None for p in picks):
         return None
     live = [t.started and t.state is not TrackState.LOST for t in tracks]
@@ -141,6 +145,6 @@ def merged_and_heard(
         near_track = any(
             live[j] and j != i and abs(tracks[j].tau - t.tau) < sep for j in range(len(tracks))
         )
-        out.append(picks[i] is None and live[i] and near_track
+        out.append(picks[i] is None and live[i] and moving[i] and near_track
                    and any(abs(z - t.tau) < sep for z in heard))
     return out

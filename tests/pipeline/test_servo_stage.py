@@ -98,8 +98,12 @@ def test_one_lost_feature_holds_then_servoes_on_the_others_then_holds() -> None:
     assert held.decision.reason is HoldReason.FEATURE_LOST
     assert np.array_equal(held.twist.as_array(), np.zeros(3))
     assert stage.process(tracks_at(start, 1.9)).detail == ""  # all back: the full task
-    assert s2_lost_at(2.0).decision.reason is HoldReason.FEATURE_LOST  # the clock restarted
-    assert s2_lost_at(2.25).detail.startswith("partial task")
+    assert s2_lost_at(2.0).decision.reason is HoldReason.FEATURE_LOST  # one hop back buys none
+    assert s2_lost_at(2.25).decision.reason is HoldReason.FEATURE_LOST
+    for t in (2.3, 2.4, 2.55):  # back for partial_after_s: the episode is over
+        assert stage.process(tracks_at(start, t)).decision.state is ServoState.SERVOING
+    assert s2_lost_at(2.6).decision.reason is HoldReason.FEATURE_LOST  # a new one: hold first
+    assert s2_lost_at(2.85).detail.startswith("partial task")
 
 
 def test_a_low_confidence_feature_also_gives_a_partial_task() -> None:
@@ -111,17 +115,34 @@ def test_a_low_confidence_feature_also_gives_a_partial_task() -> None:
     assert np.array_equal(held.twist.as_array(), np.zeros(3))
 
 
-def test_a_partial_task_never_converges_and_a_converged_robot_stays_still() -> None:
+def test_a_partial_task_never_converges() -> None:
     stage = make_stage(converged_hold_s=0.2, partial_after_s=0.0, partial_task_s=5.0)
     at_home_s2_lost = [
         stage.process(tracks_at(HOME, 0.1 * k, (0.9, 0.0, 0.9), S2_LOST)).decision.state
         for k in range(10)
     ]
     assert set(at_home_s2_lost) == {ServoState.SERVOING}
-    states = [stage.process(tracks_at(HOME, 1.0 + 0.1 * k)).decision.state for k in range(5)]
+
+
+def test_a_converged_robot_that_loses_a_feature_stays_converged_and_still() -> None:
+    stage = make_stage(converged_hold_s=0.2)  # the default partial task: 1 s, then 2 s
+    states = [stage.process(tracks_at(HOME, 0.1 * k)).decision.state for k in range(5)]
     assert states[-1] is ServoState.CONVERGED
-    out = stage.process(tracks_at(HOME, 2.0, (0.9, 0.0, 0.9), S2_LOST))
-    assert out.decision.state is ServoState.CONVERGED
+    for k in range(60):  # 6 s without S2, longer than the hold and the partial task
+        out = stage.process(tracks_at(HOME, 1.0 + 0.1 * k, (0.9, 0.0, 0.9), S2_LOST))
+        assert out.decision.state is ServoState.CONVERGED
+        assert np.array_equal(out.twist.as_array(), np.zeros(3))
+    pushed = stage.process(tracks_at(DEFAULT_SCENE.start.to_pose(), 7.0, (0.9, 0.0, 0.9), S2_LOST))
+    assert pushed.decision.state is not ServoState.CONVERGED  # far away: the errors say so
+
+
+def test_a_feature_of_confidence_zero_is_missing_even_with_no_confidence_floor() -> None:
+    """min_confidence = 0 must not make a coasting track (confidence 0, weight 0) count as a
+    feature: the task would be two features wide without the partial task's limits."""
+    stage = make_stage(min_confidence=0.0, partial_task_s=0.0)
+    coasting = [TrackState.TRACKING, TrackState.COASTING, TrackState.TRACKING]
+    out = stage.process(tracks_at(DEFAULT_SCENE.start.to_pose(), 1.0, (0.9, 0.0, 0.9), coasting))
+    assert out.decision.reason is HoldReason.LOW_CONFIDENCE
     assert np.array_equal(out.twist.as_array(), np.zeros(3))
 
 

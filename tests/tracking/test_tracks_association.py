@@ -108,14 +108,17 @@ def test_merged_tracks_are_kept_only_while_a_peak_is_heard_near_them() -> None:
                          np.zeros(1), 0.07, FrameCheck.OK)
 
     cfg = TrackerConfig()
+    moving = [True] * 3
     tracks = [_live(100e-6), _live(140e-6), _live(-300e-6)]
     picks = [None, None, (-300e-6, 0.3, 0.07)]
     heard = result([120e-6, -300e-6], [0.4, 0.3])
-    assert merged_and_heard(tracks, picks, heard, cfg) == [True, True, False]
+    assert merged_and_heard(tracks, picks, heard, cfg, moving) == [True, True, False]
+    still = [False] * 3  # held still they would stay merged: the lost rule stands
+    assert merged_and_heard(tracks, picks, heard, cfg, still) == [False, False, False]
     silent = result([-300e-6], [0.3])  # the pair's sources stopped: they may become lost
-    assert merged_and_heard(tracks, picks, silent, cfg) == [False, False, False]
+    assert merged_and_heard(tracks, picks, silent, cfg, moving) == [False, False, False]
     weak = result([120e-6, -300e-6], [cfg.min_height / 2, 0.3])
-    assert merged_and_heard(tracks, picks, weak, cfg) == [False, False, False]
+    assert merged_and_heard(tracks, picks, weak, cfg, moving) == [False, False, False]
     apart = [_live(100e-6), _live(300e-6), _live(-300e-6)]  # no other track that near
-    assert merged_and_heard(apart, picks, heard, cfg) == [False, False, False]
-    assert merged_and_heard(tracks, [(0.0, 0.3, 0.07)] * 3, heard, cfg) is None
+    assert merged_and_heard(apart, picks, heard, cfg, moving) == [False, False, False]
+    assert merged_and_heard(tracks, [(0.0, 0.3, 0.07)] * 3, heard, cfg, moving) is None
