@@ -53,8 +53,16 @@ class DistanceEstimator:
         rho = np.clip(self._rho, 1.0 / cfg.max_m, 1.0 / cfg.min_m)
         return 1.0 / rho
 
-    def update(self, features: TdoaFeatures, u: npt.ArrayLike, dt: float) -> FloatArray:
-        """One step of dt [s] during which the mic frame moved with u (3,); returns ell_hat."""
+    def update(
+        self,
+        features: TdoaFeatures,
+        u: npt.ArrayLike,
+        dt: float,
+        trusted: npt.ArrayLike | None = None,
+    ) -> FloatArray:
+        """One step of dt [s] during which the mic frame moved with u (3,); returns ell_hat.
+        ``trusted`` (n,) bool: sources whose tau was measured (a coasting track follows the
+        motion prior, which the estimate itself made: learning from it confirms itself)."""
         alpha = features.alpha
         velocity = np.asarray(u, dtype=float).reshape(3)
         if self._last_alpha is None or dt <= 0:
@@ -67,6 +75,8 @@ class DistanceEstimator:
         excitation = np.sin(alpha) * velocity[0] - np.cos(alpha) * velocity[1]
         observed = self._rate + velocity[2]
         usable = ~features.degenerate
+        if trusted is not None:
+            usable = usable & np.asarray(trusted, dtype=bool)
         lam = self.config.forgetting
         self._weight = lam * self._weight + np.where(usable, excitation**2, 0.0)
         gain = np.where(usable, excitation / self._weight, 0.0)

@@ -16,7 +16,7 @@ import numpy as np
 
 from service.control.distance import DistanceEstimator
 from service.control.features import TdoaFeatures
-from service.messages import AudioBlock, TdoaTracks, Twist2D
+from service.messages import AudioBlock, TdoaTracks, TrackState, Twist2D
 from service.pipeline.servo import ServoOutput, ServoStage
 from service.tracking import TdoaTracker
 from service.tracking.phases import IdentificationPhases
@@ -143,4 +143,5 @@ class ServicePipeline:
             features = TdoaFeatures.measured(tracks.taus(), self.servo.law.max_tau)
         except ValueError:
             return
-        self._estimator.update(features, self._last_u, dt)
+        trusted = [s.state is TrackState.TRACKING for s in tracks.sources]
+        self._estimator.update(features, self._last_u, dt, trusted)
