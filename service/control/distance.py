@@ -45,6 +45,7 @@ class DistanceEstimator:
         self._weight = np.full(n_sources, self.config.prior_weight)
         self._last_alpha: FloatArray | None = None
         self._rate = np.zeros(n_sources)
+        self._streak = np.zeros(n_sources, dtype=int)  # trusted hops in a row, up to the last
 
     @property
     def distances(self) -> FloatArray:
@@ -61,24 +62,36 @@ class DistanceEstimator:
         trusted: npt.ArrayLike | None = None,
     ) -> FloatArray:
         """One step of dt [s] during which the mic frame moved with u (3,); returns ell_hat.
-        ``trusted`` (n,) bool: sources whose tau was measured (a coasting track follows the
-        motion prior, which the estimate itself made: learning from it confirms itself)."""
+
+        ``trusted`` (n,) bool: sources whose tau was measured this hop (default all). A source
+        learns only from the bearing change between two trusted hops in a row: a coasting
+        track follows the motion prior, which the estimate itself made (learning from it
+        confirms itself), and the change across a gap holds the re-acquisition's jump. After a
+        gap its smoothed rate restarts from the first clean difference."""
         alpha = features.alpha
         velocity = np.asarray(u, dtype=float).reshape(3)
+        ok = np.ones(alpha.size, dtype=bool) if trusted is None else np.asarray(trusted, bool)
         if self._last_alpha is None or dt <= 0:
             self._last_alpha = alpha
+            self._streak = np.where(ok, 1, 0)
             return self.distances
         raw_rate = (alpha - self._last_alpha) / dt
         self._last_alpha = alpha
+        clean = ok & (self._streak >= 1)
         k = self.config.rate_smoothing
-        self._rate = (1 - k) * self._rate + k * raw_rate
+        smoothed = (1 - k) * self._rate + k * raw_rate
+        self._rate = np.where(clean & (self._streak == 1), raw_rate,
+                              np.where(clean, smoothed, self._rate))
+        self._streak = np.where(ok, self._streak + 1, 0)
         excitation = np.sin(alpha) * velocity[0] - np.cos(alpha) * velocity[1]
         observed = self._rate + velocity[2]
-        usable = ~features.degenerate
-        if trusted is not None:
-            usable = usable & np.asarray(trusted, dtype=bool)
+        usable = clean & ~features.degenerate
         lam = self.config.forgetting
         self._weight = lam * self._weight + np.where(usable, excitation**2, 0.0)
         gain = np.where(usable, excitation / self._weight, 0.0)
         self._rho = self._rho + gain * (observed - excitation * self._rho)
         return self.distances
+
+    def interrupt(self) -> None:
+        """A hop without usable features: the next bearing change spans it, not a rate."""
+        self._streak[:] = 0

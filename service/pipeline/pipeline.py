@@ -17,7 +17,7 @@ import numpy as np
 from service.control.distance import DistanceEstimator
 from service.control.features import TdoaFeatures
 from service.messages import AudioBlock, TdoaTracks, TrackState, Twist2D
-from service.pipeline.servo import ServoOutput, ServoStage
+from service.pipeline.servo import ServoOutput, ServoStage, untrusted_clamped
 from service.tracking import TdoaTracker
 from service.tracking.phases import IdentificationPhases
 
@@ -139,9 +139,12 @@ class ServicePipeline:
             return
         dt = 0.0 if self._last_time is None else tracks.time_s - self._last_time
         self._last_time = tracks.time_s
-        try:
-            features = TdoaFeatures.measured(tracks.taus(), self.servo.law.max_tau)
-        except ValueError:
-            return
         trusted = [s.state is TrackState.TRACKING for s in tracks.sources]
+        max_tau = self.servo.law.max_tau
+        try:
+            features = TdoaFeatures.measured(untrusted_clamped(tracks.taus(), trusted, max_tau),
+                                             max_tau)
+        except ValueError:  # a tracked tau beyond end-fire: nothing to learn from this hop
+            self._estimator.interrupt()
+            return
         self._estimator.update(features, self._last_u, dt, trusted)

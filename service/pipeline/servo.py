@@ -105,8 +105,9 @@ class ServoStage:
         ]
         n_usable = sum(usable_list)
         n_lost = sum(s.state is TrackState.LOST for s in tracks.sources)
-        if n_usable < self._n_required and not self.supervisor.allows_partial(
-            n_usable, self._n_required
+        sup = self.supervisor
+        if n_usable < self._n_required and not (
+            sup.allows_partial(n_usable, self._n_required) or sup.keeps_converged(n_usable)
         ):
             health = FeatureHealth(n_usable, self._n_required, n_lost, None, None)
             return self._output(now, self.supervisor.decide(health, now), None)
@@ -139,13 +140,10 @@ class ServoStage:
 
     def _feature_taus(self, tracks: TdoaTracks, usable: list[bool], n_usable: int) -> FloatArray:
         """Measured tau (n,) [s]; an untrusted track's (weight 0: it only gets its motion
-        prior from it) clamped to [-A, A], where a coasting track may have drifted beyond."""
+        prior from it) clamped to [-A, A] (``untrusted_clamped``)."""
         taus = tracks.taus()
         if n_usable < len(usable):
-            limit = self.law.max_tau
-            for i, ok in enumerate(usable):
-                if not ok:
-                    taus[i] = min(max(float(taus[i]), -limit), limit)
+            untrusted_clamped(taus, usable, self.law.max_tau)
         return taus
 
     def _output(
@@ -166,3 +164,12 @@ class ServoStage:
             return self.hold(now, HoldReason.CONTROL_ERROR, "non-finite command")
         rate = predicted_tau_rate(features, distance, command.u)
         return ServoOutput(now, decision, twist, command, rate, detail)
+
+
+def untrusted_clamped(taus: FloatArray, trusted: list[bool], max_tau: float) -> FloatArray:
+    """``taus`` (n,) [s] with the untrusted entries clamped to [-A, A] in place: a coasting
+    track may drift up to A + the search margin, beyond what a feature accepts."""
+    for i, ok in enumerate(trusted):
+        if not ok:
+            taus[i] = min(max(float(taus[i]), -max_tau), max_tau)
+    return taus

@@ -109,33 +109,39 @@ class Decision:
         return self.state is ServoState.SERVOING
 
 
+_EPS_S = 1e-9  # hop times are sums of floats: 1.5 - 1.3 < 0.2
+
+
 @dataclass
 class PartialTaskClock:
     """When a task one feature short may servo: from ``after_s`` to ``after_s + task_s`` [s]
     after the first hop one short. The episode ends only once the full task has been back for
-    ``after_s``: a feature that flickers back for a hop does not buy another ``task_s``."""
+    ``after_s`` and more than one hop: a feature that flickers back for a hop does not buy
+    another ``task_s``."""
 
     after_s: float
     task_s: float
     short_since: float | None = None
     full_since: float | None = None
 
-    def full(self, now: float) -> None:
+    def tick_full(self, now: float) -> None:
+        """A hop with every feature: the streak that ends the episode grows."""
         if self.full_since is None:
             self.full_since = now
-        if now - self.full_since >= self.after_s:
+        if now > self.full_since and now - self.full_since >= self.after_s - _EPS_S:
             self.short_since = None
 
     def interrupted(self) -> None:
-        """A hop more than one feature short: no partial task, and not the full task."""
+        """A hop that is neither the full task nor a partial one (held for any reason)."""
         self.full_since = None
 
-    def is_open(self, now: float) -> bool:
+    def tick_short(self, now: float) -> bool:
+        """A hop one feature short (the episode starts if it had not): is the window open?"""
         self.full_since = None
         if self.short_since is None:
             self.short_since = now
         short_for = now - self.short_since
-        return self.after_s <= short_for <= self.after_s + self.task_s
+        return self.after_s - _EPS_S <= short_for <= self.after_s + self.task_s + _EPS_S
 
 
 class Supervisor:
@@ -143,9 +149,9 @@ class Supervisor:
 
     A *partial task* (at least two features, one short of what the DOF need) holds for
     ``partial_after_s``, then servoes on the features there are for at most
-    ``partial_task_s``, then holds (``PartialTaskClock``). It never counts towards CONVERGED,
-    and a CONVERGED robot that loses a feature stays CONVERGED while the errors of the others
-    stay within the resume threshold."""
+    ``partial_task_s``, then holds (``PartialTaskClock``). It never counts towards CONVERGED.
+    A CONVERGED robot that loses features (any number, one trusted feature left at least)
+    stays CONVERGED while the errors of those it has stay within the resume threshold."""
 
     def __init__(self, config: SupervisorConfig) -> None:
         self.config = config
@@ -175,7 +181,13 @@ class Supervisor:
         if self.state is not ServoState.FAULT:
             self.state = ServoState.HOLD
         self._below_since = None
+        self._partial.interrupted()
         return Decision(self.state, reason)
+
+    def keeps_converged(self, n_usable: int) -> bool:
+        """Whether a hop with ``n_usable`` features may keep CONVERGED (the stage then computes
+        their errors even when they make no task worth driving)."""
+        return self.state is ServoState.CONVERGED and n_usable >= 1
 
     def decide(self, health: FeatureHealth, now: float) -> Decision:
         """Decision for one hop at time ``now`` [s], given the health of its features."""
@@ -187,7 +199,7 @@ class Supervisor:
             if early is not None:
                 return early
         else:
-            self._partial.full(now)
+            self._partial.tick_full(now)
         cond = health.condition_number
         if cond is None or health.rms_error_s is None:
             return self.hold(HoldReason.CONTROL_ERROR)
@@ -202,15 +214,15 @@ class Supervisor:
     def _short_of_a_feature(self, health: FeatureHealth, now: float) -> Decision | None:
         """HOLD, CONVERGED kept, or None when the partial task may go on to the checks."""
         reason = HoldReason.FEATURE_LOST if health.n_lost > 0 else HoldReason.LOW_CONFIDENCE
-        if not self.allows_partial(health.n_usable, health.n_required):
-            self._partial.interrupted()
-            return self.hold(reason)
-        is_open = self._partial.is_open(now)
+        partial = self.allows_partial(health.n_usable, health.n_required)
+        window_open = self._partial.tick_short(now) if partial else False
         resume = self.config.resume_factor * self.config.converged_error_s
         rms = health.rms_error_s
         if self.state is ServoState.CONVERGED and rms is not None and rms <= resume:
+            if not partial:
+                self._partial.interrupted()
             return Decision(self.state, HoldReason.CONVERGED)
-        return None if is_open else self.hold(reason)
+        return None if window_open else self.hold(reason)
 
     def _converged_or_servoing(self, rms_error: float, now: float) -> Decision:
         threshold = self.config.converged_error_s

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 import numpy as np
 import numpy.typing as npt
 
-from service.dsp.gcc_phat import GccResult
+from service.dsp.gcc_phat import GccPhat, GccResult
 from service.messages import TrackState
 from service.tracking import compiled
 from service.tracking.config import TrackerConfig
@@ -160,3 +160,17 @@ def associate_bands(
         if j >= 0:
             picks[i] = (float(z[j]), float(h[j]), result.lag_s)
     return picks
+
+
+def jointly_refined(picks: list[Pick | None], gcc: GccPhat) -> list[Pick | None]:
+    """The peaks given to tracks refined jointly (their kernels bias one another)."""
+    idx = [i for i, p in enumerate(picks) if p is not None]
+    if len(idx) < 2:
+        return picks
+    taus = np.array([picks[i][0] for i in idx])  # type: ignore[index]
+    heights = np.array([picks[i][1] for i in idx])  # type: ignore[index]
+    refined, _ = gcc.deflate(taus, heights)
+    out = list(picks)
+    for i, tau in zip(idx, refined.tolist(), strict=True):
+        out[i] = (tau, picks[i][1], picks[i][2])  # type: ignore[index]
+    return out

@@ -102,6 +102,12 @@ class TrackerConfig(BaseModel):
     lost_after_s: float = Field(
         1.0, gt=0.0, description="coasting longer than this makes a track lost [s]"
     )
+    merged_lost_after_s: float = Field(
+        3.0, gt=0.0,
+        description="... but a track merged with another one, a peak heard near them and the "
+        "array moving, only after this long (they will part; lost, they re-acquire any free "
+        "peak) [s]",
+    )
     reacquire_height: float = Field(
         0.08, ge=0.0, le=1.0,
         description="a lost track restarts only on an unclaimed peak at least this high [1]",

@@ -36,6 +36,7 @@ from service.tracking.association import (
     associate_bands,
     associate_identified,
     expected_profiles,
+    jointly_refined,
 )
 from service.tracking.compiled import measurement_var, warm_up
 from service.tracking.config import AssociationMode, TdoaConfig
@@ -354,8 +355,7 @@ class TdoaTracker:
         confs = []
         crowd = crowding(self._tracks, tcfg.interference_separation_s,
                          tcfg.interference_inflation)
-        moving = [k and v != 0.0 for k, v in zip(kl, ul, strict=True)]
-        merged = merged_and_heard(self._tracks, picks, results[0], tcfg, moving) if valid else None
+        merged = self._merged(picks, results, kl, ul) if valid else None
         for i, t in enumerate(self._tracks):
             pick = picks[i]
             if pick is not None:
@@ -367,7 +367,9 @@ class TdoaTracker:
                 t.state, t.confidence = TrackState.TRACKING, self._conf(h)
                 confs.append(t.confidence)
                 continue
-            kept = t.coast_s <= tcfg.lost_after_s or (merged is not None and merged[i])
+            kept = t.coast_s <= tcfg.lost_after_s or (
+                merged is not None and merged[i] and t.coast_s <= tcfg.merged_lost_after_s
+            )
             if t.started and kept and t.state is not TrackState.LOST:
                 t.state = TrackState.COASTING
                 fade = max(0.0, 1.0 - t.coast_s / tcfg.lost_after_s)
@@ -377,24 +379,19 @@ class TdoaTracker:
                 confs.append(0.0)
         return confs
 
-    def _joint(self, picks: list[Pick | None]) -> list[Pick | None]:
-        """Refine the peaks given to tracks jointly (their kernels bias one another)."""
-        idx = [i for i, p in enumerate(picks) if p is not None]
-        if len(idx) < 2:
-            return picks
-        taus = np.array([picks[i][0] for i in idx])  # type: ignore[index]
-        heights = np.array([picks[i][1] for i in idx])  # type: ignore[index]
-        refined, _ = self._gccs[0].deflate(taus, heights)
-        out = list(picks)
-        for i, tau in zip(idx, refined.tolist(), strict=True):
-            out[i] = (tau, picks[i][1], picks[i][2])  # type: ignore[index]
-        return out
+    def _merged(self, picks: list[Pick | None], results: list[GccResult], kl: list[bool],
+                ul: list[float]) -> list[bool] | None:
+        """``merged_and_heard`` in identified mode (band-coded tracks share no peak)."""
+        if self.config.tracker.mode is AssociationMode.BAND_CODED:
+            return None
+        moving = [k and v != 0.0 for k, v in zip(kl, ul, strict=True)]
+        return merged_and_heard(self._tracks, picks, results[0], self.config.tracker, moving)
 
     def _picks(self, results: list[GccResult], u: FloatArray) -> list[Pick | None]:
         """The peak each track takes, jointly refined when that is configured."""
         picks = self._associate(results, u)
         if self.config.tracker.joint_refinement and len(self._gccs) == 1:
-            picks = self._joint(picks)
+            picks = jointly_refined(picks, self._gccs[0])
         return picks
 
     def _associate(self, results: list[GccResult], u: FloatArray) -> list[Pick | None]:

@@ -120,17 +120,21 @@ def crowding(tracks: list[Track], separation_s: float, inflation: float) -> list
 
 
 def merged_and_heard(
-    tracks: list[Track], picks: Sequence[object | None], result: GccResult, cfg: TrackerConfig,
+    tracks: list[Track],
+    picks: Sequence[tuple[float, float, float] | None],
+    result: GccResult,
+    cfg: TrackerConfig,
     moving: Sequence[bool],
 ) -> list[bool] | None:
     """Per track: live, without a peak this hop, predicted within ``merge_separation_s`` [s]
     of another live track, a peak at least ``min_height`` high that near it, and ``moving``
     (its given tau rate is not 0).
 
-    While the array moves, such a track coasts without
-    becoming lost: two sources that close give one merged peak that neither may take (its
-    position is biased), and once lost after ``lost_after_s`` they re-acquired whatever free
-    peak was nearest — in the bench's moving array two sources crossing, or meeting at
+    While the array moves, such a track coasts without becoming lost for up to
+    ``merged_lost_after_s`` (its confidence has faded to 0 after ``lost_after_s``, so the servo
+    counts it as missing): two sources that close give one merged peak that neither may take
+    (its position is biased), and once lost after ``lost_after_s`` they re-acquired whatever
+    free peak was nearest — in the bench's moving array two sources crossing, or meeting at
     end-fire, lost both tracks and one came back on a reflection or on a third source 200 us
     away. Held still they would stay merged for good (Fig. 4 run 17 then held throughout), so
     there the old rule stands. None when every track took a peak (the common case)."""

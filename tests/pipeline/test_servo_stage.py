@@ -12,10 +12,16 @@ from service.control.config import ControlConfig
 from service.control.interaction import InteractionStrategy
 from service.control.law import ServoLaw
 from service.geometry import MicPair, directions_and_distances, ideal_tau
-from service.kinematics import Mounting
+from service.kinematics import BaseModel, Mounting
 from service.messages import Pose2D, SourceTdoa, TdoaTracks, TrackState
 from service.pipeline.servo import ServoStage
-from service.pipeline.supervisor import HoldReason, ServoState, Supervisor, SupervisorConfig
+from service.pipeline.supervisor import (
+    HoldReason,
+    PartialTaskClock,
+    ServoState,
+    Supervisor,
+    SupervisorConfig,
+)
 from service.scene import DEFAULT_SCENE
 
 MICS = MicPair(0.2)
@@ -196,3 +202,66 @@ def test_an_ill_conditioned_online_estimate_falls_back_to_the_desired_distances(
     out = stage.process(tracks_at(start, 1.0))
     assert out.decision.state is ServoState.SERVOING
     assert out.command.diagnostics.condition_number < 200
+
+
+def test_a_converged_robot_stays_converged_with_two_features_lost_or_no_partial_task() -> None:
+    cases = ((make_stage(converged_hold_s=0.2), 2),
+             (make_stage(converged_hold_s=0.2, partial_task_s=0.0), 1))
+    for stage, lost in cases:
+        for k in range(5):
+            stage.process(tracks_at(HOME, 0.1 * k))
+        tracking, gone = [TrackState.TRACKING], [TrackState.LOST]
+        states = tracking + gone * lost + tracking * (2 - lost)
+        conf = tuple(0.0 if s is TrackState.LOST else 0.9 for s in states)
+        for k in range(30):
+            out = stage.process(tracks_at(HOME, 1.0 + 0.1 * k, conf, states))
+            assert out.decision.state is ServoState.CONVERGED
+            assert np.array_equal(out.twist.as_array(), np.zeros(3))
+
+
+def test_one_feature_never_drives_a_unicycle() -> None:
+    """Three sources, a unicycle (2 DOF): two lost leave one feature, not a task."""
+    _, ell_star = directions_and_distances(HOME, SOURCES)
+    law = ServoLaw.for_home(ControlConfig(), ideal_tau(HOME, SOURCES, MICS), MICS.max_tau, ell_star)
+    stage = ServoStage(law, Supervisor(SupervisorConfig(partial_after_s=0.0)), Mounting(),
+                       BaseModel.UNICYCLE)
+    states = [TrackState.TRACKING, TrackState.LOST, TrackState.LOST]
+    for k in range(10):
+        out = stage.process(tracks_at(DEFAULT_SCENE.start.to_pose(), 0.1 * k, (0.9, 0, 0), states))
+        assert out.decision.reason is HoldReason.FEATURE_LOST
+        assert np.array_equal(out.twist.as_array(), np.zeros(3))
+
+
+def test_a_lost_track_beyond_end_fire_still_leaves_a_partial_task() -> None:
+    """A coasting track may drift to A + the search margin; clamped, it only feeds its own
+    motion prior and the two others still servo."""
+    stage = make_stage(partial_after_s=0.0)
+    tracks = tracks_at(DEFAULT_SCENE.start.to_pose(), 1.0, (0.9, 0.0, 0.9), S2_LOST)
+    beyond = SourceTdoa(-1.3 * MICS.max_tau, 5e-5, 0.0, TrackState.LOST)
+    out = stage.process(TdoaTracks(tracks.sample_index, 1.0, (tracks.sources[0], beyond,
+                                                             tracks.sources[2])))
+    assert out.decision.state is ServoState.SERVOING and out.detail.startswith("partial task")
+    assert np.isfinite(out.tau_rate).all()
+
+
+def test_partial_task_clock() -> None:
+    clock = PartialTaskClock(after_s=0.2, task_s=0.5)
+    assert not clock.tick_short(1.0) and clock.tick_short(1.2) and clock.tick_short(1.7)
+    assert not clock.tick_short(1.75)
+    clock.tick_full(1.8)
+    clock.interrupted()  # a hold between full hops: the streak starts again
+    clock.tick_full(2.0)
+    assert clock.short_since is not None  # 0.2 s since 1.8, but not in a row
+    assert not clock.tick_short(2.05)  # one short again: the streak ends, the window is shut
+    clock.tick_full(2.1)
+    clock.tick_full(2.25)
+    assert clock.short_since is not None  # 0.2 s since 2.05's short hop: still the episode
+    clock.tick_full(2.3)
+    assert clock.short_since is None  # 0.2 s of full task in a row: over
+    assert not clock.tick_short(2.4)  # a new one holds first
+    instant = PartialTaskClock(after_s=0.0, task_s=0.5)
+    assert instant.tick_short(1.0)
+    instant.tick_full(1.1)  # one hop back is no streak, even with after_s = 0
+    assert instant.short_since == 1.0
+    instant.tick_full(1.2)
+    assert instant.short_since is None

@@ -243,3 +243,14 @@ def test_a_coasting_track_holds_still_when_the_array_is_commanded_still(mix) -> 
     drift = coasting[-1].sources[0].tau_s - coasting[1].sources[0].tau_s
     assert drift == pytest.approx(rate * (len(coasting) - 2) * 512 / FS, rel=0.5)
 
+
+
+def test_merged_tracks_of_a_still_array_are_lost_as_before(mix) -> None:
+    """Two sources 40 us apart, the array commanded still (tau_rate 0): they would stay merged
+    for good, so the tracks are lost after lost_after_s and only re-acquisition gets them
+    out (kept coasting, Fig. 4 run 17 was held for its whole run)."""
+    taus = (80e-6, 120e-6)
+    tracker, pos, together = identified(mix, taus=taus, seconds=0.5, seed=60)
+    out = push_all(tracker, together, pos, rate=np.zeros(2))
+    late = [o for o in out if o.time_s - out[0].time_s > 1.5]
+    assert late and any(s.state is TrackState.LOST for o in late for s in o.sources)
