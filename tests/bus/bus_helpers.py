@@ -41,6 +41,11 @@ class SampleSink:
             self.samples.append((str(sample.key_expr), sample.payload.to_bytes(), att, sample))
             self._cond.notify_all()
 
+    def reaches(self, n: int, timeout: float) -> bool:
+        """Whether ``n`` samples have arrived within ``timeout`` [s]."""
+        with self._cond:
+            return self._cond.wait_for(lambda: len(self.samples) >= n, timeout)
+
     def wait_for(self, n: int, timeout: float = 5.0) -> list:
         with self._cond:
             assert self._cond.wait_for(lambda: len(self.samples) >= n, timeout), (

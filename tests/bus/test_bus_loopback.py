@@ -56,8 +56,13 @@ def test_rmw_zenoh_key_and_attachment() -> None:
         with TwistPublisher(a, pub_conf) as twists:
             assert twists.wait_for_matching(5.0)
             before = time.time_ns()
-            for i in range(3):
-                twists.publish(Twist2D(0.1 * i, 0.0, 0.0))
+            published = 0
+            # commands go out with congestion control DROP: on a loaded host one of a burst
+            # may be dropped (seen once in CI), so each is published until it arrives
+            while (got := len(sink.samples)) < 3 and published < 10:
+                twists.publish(Twist2D(0.1 * got, 0.0, 0.0))
+                published += 1
+                sink.reaches(got + 1, 1.0)
             after = time.time_ns()
             samples = sink.wait_for(3)
     expected_key = key_layout(pub_conf).cmd_vel
@@ -68,7 +73,8 @@ def test_rmw_zenoh_key_and_attachment() -> None:
     attachments = [codec.RmwAttachment.decode(att) for _, _, att, _ in samples]
     assert [k for k, *_ in samples] == [expected_key] * 3
     assert [len(att) for _, _, att, _ in samples] == [33] * 3
-    assert [a.sequence_number for a in attachments] == [1, 2, 3]
+    sequence = [a.sequence_number for a in attachments]  # one per publication, drops skipped
+    assert sequence[0] >= 1 and sequence == sorted(set(sequence)) and sequence[-1] == published
     assert all(before <= a.source_timestamp_ns <= after for a in attachments)
     assert len({a.gid for a in attachments}) == 1 and len(attachments[0].gid) == 16
     assert JAZZY.deserialize_cdr(samples[2][1], TWIST).linear.x == pytest.approx(0.2)
@@ -89,8 +95,11 @@ def test_twist_subscriber_latest_wins_and_counts_bad_payloads() -> None:
         raw.put(codec.CDR_LE_HEADER + struct.pack("<6d", 0, 0, 0, 0, 0, math.inf))
         assert twists.wait_for(lambda c: c.received == 3, 5.0)
         assert twists.take() is None and twists.latest() is None
-        for i in range(20):
-            pub.publish(Twist2D(0.01 * i, 0.0, 0.0))
+        for i in range(20):  # each until it arrives: DROP congestion control may drop one
+            for _ in range(5):
+                pub.publish(Twist2D(0.01 * i, 0.0, 0.0))
+                if twists.wait_for(lambda c, n=i + 1: c.accepted == n, 1.0):
+                    break
         assert twists.wait_for(lambda c: c.accepted == 20, 5.0)
         counts = twists.counts()
         newest = twists.take()
