@@ -105,10 +105,7 @@ class ServoStage:
         ]
         n_usable = sum(usable_list)
         n_lost = sum(s.state is TrackState.LOST for s in tracks.sources)
-        sup = self.supervisor
-        if n_usable < self._n_required and not (
-            sup.allows_partial(n_usable, self._n_required) or sup.keeps_converged(n_usable)
-        ):
+        if not self.supervisor.wants_command(n_usable, self._n_required):
             health = FeatureHealth(n_usable, self._n_required, n_lost, None, None)
             return self._output(now, self.supervisor.decide(health, now), None)
         weights = [

@@ -184,10 +184,15 @@ class Supervisor:
         self._partial.interrupted()
         return Decision(self.state, reason)
 
-    def keeps_converged(self, n_usable: int) -> bool:
-        """Whether a hop with ``n_usable`` features may keep CONVERGED (the stage then computes
-        their errors even when they make no task worth driving)."""
-        return self.state is ServoState.CONVERGED and n_usable >= 1
+    def wants_command(self, n_usable: int, n_required: int) -> bool:
+        """Whether the law's command (its errors, rank and condition) on ``n_usable`` features
+        can matter to the next decision: the full task, a partial one, or a CONVERGED robot
+        checking the errors of the features it still has."""
+        return (
+            n_usable >= n_required
+            or self.allows_partial(n_usable, n_required)
+            or (self.state is ServoState.CONVERGED and n_usable >= 1)
+        )
 
     def decide(self, health: FeatureHealth, now: float) -> Decision:
         """Decision for one hop at time ``now`` [s], given the health of its features."""

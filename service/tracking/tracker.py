@@ -45,7 +45,7 @@ from service.tracking.identification import (
     Identity,
     SourceIdentity,
 )
-from service.tracking.tracks import Track, crowding, merged_and_heard
+from service.tracking.tracks import Track, coast, crowding, merged_and_heard
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -367,23 +367,14 @@ class TdoaTracker:
                 t.state, t.confidence = TrackState.TRACKING, self._conf(h)
                 confs.append(t.confidence)
                 continue
-            kept = t.coast_s <= tcfg.lost_after_s or (
-                merged is not None and merged[i] and t.coast_s <= tcfg.merged_lost_after_s
-            )
-            if t.started and kept and t.state is not TrackState.LOST:
-                t.state = TrackState.COASTING
-                fade = max(0.0, 1.0 - t.coast_s / tcfg.lost_after_s)
-                confs.append(t.confidence * fade if valid else 0.0)
-            else:
-                t.state = TrackState.LOST
-                confs.append(0.0)
+            confs.append(coast(t, tcfg, merged is not None and merged[i], valid))
         return confs
 
     def _merged(self, picks: list[Pick | None], results: list[GccResult], kl: list[bool],
                 ul: list[float]) -> list[bool] | None:
         """``merged_and_heard`` in identified mode (band-coded tracks share no peak)."""
-        if self.config.tracker.mode is AssociationMode.BAND_CODED:
-            return None
+        if self.config.tracker.mode is AssociationMode.BAND_CODED or None not in picks:
+            return None  # the common case: every track took a peak
         moving = [k and v != 0.0 for k, v in zip(kl, ul, strict=True)]
         return merged_and_heard(self._tracks, picks, results[0], self.config.tracker, moving)
 

@@ -106,17 +106,33 @@ class Track:
         return SourceTdoa(tau, std, conf, self.state)
 
 
+def coast(track: Track, cfg: TrackerConfig, merged: bool, valid: bool) -> float:
+    """A track that took no peak this hop: COASTING while its coast lasts ``lost_after_s``
+    (``merged_lost_after_s`` when ``merged``, see ``merged_and_heard``), else LOST. Returns its
+    confidence for the hop: the last one fading to 0 over ``lost_after_s``, 0 on a bad hop."""
+    limit = max(cfg.lost_after_s, cfg.merged_lost_after_s) if merged else cfg.lost_after_s
+    if track.started and track.coast_s <= limit and track.state is not TrackState.LOST:
+        track.state = TrackState.COASTING
+        fade = max(0.0, 1.0 - track.coast_s / cfg.lost_after_s)
+        return track.confidence * fade if valid else 0.0
+    track.state = TrackState.LOST
+    return 0.0
+
+
+def _near_a_live_track(tracks: list[Track], separation_s: float) -> list[bool]:
+    """Per track: another live track is within ``separation_s`` [s] of its tau."""
+    live = [j for j, t in enumerate(tracks) if t.started and t.state is not TrackState.LOST]
+    return [
+        any(j != i and abs(tracks[j].tau - t.tau) < separation_s for j in live)
+        for i, t in enumerate(tracks)
+    ]
+
+
 def crowding(tracks: list[Track], separation_s: float, inflation: float) -> list[float]:
     """Measurement-variance factor per track: ``inflation`` when another live track is within
     ``separation_s`` [s], so near that the two sources' correlation peaks pull on each other;
     1 otherwise."""
-    taus = [t.tau for t in tracks]
-    live = [i for i, t in enumerate(tracks) if t.started and t.state is not TrackState.LOST]
-    out = [1.0] * len(taus)
-    for i, tau in enumerate(taus):
-        if any(j != i and abs(taus[j] - tau) < separation_s for j in live):
-            out[i] = inflation
-    return out
+    return [inflation if near else 1.0 for near in _near_a_live_track(tracks, separation_s)]
 
 
 def merged_and_heard(
@@ -138,17 +154,14 @@ def merged_and_heard(
     end-fire, lost both tracks and one came back on a reflection or on a third source 200 us
     away. Held still they would stay merged for good (Fig. 4 run 17 then held throughout), so
     there the old rule stands. None when every track took a peak (the common case)."""
-    if all(p is not None for p in picks):
+    if None not in picks:
         return None
-    live = [t.started and t.state is not TrackState.LOST for t in tracks]
+    sep = cfg.merge_separation_s
     heard = [z for z, h in zip(result.taus.tolist(), result.heights.tolist(), strict=True)
              if h >= cfg.min_height]
-    sep = cfg.merge_separation_s
-    out = []
-    for i, t in enumerate(tracks):
-        near_track = any(
-            live[j] and j != i and abs(tracks[j].tau - t.tau) < sep for j in range(len(tracks))
-        )
-        out.append(picks[i] is None and live[i] and moving[i] and near_track
-                   and any(abs(z - t.tau) < sep for z in heard))
-    return out
+    near = _near_a_live_track(tracks, sep)
+    return [
+        picks[i] is None and near[i] and moving[i] and t.started and t.state is not TrackState.LOST
+        and any(abs(z - t.tau) < sep for z in heard)
+        for i, t in enumerate(tracks)
+    ]
