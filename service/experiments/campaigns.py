@@ -40,7 +40,7 @@ from service.experiments.setup import (
     CONVERGED_ERROR_S,
     FIG4_HOME,
     PAPER_GAMMAS,
-    ROOM_RT60S,
+    ROOM_REVERBS,
     SUCCESS_HEADING_DEG,
     SUCCESS_POSITION_M,
     TIME_LIMIT_S,
@@ -50,6 +50,7 @@ from service.experiments.setup import (
 from service.experiments.starts import forward_line_starts, uniform_starts
 from service.kinematics import BaseModel
 from service.messages import Pose2D
+from service.sources.fast_rir import Absorption, SurfaceAbsorption
 
 UNICYCLE_OFFSETS_M = (-0.6, -0.45, -0.3, 0.3, 0.45, 0.6, 0.75, 0.9, 1.05, 1.2)
 UNICYCLE_OFFSETS_QUICK_M = (-0.4, 0.6)
@@ -86,12 +87,22 @@ def _rt60_table(reverbs: Sequence[Reverb], opts: ExperimentOptions) -> tuple[str
     for reverb in reverbs:
         d = room_decay_times(Setup(reverb=reverb).room_config(), FIG4_HOME)
         anechoic = d.max_order == 0
-        rows.append([reverb.label, f"{d.absorption:.3f}", d.max_order,
+        walls, floor, ceiling = _surface_values(d.absorption)
+        text = f"{walls:.3f}" if walls == floor == ceiling else d.absorption.describe()
+        rows.append([reverb.label, text, d.max_order,
                      _ms(d.t20_s, anechoic), _ms(d.t30_s, anechoic)])
-        csv_rows.append({"reverb": reverb.label, "absorption": d.absorption,
+        csv_rows.append({"reverb": reverb.label, "absorption": walls,
+                         "floor_absorption": floor, "ceiling_absorption": ceiling,
                          "image_order": d.max_order, "t20_s": d.t20_s, "t30_s": d.t30_s})
-    header = ("room", "wall energy absorption", "image order", "T20 [ms]", "T30 [ms]")
+    header = ("room", "energy absorption", "image order", "T20 [ms]", "T30 [ms]")
     return markdown_table(header, rows), csv_rows
+
+
+def _surface_values(absorption: Absorption) -> tuple[float, float, float]:
+    """(walls, floor, ceiling) energy absorption [1]."""
+    if isinstance(absorption, SurfaceAbsorption):
+        return absorption.walls, absorption.floor, absorption.ceiling
+    return absorption, absorption, absorption
 
 
 def _ms(value: float, anechoic: bool = False) -> str:
@@ -154,12 +165,12 @@ def _rooms_plan(opts: ExperimentOptions) -> list[tuple[Condition, Sequence[Pose2
     offsets = UNICYCLE_OFFSETS_QUICK_M if opts.quick else UNICYCLE_OFFSETS_M
     line = forward_line_starts(FIG4_HOME, np.array(offsets))
     plan = []
-    for rt60 in ROOM_RT60S:
+    for reverb in ROOM_REVERBS:
         for n in (3, 4):
             for base, base_starts in ((BaseModel.HOLONOMIC, starts), (BaseModel.UNICYCLE, line)):
-                setup = Setup(reverb=Reverb(rt60_s=rt60), n_sources=n, base=base,
+                setup = Setup(reverb=reverb, n_sources=n, base=base,
                               control=opts.control(), sample_rate=opts.sample_rate)
-                name = f"RT60 {rt60 * 1e3:.0f} ms, {n} sources, {base.value}"
+                name = f"{reverb.label}, {n} sources, {base.value}"
                 plan.append((setup.condition(name, FIG4_HOME, opts.seed), base_starts))
     return plan
 
@@ -175,7 +186,7 @@ def run_rooms(opts: ExperimentOptions) -> ExperimentResult:
               for name, rs in groups.items() if name.endswith("holonomic")]
     png = plots.success_map_figure(opts.path("rooms.png"), ROOM_XY, sources4, FIG4_HOME, panels)
     csv = write_csv(opts.path("rooms_runs.csv"), [r.row() for rs in groups.values() for r in rs])
-    rt_md, rt_rows = _rt60_table([Reverb(rt60_s=r) for r in ROOM_RT60S], opts)
+    rt_md, rt_rows = _rt60_table(list(ROOM_REVERBS), opts)
     rt_csv = write_csv(opts.path("rooms_rt60.csv"), rt_rows)
     files = [png, csv, rt_csv, *_failure_trace(plan, groups, opts)]
     offsets = UNICYCLE_OFFSETS_QUICK_M if opts.quick else UNICYCLE_OFFSETS_M

@@ -16,6 +16,7 @@ import numpy as np
 from service.messages import FloatArray, Pose2D
 from service.scene import PoseConfig
 from service.sources.config import SimSourceConfig
+from service.sources.fast_rir import Absorption
 from service.sources.sim_room import SimRoomSource
 
 
@@ -26,7 +27,7 @@ class DecayTimes:
 
     t20_s: float
     t30_s: float
-    absorption: float
+    absorption: Absorption
     max_order: int
 
 

@@ -31,7 +31,6 @@ FIG3_START = Pose2D(2.0, 0.75, math.radians(-5.0))
 FIG3_HOME = Pose2D(3.1, 1.75, math.radians(10.0))
 FIG4_HOME = Pose2D(2.25, 1.0, math.radians(-5.0))
 PAPER_GAMMAS = (1.0, 0.9, 0.8, 0.7)
-ROOM_RT60S = (0.150, 0.300)
 
 # Success: the mic frame within 5 cm and 2 deg of the home at the end of the run. The run ends
 # when the supervisor declares CONVERGED (RMS tau error <= 1 us for 1 s) or at the time limit.
@@ -43,13 +42,21 @@ CONVERGED_ERROR_S = 1.0e-6
 
 @dataclass(frozen=True)
 class Reverb:
-    """A room's reverberation as the paper gives it (wall absorption gamma) or as RT60 [s]."""
+    """A room's reverberation as the paper gives it (wall absorption gamma) or as RT60 [s].
+
+    ``floor`` / ``ceiling``: energy absorption [1] of those surfaces when they differ from the
+    walls' gamma; ``name`` then labels the room (its RT60 is measured, not set)."""
 
     gamma: float | None = None
     rt60_s: float | None = None
+    floor: float | None = None
+    ceiling: float | None = None
+    name: str | None = None
 
     @property
     def label(self) -> str:
+        if self.name is not None:
+            return self.name
         if self.rt60_s is not None:
             return f"RT60 {self.rt60_s * 1e3:.0f} ms"
         return f"gamma {self.gamma:g}"
@@ -57,7 +64,15 @@ class Reverb:
     def room(self) -> RoomConfig:
         if self.rt60_s is not None:
             return RoomConfig(rt60_s=self.rt60_s)
-        return RoomConfig(absorption=self.gamma)
+        return RoomConfig(absorption=self.gamma, floor_absorption=self.floor,
+                          ceiling_absorption=self.ceiling)
+
+
+# A furnished room: carpeted floor (0.3), acoustic-tile ceiling (0.7), walls and furniture 0.28.
+# It measures the RT60 of the uniform "RT60 300 ms" room (T20 / T30 in the rooms report), but
+# its floor / ceiling image pair, which beats the direct path there, is weaker.
+FURNISHED_300 = Reverb(gamma=0.28, floor=0.3, ceiling=0.7, name="RT60 300 ms furnished")
+ROOM_REVERBS = (Reverb(rt60_s=0.150), FURNISHED_300, Reverb(rt60_s=0.300))
 
 
 @dataclass(frozen=True)

@@ -131,7 +131,9 @@ class RoomConfig(BaseModel):
     ``absorption`` is the energy absorption coefficient of every wall, which is the paper's gamma
     (gamma 1 = anechoic, 0.9 / 0.8 / 0.7 increasingly reverberant; Eyring gives RT60 ~ 75 ms for
     0.7 in the default room). ``rt60_s`` uses the calibrated table for the default room
-    (75 / 150 / 300 ms) and Sabine's formula otherwise.
+    (75 / 150 / 300 ms) and Sabine's formula otherwise. ``floor_absorption`` and
+    ``ceiling_absorption`` give those surfaces their own coefficient (with ``absorption`` for
+    the four walls); measure the RT60 this gives with ``service.experiments.rt60``.
     """
 
     model_config = _FROZEN
@@ -142,6 +144,14 @@ class RoomConfig(BaseModel):
     rt60_s: float | None = Field(None, gt=0, le=3, description="target reverberation time [s]")
     absorption: float | None = Field(
         None, gt=0, le=1, description="wall energy absorption coefficient (paper's gamma) [1]"
+    )
+    floor_absorption: float | None = Field(
+        None, gt=0, le=1, description="the floor's energy absorption (e.g. carpet) [1]; "
+        "None = as the walls; needs ``absorption``"
+    )
+    ceiling_absorption: float | None = Field(
+        None, gt=0, le=1, description="the ceiling's energy absorption (e.g. acoustic tiles) "
+        "[1]; None = as the walls; needs ``absorption``"
     )
     max_order: int | None = Field(
         None, ge=0, le=80, description="image-source order; None = where reflections reach -60 dB"
@@ -154,6 +164,12 @@ class RoomConfig(BaseModel):
     def _one_reverb_spec(self) -> RoomConfig:
         if self.rt60_s is not None and self.absorption is not None:
             raise ValueError("give rt60_s or absorption, not both")
+        per_surface = self.floor_absorption is not None or self.ceiling_absorption is not None
+        if per_surface and self.absorption is None:
+            raise ValueError(
+                "floor_absorption / ceiling_absorption need the walls' absorption (the RT60 "
+                "table is for rooms absorbing alike everywhere): give absorption"
+            )
         if not all(math.isfinite(v) and v > 0 for v in self.size):
             raise ValueError("room dimensions must be positive [m]")
         return self

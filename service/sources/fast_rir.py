@@ -37,6 +37,40 @@ from scipy import signal as sps
 
 from service.messages import FloatArray
 
+
+@dataclass(frozen=True)
+class SurfaceAbsorption:
+    """Energy absorption coefficients [1] of a shoebox's surfaces: the four walls, the floor
+    and the ceiling (real rooms differ most there: carpet, an acoustic ceiling)."""
+
+    walls: float
+    floor: float
+    ceiling: float
+
+    @property
+    def least(self) -> float:
+        """The least absorbing surface's coefficient (it sets the image order needed)."""
+        return min(self.walls, self.floor, self.ceiling)
+
+    def describe(self) -> str:
+        return f"walls {self.walls:g}, floor {self.floor:g}, ceiling {self.ceiling:g}"
+
+
+# Every surface alike (the paper's gamma) or per surface.
+Absorption = float | SurfaceAbsorption
+
+
+def pra_materials(absorption: Absorption) -> object:
+    """The ``materials`` argument of ``pyroomacoustics.ShoeBox`` for ``absorption``."""
+    import pyroomacoustics as pra
+
+    if not isinstance(absorption, SurfaceAbsorption):
+        return pra.Material(absorption)
+    walls = {side: pra.Material(absorption.walls) for side in ("east", "west", "north", "south")}
+    return {**walls, "floor": pra.Material(absorption.floor),
+            "ceiling": pra.Material(absorption.ceiling)}
+
+
 FDL = 81  # taps of the fractional-delay kernel (pyroomacoustics' frac_delay_length)
 FDL2 = FDL // 2
 FARROW_DEGREE = 5  # max tap error 1.1e-4 (pyroomacoustics' own sinc table: ~4e-4)
@@ -60,7 +94,7 @@ def _farrow_coefficients(degree: int = FARROW_DEGREE) -> FloatArray:
 def image_sources(
     room_size: tuple[float, float, float],
     source: FloatArray,
-    absorption: float,
+    absorption: Absorption,
     max_order: int,
     fs: int,
 ) -> tuple[FloatArray, FloatArray]:
@@ -70,7 +104,7 @@ def image_sources(
     room = pra.ShoeBox(
         list(room_size),
         fs=fs,
-        materials=pra.Material(absorption),
+        materials=pra_materials(absorption),
         max_order=max_order,
         air_absorption=False,
         ray_tracing=False,
@@ -108,7 +142,8 @@ class _TrainBuffers:
 class FastRirs:
     """RIRs (n_mics, n_sources, length) for any receiver positions, images computed once.
 
-    sources : (n_sources, 3) [m]; absorption : wall energy absorption [1]; fs [Hz];
+    sources : (n_sources, 3) [m]; absorption : energy absorption [1] of every surface, or per
+    surface (``SurfaceAbsorption``); fs [Hz];
     speed_of_sound [m/s]. ``length`` [samples] is fixed and covers every receiver in the room.
     """
 
@@ -116,7 +151,7 @@ class FastRirs:
         self,
         room_size: tuple[float, float, float],
         sources: npt.ArrayLike,
-        absorption: float,
+        absorption: Absorption,
         max_order: int,
         fs: int,
         speed_of_sound: float,
@@ -270,7 +305,7 @@ class PyroomacousticsRirs:
         self,
         room_size: tuple[float, float, float],
         sources: npt.ArrayLike,
-        absorption: float,
+        absorption: Absorption,
         max_order: int,
         fs: int,
         speed_of_sound: float,
@@ -293,7 +328,7 @@ class PyroomacousticsRirs:
         room = pra.ShoeBox(
             size,
             fs=self.fs,
-            materials=pra.Material(absorption),
+            materials=pra_materials(absorption),
             max_order=max_order,
             air_absorption=False,
             ray_tracing=self._ray_tracing,

@@ -26,7 +26,13 @@ from service.messages import AudioBlock, FloatArray, Pose2D
 from service.scene import DEFAULT_SCENE
 from service.sources.base import SourceBase, SourceStats
 from service.sources.config import CALIBRATED_RT60, RenderMethod, RoomConfig, SimSourceConfig
-from service.sources.fast_rir import BlockConvolver, FastRirs, PyroomacousticsRirs
+from service.sources.fast_rir import (
+    Absorption,
+    BlockConvolver,
+    FastRirs,
+    PyroomacousticsRirs,
+    SurfaceAbsorption,
+)
 from service.sources.schedule import Phase, SourceSchedule
 from service.sources.signals import make_signal
 
@@ -41,12 +47,14 @@ def reflection_order(absorption: float, floor_db: float = -60.0) -> int:
     return math.ceil((floor_db / 10.0) / math.log10(1.0 - absorption) - 1e-9)
 
 
-def resolve_reverb(room: RoomConfig) -> tuple[float, int]:
-    """(wall energy absorption, image order) for a room config.
+def resolve_reverb(room: RoomConfig) -> tuple[Absorption, int]:
+    """(energy absorption, image order) for a room config.
 
     No RT60 and no absorption: anechoic (1.0, 0). ``rt60_s`` in the default room: the
     calibrated table (75 / 150 / 300 ms), interpolated in between; otherwise Sabine
-    (``pyroomacoustics.inverse_sabine``). ``max_order`` overrides the derived order.
+    (``pyroomacoustics.inverse_sabine``). A floor or ceiling of its own gives a
+    ``SurfaceAbsorption``, whose image order is set by the least absorbing surface.
+    ``max_order`` overrides the derived order.
     """
     if room.rt60_s is None:
         absorption = 1.0 if room.absorption is None else room.absorption
@@ -58,16 +66,35 @@ def resolve_reverb(room: RoomConfig) -> tuple[float, int]:
         absorption = float(np.interp(room.rt60_s, rt60s, [CALIBRATED_RT60[r][0] for r in rt60s]))
         order = math.ceil(np.interp(room.rt60_s, rt60s, [CALIBRATED_RT60[r][1] for r in rt60s]))
     else:
-        import pyroomacoustics as pra
-
-        try:
-            absorption, order = pra.inverse_sabine(room.rt60_s, list(room.size))
-        except ValueError as exc:
-            raise ConfigError(
-                f"RT60 {room.rt60_s} s is out of reach in a {room.size} m room ({exc}); "
-                "give the wall absorption instead"
-            ) from exc
+        absorption, order = _sabine(room)
+    surfaces = _surfaces(room, float(absorption))
+    if surfaces is not None:
+        return surfaces, int(reflection_order(surfaces.least) if room.max_order is None
+                             else room.max_order)
     return float(absorption), int(order if room.max_order is None else room.max_order)
+
+
+def _sabine(room: RoomConfig) -> tuple[float, int]:
+    import pyroomacoustics as pra
+
+    assert room.rt60_s is not None
+    try:
+        absorption, order = pra.inverse_sabine(room.rt60_s, list(room.size))
+    except ValueError as exc:
+        raise ConfigError(
+            f"RT60 {room.rt60_s} s is out of reach in a {room.size} m room ({exc}); "
+            "give the wall absorption instead"
+        ) from exc
+    return float(absorption), int(order)
+
+
+def _surfaces(room: RoomConfig, walls: float) -> SurfaceAbsorption | None:
+    """The per-surface absorption, or None when every surface absorbs alike."""
+    if room.floor_absorption is None and room.ceiling_absorption is None:
+        return None
+    floor = walls if room.floor_absorption is None else room.floor_absorption
+    ceiling = walls if room.ceiling_absorption is None else room.ceiling_absorption
+    return SurfaceAbsorption(walls, floor, ceiling)
 
 
 class SimRoomSource(SourceBase):

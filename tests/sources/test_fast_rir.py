@@ -12,6 +12,7 @@ from service.sources.fast_rir import (
     BlockConvolver,
     FastRirs,
     PyroomacousticsRirs,
+    SurfaceAbsorption,
     image_sources,
 )
 
@@ -32,6 +33,31 @@ def test_fast_rirs_match_pyroomacoustics(absorption: float, order: int) -> None:
         image_sources(DEFAULT_SCENE.room_size, s, absorption, order, 16000)[1].size for s in SOURCES
     )
     assert sum(fast.n_images) < 0.5 * every  # the pruning did drop images
+
+
+def test_fast_rirs_match_pyroomacoustics_with_a_floor_and_ceiling_of_their_own() -> None:
+    absorption = SurfaceAbsorption(walls=0.5, floor=0.3, ceiling=0.9)
+    args = (DEFAULT_SCENE.room_size, SOURCES, absorption, 14, 16000, 343.0)
+    h_fast, h_ref = FastRirs(*args).rirs(MICS), PyroomacousticsRirs(*args).rirs(MICS)
+    n = min(h_fast.shape[2], h_ref.shape[2])
+    error = np.linalg.norm(h_fast[:, :, :n] - h_ref[:, :, :n], axis=2)
+    assert np.max(error / np.linalg.norm(h_ref, axis=2)) < 0.01
+    uniform = PyroomacousticsRirs(*args[:2], 0.5, *args[3:]).rirs(MICS)
+    assert np.linalg.norm(uniform - h_ref) > 0.05 * np.linalg.norm(h_ref)  # it is another room
+
+
+def test_a_floor_and_ceiling_that_absorb_everything_leave_the_horizontal_images() -> None:
+    """Known geometry: with no floor or ceiling reflection every image lies at the source's
+    height, and the images of the walls keep the walls' damping."""
+    source = SOURCES[0]
+    absorption = SurfaceAbsorption(walls=0.6, floor=1.0, ceiling=1.0)
+    images, damping = image_sources(DEFAULT_SCENE.room_size, source, absorption, 6, 16000)
+    heard = damping > 0
+    np.testing.assert_allclose(images[2, heard], source[2])
+    walls_only, walls_damping = image_sources(DEFAULT_SCENE.room_size, source, 0.6, 6, 16000)
+    flat = np.isclose(walls_only[2], source[2])
+    assert heard.sum() == flat.sum()
+    np.testing.assert_allclose(np.sort(damping[heard]), np.sort(walls_damping[flat]))
 
 
 def test_block_convolver_crossfades_between_rirs() -> None:

@@ -6,16 +6,17 @@ import math
 
 import numpy as np
 import pytest
+from pydantic import ValidationError
 
 from service.errors import ConfigError, GeometryError
 from service.geometry import FieldModel, MicPair, ideal_tau
 from service.messages import Pose2D
 from service.scene import DEFAULT_SCENE, PoseConfig
 from service.sources import RoomConfig, SimSourceConfig, SimSourceSpec, make_source
-from service.sources.fast_rir import BlockConvolver
+from service.sources.fast_rir import BlockConvolver, SurfaceAbsorption
 from service.sources.schedule import Phase
 from service.sources.signals import BandNoise, make_signal
-from service.sources.sim_room import resolve_reverb
+from service.sources.sim_room import reflection_order, resolve_reverb
 
 FS = 16000
 ONE_SAMPLE = 1 / FS
@@ -194,6 +195,18 @@ def test_reverberation_settings_map_to_absorption_and_order() -> None:
     assert resolve_reverb(RoomConfig(absorption=0.8, max_order=20)) == (0.8, 20)
     with pytest.raises(ConfigError, match="out of reach"):
         resolve_reverb(RoomConfig(size=(10.0, 10.0, 3.0), rt60_s=0.05))
+
+
+def test_a_floor_and_ceiling_of_their_own_and_the_order_of_the_least_absorbing() -> None:
+    furnished = RoomConfig(absorption=0.5, floor_absorption=0.3, ceiling_absorption=0.7)
+    assert resolve_reverb(furnished) == (SurfaceAbsorption(0.5, 0.3, 0.7), reflection_order(0.3))
+    carpet = RoomConfig(absorption=0.5, floor_absorption=0.6)
+    assert resolve_reverb(carpet) == (SurfaceAbsorption(0.5, 0.6, 0.5), reflection_order(0.5))
+    order_given = furnished.model_copy(update={"max_order": 9})
+    assert resolve_reverb(order_given)[1] == 9
+    for bad in ({"floor_absorption": 0.3}, {"rt60_s": 0.3, "ceiling_absorption": 0.7}):
+        with pytest.raises(ValidationError, match="need the walls' absorption"):
+            RoomConfig(**bad)
 
 
 def test_pose_outside_the_room_is_refused() -> None:
