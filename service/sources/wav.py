@@ -28,6 +28,9 @@ _UNKNOWN_SIZES = (0, 0xFFFFFFFF)  # streaming writers leave these in the RIFF he
 # A recording of two microphones below 1 kHz or above 384 kHz is a corrupt header, not audio.
 MIN_FILE_RATE = 1000
 MAX_FILE_RATE = 384000
+# Frames read from the file at once when nothing paces the source and nothing resamples it:
+# one soundfile call costs ~40 us whatever its size, as much as two hops of analysis.
+READ_AHEAD_FRAMES = 1 << 16
 
 
 def _riff_truncation(path: Path) -> str | None:
@@ -128,8 +131,11 @@ class WavSource(SourceBase):
                 quality=config.resample_quality,
             )
         self._pending = np.zeros((0, 2), dtype=np.float32)
+        self._offset = 0  # frames of _pending already delivered
         self._eof = False
         self._chunk = max(1, round(self.block_size * self.file_sample_rate / self.sample_rate))
+        if self._resampler is None and not config.realtime:
+            self._chunk = max(self._chunk, READ_AHEAD_FRAMES)  # the blocks are the same
 
     @property
     def stats(self) -> SourceStats:
@@ -145,17 +151,18 @@ class WavSource(SourceBase):
         self._eof = raw.shape[0] < self._chunk
         if self._resampler is not None:
             raw = self._resampler.resample_chunk(raw, last=self._eof)
-        self._pending = np.concatenate((self._pending, raw))
+        self._pending = np.concatenate((self._pending[self._offset :], raw))
+        self._offset = 0
 
     def read(self) -> AudioBlock | None:
         """Next block of ``block_size`` frames (the last may be shorter); None after the end."""
         if self._file.closed:
             raise SourceError(f"{self.path}: source is closed")
-        while self._pending.shape[0] < self.block_size and not self._eof:
+        while self._pending.shape[0] - self._offset < self.block_size and not self._eof:
             self._pull()
-        if self._pending.shape[0] == 0:
+        if self._pending.shape[0] == self._offset:
             return None
-        samples = self._pending[: self.block_size]
-        self._pending = self._pending[self.block_size :]
+        samples = self._pending[self._offset : self._offset + self.block_size]
+        self._offset += samples.shape[0]
         self._pace()
         return self._stamp(samples)
