@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from service.control.compiled import tau_rows
 from service.errors import GeometryError
 from service.messages import FloatArray
 
@@ -115,16 +116,9 @@ def jacobian_tau(tau: npt.ArrayLike, ell: npt.ArrayLike, max_tau: float) -> Floa
 
 
 def _tau_rows(t: FloatArray, dist: FloatArray, max_tau: float) -> FloatArray:
-    """J_tau (n, 3) for tau (n,) [s] already in [-A, A] and checked distances (n,) [m]."""
-    root = max_tau**2 - t * t
-    np.maximum(root, 0.0, out=root)
-    np.sqrt(root, out=root)
-    scale = max_tau * dist
-    out = np.empty((t.size, 3))
-    out[:, 0] = -(root * root) / scale
-    out[:, 1] = t * root / scale
-    out[:, 2] = root
-    return out
+    """J_tau (n, 3) for tau (n,) [s] already in [-A, A] and checked distances (n,) [m]
+    (``compiled.tau_rows``)."""
+    return tau_rows(np.ascontiguousarray(t), np.ascontiguousarray(dist), max_tau, max_tau**2)
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from service.control.compiled import ADAPTIVE, CONSTANT, adaptive_gain
 from service.errors import ControlError
 
 
@@ -26,6 +27,11 @@ class ConstantGain:
 
     def __call__(self, normalised_error: float) -> float:
         return self.value
+
+    @property
+    def parameters(self) -> tuple[int, float, float, float]:
+        """The gain as ``compiled.weighted_command`` takes it."""
+        return CONSTANT, float(self.value), 0.0, 0.0
 
 
 @dataclass(frozen=True)
@@ -44,8 +50,12 @@ class AdaptiveGain:
             raise ControlError("adaptive gain needs at_zero > at_infinity (large near the goal)")
 
     def __call__(self, normalised_error: float) -> float:
-        span = self.at_zero - self.at_infinity
-        return span * math.exp(-self.slope_at_zero * normalised_error / span) + self.at_infinity
+        return adaptive_gain(float(normalised_error), *self.parameters[1:])
+
+    @property
+    def parameters(self) -> tuple[int, float, float, float]:
+        """The gain as ``compiled.weighted_command`` takes it."""
+        return ADAPTIVE, float(self.at_zero), float(self.at_infinity), float(self.slope_at_zero)
 
 
 Gain = ConstantGain | AdaptiveGain

@@ -13,15 +13,21 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from service.control.compiled import svd_pseudo_inverse, warm_up
+from service.control.compiled import (
+    NON_FINITE,
+    ZERO_TASK,
+    condition_number,
+    saturated,
+    svd_pseudo_inverse,
+    warm_up,
+    weighted_command,
+)
 from service.control.config import ControlConfig
 from service.control.features import TdoaFeatures
 from service.control.interaction import InteractionModel
 from service.errors import ControlError
 from service.kinematics import BaseModel, Mounting
 from service.messages import ControlDiagnostics, FloatArray, VelocityCommand
-
-MAX_CONDITION_NUMBER = 1e16  # reported instead of inf so that the status stays finite
 
 
 @dataclass(frozen=True)
@@ -48,15 +54,9 @@ def pseudo_inverse(
         np.array(task, dtype=np.float64, order="C"), float(rank_tolerance),
         float(damping_threshold),
     )
-    values = s.tolist()  # a handful of singular values: plain floats are cheaper
-    largest = values[0] if values else 0.0
-    if largest <= 0.0:
+    if s.size == 0 or s[0] <= 0.0:
         raise ControlError("the interaction matrix is zero: no feature carries information")
-    smallest = values[-1]
-    condition = (
-        min(largest / smallest, MAX_CONDITION_NUMBER) if smallest > 0 else (MAX_CONDITION_NUMBER)
-    )
-    return PseudoInverse(matrix, int(rank), s, condition, bool(damped))
+    return PseudoInverse(matrix, int(rank), s, condition_number(s), bool(damped))
 
 
 @dataclass(frozen=True)
@@ -78,11 +78,7 @@ class DofSelection:
 
 def saturate(q: FloatArray, limits: FloatArray) -> tuple[FloatArray, bool]:
     """Scale the whole command so that every |q_i| <= limits_i; keeps its direction."""
-    values, bounds = q.tolist(), limits.tolist()  # two or three entries: plain floats
-    ratio = max((abs(v) / b for v, b in zip(values, bounds, strict=True)), default=0.0)
-    if ratio <= 1.0:
-        return q, False
-    return q / ratio, True
+    return saturated(np.array(q, dtype=np.float64), np.array(limits, dtype=np.float64))
 
 
 class ServoLaw:
@@ -102,6 +98,12 @@ class ServoLaw:
             [config.max_angular_speed if a else config.max_linear_speed for a in self.dof.angular]
         )
         self._all_dof = bool(np.array_equal(self.dof.matrix, np.eye(3)))  # q = u: no products
+        # the kernel's arguments in the types it was compiled for (any other would make numba
+        # compile another version of it, ~2 s, inside the loop)
+        self._dof_matrix = np.array(self.dof.matrix, dtype=np.float64, order="C")
+        self._rank_tolerance = float(config.rank_tolerance)
+        self._damping = float(config.damping_threshold)
+        self._gain_parameters = self._gain.parameters
         warm_up()  # compiled (or loaded) here, not at the first hop of a real-time loop
 
     @classmethod
@@ -145,36 +147,31 @@ class ServoLaw:
         weights: npt.ArrayLike | None = None,
         stamp: float = 0.0,
     ) -> VelocityCommand:
-        """``compute`` for features already built (the servo stage reuses them)."""
+        """``compute`` for features already built (the servo stage reuses them).
+
+        The task is J_hat / A and e / A, each row times the square root of its weight; a
+        feature of weight 0 is not part of the task: its zero row would only add a zero
+        singular value (rank and condition of a task it does not belong to), and its error
+        must not set the gain (``compiled.weighted_command``, one compiled call).
+        """
         error = features.error(self.interaction.desired)
-        scale = 1.0 / self.max_tau
-        task = self.interaction.matrix(features, distance) * scale
-        if not self._all_dof:
-            task = task @ self.dof.matrix
-        root_w = np.sqrt(self._weights(weights, features.n))
-        scaled_error = error * scale
-        task = root_w[:, None] * task
-        weighted = root_w * error * scale
-        if weights is not None and min(root_w.tolist()) == 0.0:
-            # a feature of weight 0 is not part of the task: its zero row would only add a
-            # zero singular value (rank and condition of a task it does not belong to), and
-            # its error must not set the gain
-            used = root_w > 0.0
-            task, scaled_error, weighted = task[used], scaled_error[used], weighted[used]
-        inverse = pseudo_inverse(task, self.config.rank_tolerance, self.config.damping_threshold)
-        normalised_error = math.sqrt(float(scaled_error.dot(scaled_error)))  # = np.linalg.norm
-        gain = self._gain(normalised_error)
-        q, saturated = saturate(-gain * inverse.matrix @ weighted, self._limits)
-        u = q if self._all_dof else self.dof.matrix @ q
-        if not np.isfinite(u).all():
+        jhat = self.interaction.matrix(features, distance)
+        u, s, rank, damped, condition, saturated, gain, error_norm, status = weighted_command(
+            jhat, error, 1.0 / self.max_tau, self._dof_matrix, self._all_dof,
+            self._weights(weights, features.n), weights is not None, self._rank_tolerance,
+            self._damping, self._gain_parameters, self._limits,
+        )
+        if status == ZERO_TASK:
+            raise ControlError("the interaction matrix is zero: no feature carries information")
+        if status == NON_FINITE:
             raise ControlError("the control law produced a non-finite command")
         diagnostics = ControlDiagnostics(
-            rank=inverse.rank,
-            singular_values=tuple(inverse.singular_values.tolist()),
-            condition_number=inverse.condition_number,
-            damped=inverse.damped,
+            rank=rank,
+            singular_values=tuple(s.tolist()),
+            condition_number=condition,
+            damped=damped,
             saturated=saturated,
-            error_norm=math.sqrt(float(error.dot(error))),
+            error_norm=error_norm,
             gain=gain,
         )
         return VelocityCommand(u=u, error=error, diagnostics=diagnostics, stamp=stamp)
@@ -183,7 +180,7 @@ class ServoLaw:
     def _weights(weights: npt.ArrayLike | None, n: int) -> FloatArray:
         if weights is None:
             return np.ones(n)
-        w = np.atleast_1d(np.asarray(weights, dtype=float))
+        w = np.array(weights, dtype=float, ndmin=1)  # a writable copy: one kernel type
         values = w.tolist()
         if w.shape != (n,) or not all(math.isfinite(v) and 0 <= v <= 1 for v in values):
             raise ControlError(f"weights must be {n} finite values in [0, 1], got {w.tolist()}")
