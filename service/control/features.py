@@ -44,7 +44,11 @@ def _check_max_tau(max_tau: float) -> None:
 
 
 def _distances(ell: npt.ArrayLike, n: int) -> FloatArray:
-    arr = _finite_vector(ell, "ell")
+    arr = np.asarray(ell, dtype=float)
+    # the common case in one pass: n finite and positive values (NaN fails 0 < v)
+    if arr.ndim == 1 and arr.size == n <= _SMALL and all(0.0 < v < math.inf for v in arr.tolist()):
+        return arr
+    arr = _finite_vector(arr, "ell")
     if arr.size == 1 and n > 1:
         arr = np.full(n, arr[0])
     if arr.size != n:

@@ -123,7 +123,7 @@ class ServoStage:
                     command, distance = retry, desired
         except AuralServoError as exc:
             return self.hold(now, HoldReason.CONTROL_ERROR, str(exc))
-        errors = [float(e) for e, ok in zip(command.error, usable_list, strict=True) if ok]
+        errors = [e for e, ok in zip(command.error.tolist(), usable_list, strict=True) if ok]
         rms = math.sqrt(math.fsum(e * e for e in errors) / len(errors))
         health = FeatureHealth(
             n_usable, self._n_required, n_lost, command.diagnostics.condition_number, rms

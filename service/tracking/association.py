@@ -74,9 +74,28 @@ def assign(
 Pick = tuple[float, float, float]  # (tau [s], height [1], lag [s]) given to one track
 
 
+# _limits of the configurations in use, by (id(cfg), cleaned, min_separation_s), each with its
+# configuration (kept alive: its id is not reused while it is here)
+_KNOWN_LIMITS: dict[tuple[int, bool, float], tuple[TrackerConfig, compiled.AssociationLimits]] = {}
+
+
 def _limits(cfg: TrackerConfig, cleaned: bool, min_separation_s: float
             ) -> compiled.AssociationLimits:
-    """The thresholds of the association kernels for a hop (cleaned: CLEAN picked its peaks)."""
+    """The thresholds of the association kernels for a hop (cleaned: CLEAN picked its peaks);
+    the configuration is frozen, so they are worked out once per configuration."""
+    key = (id(cfg), cleaned, min_separation_s)
+    known = _KNOWN_LIMITS.get(key)
+    if known is not None and known[0] is cfg:
+        return known[1]
+    if len(_KNOWN_LIMITS) > 64:
+        _KNOWN_LIMITS.clear()
+    limits = _limits_of(cfg, cleaned, min_separation_s)
+    _KNOWN_LIMITS[key] = (cfg, limits)
+    return limits
+
+
+def _limits_of(cfg: TrackerConfig, cleaned: bool, min_separation_s: float
+               ) -> compiled.AssociationLimits:
     relative = cfg.min_relative_height_cleaned if cleaned else cfg.min_relative_height
     return compiled.AssociationLimits(
         float(cfg.min_height), float(relative), float(cfg.measurement_std_s),

@@ -101,7 +101,8 @@ class Track:
     def message(self, confidence: float) -> SourceTdoa:
         """The per-source output; never NaN (a never-started track reports tau 0)."""
         tau = self.tau if math.isfinite(self.tau) else 0.0
-        std = self.std if math.isfinite(self.std) else self.reach
+        std = self.std
+        std = std if math.isfinite(std) else self.reach
         conf = 0.0 if self.state is TrackState.LOST else min(1.0, max(0.0, confidence))
         return SourceTdoa(tau, std, conf, self.state)
 
