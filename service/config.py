@@ -12,7 +12,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
 
 from service.bus.config import BusConfig
@@ -107,11 +107,24 @@ class IdentificationConfig(BaseModel):
     seconds_per_source: float = Field(
         2.0, gt=0, le=60, description="each source plays alone for this long, in order [s]"
     )
+    gap_s: float = Field(
+        0.0, ge=0, le=10,
+        description="each source's slot starts with this much silence (its player waits), "
+        "so its onset is heard after the previous one's reverberation: the onset's TDOA then "
+        "picks its direct path among reflections [s]; 0 = none; about RT60 / 2 in a "
+        "reverberant room",
+    )
     from_home: bool = Field(
         False,
         description="skip the phase and use the identities stored in the home file (sources "
         "told apart by their spectral signatures only)",
     )
+
+    @model_validator(mode="after")
+    def _gap_inside_the_slot(self) -> IdentificationConfig:
+        if self.gap_s >= self.seconds_per_source:
+            raise ValueError("gap_s must be shorter than seconds_per_source")
+        return self
 
 
 class ServiceConfig(_Sections):
@@ -198,6 +211,11 @@ def _check_sim_identification(config: ServiceConfig, source: SimSourceConfig, or
             f"{origin}: source.identification_s ({source.identification_s} s) differs from "
             f"identification.seconds_per_source "
             f"({config.identification.seconds_per_source} s)"
+        )
+    elif not math.isclose(source.identification_gap_s, config.identification.gap_s):
+        raise ConfigError(
+            f"{origin}: source.identification_gap_s ({source.identification_gap_s} s) differs "
+            f"from identification.gap_s ({config.identification.gap_s} s)"
         )
 
 

@@ -84,7 +84,8 @@ def build_pipeline(
     servo = ServoStage(
         law, Supervisor(config.supervisor), mics.mounting(), mics.base_model, distance
     )
-    return ServicePipeline(tracker, servo, identify_seconds)
+    return ServicePipeline(tracker, servo, identify_seconds,
+                           identify_gap_s=config.identification.gap_s)
 
 
 def home_condition_number(config: ServiceConfig, tau_star: FloatArray) -> float:
@@ -197,7 +198,8 @@ def _record(
 ) -> tuple[FloatArray, np.ndarray]:
     """Run identification on the schedule (none when ``per_source`` is None), then collect
     (taus, usable flags) until ``end_s`` [s of stream]."""
-    phases = None if per_source is None else IdentificationPhases(tracker, per_source)
+    phases = (None if per_source is None
+              else IdentificationPhases(tracker, per_source, config.identification.gap_s))
     first: int | None = None
     taus, good = [], []
     min_conf = config.supervisor.min_confidence

@@ -80,11 +80,14 @@ class ServicePipeline:
         servo: ServoStage,
         identify_seconds: float | None,
         distance_estimator: DistanceEstimator | None = None,
+        identify_gap_s: float = 0.0,
     ) -> None:
         self.tracker = tracker
         self.servo = servo
         self._phases = (
-            None if identify_seconds is None else IdentificationPhases(tracker, identify_seconds)
+            None
+            if identify_seconds is None
+            else IdentificationPhases(tracker, identify_seconds, identify_gap_s)
         )
         self._estimator = distance_estimator
         self._identifying: int | None = None

@@ -106,7 +106,7 @@ def teach_home(room: SimSourceConfig, tdoa: TdoaConfig, home: Pose2D, teach_s: f
     source = _room(room, home, tdoa.gcc.hop)
     tracker = _tracker(room, tdoa)
     end = room.identification_s * len(room.sources) + teach_s
-    phases = IdentificationPhases(tracker, room.identification_s)
+    phases = IdentificationPhases(tracker, room.identification_s, room.identification_gap_s)
     samples: list[FloatArray] = []
     while (block := source.read()) is not None and block.start_time < end:
         identifying = phases.advance(block)
@@ -170,7 +170,8 @@ def run_closed_loop(
         lambda: directions_and_distances(base.mic_pose, positions)[1],
         estimator,
     )
-    pipeline = ServicePipeline(_tracker(room, tdoa), servo, room.identification_s, estimator)
+    pipeline = ServicePipeline(_tracker(room, tdoa), servo, room.identification_s, estimator,
+                               room.identification_gap_s)
     source = _room(room, start, tdoa.gcc.hop)
     return _loop(source, pipeline, base, taught, positions, mics, cfg, estimator)
 

@@ -220,6 +220,10 @@ class SimSourceConfig(_StreamConfig):
     identification_s: float = Field(
         2.0, ge=0, description="each source alone for this long, in order, before all play [s]"
     )
+    identification_gap_s: float = Field(
+        0.0, ge=0, description="each source is silent for the first this of its "
+        "identification slot (identification.gap_s) [s]"
+    )
     fade_s: float = Field(0.005, ge=0, le=1, description="on/off ramp of a source [s]")
     rir_update_s: float = Field(
         0.064, ge=0, description="longest audio time between RIR updates while moving [s]"
@@ -241,6 +245,8 @@ class SimSourceConfig(_StreamConfig):
     def _fast_has_no_ray_tracing(self) -> SimSourceConfig:
         if self.room.ray_tracing and self.renderer is RenderMethod.FAST:
             raise ValueError("ray_tracing needs renderer='pyroomacoustics'")
+        if self.identification_gap_s and self.identification_gap_s >= self.identification_s:
+            raise ValueError("identification_gap_s must be shorter than identification_s")
         return self
 
 

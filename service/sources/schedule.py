@@ -3,7 +3,8 @@
 Identification (as in the paper, Sec. IV-A): source 0 alone for ``identification_s``, then
 source 1 alone, ... then every source together, except during its own ``off_intervals``
 (given in seconds after the end of identification). Times are stream times [s]
-(first_sample / sample_rate). Switching ramps over ``fade_s`` with a raised cosine.
+(first_sample / sample_rate). Switching ramps over ``fade_s`` with a raised cosine. With
+``lead_in_s`` each source is silent for the first ``lead_in_s`` of its identification slot.
 """
 
 from __future__ import annotations
@@ -56,6 +57,7 @@ class SourceSchedule:
         identification_s: float,
         off_intervals: Sequence[Sequence[tuple[float, float]]] = (),
         fade_s: float = 0.0,
+        lead_in_s: float = 0.0,
     ) -> None:
         self.n_sources = n_sources
         self.identification_s = identification_s
@@ -67,7 +69,8 @@ class SourceSchedule:
             tuple(
                 _merge(
                     (
-                        [(round(k * identification_s, 9), round((k + 1) * identification_s, 9))]
+                        [(round(k * identification_s + lead_in_s, 9),
+                          round((k + 1) * identification_s, 9))]
                         if identification_s
                         else []
                     )

@@ -113,6 +113,7 @@ class SimRoomSource(SourceBase):
             config.identification_s,
             [s.off_intervals for s in config.sources],
             config.fade_s,
+            config.identification_gap_s,
         )
         self._signals = [
             make_signal(s.signal, config.sample_rate, config.seed, i)

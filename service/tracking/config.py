@@ -127,6 +127,11 @@ class TrackerConfig(BaseModel):
     identification_settle_hops: int = Field(
         4, ge=0, description="hops ignored at the start of each source's identification"
     )
+    onset_match_s: float = Field(
+        25e-6, gt=0, le=1e-3,
+        description="identification after a silence: a hop's peak counts as the source's when "
+        "within this of the TDOA of its onset [s]",
+    )
 
     @field_validator("source_bands_hz")
     @classmethod

@@ -110,27 +110,42 @@ class IdentificationAccumulator:
         self._settle = settle_hops
         self._seen = 0
         self._taus: list[float] = []
+        self._peaks: list[FloatArray] = []
         self._power: list[np.ndarray] = []
 
     def add(self, result: GccResult) -> None:
-        """Use one hop: its highest peak and its band powers (invalid hops are skipped)."""
+        """Use one hop: its peaks (highest first) and its band powers (invalid hops skipped)."""
         if not result.valid or result.taus.size == 0:
             return
         self._seen += 1
         if self._seen <= self._settle:
             return
         self._taus.append(float(result.taus[0]))
+        self._peaks.append(np.array(result.taus, dtype=float))
         self._power.append(result.band_power)
 
-    def finish(self, index: int) -> SourceIdentity:
-        """The identity of source ``index``; raises IdentificationError without valid hops."""
+    def finish(self, index: int, onset_tau_s: float | None = None,
+               match_s: float = 0.0) -> SourceIdentity:
+        """The identity of source ``index``: the median of the hops' highest peaks over the
+        second half of the phase, or, given the onset TDOA [s], of each hop's peak nearest
+        to it within ``match_s`` [s] (the onset TDOA itself when no hop has one). Raises
+        IdentificationError without valid hops."""
         if not self._taus:
             raise IdentificationError(f"source {index}: no usable hop during its identification")
-        taus = np.array(self._taus[len(self._taus) // 2 :])
+        chosen = self._taus
+        if onset_tau_s is not None:
+            near = [_nearest(p, onset_tau_s) for p in self._peaks]
+            matched = [t for t in near if abs(t - onset_tau_s) <= match_s]
+            chosen = matched if matched else [onset_tau_s]  # no steady peak on the direct path
+        taus = np.array(chosen[len(chosen) // 2 :])
         tau = float(np.median(taus))
         spread = float(1.4826 * np.median(np.abs(taus - tau)))
         power = np.mean(self._power, axis=0)
         return SourceIdentity(tau, max(spread, 1e-6), tuple(float(p) for p in power), len(taus))
+
+
+def _nearest(peaks: FloatArray, tau: float) -> float:
+    return float(peaks[int(np.argmin(np.abs(peaks - tau)))])
 
 
 def taught_tau_star_of(

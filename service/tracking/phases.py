@@ -3,7 +3,10 @@
 Source k plays alone during [k S, (k + 1) S) after the first sample pushed, then all sources
 play together. ``IdentificationPhases.advance(block)`` begins and ends the tracker's
 identification of each source at those boundaries; the daemon, teaching and the simulations
-share it.
+share it. With a lead-in ``gap_s`` > 0 each slot starts with that much silence (the sources'
+schedule must leave it: the previous source's reverberation decays, and the source's onset
+is heard): the TDOA of the onset (``tracking.onset``) then tells which of the slot's peaks is
+the direct path.
 """
 
 from __future__ import annotations
@@ -12,18 +15,26 @@ import math
 
 from service.errors import ConfigError
 from service.messages import AudioBlock
+from service.tracking.onset import OnsetTdoa
 from service.tracking.tracker import TdoaTracker
 
 
 class IdentificationPhases:
-    """Identification of ``tracker``'s sources, ``seconds_per_source`` [s] each, in order."""
+    """Identification of ``tracker``'s sources, ``seconds_per_source`` [s] each, in order, the
+    first ``gap_s`` [s] of each silent."""
 
-    def __init__(self, tracker: TdoaTracker, seconds_per_source: float) -> None:
+    def __init__(self, tracker: TdoaTracker, seconds_per_source: float, gap_s: float = 0.0) -> None:
         if not (math.isfinite(seconds_per_source) and seconds_per_source > 0):
             raise ConfigError(f"seconds per source must be positive, got {seconds_per_source}")
+        if not (math.isfinite(gap_s) and 0 <= gap_s < seconds_per_source):
+            raise ConfigError(
+                f"the identification gap must be in [0, {seconds_per_source}) s, got {gap_s}"
+            )
         self.tracker = tracker
         self.seconds_per_source = seconds_per_source
+        self.gap_s = gap_s
         self._first_sample: int | None = None
+        self._onset: OnsetTdoa | None = None
         self.current: int | None = None
         self.done = False
 
@@ -39,9 +50,23 @@ class IdentificationPhases:
         phase = index if index < self.tracker.n_sources else None
         if phase != self.current:
             if self.current is not None:
-                self.tracker.end_identification()
+                self.tracker.end_identification(self._onset_tau())
             if phase is not None:
                 self.tracker.begin_identification(phase)
+                self._onset = self._new_onset(block.sample_rate)
             self.current = phase
         self.done = phase is None
+        if self._onset is not None and phase is not None:
+            self._onset.feed(block.samples, block.first_sample)
         return phase
+
+    def _new_onset(self, sample_rate: int) -> OnsetTdoa | None:
+        if self.gap_s <= 0:
+            return None
+        reach = self.tracker.mics.max_tau + self.tracker.config.gcc.margin_samples / sample_rate
+        return OnsetTdoa(sample_rate, reach, quiet_s=0.5 * self.gap_s)
+
+    def _onset_tau(self) -> float | None:
+        estimate = None if self._onset is None else self._onset.estimate()
+        self._onset = None
+        return None if estimate is None else estimate.tau_s

@@ -116,8 +116,10 @@ class TdoaTracker:
         track = self._tracks[source_index]
         track.started, track.state = False, TrackState.LOST
 
-    def end_identification(self) -> SourceIdentity:
+    def end_identification(self, onset_tau_s: float | None = None) -> SourceIdentity:
         """Finish the current source's identification; its track restarts at the learned tau.
+        ``onset_tau_s`` [s], the TDOA of the source's onset (``tracking.onset``), picks the
+        peak of its direct path among those of the hops (``tracker.onset_match_s``).
 
         Raises IdentificationError if no usable hop was seen.
         """
@@ -127,7 +129,7 @@ class TdoaTracker:
         self._identifying, self._accumulator = None, None
         self._gccs[0].reset()
         self._blind_until = self._ring.total_written + self.config.gcc.frame_length
-        learned = acc.finish(index)
+        learned = acc.finish(index, onset_tau_s, self.config.tracker.onset_match_s)
         self._learned[index] = learned
         self._start_from(index, learned)
         if all(s is not None for s in self._learned):
