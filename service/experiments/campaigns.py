@@ -40,6 +40,8 @@ from service.experiments.setup import (
     CONVERGED_ERROR_S,
     FIG4_HOME,
     PAPER_GAMMAS,
+    ROOM_IDENTIFICATION_GAP_S,
+    ROOM_IDENTIFICATION_S,
     ROOM_REVERBS,
     SUCCESS_HEADING_DEG,
     SUCCESS_POSITION_M,
@@ -169,7 +171,9 @@ def _rooms_plan(opts: ExperimentOptions) -> list[tuple[Condition, Sequence[Pose2
         for n in (3, 4):
             for base, base_starts in ((BaseModel.HOLONOMIC, starts), (BaseModel.UNICYCLE, line)):
                 setup = Setup(reverb=reverb, n_sources=n, base=base,
-                              control=opts.control(), sample_rate=opts.sample_rate)
+                              control=opts.control(), sample_rate=opts.sample_rate,
+                              identification_s=ROOM_IDENTIFICATION_S,
+                              identification_gap_s=ROOM_IDENTIFICATION_GAP_S)
                 name = f"{reverb.label}, {n} sources, {base.value}"
                 plan.append((setup.condition(name, FIG4_HOME, opts.seed), base_starts))
     return plan
@@ -195,7 +199,10 @@ def run_rooms(opts: ExperimentOptions) -> ExperimentResult:
              "home's forward axis (behind and ahead, offsets "
              f"{', '.join(f'{o:g}' for o in offsets)} m) "
              "with the home heading: the only homes a differential drive can reach with this "
-             f"law (README, Brockett's condition). {opts.law_text()}.")
+             f"law (README, Brockett's condition). {opts.law_text()}. Identification: each "
+             f"source's {ROOM_IDENTIFICATION_S:g} s slot starts with "
+             f"{ROOM_IDENTIFICATION_GAP_S:g} s of silence, so that its onset's TDOA picks its "
+             "direct path (the runs' time limit starts after it).")
     md = _campaign_markdown("Harder rooms, a fourth source, a unicycle base", intro, groups)
     md += "\n\nReverberation measured on the simulated RIRs at the home:\n\n" + rt_md
     return finish(opts, "rooms", md, tuple(files), started, _rates(groups))

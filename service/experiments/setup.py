@@ -73,12 +73,16 @@ class Reverb:
 # its floor / ceiling image pair, which beats the direct path there, is weaker.
 FURNISHED_300 = Reverb(gamma=0.28, floor=0.3, ceiling=0.7, name="RT60 300 ms furnished")
 ROOM_REVERBS = (Reverb(rt60_s=0.150), FURNISHED_300, Reverb(rt60_s=0.300))
+# The rooms' identification: each source starts after 0.3 s of silence (the previous one's
+# reverberation decays; its onset's TDOA picks its direct path), then plays 0.6 s as in Fig. 4.
+ROOM_IDENTIFICATION_S, ROOM_IDENTIFICATION_GAP_S = 0.9, 0.3
 
 
 @dataclass(frozen=True)
 class Setup:
     """Everything but the start: reverb, number of sources (3 or 4), base model, SNR [dB],
-    law, where the law's distances come from, sample rate [Hz]."""
+    law, where the law's distances come from, sample rate [Hz]; identification: each source's
+    slot [s] and the silence it starts with [s] (its onset then picks the direct path)."""
 
     reverb: Reverb = field(default_factory=lambda: Reverb(gamma=0.7))
     n_sources: int = 3
@@ -87,6 +91,7 @@ class Setup:
     control: ControlConfig = field(default_factory=ControlConfig)
     distance_mode: DistanceMode = DistanceMode.TRUE
     identification_s: float = 0.6
+    identification_gap_s: float = 0.0
     sample_rate: int = DEFAULT_SAMPLE_RATE
 
     def sources(self) -> tuple[SimSourceSpec, ...]:
@@ -102,6 +107,7 @@ class Setup:
             sources=self.sources(),
             snr_db=self.snr_db,
             identification_s=self.identification_s,
+            identification_gap_s=self.identification_gap_s,
             seed=seed,
             sample_rate=self.sample_rate,
         )
