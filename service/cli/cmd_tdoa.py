@@ -1,7 +1,9 @@
 """``aural-servo tdoa FILE.wav``: run the TDOA tracker over a stereo recording, one line per hop.
 
 The recording follows the identification protocol: source 1 alone for S seconds, then source 2
-alone, ..., then all together. Channel 0 is microphone 1. Each hop prints ``t`` [s], ``tau_s``
+alone, ..., then all together; with ``--gap-seconds G`` each source's S seconds start with G
+of silence (its onset's TDOA then picks its direct path among the reflections).
+Channel 0 is microphone 1. Each hop prints ``t`` [s], ``tau_s``
 (one per source in identification order, null when lost), ``std_s``, ``confidence``, ``state``
 and ``phase`` (``identify:<i>`` or ``track``).
 """
@@ -22,6 +24,7 @@ from pydantic import ValidationError
 from service.errors import ConfigError, SourceError
 from service.messages import AudioBlock, TdoaTracks, TrackState
 from service.tracking import TdoaConfig, TdoaTracker
+from service.tracking.onset import OnsetTdoa
 
 BLOCK = 1024  # frames per pushed block, as a live source would deliver them
 
@@ -36,6 +39,7 @@ class TdoaRun:
     identify_seconds: float
     config: TdoaConfig
     as_json: bool
+    gap_seconds: float = 0.0
 
 
 def load_config(path: Path | None) -> TdoaConfig:
@@ -99,10 +103,24 @@ def main(run: TdoaRun) -> int:
     pos = 0
     for i in range(run.n_sources if n_id > 0 else 0):
         tracker.begin_identification(i)
+        onset = _onset_tau(tracker, samples[pos : pos + n_id], pos, rate, run.gap_seconds)
         pos = _stream(tracker, samples, pos, pos + n_id, rate, f"identify:{i}", run.as_json, out)
-        tracker.end_identification()
+        tracker.end_identification(onset)
     _stream(tracker, samples, pos, samples.shape[0], rate, "track", run.as_json, out)
     return 0
+
+
+def _onset_tau(tracker: TdoaTracker, slot: np.ndarray, first: int, rate: int,
+               gap_seconds: float) -> float | None:
+    """The TDOA [s] of the source's onset in a slot that starts with ``gap_seconds`` of
+    silence (None without a gap, or when no onset is found)."""
+    if gap_seconds <= 0:
+        return None
+    reach = tracker.mics.max_tau + tracker.config.gcc.margin_samples / rate
+    onset = OnsetTdoa(rate, reach, quiet_s=0.5 * gap_seconds)
+    onset.feed(slot, first)
+    estimate = onset.estimate()
+    return None if estimate is None else estimate.tau_s
 
 
 def _stream(tracker: TdoaTracker, samples: np.ndarray, start: int, stop: int, rate: int,
@@ -121,8 +139,11 @@ def _handler(args: argparse.Namespace) -> int:
         raise ConfigError("--spacing must be a positive distance [m]")
     if args.identify_seconds < 0:
         raise ConfigError("--identify-seconds must be >= 0")
+    if args.gap_seconds != 0 and not 0 < args.gap_seconds < args.identify_seconds:
+        raise ConfigError("--gap-seconds must be >= 0 and shorter than --identify-seconds")
     run = TdoaRun(Path(args.file), args.sources, args.spacing, args.identify_seconds,
-                  load_config(Path(args.config) if args.config else None), args.json)
+                  load_config(Path(args.config) if args.config else None), args.json,
+                  args.gap_seconds)
     return main(run)
 
 
@@ -135,6 +156,9 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--spacing", type=float, required=True, help="microphone spacing D [m]")
     parser.add_argument("--identify-seconds", type=float, default=0.0,
                         help="each source plays alone this long first, in order [s] (0: none)")
+    parser.add_argument("--gap-seconds", type=float, default=0.0,
+                        help="each identification slot starts with this much silence: the "
+                        "source's onset then picks its direct path [s] (0: none)")
     parser.add_argument("--config", default="", help="TOML file with [gcc] / [tracker] tables")
     parser.add_argument("--json", action="store_true", help="one JSON object per hop")
     parser.set_defaults(handler=_handler)

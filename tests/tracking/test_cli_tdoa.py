@@ -64,3 +64,42 @@ def test_user_mistakes_exit_2_with_one_line(tmp_path, capsys, problem: str) -> N
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("aural-servo tdoa: error:")
+
+
+def _echo_slot(rng: np.random.Generator, gap: int, n: int, rate: int) -> np.ndarray:
+    """gap samples of -40 dB noise, then a source whose direct path (tau = +10 samples) is
+    followed 3 ms later by a 1.5x stronger reflection (tau = -6 samples): in steady state the
+    direct path's peak is not the highest."""
+    s = rng.standard_normal(gap + n + 400)
+    out = 0.01 * rng.standard_normal((gap + n, 2))
+    for gain, lags, delay in ((1.0, (0, 10), 0), (1.5, (6, 0), round(3e-3 * rate))):
+        for ch, lag in enumerate(lags):
+            start = gap + delay + lag
+            out[start:, ch] += gain * s[: len(out) - start]
+    return out
+
+
+@pytest.mark.parametrize("gap", ["0", "0.4"])
+def test_a_gap_identifies_the_direct_path_not_the_louder_reflection(tmp_path, capsys,
+                                                                     gap: str) -> None:
+    rate, rng = 48000, np.random.default_rng(5)
+    slot = _echo_slot(rng, round(0.4 * rate), round(0.6 * rate), rate)
+    together = _echo_slot(rng, 0, 2 * rate, rate)
+    wav = tmp_path / "echo.wav"
+    sf.write(str(wav), np.concatenate([slot, together]).astype(np.float32), rate, subtype="FLOAT")
+    hops = run_json(capsys, ["tdoa", str(wav), "--sources", "1", "--spacing", "0.2",
+                             "--identify-seconds", "1", "--gap-seconds", gap, "--json"])
+    first_tracked = next(h for h in hops if h["phase"] == "track")["tau_s"][0]
+    if gap == "0":  # the reflection's comb misleads the steady-state GCC
+        assert abs(first_tracked - 10 / rate) > 40e-6
+    else:
+        assert first_tracked == pytest.approx(10 / rate, abs=5e-6)
+
+
+def test_a_gap_longer_than_the_slot_is_one_clear_error(tmp_path, capsys) -> None:
+    wav = tmp_path / "rec.wav"
+    sf.write(str(wav), np.zeros((4 * FS, 2), np.float32), FS)
+    argv = ["tdoa", str(wav), "--sources", "2", "--spacing", "0.2", "--identify-seconds", "1",
+            "--gap-seconds", "1"]
+    assert main(argv) == 2
+    assert "--gap-seconds" in capsys.readouterr().err
