@@ -61,7 +61,7 @@ SUCCESS_TEXT = (
     f"Success: at the end of the run the mic frame is within {SUCCESS_POSITION_M * 100:.0f} cm "
     f"and {SUCCESS_HEADING_DEG:g}° of the home. A run ends when the supervisor declares "
     f"CONVERGED (RMS of τ − τ* ≤ {CONVERGED_ERROR_S * 1e6:g} µs for 1 s) or after "
-    f"{TIME_LIMIT_S:g} s of servoing (after the identification phase, 0.6 s per source), or "
+    f"{TIME_LIMIT_S:g} s of servoing (after the identification phase), or "
     "when a microphone leaves the room."
 )
 
