@@ -9,7 +9,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
+from pydantic import ValidationError
+
 from service.config import IdentificationConfig, ServiceConfig
+from service.errors import ConfigError
 from service.home import HomeFile
 from service.pipeline.build import build_pipeline
 from service.pipeline.pipeline import HopResult
@@ -35,7 +38,16 @@ def replay_config(
     source = WavSourceConfig(path=path, sample_rate=home.sample_rate, block_size=1024)
     update: dict[str, Any] = {"source": source, "n_sources": home.n_sources}
     if identify_seconds is not None:
-        update["identification"] = IdentificationConfig(seconds_per_source=identify_seconds)
+        kept = base.identification.model_dump()  # the gap and the rest of the section stay
+        try:
+            update["identification"] = IdentificationConfig(
+                **{**kept, "seconds_per_source": identify_seconds}
+            )
+        except ValidationError as exc:
+            raise ConfigError(
+                f"--identify-seconds {identify_seconds}: must exceed identification.gap_s "
+                f"({kept['gap_s']} s)"
+            ) from exc
     return base.model_copy(update=update)
 
 
