@@ -122,8 +122,11 @@ class IdentificationConfig(BaseModel):
 
     @model_validator(mode="after")
     def _gap_inside_the_slot(self) -> IdentificationConfig:
-        if self.gap_s >= self.seconds_per_source:
-            raise ValueError("gap_s must be shorter than seconds_per_source")
+        if self.gap_s >= self.seconds_per_source / 2:
+            raise ValueError(
+                "gap_s must be shorter than half of seconds_per_source (the second half of "
+                "each slot identifies)"
+            )
         return self
 
 

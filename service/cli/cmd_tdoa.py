@@ -24,7 +24,7 @@ from pydantic import ValidationError
 from service.errors import ConfigError, SourceError
 from service.messages import AudioBlock, TdoaTracks, TrackState
 from service.tracking import TdoaConfig, TdoaTracker
-from service.tracking.onset import OnsetTdoa
+from service.tracking.onset import onset_detector
 
 BLOCK = 1024  # frames per pushed block, as a live source would deliver them
 
@@ -116,8 +116,7 @@ def _onset_tau(tracker: TdoaTracker, slot: np.ndarray, first: int, rate: int,
     silence (None without a gap, or when no onset is found)."""
     if gap_seconds <= 0:
         return None
-    reach = tracker.mics.max_tau + tracker.config.gcc.margin_samples / rate
-    onset = OnsetTdoa(rate, reach, quiet_s=0.5 * gap_seconds)
+    onset = onset_detector(tracker, rate, gap_seconds)
     onset.feed(slot, first)
     estimate = onset.estimate()
     return None if estimate is None else estimate.tau_s
@@ -139,8 +138,8 @@ def _handler(args: argparse.Namespace) -> int:
         raise ConfigError("--spacing must be a positive distance [m]")
     if args.identify_seconds < 0:
         raise ConfigError("--identify-seconds must be >= 0")
-    if args.gap_seconds != 0 and not 0 < args.gap_seconds < args.identify_seconds:
-        raise ConfigError("--gap-seconds must be >= 0 and shorter than --identify-seconds")
+    if args.gap_seconds != 0 and not 0 < args.gap_seconds < args.identify_seconds / 2:
+        raise ConfigError("--gap-seconds must be >= 0 and under half of --identify-seconds")
     run = TdoaRun(Path(args.file), args.sources, args.spacing, args.identify_seconds,
                   load_config(Path(args.config) if args.config else None), args.json,
                   args.gap_seconds)

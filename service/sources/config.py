@@ -245,8 +245,8 @@ class SimSourceConfig(_StreamConfig):
     def _fast_has_no_ray_tracing(self) -> SimSourceConfig:
         if self.room.ray_tracing and self.renderer is RenderMethod.FAST:
             raise ValueError("ray_tracing needs renderer='pyroomacoustics'")
-        if self.identification_gap_s and self.identification_gap_s >= self.identification_s:
-            raise ValueError("identification_gap_s must be shorter than identification_s")
+        if self.identification_gap_s and self.identification_gap_s >= self.identification_s / 2:
+            raise ValueError("identification_gap_s must be shorter than half of identification_s")
         return self
 
 

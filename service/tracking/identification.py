@@ -128,7 +128,8 @@ class IdentificationAccumulator:
                match_s: float = 0.0) -> SourceIdentity:
         """The identity of source ``index``: the median of the hops' highest peaks over the
         second half of the phase, or, given the onset TDOA [s], of each hop's peak nearest
-        to it within ``match_s`` [s] (the onset TDOA itself when no hop has one). Raises
+        to it within ``match_s`` [s] (the onset TDOA itself when no hop has one: the
+        detector only gives a coherent onset at the expected time). Raises
         IdentificationError without valid hops."""
         if not self._taus:
             raise IdentificationError(f"source {index}: no usable hop during its identification")

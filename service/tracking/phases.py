@@ -15,7 +15,7 @@ import math
 
 from service.errors import ConfigError
 from service.messages import AudioBlock
-from service.tracking.onset import OnsetTdoa
+from service.tracking.onset import OnsetTdoa, onset_detector
 from service.tracking.tracker import TdoaTracker
 
 
@@ -26,9 +26,10 @@ class IdentificationPhases:
     def __init__(self, tracker: TdoaTracker, seconds_per_source: float, gap_s: float = 0.0) -> None:
         if not (math.isfinite(seconds_per_source) and seconds_per_source > 0):
             raise ConfigError(f"seconds per source must be positive, got {seconds_per_source}")
-        if not (math.isfinite(gap_s) and 0 <= gap_s < seconds_per_source):
+        if not (math.isfinite(gap_s) and 0 <= gap_s < seconds_per_source / 2):
             raise ConfigError(
-                f"the identification gap must be in [0, {seconds_per_source}) s, got {gap_s}"
+                f"the identification gap must be in [0, {seconds_per_source / 2}) s (the "
+                f"second half of each slot identifies), got {gap_s}"
             )
         self.tracker = tracker
         self.seconds_per_source = seconds_per_source
@@ -57,14 +58,14 @@ class IdentificationPhases:
             self.current = phase
         self.done = phase is None
         if self._onset is not None and phase is not None:
-            self._onset.feed(block.samples, block.first_sample)
+            slot_end = self._first_sample + round((phase + 1) * self.seconds_per_source
+                                                  * block.sample_rate)
+            inside = max(0, min(block.n_frames, slot_end - block.first_sample))
+            self._onset.feed(block.samples[:inside], block.first_sample)  # not the next slot's
         return phase
 
     def _new_onset(self, sample_rate: int) -> OnsetTdoa | None:
-        if self.gap_s <= 0:
-            return None
-        reach = self.tracker.mics.max_tau + self.tracker.config.gcc.margin_samples / sample_rate
-        return OnsetTdoa(sample_rate, reach, quiet_s=0.5 * self.gap_s)
+        return onset_detector(self.tracker, sample_rate, self.gap_s) if self.gap_s > 0 else None
 
     def _onset_tau(self) -> float | None:
         estimate = None if self._onset is None else self._onset.estimate()

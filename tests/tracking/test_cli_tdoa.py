@@ -100,6 +100,6 @@ def test_a_gap_longer_than_the_slot_is_one_clear_error(tmp_path, capsys) -> None
     wav = tmp_path / "rec.wav"
     sf.write(str(wav), np.zeros((4 * FS, 2), np.float32), FS)
     argv = ["tdoa", str(wav), "--sources", "2", "--spacing", "0.2", "--identify-seconds", "1",
-            "--gap-seconds", "1"]
+            "--gap-seconds", "0.5"]
     assert main(argv) == 2
     assert "--gap-seconds" in capsys.readouterr().err

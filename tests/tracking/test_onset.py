@@ -66,7 +66,26 @@ def test_ragged_blocks_give_the_one_block_estimate() -> None:
     assert streamed.estimate() == whole.estimate()
 
 
-@pytest.mark.parametrize("case", ["steady noise", "too short", "nan"])
+def test_a_fade_in_a_click_in_the_gap_and_a_nan_before_the_onset() -> None:
+    """The source fades in over 5 ms (the simulated rooms' ramp); a loud click 50 ms before
+    the expected onset and a NaN 8 ms before it must not be taken for it."""
+    x = echo_scene(np.random.default_rng(4))
+    ramp = 0.5 - 0.5 * np.cos(np.pi * np.clip((np.arange(len(x)) - 9600) / 240, 0, 1))
+    x = x * np.maximum(ramp, 0.01)[:, None]  # the noise floor stays, the source fades in
+    x[9600 - 2400, :] += 5.0  # a click reaching both microphones at once (tau 0)
+    x[9600 - 384, 0] = np.nan
+    gap_s = 9600 / FS
+    onset = OnsetTdoa(FS, 1.05 * A, quiet_s=gap_s - 0.02, latest_s=gap_s + 0.15)
+    onset.feed(x, 0)
+    estimate = onset.estimate()
+    assert estimate is not None
+    assert estimate.tau_s == pytest.approx(DIRECT / FS, abs=2e-6)
+    early = OnsetTdoa(FS, 1.05 * A, quiet_s=0.02)  # armed before the click: takes it
+    early.feed(x, 0)
+    assert early.estimate() is None or abs(early.estimate().tau_s - DIRECT / FS) > 20e-6
+
+
+@pytest.mark.parametrize("case", ["steady noise", "too short", "nan", "dead mic 2"])
 def test_no_onset_no_estimate(case: str) -> None:
     rng = np.random.default_rng(3)
     onset = OnsetTdoa(FS, 1.05 * A, quiet_s=0.1)
@@ -74,9 +93,13 @@ def test_no_onset_no_estimate(case: str) -> None:
         onset.feed(rng.standard_normal((24000, 2)), 0)
     elif case == "too short":  # the onset is there, its window not yet
         onset.feed(echo_scene(rng)[: 9600 + 40], 0)
-    else:
+    elif case == "nan":
         x = echo_scene(rng)
         x[9700, 1] = np.nan
+        onset.feed(x, 0)
+    else:
+        x = echo_scene(rng)
+        x[:, 1] = 0.0
         onset.feed(x, 0)
     assert onset.estimate() is None
 
@@ -100,9 +123,9 @@ def test_identification_takes_the_peak_nearest_the_onset_or_the_onset_itself() -
 def test_a_gap_must_fit_in_the_slot_and_the_schedule_leaves_it_silent() -> None:
     tracker = TdoaTracker(Setup().tdoa(), 2, 0.2, FS)
     with pytest.raises(ConfigError, match="gap"):
-        IdentificationPhases(tracker, 0.5, gap_s=0.5)
+        IdentificationPhases(tracker, 0.5, gap_s=0.25)
     with pytest.raises(ValidationError, match="gap_s"):
-        IdentificationConfig(seconds_per_source=1.0, gap_s=1.0)
+        IdentificationConfig(seconds_per_source=1.0, gap_s=0.5)
     gains = SourceSchedule(2, 1.0, fade_s=0.0, lead_in_s=0.25).gains(0, 2 * FS, FS)
     t = np.arange(2 * FS) / FS
     assert np.all(gains[0][t < 0.25] == 0) and np.all(gains[0][(t >= 0.25) & (t < 1)] == 1)
