@@ -62,8 +62,10 @@ class Reverb:
         return f"gamma {self.gamma:g}"
 
     def room(self) -> RoomConfig:
+        """The RoomConfig (which refuses a floor or ceiling of its own with an RT60)."""
         if self.rt60_s is not None:
-            return RoomConfig(rt60_s=self.rt60_s)
+            return RoomConfig(rt60_s=self.rt60_s, floor_absorption=self.floor,
+                              ceiling_absorption=self.ceiling)
         return RoomConfig(absorption=self.gamma, floor_absorption=self.floor,
                           ceiling_absorption=self.ceiling)
 

@@ -136,10 +136,13 @@ class OnsetTdoa:
             self._energies = history
             return None
         windows = np.lib.stride_tricks.sliding_window_view(history, self._reference_frames)
-        with warnings.catch_warnings():  # a reference of NaN frames only: no background
-            warnings.simplefilter("ignore", RuntimeWarning)
-            background = np.nanmedian(windows[tested - self._reference_frames - self._guard],
-                                      axis=1)
+        reference = windows[tested - self._reference_frames - self._guard]
+        if np.isnan(reference).any():  # rare (a bad block): the slow path
+            with warnings.catch_warnings():  # a reference of NaN frames only: no background
+                warnings.simplefilter("ignore", RuntimeWarning)
+                background = np.nanmedian(reference, axis=1)
+        else:
+            background = np.median(reference, axis=1)
         level = history[tested]
         rises = np.where(background > 0, level > self._rise * background, level > 0)
         rises &= np.isfinite(background)

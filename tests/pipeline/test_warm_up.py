@@ -140,3 +140,12 @@ def test_warm_ups_that_delay_the_blocks_are_turned_off(recording: Path) -> None:
     assert counters.end_reason == "end_of_stream"
     assert counters.warm_ups == counters.warm_overruns == MAX_WARM_OVERRUNS + 1
     assert "overran" in counters.warm_error
+
+
+def test_the_pipeline_identifies_with_the_configured_gap(recording: Path) -> None:
+    """identification.gap_s reaches the pipeline's identification phases (0 = none)."""
+    config = wav_config(recording)
+    assert build_pipeline(config, HOME)._phases.gap_s == 0.0
+    gapped = config.model_copy(update={
+        "identification": IdentificationConfig(seconds_per_source=IDENTIFY_S, gap_s=0.3)})
+    assert build_pipeline(gapped, HOME)._phases.gap_s == 0.3
