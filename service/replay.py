@@ -45,8 +45,8 @@ def replay_config(
             )
         except ValidationError as exc:
             raise ConfigError(
-                f"--identify-seconds {identify_seconds}: must exceed identification.gap_s "
-                f"({kept['gap_s']} s)"
+                f"--identify-seconds {identify_seconds}: must be more than twice "
+                f"identification.gap_s ({kept['gap_s']} s)"
             ) from exc
     return base.model_copy(update=update)
 

@@ -112,10 +112,10 @@ def test_replay_errors_are_one_line(home_file: Path, tmp_path: Path) -> None:
     assert one_channel.returncode == 2 and one_channel.stderr.count("\n") == 1
     bad_home = aural("replay", str(mono), "--home", str(tmp_path / "none.json"))
     assert bad_home.returncode == 2 and "no such home file" in bad_home.stderr
-    gap = write_config(tmp_path / "gap.toml", HOME, "gap_s = 0.5\n")
-    gap.write_text(gap.read_text().replace("block_size", "identification_gap_s = 0.5\nblock_size"))
+    gap = write_config(tmp_path / "gap.toml", HOME, "gap_s = 0.3\n")
+    gap.write_text(gap.read_text().replace("block_size", "identification_gap_s = 0.3\nblock_size"))
     short = aural("replay", str(mono), "--home", str(home_file), "--config", str(gap),
-                  "--identify-seconds", "0.4")
+                  "--identify-seconds", "0.5")
     assert short.returncode == 2 and short.stderr.count("\n") == 1
     assert "identification.gap_s" in short.stderr
 
