@@ -78,6 +78,10 @@ def build_pipeline(
             raise ConfigError("identification.from_home is set but the home file has none")
         tracker.load_identity(home.identity)
         identify_seconds = None
+    if identify_seconds is None and config.identification.gap_s > 0:
+        log.warning("identification.gap_s = %g s is unused: no identification phase runs "
+                    "(band-coded sources, or identities from the home file)",
+                    config.identification.gap_s)
     dof = DofSelection.for_base(mics.base_model, mics.mounting())
     desired = home.desired_distance_m or config.control.desired_distance_m
     law = ServoLaw.for_home(config.control, home.tau_star(), mics.mic_pair().max_tau, desired, dof)

@@ -59,6 +59,8 @@ class SourceSchedule:
         fade_s: float = 0.0,
         lead_in_s: float = 0.0,
     ) -> None:
+        if identification_s > 0 and not 0 <= lead_in_s < identification_s:
+            raise ValueError(f"lead-in {lead_in_s} s must be in [0, {identification_s}) s")
         self.n_sources = n_sources
         self.identification_s = identification_s
         self.identification_end_s = round(n_sources * identification_s, 9)

@@ -149,3 +149,13 @@ def test_the_pipeline_identifies_with_the_configured_gap(recording: Path) -> Non
     gapped = config.model_copy(update={
         "identification": IdentificationConfig(seconds_per_source=IDENTIFY_S, gap_s=0.3)})
     assert build_pipeline(gapped, HOME)._phases.gap_s == 0.3
+
+
+def test_a_gap_without_an_identification_phase_is_a_warning(recording: Path, caplog) -> None:
+    config = wav_config(recording, band_coded=True)
+    gapped = config.model_copy(update={
+        "identification": IdentificationConfig(seconds_per_source=IDENTIFY_S, gap_s=0.3)})
+    with caplog.at_level("WARNING"):
+        pipeline = build_pipeline(gapped, HOME)
+    assert pipeline._phases is None
+    assert "identification.gap_s = 0.3 s is unused" in caplog.text

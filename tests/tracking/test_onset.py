@@ -156,3 +156,8 @@ def test_a_gap_identifies_the_direct_paths_at_rt60_300_ms() -> None:
         errors[gap] = np.abs(tracker.identity.taus() - truth)
     assert np.sum(errors[0.0] > 20.8e-6) >= 1
     assert np.all(errors[0.3] <= 20.8e-6)
+
+
+def test_a_lead_in_longer_than_the_slot_is_refused() -> None:
+    with pytest.raises(ValueError, match="lead-in"):
+        SourceSchedule(2, 1.0, lead_in_s=1.0)
