@@ -118,8 +118,7 @@ def _onset_tau(tracker: TdoaTracker, slot: np.ndarray, first: int, rate: int,
         return None
     onset = onset_detector(tracker, rate, gap_seconds)
     onset.feed(slot, first)
-    estimate = onset.estimate()
-    return None if estimate is None else estimate.tau_s
+    return onset.tau_s()
 
 
 def _stream(tracker: TdoaTracker, samples: np.ndarray, start: int, stop: int, rate: int,

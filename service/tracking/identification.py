@@ -109,8 +109,7 @@ class IdentificationAccumulator:
     def __init__(self, settle_hops: int) -> None:
         self._settle = settle_hops
         self._seen = 0
-        self._taus: list[float] = []
-        self._peaks: list[FloatArray] = []
+        self._peaks: list[FloatArray] = []  # each hop's, highest first
         self._power: list[np.ndarray] = []
 
     def add(self, result: GccResult) -> None:
@@ -120,7 +119,6 @@ class IdentificationAccumulator:
         self._seen += 1
         if self._seen <= self._settle:
             return
-        self._taus.append(float(result.taus[0]))
         self._peaks.append(np.array(result.taus, dtype=float))
         self._power.append(result.band_power)
 
@@ -131,9 +129,9 @@ class IdentificationAccumulator:
         to it within ``match_s`` [s] (the onset TDOA itself when no hop has one: the
         detector only gives a coherent onset at the expected time). Raises
         IdentificationError without valid hops."""
-        if not self._taus:
+        if not self._peaks:
             raise IdentificationError(f"source {index}: no usable hop during its identification")
-        chosen = self._taus
+        chosen = [float(p[0]) for p in self._peaks]
         if onset_tau_s is not None:
             near = [_nearest(p, onset_tau_s) for p in self._peaks]
             matched = [t for t in near if abs(t - onset_tau_s) <= match_s]

@@ -78,10 +78,6 @@ class OnsetTdoa:
         self._segment: FloatArray | None = None
         self._onset: int | None = None
 
-    @property
-    def detected(self) -> bool:
-        return self._onset is not None
-
     def feed(self, samples: FloatArray, first_sample: int) -> None:
         """samples (n, 2) float, the next block of the slot; first_sample its stream index."""
         block = np.asarray(samples, dtype=float)
@@ -89,6 +85,8 @@ class OnsetTdoa:
             if self._segment is not None and len(self._segment) < self._length:
                 self._segment = np.concatenate([self._segment, block])[: self._length]
             return
+        if self._energies.size >= self._latest_frames:
+            return  # past the time an onset may come: nothing more to look at
         if self._frame_start is None:
             self._frame_start = first_sample
         data = np.concatenate([self._pending, block])
@@ -120,6 +118,11 @@ class OnsetTdoa:
         if height < MIN_HEIGHT:
             return None
         return OnsetEstimate(tau, height, self._onset)
+
+    def tau_s(self) -> float | None:
+        """The onset TDOA [s] of ``estimate()``, or None."""
+        estimate = self.estimate()
+        return None if estimate is None else estimate.tau_s
 
     def _first_rise(self, energies: FloatArray) -> int | None:
         """Index in ``energies`` (this block's frames) of the first frame above rise x the

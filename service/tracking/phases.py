@@ -68,6 +68,5 @@ class IdentificationPhases:
         return onset_detector(self.tracker, sample_rate, self.gap_s) if self.gap_s > 0 else None
 
     def _onset_tau(self) -> float | None:
-        estimate = None if self._onset is None else self._onset.estimate()
-        self._onset = None
-        return None if estimate is None else estimate.tau_s
+        onset, self._onset = self._onset, None
+        return None if onset is None else onset.tau_s()
