@@ -6,12 +6,23 @@ import enum
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from service.dsp.fft import FftBackend
+
 
 class Weighting(enum.Enum):
     """Frequency weighting of the generalised cross-correlation."""
 
     PHAT = "phat"  # G / (|G| + eps): every bin counts equally (Knapp & Carter 1976)
     NONLIN = "nonlin"  # GCC-NONLIN of BSS Locate (Blandin et al. 2012): 1 - tanh(a sqrt(2 - 2 cos))
+
+
+class LagCurveMethod(enum.Enum):
+    """How the correlation is evaluated on the coarse lag grid (PHAT; the same values to float32
+    rounding)."""
+
+    AUTO = "auto"  # FFT when FFTW is the backend and the basis would exceed 1 MiB, else basis
+    BASIS = "basis"  # products with a precomputed cos/sin basis of the lags >= 0
+    FFT = "fft"  # one zero-padded inverse FFT of length frame_length / grid_step (FFTW only)
 
 
 class GccPhatConfig(BaseModel):
@@ -54,6 +65,16 @@ class GccPhatConfig(BaseModel):
     margin_samples: float = Field(
         1.5, ge=0.0, le=16.0, description="search beyond |tau| <= d/c by this much [samples]"
     )
+    fft_backend: FftBackend = Field(
+        FftBackend.AUTO,
+        description="FFT library: 'auto' (FFTW when pyFFTW is installed, else scipy), 'fftw' "
+        "or 'scipy'; the same spectra to float32 rounding, FFTW 2-3x faster",
+    )
+    lag_curve: LagCurveMethod = Field(
+        LagCurveMethod.AUTO,
+        description="coarse lag-grid evaluation: 'auto', 'basis' or 'fft' (FFTW, a grid step "
+        "dividing the frame into a longer transform)",
+    )
     max_peaks: int = Field(6, ge=1, le=64, description="peaks returned per hop, highest first")
     clean_sidelobes: bool = Field(
         True,
@@ -86,17 +107,22 @@ class GccPhatConfig(BaseModel):
 
     @classmethod
     def for_sample_rate(cls, sample_rate: int, **overrides: object) -> GccPhatConfig:
-        """The defaults at another rate: the same 128 ms window and 32 ms hop, band to Nyquist.
+        """The defaults at another rate: the same 128 ms window and 32 ms hop, band to Nyquist,
+        and from 32 kHz a half-sample lag grid.
 
         At 48 kHz the band (50 Hz - 24 kHz) is three times that of 16 kHz, and the correlation
         peak three times narrower: reflections bias it far less (docs/experiments.md, "Sample
         rate": at gamma = 0.7 the static tau bias near the Fig. 4 home falls from 3-17 us to
-        0-2.5 us).
+        0-2.5 us). The half-sample grid (10.4 us at 48 kHz, finer in time than 16 kHz's
+        quarter sample) halves the lag curve's cost; the Newton refinement sets the final lag
+        (30 layouts per case at 48 kHz: the same all-correct shares within 0.8 %, inlier RMSE
+        6.94 -> 5.99 us at RT60 300 ms, docs/tdoa.md).
         """
         values: dict[str, object] = {
             "frame_length": round(2048 * sample_rate / 16000),
             "hop": round(512 * sample_rate / 16000),
             "band_hz": (50.0, sample_rate / 2.0),
+            "grid_step_samples": 0.5 if sample_rate >= 32000 else 0.25,
         }
         values.update(overrides)
         return cls.model_validate(values)

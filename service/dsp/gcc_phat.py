@@ -21,10 +21,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-import scipy.fft
 
 from service.dsp.compiled import lag_curve, phat_average, refine_peaks, segment_stats, warm_up
-from service.dsp.config import GccPhatConfig, Weighting
+from service.dsp.config import GccPhatConfig, LagCurveMethod, Weighting
+from service.dsp.fft import FftBackend, FftLagCurve, StereoSpectra, fft_curve_length
 from service.dsp.joint import JointRefiner
 from service.dsp.kernel import kernel_tables
 from service.dsp.peaks import SubGridKernel, pick_clean, pick_maxima
@@ -122,6 +122,8 @@ class GccPhat:
         half = int(np.ceil(reach / step))
         self.lags = np.arange(-half, half + 1) * step
         self._half_basis = _lag_basis(self.lags[half:], self._omega)  # lags >= 0
+        self._spectra = StereoSpectra(self.window, config.fft_backend)
+        self._fft_curve = self._make_fft_curve(int(sel[0]), half + 1)
         if config.weighting is Weighting.NONLIN:
             basis = _lag_basis(self.lags, self._omega) * np.float32(sel.size)
             self._cos = np.ascontiguousarray(basis[:, 0::2])
@@ -160,9 +162,20 @@ class GccPhat:
         self._auto = None
         self._age = 0.0
 
-    def spectra(self, frame: npt.NDArray[np.float32]) -> ComplexArray:
-        """(2, n_fft/2 + 1) complex spectra of the windowed frame (n_fft, 2)."""
-        return scipy.fft.rfft(np.ascontiguousarray(frame.T) * self.window, axis=1)
+    @property
+    def fft_backend(self) -> FftBackend:
+        """The FFT library in use (AUTO resolved)."""
+        return self._spectra.backend
+
+    @property
+    def curve_by_fft(self) -> bool:
+        """Whether the lag curve is one inverse FFT (else products with the lag basis)."""
+        return self._fft_curve is not None
+
+    def spectra(self, frame: npt.NDArray[np.float32]) -> npt.NDArray[np.complex64]:
+        """(2, n_fft/2 + 1) complex64 spectra of the windowed frame (n_fft, 2) float32 [FS],
+        row 0 = microphone 1; a buffer of this object, valid until the next call."""
+        return self._spectra(frame)
 
     def forgetting_for(self, tau_rate: float | None) -> float:
         """Forgetting factor for an expected |tau_dot| [s/s] (None: the configured one)."""
@@ -177,11 +190,10 @@ class GccPhat:
         self, frame: npt.NDArray[np.float32], tau_rate: float | None = None
     ) -> GccResult:
         """Check, transform and analyse one window (frame_length, 2) float32 [FS]."""
-        chans = np.ascontiguousarray(frame.T)
-        check = check_frame(chans, self.config)
+        check = check_frame(frame, self.config)
         if check is not FrameCheck.OK:
             return self.empty(check)
-        return self.process_spectra(scipy.fft.rfft(chans * self.window, axis=1), tau_rate)
+        return self.process_spectra(self._spectra(frame), tau_rate)
 
     def empty(self, check: FrameCheck) -> GccResult:
         """The result of a hop that gives no estimate."""
@@ -220,17 +232,13 @@ class GccPhat:
         gv = self._gv  # rewritten every hop: nothing keeps it past the hop
         phat_average(spec, self._sel.start, self._avg, self._auto, lam, first,
                      self.config.phat_epsilon, gv)
-        g = gv.view(np.complex64)
         if measure_power:
             x1, x2 = spec[0, self._sel], spec[1, self._sel]
             power = 0.5 * (np.abs(x1) ** 2 + np.abs(x2) ** 2)
             band_power = np.add.reduceat(power, self._edges) / self._counts
         else:
             band_power = np.zeros(self.n_bands)
-        if self.config.weighting is Weighting.PHAT:
-            curve = lag_curve(self._half_basis, gv)
-        else:
-            curve = self._nonlin_curve(g)
+        curve = self._curve(gv)
         taus, heights, bands = self._refine(self._pick(curve), curve, gv, with_bands)
         return GccResult(
             taus, heights, bands, band_power, self.lag_s(), FrameCheck.OK, self._clean
@@ -244,10 +252,7 @@ class GccPhat:
         if self._avg is None:
             return None
         gv = self._gv
-        if self.config.weighting is Weighting.PHAT:
-            curve = lag_curve(self._half_basis, gv)
-        else:
-            curve = self._nonlin_curve(gv.view(np.complex64))
+        curve = self._curve(gv)
         taus, heights, bands = self._refine(self._pick(curve), curve, gv, True)
         return GccResult(taus, heights, bands, np.zeros(self.n_bands), self.lag_s(),
                          FrameCheck.OK, self._clean)
@@ -260,6 +265,35 @@ class GccPhat:
         if self.config.weighting is not Weighting.PHAT:
             return taus, heights
         return self._joint.refine(taus, heights)
+
+    def _make_fft_curve(self, band_start: int, half: int) -> FftLagCurve | None:
+        """The FFT lag curve when configured, or when AUTO finds it the faster (FFTW, and a
+        basis over 1 MiB: beyond that it leaves the caches between hops), else None."""
+        cfg = self.config
+        method = cfg.lag_curve
+        if method is LagCurveMethod.BASIS or cfg.weighting is not Weighting.PHAT:
+            return None
+        fits = fft_curve_length(cfg.frame_length, cfg.grid_step_samples) is not None
+        if method is LagCurveMethod.FFT:
+            if self.fft_backend is not FftBackend.FFTW or not fits:
+                raise ConfigError(
+                    "gcc.lag_curve = 'fft' needs FFTW (pyFFTW installed) and a grid step that "
+                    f"divides the {cfg.frame_length}-sample frame into a longer transform "
+                    f"(grid_step_samples = {cfg.grid_step_samples})"
+                )
+        elif self.fft_backend is not FftBackend.FFTW or not fits \
+                or self._half_basis.nbytes <= 1 << 20:
+            return None
+        return FftLagCurve(cfg.frame_length, cfg.grid_step_samples, band_start,
+                           self._omega.size, half)
+
+    def _curve(self, gv: npt.NDArray[np.float32]) -> FloatArray:
+        """The correlation on the coarse lag grid (2 h - 1,), from the weighted spectrum."""
+        if self._fft_curve is not None:
+            return self._fft_curve(gv)
+        if self.config.weighting is Weighting.PHAT:
+            return lag_curve(self._half_basis, gv)
+        return self._nonlin_curve(gv.view(np.complex64))
 
     def _nonlin_curve(self, g: npt.NDArray[np.complex64]) -> FloatArray:
         re = self._cos * g.real + self._msin * g.imag

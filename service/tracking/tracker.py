@@ -24,7 +24,6 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-import scipy.fft
 
 from service.dsp.gcc_phat import FrameCheck, GccPhat, GccResult, check_frame
 from service.dsp.ring_buffer import RingBuffer
@@ -86,7 +85,6 @@ class TdoaTracker:
         self._reach = self.mics.max_tau + gcfg.margin_samples / sample_rate
         self._ring = RingBuffer(gcfg.frame_length + gcfg.hop)
         self._frame = np.zeros((gcfg.frame_length, 2), dtype=np.float32)
-        self._windowed = np.zeros((2, gcfg.frame_length), dtype=np.float32)
         self._tracks = [Track(reach=self._reach) for _ in range(self.n_sources)]
         warm_up()  # the association kernels compiled (or loaded) now, not at a real-time hop
         self._learned: list[SourceIdentity | None] = [None] * self.n_sources
@@ -315,9 +313,9 @@ class TdoaTracker:
         return [g.process_spectra(spec, rate_hint, power, bands) for g in self._gccs]
 
     def _spectra(self, frame: np.ndarray) -> np.ndarray:
-        """(2, n_bins) complex64 spectra of the windowed frame (n, 2) (scratch buffers)."""
-        windowed = np.multiply(frame.T, self._gccs[0].window, out=self._windowed)  # (2, n)
-        return scipy.fft.rfft(windowed, axis=1)  # float32 in, complex64 out; ~2x numpy's speed
+        """(2, n_bins) complex64 spectra of the windowed frame (n, 2): the first front-end's
+        buffer, shared by every band's front-end for this hop."""
+        return self._gccs[0].spectra(frame)
 
     def _identify_hop(self, result: GccResult, dt: float) -> list[float]:
         assert self._identifying is not None and self._accumulator is not None
