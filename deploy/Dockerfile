@@ -20,12 +20,14 @@ RUN apt-get update \
 RUN useradd --system --user-group --groups audio --create-home \
         --home-dir /var/lib/aural-servo --shell /usr/sbin/nologin aural-servo
 
-# The package, in the same venv path as the systemd units use.
+# The package, in the same venv path as the systemd units use. EXTRAS=fftw adds pyFFTW (FFTW is
+# GPL-licensed; ~1.5x less CPU per hop at 48 kHz): docker build --build-arg EXTRAS=fftw ...
+ARG EXTRAS=""
 COPY pyproject.toml README.md /src/
 COPY service /src/service
 COPY adapters /src/adapters
 RUN python -m venv /opt/aural-servo/venv \
-    && /opt/aural-servo/venv/bin/pip install /src \
+    && /opt/aural-servo/venv/bin/pip install "/src${EXTRAS:+[$EXTRAS]}" \
     && rm -rf /src
 
 # The shipped Zenoh configurations, at the paths the documentation uses (read-only).

@@ -184,17 +184,15 @@ def _gcc_at_source_rate(config: ServiceConfig) -> ServiceConfig:
 
     The defaults (2048 / 512 samples, 50-8000 Hz) are for 16 kHz; at 48 kHz they would give a
     43 ms window and a third of the band. Unset values keep their durations (128 ms / 32 ms)
-    and the band goes to Nyquist, as ``GccPhatConfig.for_sample_rate`` (from 32 kHz, a
-    half-sample lag grid too). A file that sets the window or the hop keeps both as they are.
+    and the band goes to Nyquist, as ``GccPhatConfig.for_sample_rate``. A file that sets the
+    window or the hop keeps both as they are.
     """
     gcc, rate = config.tdoa.gcc, config.source.sample_rate
     if rate == 16000:
         return config
     scaled = GccPhatConfig.for_sample_rate(rate)
     given = gcc.model_fields_set
-    names = ["band_hz", "grid_step_samples"]
-    if not {"frame_length", "hop"} & given:
-        names += ["frame_length", "hop"]
+    names = ["band_hz"] if {"frame_length", "hop"} & given else ["frame_length", "hop", "band_hz"]
     update = {name: getattr(scaled, name) for name in names if name not in given}
     if not update:
         return config

@@ -342,6 +342,24 @@ def joint_refine(taus: FloatArray, heights: FloatArray, x0: float, per: float, k
     return est, amp
 
 
+@numba.njit(cache=True, nogil=True)
+def window_ring(data: npt.NDArray[np.float32], end: int, window: npt.NDArray[np.float32],
+                out: npt.NDArray[np.float32]) -> None:
+    """out (2, n) = the n frames of the ring ``data`` (capacity, 2) that end just before row
+    ``end`` (taken modulo the capacity, wrapping), channel-major, times ``window`` (n,): the
+    FFT's input read straight from the ring (``RingBuffer.window_latest``), the same float32
+    products as ``np.multiply(frame.T, window)`` on a copied frame."""
+    cap, n = data.shape[0], window.size
+    row = (end - n) % cap
+    for i in range(n):
+        w = window[i]
+        out[0, i] = data[row, 0] * w
+        out[1, i] = data[row, 1] * w
+        row += 1
+        if row == cap:
+            row = 0
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) every kernel, on tiny inputs."""
     curve = np.array([0.0, 1.0, 0.2, 0.5, 0.0])
@@ -355,6 +373,8 @@ def warm_up() -> None:
                      newton, True)
     segment_stats(np.zeros((2, 4), dtype=np.float32), 0.99)
     segment_stats(np.zeros((4, 2), dtype=np.float32).T, 0.99)  # a ring's view, transposed
+    window_ring(np.zeros((4, 2), dtype=np.float32), 1, np.ones(3, dtype=np.float32),
+                np.zeros((2, 3), dtype=np.float32))
     joint_refine(np.array([-1e-4, 0.0, 2e-4]), np.array([0.5, 0.3, 0.2]), table[0], 4.0,
                  np.cos(table), -np.sin(table), -1.0, 1.0, 1e-5, 16000.0, 1.5, 2)
     for dtype in (np.complex64, np.complex128):  # the tracker's spectra, and GccPhat.process's

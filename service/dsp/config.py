@@ -107,22 +107,20 @@ class GccPhatConfig(BaseModel):
 
     @classmethod
     def for_sample_rate(cls, sample_rate: int, **overrides: object) -> GccPhatConfig:
-        """The defaults at another rate: the same 128 ms window and 32 ms hop, band to Nyquist,
-        and from 32 kHz a half-sample lag grid.
+        """The defaults at another rate: the same 128 ms window and 32 ms hop, band to Nyquist.
 
         At 48 kHz the band (50 Hz - 24 kHz) is three times that of 16 kHz, and the correlation
         peak three times narrower: reflections bias it far less (docs/experiments.md, "Sample
         rate": at gamma = 0.7 the static tau bias near the Fig. 4 home falls from 3-17 us to
-        0-2.5 us). The half-sample grid (10.4 us at 48 kHz, finer in time than 16 kHz's
-        quarter sample) halves the lag curve's cost; the Newton refinement sets the final lag
-        (30 layouts per case at 48 kHz: the same all-correct shares within 0.8 %, inlier RMSE
-        6.94 -> 5.99 us at RT60 300 ms, docs/tdoa.md).
+        0-2.5 us). The lag grid stays a quarter sample: a half-sample grid halves the lag
+        curve's cost and kept the bench's figures, but its one Newton step leaves up to ~0.7 us
+        of the peak's shape in the refined lag, and at the weakly conditioned Fig. 4 home that
+        moved the converged pose by centimetres (docs/tdoa.md, "Fifth pass").
         """
         values: dict[str, object] = {
             "frame_length": round(2048 * sample_rate / 16000),
             "hop": round(512 * sample_rate / 16000),
             "band_hz": (50.0, sample_rate / 2.0),
-            "grid_step_samples": 0.5 if sample_rate >= 32000 else 0.25,
         }
         values.update(overrides)
         return cls.model_validate(values)

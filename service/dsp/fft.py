@@ -82,8 +82,17 @@ class StereoSpectra:
         # FFTW plans cannot be pickled or copied: a copy plans again (from FFTW's wisdom)
         return (type(self), (self.window, self.backend))
 
+    @property
+    def input(self) -> npt.NDArray[np.float32]:
+        """(2, n) float32: the windowed frame that ``transform`` reads (write it in place)."""
+        return self._in
+
     def __call__(self, frame: npt.NDArray[np.float32]) -> npt.NDArray[np.complex64]:
         np.multiply(frame.T, self.window, out=self._in)
+        return self.transform()
+
+    def transform(self) -> npt.NDArray[np.complex64]:
+        """The spectra of ``input`` as it stands (2, n // 2 + 1) complex64."""
         if self._plan is None:
             return scipy.fft.rfft(self._in, axis=1)  # float32 in, complex64 out
         self._plan.execute()

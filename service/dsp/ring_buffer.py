@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from service.dsp.compiled import window_ring
 from service.errors import ConfigError
 
 Float32Array = npt.NDArray[np.float32]
@@ -123,4 +124,17 @@ class RingBuffer:
             first = cap - start
             out[:first] = self._data[start:]
             out[first:] = self._data[:end]
+        return out
+
+    def window_latest(self, window: Float32Array, out: Float32Array) -> Float32Array:
+        """The newest ``window.size`` frames times ``window`` (n,) float32, channel-major, into
+        ``out`` (channels = 2, n) float32: an FFT's input without copying the frame first.
+        Raises ConfigError as ``latest`` does, or when the ring is not stereo."""
+        n = int(window.size)
+        if n > self.available or self.channels != 2:
+            raise ConfigError(f"cannot window {n} frames of {self.channels} channels: "
+                              f"{self.available} available")
+        if out.shape != (2, n) or out.dtype != np.float32 or window.dtype != np.float32:
+            raise ConfigError(f"out must be float32 (2, {n}), got {out.dtype} {out.shape}")
+        window_ring(self._data, self._total % self.capacity, window, out)
         return out

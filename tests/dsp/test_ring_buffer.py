@@ -60,3 +60,23 @@ def test_misuse_raises_config_errors() -> None:
         ring.latest(2, out=np.zeros((2, 2)))
     with pytest.raises(ConfigError):
         RingBuffer(0)
+
+
+def test_window_latest_is_the_windowed_latest_frame_bit_for_bit_across_wraps() -> None:
+    rng = np.random.default_rng(3)
+    ring = RingBuffer(100)
+    window = rng.random(37).astype(np.float32)
+    out = np.zeros((2, 37), dtype=np.float32)
+    checked = 0
+    for _ in range(60):
+        ring.write(rng.standard_normal((int(rng.integers(1, 30)), 2)).astype(np.float32))
+        if ring.available >= 37:
+            got = ring.window_latest(window, out)
+            assert got is out
+            assert np.array_equal(out, np.multiply(ring.latest(37).T, window))
+            checked += 1
+    assert checked > 50
+    with pytest.raises(ConfigError):
+        ring.window_latest(window, np.zeros((2, 36), dtype=np.float32))
+    with pytest.raises(ConfigError):
+        RingBuffer(100).window_latest(window, out)  # nothing written yet
