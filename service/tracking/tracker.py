@@ -19,8 +19,9 @@ estimate, the tracks coast and report confidence 0. It raises ConfigError only o
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -31,13 +32,8 @@ from service.dsp.ring_buffer import RingBuffer
 from service.errors import ConfigError
 from service.geometry import SPEED_OF_SOUND, MicPair
 from service.messages import AudioBlock, TdoaTracks, TrackState
-from service.tracking.association import (
-    Pick,
-    associate_bands,
-    associate_identified,
-    expected_profiles,
-    jointly_refined,
-)
+from service.tracking.association import expected_profiles
+from service.tracking.band_coded import band_coded_hop, band_coded_picks
 from service.tracking.compiled import measurement_var, warm_up
 from service.tracking.config import AssociationMode, TdoaConfig
 from service.tracking.identification import (
@@ -45,9 +41,27 @@ from service.tracking.identification import (
     Identity,
     SourceIdentity,
 )
-from service.tracking.tracks import Track, coast, crowding, merged_and_heard
+from service.tracking.step import CompiledStep, Refine
+from service.tracking.step import warm_up as warm_up_step
+from service.tracking.tracks import Track
 
 FloatArray = npt.NDArray[np.float64]
+
+
+class _Rates(NamedTuple):
+    """A push's tau rates, worked out once for all its hops: the given ones (n,) [s/s]
+    (NaN: not known), as float64; u, the known ones or 0, and which are known, as lists."""
+
+    given: FloatArray
+    ul: list[float]
+    kl: list[bool]
+    any_known: bool
+
+    @classmethod
+    def of(cls, given: FloatArray) -> _Rates:
+        kl = [math.isfinite(v) for v in given.tolist()]
+        ul = [v if k else 0.0 for v, k in zip(given.tolist(), kl, strict=True)]
+        return cls(given, ul, kl, any(kl))
 
 
 class TdoaTracker:
@@ -89,6 +103,14 @@ class TdoaTracker:
         self._windowed = np.zeros((2, gcfg.frame_length), dtype=np.float32)
         self._tracks = [Track(reach=self._reach) for _ in range(self.n_sources)]
         warm_up()  # the association kernels compiled (or loaded) now, not at a real-time hop
+        warm_up_step()
+        self._step = CompiledStep(tcfg, self._tracks,
+                                  gcfg.min_peak_separation_samples / sample_rate)
+        self._compiled_hop = tcfg.mode is AssociationMode.IDENTIFIED
+        self._refine: Refine | None = self._gccs[0].deflate if tcfg.joint_refinement else None
+        # band-coded: joint refinement only with a single band
+        self._joint = self._gccs[0] if tcfg.joint_refinement and len(self._gccs) == 1 else None
+        self._unknown = _Rates.of(np.full(self.n_sources, np.nan))
         self._learned: list[SourceIdentity | None] = [None] * self.n_sources
         self._profiles: FloatArray | None = None
         self._identifying: int | None = None
@@ -108,6 +130,7 @@ class TdoaTracker:
             raise ConfigError("band-coded sources need no identification")
         if not 0 <= source_index < self.n_sources:
             raise ConfigError(f"source index {source_index} not in [0, {self.n_sources})")
+        self._step.release()  # the tracks are Python's again until the next tracking hop
         self._identifying = int(source_index)
         settle = self.config.tracker.identification_settle_hops
         self._accumulator = IdentificationAccumulator(settle)
@@ -125,6 +148,7 @@ class TdoaTracker:
         """
         if self._identifying is None or self._accumulator is None:
             raise ConfigError("end_identification() without begin_identification()")
+        self._step.release()
         index, acc = self._identifying, self._accumulator
         self._identifying, self._accumulator = None, None
         self._gccs[0].reset()
@@ -173,6 +197,7 @@ class TdoaTracker:
             )
         if len(ident.band_centres_hz) != self._gccs[0].n_bands:
             raise ConfigError("stored identity has another number of signature bands")
+        self._step.release()
         self._learned = list(ident.sources)
         for i, s in enumerate(ident.sources):
             self._start_from(i, s)
@@ -223,15 +248,16 @@ class TdoaTracker:
             self._feed(samples[skip:], samples.shape[0] - skip, rate, out)
         return out
 
-    def _rates(self, tau_rate: npt.ArrayLike | None) -> FloatArray | None:
+    def _rates(self, tau_rate: npt.ArrayLike | None) -> _Rates:
+        """The push's rates, worked out once for all its hops."""
         if tau_rate is None:
-            return None
+            return self._unknown
         rate = np.asarray(tau_rate, dtype=float).reshape(-1)
         if rate.size != self.n_sources:
             raise ConfigError(f"tau_rate must have {self.n_sources} entries, got {rate.size}")
-        return rate
+        return _Rates.of(np.ascontiguousarray(rate))  # one layout: one compiled kernel
 
-    def _feed(self, samples: np.ndarray | None, n: int, rate: FloatArray | None,
+    def _feed(self, samples: np.ndarray | None, n: int, rate: _Rates,
               out: list[TdoaTracks]) -> None:
         pos = 0
         start = self._stream_start or 0
@@ -262,24 +288,29 @@ class TdoaTracker:
             until = self._ring.total_written - gcfg.hop + gcfg.frame_length
             self._bad_until = max(self._bad_until, until)
 
-    def _hop(self, end_index: int, rate: FloatArray | None) -> TdoaTracks:
+    def _hop(self, end_index: int, rate: _Rates) -> TdoaTracks:
         """Analyse the window ending just before stream index ``end_index``."""
         frame = self._ring.latest(self.config.gcc.frame_length, out=self._frame)
         last = self._last_hop_end
         dt = 0.0 if last is None else (end_index - last) / self.sample_rate
         self._last_hop_end = end_index
-        known = np.isfinite(rate) if rate is not None else np.zeros(self.n_sources, dtype=bool)
-        u = np.where(known, rate, 0.0) if rate is not None else np.zeros(self.n_sources)
-        if self._ring.total_written <= self._bad_until:
+        written = self._ring.total_written
+        if written <= self._bad_until:
             results = [g.empty(self._bad_check) for g in self._gccs]
-        elif self._ring.total_written < self._blind_until:
+        elif written < self._blind_until:
             results = [g.empty(FrameCheck.OK) for g in self._gccs]  # no peaks: tracks coast
         else:
-            results = self._analyse(frame, self._rate_hint(u, known))
+            results = self._analyse(frame, self._rate_hint(rate))
         if self._identifying is not None:
             confs = self._identify_hop(results[0], dt)
+        elif self._compiled_hop:
+            sources = self._step.run(results[0], dt, rate.given, results[0].valid,
+                                     self._profiles, self._refine)
+            index = end_index - 1
+            return TdoaTracks(index, index / self.sample_rate, tuple(sources))
         else:
-            confs = self._track_hop(results, dt, u, known)
+            confs = band_coded_hop(self._tracks, results, dt, rate.ul, rate.kl,
+                                   self.config.tracker, self._joint)
         sources = tuple(t.message(c) for t, c in zip(self._tracks, confs, strict=True))
         index = end_index - 1
         return TdoaTracks(index, index / self.sample_rate, sources)
@@ -297,16 +328,23 @@ class TdoaTracker:
         self._spectra(self._ring.latest(gcfg.frame_length, out=self._frame))  # hop's scratch
         results = [g.warm() for g in self._gccs]
         if self._identifying is None and all(r is not None for r in results):
-            self._picks(results, np.zeros(self.n_sources))  # type: ignore[arg-type]
+            if self._compiled_hop:
+                self._step.warm(results[0], self._unknown.given,  # type: ignore[arg-type]
+                                self._profiles, self._refine)
+            else:
+                band_coded_picks(self._tracks, results, np.zeros(self.n_sources),  # type: ignore[arg-type]
+                                 self.config.tracker, self._joint)
 
-    def _rate_hint(self, u: FloatArray, known: npt.NDArray[np.bool_]) -> float | None:
+    def _rate_hint(self, rate: _Rates) -> float | None:
         """Largest expected |tau_dot| [s/s] of a live track (sets the averaging memory)."""
-        ul = u.tolist()
-        rates = [abs(ul[i] + t.rate_bias) for i, t in enumerate(self._tracks)
-                 if t.started and t.state is not TrackState.LOST]
-        if not rates or self._identifying is not None:
+        if self._identifying is not None:
             return None
-        return max(rates) if known.any() or max(rates) > 0 else None
+        ul = rate.ul
+        rates = [abs(ul[i] + bias) for i, bias in self._step.live_biases()]
+        if not rates:
+            return None
+        fastest = max(rates)
+        return fastest if rate.any_known or fastest > 0 else None
 
     def _analyse(self, frame: np.ndarray, rate_hint: float | None) -> list[GccResult]:
         spec = self._spectra(frame)  # every segment of the frame already passed the checks
@@ -342,57 +380,3 @@ class TdoaTracker:
 
     def _conf(self, height: float) -> float:
         return min(1.0, max(0.0, height / self.config.tracker.full_confidence_height))
-
-    def _track_hop(self, results: list[GccResult], dt: float, u: FloatArray,
-                   known: npt.NDArray[np.bool_]) -> list[float]:
-        tcfg = self.config.tracker
-        ul, kl = u.tolist(), known.tolist()
-        for i, t in enumerate(self._tracks):
-            noise = tcfg.rate_noise_aided if kl[i] else tcfg.rate_noise_free
-            if kl[i] and ul[i] == 0.0 and t.state is not TrackState.TRACKING:
-                t.hold_still()  # commanded still, no measurement: static sources do not move
-            t.predict(dt, ul[i], noise, tcfg.tau_noise)
-        valid = all(r.valid for r in results)
-        picks = self._picks(results, u) if valid else [None] * self.n_sources
-        confs = []
-        crowd = crowding(self._tracks, tcfg.interference_separation_s,
-                         tcfg.interference_inflation)
-        merged = self._merged(picks, results, kl, ul) if valid else None
-        for i, t in enumerate(self._tracks):
-            pick = picks[i]
-            if pick is not None:
-                z, h, lag = pick
-                if not t.started:
-                    t.start(z, tcfg.init_std_s * 4, tcfg.init_rate_std)
-                r = self._meas_var_scalar(h) * crowd[i]
-                t.update(z, lag, ul[i], r, tcfg.max_rate)
-                t.state, t.confidence = TrackState.TRACKING, self._conf(h)
-                confs.append(t.confidence)
-                continue
-            confs.append(coast(t, tcfg, merged is not None and merged[i], valid))
-        return confs
-
-    def _merged(self, picks: list[Pick | None], results: list[GccResult], kl: list[bool],
-                ul: list[float]) -> list[bool] | None:
-        """``merged_and_heard`` in identified mode (band-coded tracks share no peak)."""
-        if self.config.tracker.mode is AssociationMode.BAND_CODED or None not in picks:
-            return None  # the common case: every track took a peak
-        moving = [k and v != 0.0 for k, v in zip(kl, ul, strict=True)]
-        return merged_and_heard(self._tracks, picks, results[0], self.config.tracker, moving)
-
-    def _picks(self, results: list[GccResult], u: FloatArray) -> list[Pick | None]:
-        """The peak each track takes, jointly refined when that is configured."""
-        picks = self._associate(results, u)
-        if self.config.tracker.joint_refinement and len(self._gccs) == 1:
-            picks = jointly_refined(picks, self._gccs[0])
-        return picks
-
-    def _associate(self, results: list[GccResult], u: FloatArray) -> list[Pick | None]:
-        """(z [s], height, lag [s]) chosen for each track, or None."""
-        if self.config.tracker.mode is AssociationMode.BAND_CODED:
-            return associate_bands(self._tracks, results, u, self.config.tracker)
-        return associate_identified(
-            self._tracks, results[0], u, self.config.tracker, self._profiles,
-            self.config.gcc.min_peak_separation_samples / self.sample_rate,
-        )
-
