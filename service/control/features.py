@@ -72,14 +72,17 @@ def clamp_tau(
     arr = _finite_vector(tau, "tau")
     limit = max_tau * (1.0 + tolerance)
     if arr.size <= _SMALL:  # a few sources: plain floats, same results as the numpy path
-        values = arr.tolist()
-        if max(abs(v) for v in values) > limit:
-            raise GeometryError(
-                f"|tau| exceeds A = {max_tau * 1e6:.1f} us (d / c) for tau [us] = "
-                f"{np.round(arr * 1e6, 1).tolist()}"
-            )
-        clamped = np.array([min(max(v, -max_tau), max_tau) for v in values])
-        return clamped, np.array([abs(v) >= max_tau for v in values])
+        clamped, degenerate = [], []
+        for v in arr.tolist():
+            size = abs(v)
+            if size > limit:
+                raise GeometryError(
+                    f"|tau| exceeds A = {max_tau * 1e6:.1f} us (d / c) for tau [us] = "
+                    f"{np.round(arr * 1e6, 1).tolist()}"
+                )
+            clamped.append(min(max(v, -max_tau), max_tau))
+            degenerate.append(size >= max_tau)
+        return np.array(clamped), np.array(degenerate)
     absolute = np.abs(arr)
     if absolute.max() > limit:
         raise GeometryError(

@@ -98,19 +98,11 @@ class ServoStage:
 
     def process(self, tracks: TdoaTracks) -> ServoOutput:
         now = tracks.time_s
-        min_confidence = self.supervisor.config.min_confidence
-        usable_list = [  # a confidence of 0 is a weight of 0: no part of the task
-            s.state is not TrackState.LOST and s.confidence >= min_confidence and s.confidence > 0
-            for s in tracks.sources
-        ]
+        usable_list, weights, n_lost = self._usable(tracks)
         n_usable = sum(usable_list)
-        n_lost = sum(s.state is TrackState.LOST for s in tracks.sources)
         if not self.supervisor.wants_command(n_usable, self._n_required):
             health = FeatureHealth(n_usable, self._n_required, n_lost, None, None)
             return self._output(now, self.supervisor.decide(health, now), None)
-        weights = [
-            s.confidence if ok else 0.0 for s, ok in zip(tracks.sources, usable_list, strict=True)
-        ]
         try:
             features = self.law.features(self._feature_taus(tracks, usable_list, n_usable))
             distance = self.distances()
@@ -134,6 +126,23 @@ class ServoStage:
             missing = ", ".join(f"S{i + 1}" for i, ok in enumerate(usable_list) if not ok)
             detail = f"partial task: {n_usable} of {self._n_required} features ({missing} missing)"
         return self._output(now, decision, command, features, distance, detail)
+
+    def _usable(self, tracks: TdoaTracks) -> tuple[list[bool], list[float], int]:
+        """Per source whether it is usable (not lost, confident enough) and its weight (its
+        confidence, 0 when not usable); the number of lost sources. One pass: per hop."""
+        min_confidence = self.supervisor.config.min_confidence
+        lost = TrackState.LOST
+        usable, weights, n_lost = [], [], 0
+        for s in tracks.sources:
+            confidence = s.confidence
+            if s.state is lost:
+                n_lost += 1
+                ok = False
+            else:  # a confidence of 0 is a weight of 0: no part of the task
+                ok = confidence >= min_confidence and confidence > 0
+            usable.append(ok)
+            weights.append(confidence if ok else 0.0)
+        return usable, weights, n_lost
 
     def _feature_taus(self, tracks: TdoaTracks, usable: list[bool], n_usable: int) -> FloatArray:
         """Measured tau (n,) [s]; an untrusted track's (weight 0: it only gets its motion
