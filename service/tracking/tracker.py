@@ -59,8 +59,9 @@ class _Rates(NamedTuple):
 
     @classmethod
     def of(cls, given: FloatArray) -> _Rates:
-        kl = [math.isfinite(v) for v in given.tolist()]
-        ul = [v if k else 0.0 for v, k in zip(given.tolist(), kl, strict=True)]
+        values = given.tolist()
+        kl = [math.isfinite(v) for v in values]
+        ul = [v if k else 0.0 for v, k in zip(values, kl, strict=True)]
         return cls(given, ul, kl, any(kl))
 
 
@@ -261,6 +262,11 @@ class TdoaTracker:
               out: list[TdoaTracks]) -> None:
         pos = 0
         start = self._stream_start or 0
+        hop = self.config.gcc.hop
+        # the block's own samples are the ring's (float32, so no rounding) and a C-ordered
+        # slice is laid out as the ring's: the check can read them there
+        direct = samples is not None and samples.dtype == np.float32 and \
+            samples.flags.c_contiguous
         while pos < n:
             room = self._next_end - self._ring.total_written
             take = min(n - pos, room)
@@ -270,18 +276,21 @@ class TdoaTracker:
                 self._ring.write(samples[pos : pos + take])
             pos += take
             if take == room:
-                self._check_segment()
+                fresh = samples[pos - hop : pos] if direct and take >= hop else None  # type: ignore[index]
+                self._check_segment(fresh)
                 out.append(self._hop(start + self._next_end, rate))
-                self._next_end += self.config.gcc.hop
+                self._next_end += hop
 
-    def _check_segment(self) -> None:
-        """Judge the hop's newest samples; a bad segment blinds every window that holds it.
+    def _check_segment(self, segment: np.ndarray | None = None) -> None:
+        """Judge the hop's newest samples (``segment``, (hop, 2), when the caller has them at
+        hand, else read from the ring); a bad segment blinds every window that holds it.
 
         Checking fixed hop-long segments (not the caller's blocks) keeps the result independent
         of how the stream was cut into blocks.
         """
         gcfg = self.config.gcc
-        segment = self._ring.latest(min(gcfg.hop, self._ring.total_written))
+        if segment is None:
+            segment = self._ring.latest(min(gcfg.hop, self._ring.total_written))
         check = check_frame(segment, gcfg)
         if check is not FrameCheck.OK:
             self._bad_check = check
