@@ -266,7 +266,8 @@ class CompiledStep:
     """
 
     def __init__(self, cfg: TrackerConfig, tracks: list[Track], min_separation_s: float) -> None:
-        self._cfg = cfg
+        self._signatures = cfg.signature_weight > 0
+        self._use_best = cfg.likelihood_cost
         self._tracks = tracks
         self._par = step_parameters(cfg)
         self._limits = {  # by GccResult.cleaned
@@ -310,9 +311,13 @@ class CompiledStep:
             self._packed[:] = _packed(self._tracks)
             self._holds = True
         self._hop(self._packed, result, dt, rate, valid, profiles, refine)
-        rows = self._out.tolist()
-        self._live_biases = [(i, row[4]) for i, row in enumerate(rows) if row[5] != 0.0]
-        return [SourceTdoa(row[0], row[1], row[2], _STATES[int(row[3])]) for row in rows]
+        messages, live = [], []
+        for i, (tau, std, conf, state, bias, is_live) in enumerate(self._out.tolist()):
+            messages.append(SourceTdoa(tau, std, conf, _STATES[int(state)]))
+            if is_live != 0.0:
+                live.append((i, bias))
+        self._live_biases = live
+        return messages
 
     def warm(self, result: GccResult, rate: FloatArray, profiles: FloatArray | None,
              refine: Refine | None) -> None:
@@ -324,12 +329,12 @@ class CompiledStep:
     def _hop(self, packed: FloatArray, result: GccResult, dt: float, rate: FloatArray,
              valid: bool, profiles: FloatArray | None, refine: Refine | None) -> None:
         """The kernels and the joint refinement on ``packed``; the messages into ``_out``."""
-        cfg, scratch = self._cfg, self._scratch
-        use_signature = profiles is not None and cfg.signature_weight > 0
+        scratch = self._scratch
+        use_signature = profiles is not None and self._signatures
         count = predict_and_associate(
             packed, dt, rate, valid, result.taus, result.heights, result.band_coherence,
             result.lag_s, profiles if use_signature else _NO_PROFILES,
-            self._limits[result.cleaned], cfg.likelihood_cost, self._par, self._picks, scratch,
+            self._limits[result.cleaned], self._use_best, self._par, self._picks, scratch,
         )
         if refine is not None and count >= 2:  # ``association.jointly_refined``
             refined, _ = refine(scratch[PICKED_TAU, :count].copy(),

@@ -349,10 +349,10 @@ class TdoaTracker:
         if self._identifying is not None:
             return None
         ul = rate.ul
-        rates = [abs(ul[i] + bias) for i, bias in self._step.live_biases()]
-        if not rates:
+        biases = self._step.live_biases()
+        if not biases:
             return None
-        fastest = max(rates)
+        fastest = max([abs(ul[i] + bias) for i, bias in biases])
         return fastest if rate.any_known or fastest > 0 else None
 
     def _analyse(self, frame: np.ndarray, rate_hint: float | None) -> list[GccResult]:
