@@ -162,7 +162,12 @@ class TdoaFeatures:
     def interaction(self, ell: npt.ArrayLike) -> FloatArray:
         """J_tau (n, 3) at these features for distances ell (n,) [m] (or one ell for all);
         read-only (it is kept for the next call with the same distances)."""
-        dist = _distances(ell, self.n)
+        given = np.asarray(ell, dtype=float)
+        if given.ndim == 1:  # kept for these values: they passed the checks when it was made
+            kept = self._jacobians.get(tuple(given.tolist()))
+            if kept is not None:
+                return kept
+        dist = _distances(given, self.n)
         key = tuple(dist.tolist())
         matrix = self._jacobians.get(key)
         if matrix is None:
