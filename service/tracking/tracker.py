@@ -246,17 +246,19 @@ class TdoaTracker:
             self._feed(None, -skip, rate, out)
             skip = 0
         if skip < samples.shape[0]:
-            self._feed(samples[skip:], samples.shape[0] - skip, rate, out)
+            self._feed(samples[skip:] if skip else samples, samples.shape[0] - skip, rate, out)
         return out
 
     def _rates(self, tau_rate: npt.ArrayLike | None) -> _Rates:
         """The push's rates, worked out once for all its hops."""
         if tau_rate is None:
             return self._unknown
-        rate = np.asarray(tau_rate, dtype=float).reshape(-1)
+        rate = np.asarray(tau_rate, dtype=float)
+        if rate.ndim != 1 or not rate.flags.c_contiguous:  # one layout: one compiled kernel
+            rate = np.ascontiguousarray(rate.reshape(-1))
         if rate.size != self.n_sources:
             raise ConfigError(f"tau_rate must have {self.n_sources} entries, got {rate.size}")
-        return _Rates.of(np.ascontiguousarray(rate))  # one layout: one compiled kernel
+        return _Rates.of(rate)
 
     def _feed(self, samples: np.ndarray | None, n: int, rate: _Rates,
               out: list[TdoaTracks]) -> None:
