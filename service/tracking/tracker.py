@@ -103,15 +103,7 @@ class TdoaTracker:
         self._frame = np.zeros((gcfg.frame_length, 2), dtype=np.float32)
         self._windowed = np.zeros((2, gcfg.frame_length), dtype=np.float32)
         self._tracks = [Track(reach=self._reach) for _ in range(self.n_sources)]
-        warm_up()  # the association kernels compiled (or loaded) now, not at a real-time hop
-        warm_up_step()
-        self._step = CompiledStep(tcfg, self._tracks,
-                                  gcfg.min_peak_separation_samples / sample_rate)
-        self._compiled_hop = tcfg.mode is AssociationMode.IDENTIFIED
-        self._refine: Refine | None = self._gccs[0].deflate if tcfg.joint_refinement else None
-        # band-coded: joint refinement only with a single band
-        self._joint = self._gccs[0] if tcfg.joint_refinement and len(self._gccs) == 1 else None
-        self._unknown = _Rates.of(np.full(self.n_sources, np.nan))
+        self._set_up_hops()
         self._learned: list[SourceIdentity | None] = [None] * self.n_sources
         self._profiles: FloatArray | None = None
         self._identifying: int | None = None
@@ -122,6 +114,22 @@ class TdoaTracker:
         self._blind_until = 0  # ring count before which windows still hold a lone source
         self._bad_until = -1  # ring count up to which windows hold a bad segment
         self._bad_check = FrameCheck.OK
+
+    def _set_up_hops(self) -> None:
+        """The tracking hop's helpers: the compiled step (identified mode), the joint
+        refinement, the rates of a push without any; its kernels compiled (or loaded) now,
+        not at a real-time hop."""
+        tcfg = self.config.tracker
+        warm_up()
+        warm_up_step()
+        self._step = CompiledStep(
+            tcfg, self._tracks, self.config.gcc.min_peak_separation_samples / self.sample_rate
+        )
+        self._compiled_hop = tcfg.mode is AssociationMode.IDENTIFIED
+        self._refine: Refine | None = self._gccs[0].deflate if tcfg.joint_refinement else None
+        # band-coded: joint refinement only with a single band
+        self._joint = self._gccs[0] if tcfg.joint_refinement and len(self._gccs) == 1 else None
+        self._unknown = _Rates.of(np.full(self.n_sources, np.nan))
 
     # ----------------------------------------------------------------- identification
     def begin_identification(self, source_index: int) -> None:
