@@ -72,14 +72,17 @@ def clamp_tau(
     arr = _finite_vector(tau, "tau")
     limit = max_tau * (1.0 + tolerance)
     if arr.size <= _SMALL:  # a few sources: plain floats, same results as the numpy path
-        values = arr.tolist()
-        if max(abs(v) for v in values) > limit:
-            raise GeometryError(
-                f"|tau| exceeds A = {max_tau * 1e6:.1f} us (d / c) for tau [us] = "
-                f"{np.round(arr * 1e6, 1).tolist()}"
-            )
-        clamped = np.array([min(max(v, -max_tau), max_tau) for v in values])
-        return clamped, np.array([abs(v) >= max_tau for v in values])
+        clamped, degenerate = [], []
+        for v in arr.tolist():
+            size = abs(v)
+            if size > limit:
+                raise GeometryError(
+                    f"|tau| exceeds A = {max_tau * 1e6:.1f} us (d / c) for tau [us] = "
+                    f"{np.round(arr * 1e6, 1).tolist()}"
+                )
+            clamped.append(min(max(v, -max_tau), max_tau))
+            degenerate.append(size >= max_tau)
+        return np.array(clamped), np.array(degenerate)
     absolute = np.abs(arr)
     if absolute.max() > limit:
         raise GeometryError(
@@ -159,7 +162,12 @@ class TdoaFeatures:
     def interaction(self, ell: npt.ArrayLike) -> FloatArray:
         """J_tau (n, 3) at these features for distances ell (n,) [m] (or one ell for all);
         read-only (it is kept for the next call with the same distances)."""
-        dist = _distances(ell, self.n)
+        given = np.asarray(ell, dtype=float)
+        if given.ndim == 1:  # kept for these values: they passed the checks when it was made
+            kept = self._jacobians.get(tuple(given.tolist()))
+            if kept is not None:
+                return kept
+        dist = _distances(given, self.n)
         key = tuple(dist.tolist())
         matrix = self._jacobians.get(key)
         if matrix is None:
