@@ -28,6 +28,7 @@ from service.dsp.fft import FftBackend, FftLagCurve, StereoSpectra, fft_curve_le
 from service.dsp.joint import JointRefiner
 from service.dsp.kernel import kernel_tables
 from service.dsp.peaks import SubGridKernel, pick_clean, pick_maxima
+from service.dsp.ring_buffer import RingBuffer
 from service.errors import ConfigError
 
 FloatArray = npt.NDArray[np.float64]
@@ -176,6 +177,12 @@ class GccPhat:
         """(2, n_fft/2 + 1) complex64 spectra of the windowed frame (n_fft, 2) float32 [FS],
         row 0 = microphone 1; a buffer of this object, valid until the next call."""
         return self._spectra(frame)
+
+    def spectra_of_ring(self, ring: RingBuffer) -> npt.NDArray[np.complex64]:
+        """``spectra`` of the ring's latest frame_length frames, windowed straight from the
+        ring (no copy of the frame first); the same buffer and values."""
+        ring.window_latest(self.window, self._spectra.input)
+        return self._spectra.transform()
 
     def forgetting_for(self, tau_rate: float | None) -> float:
         """Forgetting factor for an expected |tau_dot| [s/s] (None: the configured one)."""

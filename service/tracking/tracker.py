@@ -99,7 +99,6 @@ class TdoaTracker:
             self._gccs = [GccPhat(gcfg, sample_rate, self.mics.max_tau)]
         self._reach = self.mics.max_tau + gcfg.margin_samples / sample_rate
         self._ring = RingBuffer(gcfg.frame_length + gcfg.hop)
-        self._frame = np.zeros((gcfg.frame_length, 2), dtype=np.float32)
         self._tracks = [Track(reach=self._reach) for _ in range(self.n_sources)]
         self._set_up_hops()
         self._learned: list[SourceIdentity | None] = [None] * self.n_sources
@@ -307,7 +306,6 @@ class TdoaTracker:
 
     def _hop(self, end_index: int, rate: _Rates) -> TdoaTracks:
         """Analyse the window ending just before stream index ``end_index``."""
-        frame = self._ring.latest(self.config.gcc.frame_length, out=self._frame)
         last = self._last_hop_end
         dt = 0.0 if last is None else (end_index - last) / self.sample_rate
         self._last_hop_end = end_index
@@ -317,7 +315,7 @@ class TdoaTracker:
         elif written < self._blind_until:
             results = [g.empty(FrameCheck.OK) for g in self._gccs]  # no peaks: tracks coast
         else:
-            results = self._analyse(frame, self._rate_hint(rate))
+            results = self._analyse(self._rate_hint(rate))
         if self._identifying is not None:
             confs = self._identify_hop(results[0], dt)
         elif self._compiled_hop:
@@ -342,7 +340,7 @@ class TdoaTracker:
         gcfg = self.config.gcc
         if self._ring.total_written < gcfg.frame_length:
             return
-        self._spectra(self._ring.latest(gcfg.frame_length, out=self._frame))  # hop's scratch
+        self._spectra()  # the hop's scratch buffers
         results = [g.warm() for g in self._gccs]
         if self._identifying is None and all(r is not None for r in results):
             if self._compiled_hop:
@@ -363,16 +361,16 @@ class TdoaTracker:
         fastest = max([abs(ul[i] + bias) for i, bias in biases])
         return fastest if rate.any_known or fastest > 0 else None
 
-    def _analyse(self, frame: np.ndarray, rate_hint: float | None) -> list[GccResult]:
-        spec = self._spectra(frame)  # every segment of the frame already passed the checks
+    def _analyse(self, rate_hint: float | None) -> list[GccResult]:
+        spec = self._spectra()  # every segment of the window already passed the checks
         power = self._identifying is not None
         bands = self._profiles is not None
         return [g.process_spectra(spec, rate_hint, power, bands) for g in self._gccs]
 
-    def _spectra(self, frame: np.ndarray) -> np.ndarray:
-        """(2, n_bins) complex64 spectra of the windowed frame (n, 2): the first front-end's
+    def _spectra(self) -> np.ndarray:
+        """(2, n_bins) complex64 spectra of the ring's latest window: the first front-end's
         buffer, shared by every band's front-end for this hop."""
-        return self._gccs[0].spectra(frame)
+        return self._gccs[0].spectra_of_ring(self._ring)
 
     def _identify_hop(self, result: GccResult, dt: float) -> list[float]:
         assert self._identifying is not None and self._accumulator is not None
