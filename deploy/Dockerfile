@@ -21,7 +21,7 @@ RUN useradd --system --user-group --groups audio --create-home \
         --home-dir /var/lib/aural-servo --shell /usr/sbin/nologin aural-servo
 
 # The package, in the same venv path as the systemd units use. EXTRAS=fftw adds pyFFTW (FFTW is
-# GPL-licensed; ~1.5x less CPU per hop at 48 kHz): docker build --build-arg EXTRAS=fftw ...
+# GPL-licensed; ~1.4x less CPU in the front-end at 48 kHz): docker build --build-arg EXTRAS=fftw ...
 ARG EXTRAS=""
 COPY pyproject.toml README.md /src/
 COPY service /src/service

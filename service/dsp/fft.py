@@ -1,13 +1,13 @@
 """FFT plans of the front-end: the microphones' spectra and the lag curve, once per hop.
 
 With pyFFTW installed (``pip install 'aural-servo[fftw]'``; FFTW 3 is GPL-licensed, which is
-why it is an extra) the transforms run on FFTW plans measured once per size and process
-(0.2-1 s at construction, kept in FFTW's in-process wisdom, never inside a hop); without it,
-on scipy.fft. On the 2-vCPU build machine (one core, 2026-12-17): the two channels' float32
-rfft of a 6144-sample window take 21-35 us with FFTW against 61-67 us with scipy (2048: 5-10
-against 23 us), and the lag curve of the 48 kHz defaults (237 lags x 3066 bins), as one
-zero-padded inverse FFT, 20-50 us against ~105 us for the product with the 2.9 MB lag basis,
-which does not stay in the caches between hops.
+why it is an extra) the transforms run on FFTW plans made at construction (a few ms, never
+inside a hop); without it, on scipy.fft. On the 2-vCPU build machine (one core, warm caches,
+2026-12-17): the two channels' float32 rfft of a 6144-sample window take 24 us with FFTW
+against 61-67 us with scipy (2048 samples: 11 against 23 us), and the lag curve of the 48 kHz
+defaults (237 lags x 3066 bins), as one zero-padded inverse FFT of 24576 points, 74 us against
+92-105 us for the product with the 2.9 MB lag basis, which does not stay in the caches between
+hops.
 
 Both transforms write into buffers they own: a result is valid until the next call.
 """
@@ -25,10 +25,10 @@ from service.errors import ConfigError
 
 FloatArray = npt.NDArray[np.float64]
 
-# FFTW measures plans (it runs candidate algorithms on the buffers) instead of estimating
-# them: on this machine an estimated c2r plan of 24576 points ran at 81 us, a measured one at
-# 36-53 us. FFTW_PATIENT gained another 0-40 % for 8x the planning time (up to 17 s): not
-# worth a daemon's start-up.
+# Estimated plans, not measured ones: FFTW_MEASURE times candidate algorithms, so two processes
+# can choose different plans that round differently, and a campaign run would then depend on
+# the process it ran in (the test that a run is identical in any process failed). Measured
+# plans were 10-35 % faster here (the 24576-point c2r 53 against 74 us).
 _PLANNER = ("FFTW_ESTIMATE",)
 
 
@@ -79,7 +79,7 @@ class StereoSpectra:
             self._in = np.zeros((2, n), dtype=np.float32)
 
     def __reduce__(self) -> tuple[type, tuple[npt.NDArray[np.float32], FftBackend]]:
-        # FFTW plans cannot be pickled or copied: a copy plans again (from FFTW's wisdom)
+        # FFTW plans cannot be pickled or copied: a copy makes its own (the same estimated plan)
         return (type(self), (self.window, self.backend))
 
     @property
