@@ -221,7 +221,12 @@ def phat_average(spec: npt.NDArray[np.complex64], start: int, avg: npt.NDArray[n
     (Re, Im), the floor being ``epsilon`` times the mean of auto.
 
     Float32 throughout, as the spectra (a float64 forgetting factor made every product
-    complex128: 32 us per hop at 48 kHz, 12 us this way; relative change ~4e-7).
+    complex128: 32 us per hop at 48 kHz, 12 us this way; relative change ~4e-7). The spectra
+    must be finite and below ~1e18: with fastmath a NaN makes the division raise, and a square
+    that overflows would leave an infinite average that never decays. The callers judge every
+    sample first (``check_frame``: NaN / Inf, and a channel far beyond full scale). NumPy's
+    error model or a guard in the loop would change how LLVM vectorises the sums, and so
+    every result's rounding.
     """
     n = avg.size
     keep, new = np.float32(lam), np.float32(1.0 - lam)

@@ -15,7 +15,7 @@ Both transforms write into buffers they own: a result is valid until the next ca
 from __future__ import annotations
 
 import enum
-import importlib.util
+import functools
 
 import numpy as np
 import numpy.typing as npt
@@ -40,19 +40,29 @@ class FftBackend(enum.Enum):
     SCIPY = "scipy"  # scipy.fft (pocketfft)
 
 
+@functools.cache
+def _fftw_import_error() -> str | None:
+    """None when pyFFTW imports, else why not (a broken build fails at import, not at find)."""
+    try:
+        import pyfftw  # noqa: F401
+    except ImportError as exc:
+        return str(exc) or type(exc).__name__
+    return None
+
+
 def fftw_installed() -> bool:
-    """Whether pyFFTW can be imported (without importing it)."""
-    return importlib.util.find_spec("pyfftw") is not None
+    """Whether pyFFTW can be imported (tried once per process)."""
+    return _fftw_import_error() is None
 
 
 def resolve_backend(backend: FftBackend) -> FftBackend:
-    """AUTO resolved to FFTW or SCIPY; FFTW refused with a clear message when not installed."""
+    """AUTO resolved to FFTW or SCIPY; FFTW refused with a clear message when not importable."""
     if backend is FftBackend.AUTO:
         return FftBackend.FFTW if fftw_installed() else FftBackend.SCIPY
     if backend is FftBackend.FFTW and not fftw_installed():
         raise ConfigError(
-            "gcc.fft_backend = 'fftw' needs pyFFTW: pip install 'aural-servo[fftw]' "
-            "(or set it to 'auto' or 'scipy')"
+            "tdoa.gcc.fft_backend = 'fftw' needs pyFFTW: pip install 'aural-servo[fftw]' "
+            f"(or set it to 'auto' or 'scipy'); importing it failed: {_fftw_import_error()}"
         )
     return backend
 
@@ -67,6 +77,7 @@ class StereoSpectra:
     def __init__(self, window: npt.NDArray[np.float32], backend: FftBackend) -> None:
         n = int(window.size)
         self.window = window
+        self.requested = backend
         self.backend = resolve_backend(backend)
         self._plan = None
         if self.backend is FftBackend.FFTW:
@@ -79,8 +90,9 @@ class StereoSpectra:
             self._in = np.zeros((2, n), dtype=np.float32)
 
     def __reduce__(self) -> tuple[type, tuple[npt.NDArray[np.float32], FftBackend]]:
-        # FFTW plans cannot be pickled or copied: a copy makes its own (the same estimated plan)
-        return (type(self), (self.window, self.backend))
+        # FFTW plans cannot be pickled or copied: a copy makes its own (the same estimated
+        # plan); it resolves the backend asked for again, so AUTO unpickles where FFTW is absent
+        return (type(self), (self.window, self.requested))
 
     @property
     def input(self) -> npt.NDArray[np.float32]:
@@ -114,12 +126,11 @@ class FftLagCurve:
                  half: int) -> None:
         import pyfftw
 
+        why = fft_curve_refusal(frame_length, step_samples, band_start, n_bins, half)
+        if why is not None:
+            raise ConfigError(f"tdoa.gcc.lag_curve = 'fft': {why}")
         size = fft_curve_length(frame_length, step_samples)
-        if size is None or band_start + n_bins > frame_length // 2 + 1 or half > size // 2:
-            raise ConfigError(
-                f"no FFT lag curve for a {frame_length}-sample frame on a {step_samples}-sample "
-                "grid: the grid step must divide the frame into a longer transform"
-            )
+        assert size is not None  # refused above otherwise
         self.size, self._start, self._bins, self._half = size, band_start, n_bins, half
         # FFTW's unnormalised c2r gives 2 sum_k Re(Y_k exp(j 2 pi k m / M)) for 0 < k < M / 2,
         # and w_k tau_m = 2 pi k m / M: R = c2r / (2 K), the factor folded into the input
@@ -142,6 +153,20 @@ class FftLagCurve:
         self._plan.execute()
         h, out = self._half, self._out
         return np.concatenate((out[self.size - h + 1 :], out[:h])).astype(np.float64)
+
+
+def fft_curve_refusal(frame_length: int, step_samples: float, band_start: int, n_bins: int,
+                      half: int) -> str | None:
+    """Why no FFT lag curve can serve this frame, grid, band and lag range, or None."""
+    size = fft_curve_length(frame_length, step_samples)
+    if size is None:
+        return (f"the grid step ({step_samples} sample) must divide the {frame_length}-sample "
+                "frame into a longer transform of even length (0.25 or 0.5, not 1)")
+    if half > size // 2:
+        return f"the lag range ({half} grid steps) exceeds half the {size}-point transform"
+    if band_start < 1 or band_start + n_bins > frame_length // 2 + 1:
+        return f"the band (bins {band_start}-{band_start + n_bins - 1}) must exclude DC"
+    return None
 
 
 def fft_curve_length(frame_length: int, step_samples: float) -> int | None:

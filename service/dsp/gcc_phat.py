@@ -24,7 +24,7 @@ import numpy.typing as npt
 
 from service.dsp.compiled import lag_curve, phat_average, refine_peaks, segment_stats, warm_up
 from service.dsp.config import GccPhatConfig, LagCurveMethod, Weighting
-from service.dsp.fft import FftBackend, FftLagCurve, StereoSpectra, fft_curve_length
+from service.dsp.fft import FftBackend, FftLagCurve, StereoSpectra, fft_curve_refusal
 from service.dsp.joint import JointRefiner
 from service.dsp.kernel import kernel_tables
 from service.dsp.peaks import SubGridKernel, pick_clean, pick_maxima
@@ -33,6 +33,11 @@ from service.errors import ConfigError
 
 FloatArray = npt.NDArray[np.float64]
 ComplexArray = npt.NDArray[np.complex128]
+
+
+# a channel whose RMS exceeds 1000 FS: a corrupt float sample (the averaging's float32 squares
+# overflow near 1e19, ``compiled.phat_average``), judged as clipping
+_ABSURD_VARIANCE = 1e6
 
 
 class FrameCheck(enum.Enum):
@@ -53,6 +58,8 @@ def check_frame(frame: npt.NDArray[np.float32], config: GccPhatConfig) -> FrameC
     finite, var, clipped = segment_stats(chans, config.clip_level)
     if not finite:
         return FrameCheck.NON_FINITE
+    if float(var.max()) > _ABSURD_VARIANCE:  # no converter gives this: garbage, not sound
+        return FrameCheck.CLIPPED
     if float(var.min()) <= config.silence_rms**2:
         return FrameCheck.SILENT
     if clipped > max(1, int(config.max_clipped_fraction * chans.shape[1])):
@@ -278,18 +285,18 @@ class GccPhat:
         basis over 1 MiB: beyond that it leaves the caches between hops), else None."""
         cfg = self.config
         method = cfg.lag_curve
-        if method is LagCurveMethod.BASIS or cfg.weighting is not Weighting.PHAT:
+        if method is LagCurveMethod.BASIS:
             return None
-        fits = fft_curve_length(cfg.frame_length, cfg.grid_step_samples) is not None
+        refusal = fft_curve_refusal(cfg.frame_length, cfg.grid_step_samples, band_start,
+                                    self._omega.size, half)
+        if cfg.weighting is not Weighting.PHAT:
+            refusal = f"it serves PHAT only, not weighting = '{cfg.weighting.value}'"
+        elif self.fft_backend is not FftBackend.FFTW:
+            refusal = "it needs FFTW (pip install 'aural-servo[fftw]', fft_backend 'auto'/'fftw')"
         if method is LagCurveMethod.FFT:
-            if self.fft_backend is not FftBackend.FFTW or not fits:
-                raise ConfigError(
-                    "gcc.lag_curve = 'fft' needs FFTW (pyFFTW installed) and a grid step that "
-                    f"divides the {cfg.frame_length}-sample frame into a longer transform "
-                    f"(grid_step_samples = {cfg.grid_step_samples})"
-                )
-        elif self.fft_backend is not FftBackend.FFTW or not fits \
-                or self._half_basis.nbytes <= 1 << 20:
+            if refusal is not None:
+                raise ConfigError(f"tdoa.gcc.lag_curve = 'fft': {refusal}")
+        elif refusal is not None or self._half_basis.nbytes <= 1 << 20:
             return None
         return FftLagCurve(cfg.frame_length, cfg.grid_step_samples, band_start,
                            self._omega.size, half)

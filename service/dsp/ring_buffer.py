@@ -134,7 +134,9 @@ class RingBuffer:
         if n > self.available or self.channels != 2:
             raise ConfigError(f"cannot window {n} frames of {self.channels} channels: "
                               f"{self.available} available")
-        if out.shape != (2, n) or out.dtype != np.float32 or window.dtype != np.float32:
+        if window.dtype != np.float32:
+            raise ConfigError(f"window must be float32, got {window.dtype}")
+        if out.shape != (2, n) or out.dtype != np.float32:
             raise ConfigError(f"out must be float32 (2, {n}), got {out.dtype} {out.shape}")
         window_ring(self._data, self._total % self.capacity, window, out)
         return out

@@ -290,14 +290,18 @@ class TdoaTracker:
 
     def _check_segment(self, segment: np.ndarray | None = None) -> None:
         """Judge the hop's newest samples (``segment``, (hop, 2), when the caller has them at
-        hand, else read from the ring); a bad segment blinds every window that holds it.
+        hand, else read from the ring; at the first hop the whole window, whose older samples
+        no earlier hop judged); a bad segment blinds every window that holds it.
 
         Checking fixed hop-long segments (not the caller's blocks) keeps the result independent
         of how the stream was cut into blocks.
         """
         gcfg = self.config.gcc
-        if segment is None:
-            segment = self._ring.latest(min(gcfg.hop, self._ring.total_written))
+        total = self._ring.total_written
+        if total <= gcfg.frame_length:  # the first window: every sample in it is new
+            segment = self._ring.latest(total)
+        elif segment is None:
+            segment = self._ring.latest(gcfg.hop)
         check = check_frame(segment, gcfg)
         if check is not FrameCheck.OK:
             self._bad_check = check

@@ -9,12 +9,20 @@ import pytest
 
 import service.dsp.fft as fft_module
 from service.dsp.compiled import lag_curve
-from service.dsp.config import GccPhatConfig, LagCurveMethod
-from service.dsp.fft import FftBackend, StereoSpectra, fft_curve_length, resolve_backend
+from service.dsp.config import GccPhatConfig
+from service.dsp.fft import (
+    FftBackend,
+    StereoSpectra,
+    fft_curve_length,
+    fft_curve_refusal,
+    fftw_installed,
+    resolve_backend,
+)
 from service.dsp.gcc_phat import GccPhat
 from service.errors import ConfigError
 
-pytest.importorskip("pyfftw")  # in the test extra: CI always runs these
+# pyFFTW is in the test extra: CI runs these; a scipy-only install skips them, and says so
+needs_fftw = pytest.mark.skipif(not fftw_installed(), reason="pyFFTW is not installed")
 
 MAX_TAU = 0.2 / 343.0
 
@@ -27,6 +35,7 @@ def _pair(n: int, lead: int, seed: int = 0) -> np.ndarray:
     return np.stack([s[32 : 32 + n], late.astype(np.float32)], axis=1)
 
 
+@needs_fftw
 def test_fftw_and_scipy_spectra_agree_to_float32_rounding() -> None:
     frame = _pair(2048, 3)
     window = np.hanning(2049)[:2048].astype(np.float32)
@@ -38,6 +47,7 @@ def test_fftw_and_scipy_spectra_agree_to_float32_rounding() -> None:
     assert np.abs(fast - want).max() <= 1e-5 * np.abs(want).max()
 
 
+@needs_fftw
 @pytest.mark.parametrize(("fs", "grid", "band"), [
     (16000, 0.25, (50.0, 8000.0)), (48000, 0.25, (50.0, 24000.0)),
     (48000, 0.5, (50.0, 24000.0)), (16000, 0.5, (300.0, 5000.0)),  # a band inside the spectrum
@@ -59,6 +69,7 @@ def test_fft_lag_curve_equals_the_basis_product(fs: int, grid: float,
     assert got.taus[0] == pytest.approx(5 / 16000, abs=2e-6)
 
 
+@needs_fftw
 def test_auto_takes_the_fft_curve_where_the_basis_leaves_the_caches() -> None:
     at48 = GccPhat(GccPhatConfig.for_sample_rate(48000), 48000, MAX_TAU)
     at16 = GccPhat(GccPhatConfig.for_sample_rate(16000), 16000, MAX_TAU)
@@ -67,30 +78,47 @@ def test_auto_takes_the_fft_curve_where_the_basis_leaves_the_caches() -> None:
     scipy_only = GccPhat(GccPhatConfig.for_sample_rate(48000, fft_backend="scipy"), 48000,
                          MAX_TAU)
     assert scipy_only.fft_backend is FftBackend.SCIPY and not scipy_only.curve_by_fft
+    # a lag range beyond half the transform: AUTO falls back to the basis, 'fft' says why
+    wide = {"frame_length": 512, "hop": 128, "margin_samples": 16.0}
+    far = 250 / 48000  # 250 samples: 0.25-sample grid steps reach past 2048 / 2
+    assert not GccPhat(GccPhatConfig.for_sample_rate(48000, **wide), 48000, far).curve_by_fft
+    with pytest.raises(ConfigError, match="lag range"):
+        GccPhat(GccPhatConfig.for_sample_rate(48000, lag_curve="fft", **wide), 48000, far)
 
 
+@needs_fftw
 def test_the_fft_curve_refuses_what_it_cannot_do() -> None:
-    with pytest.raises(ConfigError, match="needs FFTW"):
+    with pytest.raises(ConfigError, match="it needs FFTW"):
         GccPhat(GccPhatConfig(lag_curve="fft", fft_backend="scipy"), 16000, MAX_TAU)
-    with pytest.raises(ConfigError, match="grid step"):
+    with pytest.raises(ConfigError, match=r"grid step \(0.3 sample\)"):
         GccPhat(GccPhatConfig(lag_curve="fft", grid_step_samples=0.3), 16000, MAX_TAU)
+    with pytest.raises(ConfigError, match="PHAT only"):
+        GccPhat(GccPhatConfig(lag_curve="fft", weighting="nonlin"), 16000, MAX_TAU)
+
+
+def test_the_fft_curve_length_and_its_refusals() -> None:
     assert fft_curve_length(2048, 0.25) == 8192
     assert fft_curve_length(2048, 1.0) is None  # no longer transform: the Nyquist bin differs
     assert fft_curve_length(2048, 0.3) is None
+    assert fft_curve_refusal(2048, 0.25, 7, 1000, 44) is None
+    assert "DC" in str(fft_curve_refusal(2048, 0.25, 0, 1000, 44))
+    assert "lag range" in str(fft_curve_refusal(2048, 0.25, 7, 1000, 5000))
 
 
 def test_fftw_asked_for_but_missing_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(fft_module, "fftw_installed", lambda: False)
+    monkeypatch.setattr(fft_module, "_fftw_import_error", lambda: "No module named 'pyfftw'")
     assert resolve_backend(FftBackend.AUTO) is FftBackend.SCIPY
-    with pytest.raises(ConfigError, match=r"pip install 'aural-servo\[fftw\]'"):
+    with pytest.raises(ConfigError, match=r"pip install 'aural-servo\[fftw\]'.*No module"):
         resolve_backend(FftBackend.FFTW)
 
 
-def test_a_copied_front_end_plans_again_and_gives_the_same_peaks() -> None:
-    gcc = GccPhat(GccPhatConfig.for_sample_rate(48000), 48000, MAX_TAU)
+@pytest.mark.parametrize("backend", ["auto", "scipy"])
+def test_a_copied_front_end_plans_again_and_gives_the_same_peaks(backend: str) -> None:
+    gcc = GccPhat(GccPhatConfig.for_sample_rate(48000, fft_backend=backend), 48000, MAX_TAU)
     frame = _pair(gcc.config.frame_length, 7)
     gcc.process(frame)
     twin = copy.deepcopy(gcc)
     a, b = gcc.process(frame), twin.process(frame)
-    assert np.array_equal(a.taus, b.taus) and np.array_equal(a.heights, b.heights)
-    assert LagCurveMethod("auto") is LagCurveMethod.AUTO
+    assert a.taus.size and np.array_equal(a.taus, b.taus)
+    assert np.array_equal(a.heights, b.heights)
+    assert twin.fft_backend is gcc.fft_backend

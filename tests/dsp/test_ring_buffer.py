@@ -78,5 +78,7 @@ def test_window_latest_is_the_windowed_latest_frame_bit_for_bit_across_wraps() -
     assert checked > 50
     with pytest.raises(ConfigError):
         ring.window_latest(window, np.zeros((2, 36), dtype=np.float32))
+    with pytest.raises(ConfigError, match="window must be float32"):
+        ring.window_latest(window.astype(np.float64), out)
     with pytest.raises(ConfigError):
         RingBuffer(100).window_latest(window, out)  # nothing written yet

@@ -108,6 +108,22 @@ def test_bad_block_gives_no_estimate_and_no_nan(mix, spoil: str) -> None:
     assert np.all(np.abs(last - np.array(TAUS)) < 10e-6)  # it recovers afterwards
 
 
+@pytest.mark.parametrize("spoil", ["nan", "absurd"])
+def test_a_bad_sample_in_the_first_window_is_judged_too(mix, spoil: str) -> None:
+    # the first hop's window is frame_length samples of which only the last hop was judged
+    # before: a NaN at sample 10 reached the averaging (it raised with fastmath, and had left
+    # the average NaN for ever before that), and a finite sample of 1e19 made it infinite
+    x = mix([const(TAUS[1])], 2 * FS, seed=3)
+    x[10, 0] = np.nan if spoil == "nan" else 1e19
+    tracker = TdoaTracker(TdoaConfig(), 1, D, FS)
+    tracker.begin_identification(0)
+    out = push_all(tracker, x, 0)
+    tracker.end_identification()
+    assert out[0].sources[0].confidence == 0.0  # the first window holds the bad sample
+    assert all(math.isfinite(o.sources[0].tau_s) for o in out)
+    assert tracker.identity_or_raise().taus()[0] == pytest.approx(TAUS[1], abs=3e-6)
+
+
 def test_crossing_sources_keep_identity_when_motion_is_given(mix) -> None:
     omega = math.radians(40.0)  # the array rotates: beta_i(t) = beta_i(0) - omega t
     beta0 = (math.radians(50.0), math.radians(-10.0))
