@@ -287,12 +287,13 @@ class GccPhat:
         method = cfg.lag_curve
         if method is LagCurveMethod.BASIS:
             return None
-        refusal = fft_curve_refusal(cfg.frame_length, cfg.grid_step_samples, band_start,
-                                    self._omega.size, half)
         if cfg.weighting is not Weighting.PHAT:
             refusal = f"it serves PHAT only, not weighting = '{cfg.weighting.value}'"
         elif self.fft_backend is not FftBackend.FFTW:
             refusal = "it needs FFTW (pip install 'aural-servo[fftw]', fft_backend 'auto'/'fftw')"
+        else:
+            refusal = fft_curve_refusal(cfg.frame_length, cfg.grid_step_samples, band_start,
+                                        self._omega.size, half)
         if method is LagCurveMethod.FFT:
             if refusal is not None:
                 raise ConfigError(f"tdoa.gcc.lag_curve = 'fft': {refusal}")

@@ -32,20 +32,34 @@ def band_coded_hop(tracks: list[Track], results: list[GccResult], dt: float, ul:
     """Predict every track by ``dt`` [s] at rates ``ul`` [s/s] (``kl``: given), give each its
     band's peak, update or coast (no merged tracks: the bands share no peak); returns each
     track's confidence for the hop."""
+    predict_all(tracks, dt, ul, kl, cfg)
+    valid = all(r.valid for r in results)
+    u = np.array(ul, dtype=float)
+    picks = band_coded_picks(tracks, results, u, cfg, joint) if valid else [None] * len(tracks)
+    crowd = crowding(tracks, cfg.interference_separation_s, cfg.interference_inflation)
+    return update_or_coast(tracks, picks, crowd, None, valid, ul, cfg)
+
+
+def predict_all(tracks: list[Track], dt: float, ul: list[float], kl: list[bool],
+                cfg: TrackerConfig) -> None:
+    """Propagate every track by ``dt`` [s] at rates ``ul`` [s/s] (``kl``: given)."""
     for i, t in enumerate(tracks):
         noise = cfg.rate_noise_aided if kl[i] else cfg.rate_noise_free
         if kl[i] and ul[i] == 0.0 and t.state is not TrackState.TRACKING:
             t.hold_still()  # commanded still, no measurement: static sources do not move
         t.predict(dt, ul[i], noise, cfg.tau_noise)
-    valid = all(r.valid for r in results)
-    u = np.array(ul, dtype=float)
-    picks = band_coded_picks(tracks, results, u, cfg, joint) if valid else [None] * len(tracks)
-    crowd = crowding(tracks, cfg.interference_separation_s, cfg.interference_inflation)
+
+
+def update_or_coast(tracks: list[Track], picks: list[Pick | None], crowd: list[float],
+                    merged: list[bool] | None, valid: bool, ul: list[float],
+                    cfg: TrackerConfig) -> list[float]:
+    """Update each track with its pick (crowding ``crowd`` inflates its variance), or coast
+    it (``merged``: it is heard inside another track's peak); each track's confidence."""
     confs = []
     for i, t in enumerate(tracks):
         pick = picks[i]
         if pick is None:
-            confs.append(coast(t, cfg, False, valid))
+            confs.append(coast(t, cfg, merged is not None and merged[i], valid))
             continue
         z, h, lag = pick
         if not t.started:

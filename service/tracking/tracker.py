@@ -320,17 +320,14 @@ class TdoaTracker:
             results = [g.empty(FrameCheck.OK) for g in self._gccs]  # no peaks: tracks coast
         else:
             results = self._analyse(self._rate_hint(rate))
-        if self._identifying is not None:
-            confs = self._identify_hop(results[0], dt)
-        elif self._compiled_hop:
-            sources = self._step.run(results[0], dt, rate.given, results[0].valid,
-                                     self._profiles, self._refine)
-            index = end_index - 1
-            return TdoaTracks(index, index / self.sample_rate, tuple(sources))
+        if self._identifying is None and self._compiled_hop:
+            sources = tuple(self._step.run(results[0], dt, rate.given, results[0].valid,
+                                           self._profiles, self._refine))
         else:
-            confs = band_coded_hop(self._tracks, results, dt, rate.ul, rate.kl,
-                                   self.config.tracker, self._joint)
-        sources = tuple(t.message(c) for t, c in zip(self._tracks, confs, strict=True))
+            confs = (self._identify_hop(results[0], dt) if self._identifying is not None else
+                     band_coded_hop(self._tracks, results, dt, rate.ul, rate.kl,
+                                    self.config.tracker, self._joint))
+            sources = tuple(t.message(c) for t, c in zip(self._tracks, confs, strict=True))
         index = end_index - 1
         return TdoaTracks(index, index / self.sample_rate, sources)
 

@@ -12,10 +12,10 @@ import pytest
 from service.dsp.gcc_phat import FrameCheck, GccResult
 from service.messages import SourceTdoa, TrackState
 from service.tracking.association import Pick, associate_identified, jointly_refined
-from service.tracking.compiled import measurement_var
+from service.tracking.band_coded import predict_all, update_or_coast
 from service.tracking.config import TrackerConfig
 from service.tracking.step import CompiledStep
-from service.tracking.tracks import Track, coast, crowding, merged_and_heard
+from service.tracking.tracks import Track, crowding, merged_and_heard
 
 REACH = 6.5e-4
 MIN_SEPARATION_S = 2.0 / 16000
@@ -36,11 +36,7 @@ def _python_hop(tracks: list[Track], result: GccResult, dt: float, rate: np.ndar
     known = np.isfinite(rate)
     u = np.where(known, rate, 0.0)
     ul, kl = u.tolist(), known.tolist()
-    for i, t in enumerate(tracks):
-        noise = cfg.rate_noise_aided if kl[i] else cfg.rate_noise_free
-        if kl[i] and ul[i] == 0.0 and t.state is not TrackState.TRACKING:
-            t.hold_still()
-        t.predict(dt, ul[i], noise, cfg.tau_noise)
+    predict_all(tracks, dt, ul, kl, cfg)
     valid = result.valid
     picks: list[Pick | None] = [None] * len(tracks)
     if valid:
@@ -50,20 +46,7 @@ def _python_hop(tracks: list[Track], result: GccResult, dt: float, rate: np.ndar
     crowd = crowding(tracks, cfg.interference_separation_s, cfg.interference_inflation)
     moving = [k and v != 0.0 for k, v in zip(kl, ul, strict=True)]
     merged = merged_and_heard(tracks, picks, result, cfg, moving) if valid else None
-    confs = []
-    for i, t in enumerate(tracks):
-        pick = picks[i]
-        if pick is None:
-            confs.append(coast(t, cfg, merged is not None and merged[i], valid))
-            continue
-        z, h, lag = pick
-        if not t.started:
-            t.start(z, cfg.init_std_s * 4, cfg.init_rate_std)
-        r = measurement_var(h, cfg.measurement_std_s, cfg.full_confidence_height) * crowd[i]
-        t.update(z, lag, ul[i], r, cfg.max_rate)
-        t.state = TrackState.TRACKING
-        t.confidence = min(1.0, max(0.0, h / cfg.full_confidence_height))
-        confs.append(t.confidence)
+    confs = update_or_coast(tracks, picks, crowd, merged, valid, ul, cfg)
     return [t.message(c) for t, c in zip(tracks, confs, strict=True)]
 
 
