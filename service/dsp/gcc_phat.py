@@ -25,19 +25,15 @@ import numpy.typing as npt
 from service.dsp.compiled import lag_curve, phat_average, refine_peaks, segment_stats, warm_up
 from service.dsp.config import GccPhatConfig, LagCurveMethod, Weighting
 from service.dsp.fft import FftBackend, FftLagCurve, StereoSpectra, fft_curve_refusal
-from service.dsp.joint import JointRefiner
-from service.dsp.kernel import kernel_tables
-from service.dsp.peaks import SubGridKernel, pick_clean, pick_maxima
+from service.dsp.joint import JointRefiner, JointTables
+from service.dsp.kernel import band_starts, kernel_tables, lag_basis
+from service.dsp.peaks import PeakTables, SubGridKernel, pick_clean, pick_maxima
 from service.dsp.ring_buffer import RingBuffer
+from service.dsp.ring_check import ABSURD_VARIANCE
 from service.errors import ConfigError
 
 FloatArray = npt.NDArray[np.float64]
 ComplexArray = npt.NDArray[np.complex128]
-
-
-# a channel whose RMS exceeds 1000 FS: a corrupt float sample (the averaging's float32 squares
-# overflow near 1e19, ``compiled.phat_average``), judged as clipping
-_ABSURD_VARIANCE = 1e6
 
 
 class FrameCheck(enum.Enum):
@@ -58,7 +54,7 @@ def check_frame(frame: npt.NDArray[np.float32], config: GccPhatConfig) -> FrameC
     finite, var, clipped = segment_stats(chans, config.clip_level)
     if not finite:
         return FrameCheck.NON_FINITE
-    if float(var.max()) > _ABSURD_VARIANCE:  # no converter gives this: garbage, not sound
+    if float(var.max()) > ABSURD_VARIANCE:  # no converter gives this: garbage, not sound
         return FrameCheck.CLIPPED
     if float(var.min()) <= config.silence_rms**2:
         return FrameCheck.SILENT
@@ -122,18 +118,18 @@ class GccPhat:
             raise ConfigError(f"band {low}-{high} Hz holds fewer than 4 FFT bins")
         self._sel = slice(int(sel[0]), int(sel[-1]) + 1)  # the band is contiguous
         self._omega = 2.0 * np.pi * freqs[sel]
-        self._edges = _band_starts(sel.size, config.signature_bands)
+        self._edges = band_starts(sel.size, config.signature_bands)
         self._counts = np.diff(np.append(self._edges, sel.size))
         self._band_scale = sel.size / self._counts  # mean over a band's bins, times n
         step = config.grid_step_samples / sample_rate
         reach = max_tau + config.margin_samples / sample_rate
         half = int(np.ceil(reach / step))
         self.lags = np.arange(-half, half + 1) * step
-        self._half_basis = _lag_basis(self.lags[half:], self._omega)  # lags >= 0
+        self._half_basis = lag_basis(self.lags[half:], self._omega)  # lags >= 0
         self._spectra = StereoSpectra(self.window, config.fft_backend)
         self._fft_curve = self._make_fft_curve(int(sel[0]), half + 1)
         if config.weighting is Weighting.NONLIN:
-            basis = _lag_basis(self.lags, self._omega) * np.float32(sel.size)
+            basis = lag_basis(self.lags, self._omega) * np.float32(sel.size)
             self._cos = np.ascontiguousarray(basis[:, 0::2])
             self._msin = np.ascontiguousarray(basis[:, 1::2])
         self._reach = reach
@@ -191,6 +187,20 @@ class GccPhat:
         ring.window_latest(self.window, self._spectra.input)
         return self._spectra.transform()
 
+    @property
+    def fft_input(self) -> npt.NDArray[np.float32]:
+        """(2, frame_length) float32: the windowed frame that ``transform`` reads."""
+        return self._spectra.input
+
+    def transform(self) -> npt.NDArray[np.complex64]:
+        """``spectra`` of the frame ``fft_input`` holds (the same buffer)."""
+        return self._spectra.transform()
+
+    @property
+    def band_start(self) -> int:
+        """The FFT bin of the band's first bin."""
+        return self._sel.start
+
     def forgetting_for(self, tau_rate: float | None) -> float:
         """Forgetting factor for an expected |tau_dot| [s/s] (None: the configured one)."""
         cfg = self.config
@@ -234,29 +244,41 @@ class GccPhat:
         with_bands : also fill ``band_coherence`` (zeros otherwise; the signatures need it).
         """
         lam = self.forgetting_for(tau_rate)
-        first = self._avg is None or self._auto is None
-        if first:
-            self._avg = np.empty(self._omega.size, dtype=np.complex64)
-            self._auto = np.empty(self._omega.size, dtype=np.float32)
-            self._age = 0.0
-        else:
-            self._age = lam * (self._age + self.config.hop)
+        avg, auto, first = self.averages()
+        self.age_by(lam, first)
         # PHAT on averaged spectra: <X2 X1*> / <|X1||X2|>, linear in the sources' contributions;
         # the weighted cross-spectrum as interleaved (Re, Im) floats for the lag-basis product
         gv = self._gv  # rewritten every hop: nothing keeps it past the hop
-        phat_average(spec, self._sel.start, self._avg, self._auto, lam, first,
-                     self.config.phat_epsilon, gv)
+        phat_average(spec, self._sel.start, avg, auto, lam, first, self.config.phat_epsilon, gv)
         if measure_power:
             x1, x2 = spec[0, self._sel], spec[1, self._sel]
             power = 0.5 * (np.abs(x1) ** 2 + np.abs(x2) ** 2)
             band_power = np.add.reduceat(power, self._edges) / self._counts
         else:
             band_power = np.zeros(self.n_bands)
-        curve = self._curve(gv)
+        curve = self.curve(gv)
         taus, heights, bands = self._refine(self._pick(curve), curve, gv, with_bands)
         return GccResult(
             taus, heights, bands, band_power, self.lag_s(), FrameCheck.OK, self._clean
         )
+
+    def averages(self) -> tuple[npt.NDArray[np.complex64], npt.NDArray[np.float32], bool]:
+        """The averaged <X2 X1*> (n,) complex64 and <|X1||X2|> (n,) float32 over the band's n
+        bins, and whether they hold nothing yet (this hop sets them, ``compiled.phat_average``'s
+        ``first``): allocated, at age 0, after ``reset``."""
+        if self._avg is None or self._auto is None:
+            self._avg = np.empty(self._omega.size, dtype=np.complex64)
+            self._auto = np.empty(self._omega.size, dtype=np.float32)
+            self._age = 0.0
+            return self._avg, self._auto, True
+        return self._avg, self._auto, False
+
+    def age_by(self, lam: float, first: bool) -> float:
+        """One hop's averaging at forgetting factor ``lam`` ages the estimate (not the first
+        hop's, which starts it); the new ``lag_s`` [s]."""
+        if not first:
+            self._age = lam * (self._age + self.config.hop)
+        return self.lag_s()
 
     def warm(self) -> GccResult | None:
         """The last hop's peaks again, from the weighted cross-spectrum that hop left, changing
@@ -266,10 +288,31 @@ class GccPhat:
         if self._avg is None:
             return None
         gv = self._gv
-        curve = self._curve(gv)
+        curve = self.curve(gv)
         taus, heights, bands = self._refine(self._pick(curve), curve, gv, True)
         return GccResult(taus, heights, bands, np.zeros(self.n_bands), self.lag_s(),
                          FrameCheck.OK, self._clean)
+
+    @property
+    def weighted(self) -> npt.NDArray[np.float32]:
+        """(2 n,) float32: the hop's weighted cross-spectrum over the band's n bins, interleaved
+        (Re, Im) (``compiled.phat_average`` writes it; rewritten every hop)."""
+        return self._gv
+
+    def peak_tables(self) -> PeakTables | None:
+        """CLEAN's and the Newton refinement's tables, for compiled callers that pick and refine
+        as ``process_spectra`` does; None unless this front-end does so (PHAT with CLEAN)."""
+        if not self._clean:
+            return None
+        cfg, sub = self.config, self._subgrid
+        return PeakTables(self._grid_kernel, cfg.max_peaks, float(cfg.min_relative_height),
+                          max(self._block_reach, 1), sub.kx, sub.kv, sub.step_s,
+                          float(sub.min_height), self._half_basis, self._omega, self._edges,
+                          self._band_scale, self.lags, float(self._reach))
+
+    def joint_tables(self) -> JointTables | None:
+        """``deflate``'s kernel arguments for compiled callers; None unless PHAT (no deflation)."""
+        return self._joint.tables() if self.config.weighting is Weighting.PHAT else None
 
     def deflate(self, taus: FloatArray, heights: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Joint refinement of the peaks known to be sources (``service.dsp.joint``): remove
@@ -302,7 +345,7 @@ class GccPhat:
         return FftLagCurve(cfg.frame_length, cfg.grid_step_samples, band_start,
                            self._omega.size, half)
 
-    def _curve(self, gv: npt.NDArray[np.float32]) -> FloatArray:
+    def curve(self, gv: npt.NDArray[np.float32]) -> FloatArray:
         """The correlation on the coarse lag grid (2 h - 1,), from the weighted spectrum."""
         if self._fft_curve is not None:
             return self._fft_curve(gv)
@@ -344,18 +387,3 @@ class GccPhat:
                             self._band_scale, self.lags, self._reach,
                             self.config.weighting is Weighting.PHAT, with_bands)
 
-
-def _lag_basis(lags: FloatArray, omega: FloatArray) -> npt.NDArray[np.float32]:
-    """Float32 basis (n_lags, 2 n_bins), interleaved (cos, -sin) per bin and divided by n_bins,
-    that maps the weighted cross-spectrum viewed as (Re, Im) pairs to
-    R(tau) = mean_k Re(G_k exp(j w_k tau)) on ``lags`` [s]."""
-    phase = np.outer(lags, omega)
-    out = np.empty((lags.size, 2 * omega.size))
-    out[:, 0::2], out[:, 1::2] = np.cos(phase), -np.sin(phase)
-    return (out / omega.size).astype(np.float32)
-
-
-def _band_starts(n_bins: int, n_bands: int) -> npt.NDArray[np.intp]:
-    """Start index of each of ``n_bands`` near-equal contiguous groups of ``n_bins`` bins."""
-    n_bands = max(1, min(n_bands, n_bins))
-    return np.unique(np.linspace(0, n_bins, n_bands + 1).astype(np.intp)[:-1])

@@ -13,6 +13,8 @@ the cost was that of the Python around the arithmetic.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 import numpy.typing as npt
 
@@ -23,6 +25,24 @@ FloatArray = npt.NDArray[np.float64]
 _PASSES = 2
 _MIN_GAP_SAMPLES = 1.5  # merged main lobes below this: the model does not hold
 _MAX_SHIFT_SAMPLES = 0.25  # sidelobe biases are a fraction of a sample
+
+
+class JointTables(NamedTuple):
+    """``joint_refine``'s arguments after the peaks, as one argument of compiled callers
+    (``JointRefiner.tables``): the kernel tables kv, kd on x0 + i / per [s], k2 [1/s^2], the
+    reach and the largest shift [s], the sample rate [Hz], the smallest gap [samples] and the
+    passes."""
+
+    x0: float
+    per: float
+    kv: FloatArray
+    kd: FloatArray
+    k2: float
+    reach: float
+    cap: float
+    sample_rate: float
+    min_gap_samples: float
+    passes: int
 
 
 class JointRefiner:
@@ -41,6 +61,11 @@ class JointRefiner:
         self._reach = float(reach)
         self._rate = float(sample_rate)
         self._cap = _MAX_SHIFT_SAMPLES / sample_rate
+
+    def tables(self) -> JointTables:
+        """What ``refine`` passes to the kernel besides the peaks."""
+        return JointTables(self._x0, self._per_s, self._kv, self._kd, self._k2, self._reach,
+                           self._cap, self._rate, _MIN_GAP_SAMPLES, _PASSES)
 
     def refine(self, taus: FloatArray, heights: FloatArray) -> tuple[FloatArray, FloatArray]:
         """taus (k,) [s], heights (k,) -> refined taus (k,) [s], amplitudes (k,).

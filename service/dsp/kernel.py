@@ -1,4 +1,5 @@
-"""Kernel of the PHAT correlation, K(x) = mean_k cos(w_k x), tabulated for the joint refinement.
+"""Kernel of the PHAT correlation, K(x) = mean_k cos(w_k x), tabulated for the joint refinement;
+the lag basis and the signature bands of a front-end's band (``gcc_phat.GccPhat``).
 
 The tables depend only on the band (w_k [rad/s]) and the lag reach [s]; they are computed once
 per process for each (band, reach) and shared: callers must not modify them.
@@ -34,3 +35,19 @@ def _kernel_tables_cached(omega_bytes: bytes, reach: float) -> tuple[FloatArray,
         kph *= omega
         kd[a:b] = -kph.mean(axis=1)
     return kx, kv, kd  # left writeable: np.interp copies read-only tables on every call
+
+
+def lag_basis(lags: FloatArray, omega: FloatArray) -> npt.NDArray[np.float32]:
+    """Float32 basis (n_lags, 2 n_bins), interleaved (cos, -sin) per bin and divided by n_bins,
+    that maps the weighted cross-spectrum viewed as (Re, Im) pairs to
+    R(tau) = mean_k Re(G_k exp(j w_k tau)) on ``lags`` [s]."""
+    phase = np.outer(lags, omega)
+    out = np.empty((lags.size, 2 * omega.size))
+    out[:, 0::2], out[:, 1::2] = np.cos(phase), -np.sin(phase)
+    return (out / omega.size).astype(np.float32)
+
+
+def band_starts(n_bins: int, n_bands: int) -> npt.NDArray[np.intp]:
+    """Start index of each of ``n_bands`` near-equal contiguous groups of ``n_bins`` bins."""
+    n_bands = max(1, min(n_bands, n_bins))
+    return np.unique(np.linspace(0, n_bins, n_bands + 1).astype(np.intp)[:-1])

@@ -7,6 +7,7 @@ indices (k,) highest first, k <= ``max_peaks``; the caller refines lags and heig
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -76,3 +77,30 @@ def pick_clean(
     sub = subgrid if subgrid is not None else _NO_SUBGRID
     return clean_pick(np.ascontiguousarray(curve, dtype=np.float64), grid_kernel, max_peaks,
                       min_relative, block_reach, sub.kx, sub.kv, sub.step_s, sub.min_height)
+
+
+class PeakTables(NamedTuple):
+    """What CLEAN (``pick_clean``) and the Newton refinement (``compiled.refine_peaks``) of one
+    PHAT front-end read, as one argument of compiled callers (``GccPhat.peak_tables``).
+
+    grid_kernel (2 L - 1,) K(m step); max_peaks; min_relative; block_reach [grid steps];
+    kx [s], kv (m,) the fine kernel table and step_s [s], min_height: ``SubGridKernel``;
+    half_basis (h, 2 n) float32 the lag basis of the lags >= 0; omega (n,) [rad/s];
+    band_starts (n_bands,), band_scale (n_bands,): the signature bands; lags (L,) [s] the grid;
+    reach [s] the refined lags' bound.
+    """
+
+    grid_kernel: FloatArray
+    max_peaks: int
+    min_relative: float
+    block_reach: int
+    kx: FloatArray
+    kv: FloatArray
+    step_s: float
+    min_height: float
+    half_basis: npt.NDArray[np.float32]
+    omega: FloatArray
+    band_starts: npt.NDArray[np.intp]
+    band_scale: FloatArray
+    lags: FloatArray
+    reach: float

@@ -52,6 +52,11 @@ class RingBuffer:
         """Frames that can be read back now: min(total_written, capacity)."""
         return min(self._total, self.capacity)
 
+    def storage(self) -> tuple[Float32Array, int]:
+        """The ring's array (capacity, channels) and the row just after the newest frame
+        (``total_written`` modulo the capacity): for compiled readers; do not write to it."""
+        return self._data, self._total % self._data.shape[0]
+
     def write(self, block: npt.ArrayLike) -> None:
         """Copy ``block`` (n, channels) into the ring (any n >= 0; only the last capacity kept).
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numba
 import numpy as np
@@ -257,6 +257,19 @@ def step_parameters(cfg: TrackerConfig) -> FloatArray:
     ], dtype=np.float64)
 
 
+class StepTables(NamedTuple):
+    """The kernels' parameters and buffers for a caller that runs them inside its own compiled
+    hop (``fused``): ``step_parameters``, the limits of cleaned peaks, ``likelihood_cost``,
+    and the picks (n,), scratch (N_SCRATCH, n) and messages (n, N_OUT) of ``CompiledStep``."""
+
+    par: FloatArray
+    limits: FloatArray
+    use_best: bool
+    picks: IntArray
+    scratch: FloatArray
+    out: FloatArray
+
+
 class CompiledStep:
     """``TdoaTracker``'s tracking hop of the identified mode, on ``tracks`` (the tracker's).
 
@@ -281,6 +294,8 @@ class CompiledStep:
         self._scratch = np.zeros((N_SCRATCH, n))
         self._out = np.zeros((n, N_OUT))
         self._live_biases: list[tuple[int, float]] = []
+        self.tables = StepTables(self._par, self._limits[True], self._use_best, self._picks,
+                                 self._scratch, self._out)
 
     def release(self) -> None:
         """The tracks' state back in the ``Track`` objects (they are current from now on)."""
@@ -307,10 +322,23 @@ class CompiledStep:
         ``dt`` [s] at the given rates ``rate`` (n,) [s/s] (non-finite: not known); ``refine``
         (``GccPhat.deflate``) refines the picked peaks jointly, None: not at all. Returns the
         tracks' messages."""
+        self._hop(self.packed(), result, dt, rate, valid, profiles, refine)
+        return self.messages()
+
+    def packed(self) -> FloatArray:
+        """The packed tracks (n, N_COLUMNS) that the kernels update, taken from the ``Track``
+        objects first unless the array holds their state already."""
         if not self._holds:
             self._packed[:] = _packed(self._tracks)
             self._holds = True
-        self._hop(self._packed, result, dt, rate, valid, profiles, refine)
+        return self._packed
+
+    def signature_profiles(self, profiles: FloatArray | None) -> FloatArray:
+        """The profiles the association compares signatures with (none: an empty array)."""
+        return profiles if profiles is not None and self._signatures else _NO_PROFILES
+
+    def messages(self) -> list[SourceTdoa]:
+        """The messages of the hop just run (``_out``); its live tracks' biases kept."""
         messages, live = [], []
         for i, (tau, std, conf, state, bias, is_live) in enumerate(self._out.tolist()):
             messages.append(SourceTdoa(tau, std, conf, _STATES[int(state)]))
@@ -330,10 +358,9 @@ class CompiledStep:
              valid: bool, profiles: FloatArray | None, refine: Refine | None) -> None:
         """The kernels and the joint refinement on ``packed``; the messages into ``_out``."""
         scratch = self._scratch
-        use_signature = profiles is not None and self._signatures
         count = predict_and_associate(
             packed, dt, rate, valid, result.taus, result.heights, result.band_coherence,
-            result.lag_s, profiles if use_signature else _NO_PROFILES,
+            result.lag_s, self.signature_profiles(profiles),
             self._limits[result.cleaned], self._use_best, self._par, self._picks, scratch,
         )
         if refine is not None and count >= 2:  # ``association.jointly_refined``

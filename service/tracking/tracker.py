@@ -19,15 +19,16 @@ estimate, the tracks coast and report confidence 0. It raises ConfigError only o
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Sequence
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from service.dsp.gcc_phat import FrameCheck, GccPhat, GccResult, check_frame
+from service.dsp.gcc_phat import FrameCheck, GccPhat, GccResult
 from service.dsp.ring_buffer import RingBuffer
+from service.dsp.ring_check import OK, CheckLimits, check_ring
+from service.dsp.ring_check import warm_up as warm_up_check
 from service.errors import ConfigError
 from service.geometry import SPEED_OF_SOUND, MicPair
 from service.messages import AudioBlock, TdoaTracks, TrackState
@@ -35,33 +36,20 @@ from service.tracking.association import expected_profiles
 from service.tracking.band_coded import band_coded_hop, band_coded_picks
 from service.tracking.compiled import measurement_var, warm_up
 from service.tracking.config import AssociationMode, TdoaConfig
+from service.tracking.fused import FusedHop
+from service.tracking.fused import warm_up as warm_up_fused
 from service.tracking.identification import (
     IdentificationAccumulator,
     Identity,
     SourceIdentity,
 )
+from service.tracking.rates import Rates
 from service.tracking.step import CompiledStep, Refine
 from service.tracking.step import warm_up as warm_up_step
 from service.tracking.tracks import Track
 
 FloatArray = npt.NDArray[np.float64]
-
-
-class _Rates(NamedTuple):
-    """A push's tau rates, worked out once for all its hops: the given ones (n,) [s/s]
-    (NaN: not known), as float64; u, the known ones or 0, and which are known, as lists."""
-
-    given: FloatArray
-    ul: list[float]
-    kl: list[bool]
-    any_known: bool
-
-    @classmethod
-    def of(cls, given: FloatArray) -> _Rates:
-        values = given.tolist()
-        kl = [math.isfinite(v) for v in values]
-        ul = [v if k else 0.0 for v, k in zip(values, kl, strict=True)]
-        return cls(given, ul, kl, any(kl))
+_VERDICTS = (FrameCheck.OK, FrameCheck.NON_FINITE, FrameCheck.SILENT, FrameCheck.CLIPPED)
 
 
 class TdoaTracker:
@@ -119,6 +107,8 @@ class TdoaTracker:
         tcfg = self.config.tracker
         warm_up()
         warm_up_step()
+        warm_up_check()
+        warm_up_fused()
         self._step = CompiledStep(
             tcfg, self._tracks, self.config.gcc.min_peak_separation_samples / self.sample_rate
         )
@@ -126,7 +116,12 @@ class TdoaTracker:
         self._refine: Refine | None = self._gccs[0].deflate if tcfg.joint_refinement else None
         # band-coded: joint refinement only with a single band
         self._joint = self._gccs[0] if tcfg.joint_refinement and len(self._gccs) == 1 else None
-        self._unknown = _Rates.of(np.full(self.n_sources, np.nan))
+        self._unknown = Rates.of(np.full(self.n_sources, np.nan))
+        self._limits = CheckLimits.of(self.config.gcc)
+        # a PHAT front-end with CLEAN: the hops in three compiled calls (``fused``)
+        fusable = self._compiled_hop and self._gccs[0].peak_tables() is not None
+        self._fused = FusedHop(self._gccs[0], self._step, tcfg.joint_refinement) \
+            if fusable else None
 
     # ----------------------------------------------------------------- identification
     def begin_identification(self, source_index: int) -> None:
@@ -254,7 +249,7 @@ class TdoaTracker:
             self._feed(samples[skip:] if skip else samples, samples.shape[0] - skip, rate, out)
         return out
 
-    def _rates(self, tau_rate: npt.ArrayLike | None) -> _Rates:
+    def _rates(self, tau_rate: npt.ArrayLike | None) -> Rates:
         """The push's rates, worked out once for all its hops."""
         if tau_rate is None:
             return self._unknown
@@ -263,17 +258,13 @@ class TdoaTracker:
             rate = np.ascontiguousarray(rate.reshape(-1))
         if rate.size != self.n_sources:
             raise ConfigError(f"tau_rate must have {self.n_sources} entries, got {rate.size}")
-        return _Rates.of(rate)
+        return Rates.of(rate)
 
-    def _feed(self, samples: np.ndarray | None, n: int, rate: _Rates,
+    def _feed(self, samples: np.ndarray | None, n: int, rate: Rates,
               out: list[TdoaTracks]) -> None:
         pos = 0
         start = self._stream_start or 0
         hop = self.config.gcc.hop
-        # the block's own samples are the ring's (float32, so no rounding) and a C-ordered
-        # slice is laid out as the ring's: the check can read them there
-        direct = samples is not None and samples.dtype == np.float32 and \
-            samples.flags.c_contiguous
         while pos < n:
             room = self._next_end - self._ring.total_written
             take = min(n - pos, room)
@@ -283,37 +274,43 @@ class TdoaTracker:
                 self._ring.write(samples[pos : pos + take])
             pos += take
             if take == room:
-                fresh = samples[pos - hop : pos] if direct and take >= hop else None  # type: ignore[index]
-                self._check_segment(fresh)
-                out.append(self._hop(start + self._next_end, rate))
+                fused = self._check_segment()
+                out.append(self._hop(start + self._next_end, rate, fused))
                 self._next_end += hop
 
-    def _check_segment(self, segment: np.ndarray | None = None) -> None:
-        """Judge the hop's newest samples (``segment``, (hop, 2), when the caller has them at
-        hand, else read from the ring; at the first hop the whole window, whose older samples
-        no earlier hop judged); a bad segment blinds every window that holds it.
+    def _check_segment(self) -> bool:
+        """Judge the hop's newest samples in the ring (at the first hop the whole window, whose
+        older samples no earlier hop judged); a bad segment blinds every window that holds it.
+        Returns whether the fused hop analyses this window: it is then windowed into the FFT's
+        input already (``ring_check.check_and_window``).
 
         Checking fixed hop-long segments (not the caller's blocks) keeps the result independent
         of how the stream was cut into blocks.
         """
         gcfg = self.config.gcc
         total = self._ring.total_written
-        if total <= gcfg.frame_length:  # the first window: every sample in it is new
-            segment = self._ring.latest(total)
-        elif segment is None:
-            segment = self._ring.latest(gcfg.hop)
-        check = check_frame(segment, gcfg)
-        if check is not FrameCheck.OK:
-            self._bad_check = check
-            until = self._ring.total_written - gcfg.hop + gcfg.frame_length
-            self._bad_until = max(self._bad_until, until)
+        n = total if total <= gcfg.frame_length else gcfg.hop  # the first window: all new
+        fused = self._fused is not None and self._identifying is None and \
+            total > self._bad_until and total >= self._blind_until
+        gcc = self._gccs[0]
+        code = check_ring(self._ring, n, self._limits, gcc.window, gcc.fft_input, fused)
+        if code == OK:
+            return fused
+        self._bad_check = _VERDICTS[code]
+        self._bad_until = max(self._bad_until, total - gcfg.hop + gcfg.frame_length)
+        return False
 
-    def _hop(self, end_index: int, rate: _Rates) -> TdoaTracks:
-        """Analyse the window ending just before stream index ``end_index``."""
+    def _hop(self, end_index: int, rate: Rates, fused: bool = False) -> TdoaTracks:
+        """Analyse the window ending just before stream index ``end_index`` (``fused``: by
+        the fused hop, on the frame ``_check_segment`` windowed)."""
         last = self._last_hop_end
         dt = 0.0 if last is None else (end_index - last) / self.sample_rate
         self._last_hop_end = end_index
         written = self._ring.total_written
+        if fused:
+            assert self._fused is not None
+            sources = tuple(self._fused.run(dt, rate.given, self._profiles))
+            return TdoaTracks(end_index - 1, (end_index - 1) / self.sample_rate, sources)
         if written <= self._bad_until:
             results = [g.empty(self._bad_check) for g in self._gccs]
         elif written < self._blind_until:
@@ -351,7 +348,7 @@ class TdoaTracker:
                 band_coded_picks(self._tracks, results, np.zeros(self.n_sources),  # type: ignore[arg-type]
                                  self.config.tracker, self._joint)
 
-    def _rate_hint(self, rate: _Rates) -> float | None:
+    def _rate_hint(self, rate: Rates) -> float | None:
         """Largest expected |tau_dot| [s/s] of a live track (sets the averaging memory)."""
         if self._identifying is not None:
             return None

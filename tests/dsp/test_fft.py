@@ -61,7 +61,7 @@ def test_fft_lag_curve_equals_the_basis_product(fs: int, grid: float,
     frame = _pair(fast.config.frame_length, 5 * fs // 16000)
     for _ in range(3):  # averaged over hops: the same state in both
         got, want = fast.process(frame), ref.process(frame)
-    curve = fast._curve(fast._gv)
+    curve = fast.curve(fast._gv)
     assert curve.shape == fast.lags.shape
     assert np.abs(curve - lag_curve(ref._half_basis, ref._gv)).max() < 1e-6
     assert got.taus == pytest.approx(want.taus, abs=1e-10)  # 0.1 ns
