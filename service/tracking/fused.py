@@ -23,6 +23,7 @@ recorded scenes against the separate path).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numba
 import numpy as np
@@ -52,6 +53,8 @@ from service.tracking.step import (
 )
 
 FloatArray = npt.NDArray[np.float64]
+# ``pick_and_track`` splits its tables at these counts (literal there)
+assert (len(PeakTables._fields), len(StepTables._fields)) == (14, 6)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -92,15 +95,22 @@ def rate_and_average(packed: FloatArray, rate: FloatArray, forgetting: float,
 
 
 @numba.njit(cache=True, nogil=True)
-def pick_and_track(curve: FloatArray, gv: npt.NDArray[np.float32], pk: PeakTables,
-                   with_bands: bool, packed: FloatArray, dt: float, rate: FloatArray,
-                   lag_s: float, profiles: FloatArray, st: StepTables, joint: bool,
-                   jt: JointTables) -> None:
+def pick_and_track(curve: FloatArray, gv: npt.NDArray[np.float32], with_bands: bool,
+                   packed: FloatArray, dt: float, rate: FloatArray, lag_s: float,
+                   profiles: FloatArray, joint: bool, *tables: Any) -> None:
     """Step 5 of the hop: CLEAN on ``curve`` (``peaks.pick_clean``), the refinement of its
     peaks (``compiled.refine_peaks``), then ``CompiledStep``'s hop on them (a valid frame):
     the tracks ``packed`` predicted by ``dt`` [s] at ``rate``, associated, jointly refined
     (``joint``: ``GccPhat.deflate``, when two or more took a peak), updated or coasted; the
-    messages' values in ``st.out``."""
+    messages' values in the step's ``out``.
+
+    ``tables``: the fields of ``PeakTables``, ``StepTables`` and ``JointTables`` one after the
+    other, each an argument of its own (numba types a tuple argument in Python: a namedtuple
+    of arrays cost ~8 us per call, its fields ~1.5).
+    """
+    pk = PeakTables(*tables[:14])  # literal bounds: numba slices a tuple only by constants
+    st = StepTables(*tables[14:20])
+    jt = JointTables(*tables[20:])
     idx = clean_pick(curve, pk.grid_kernel, pk.max_peaks, pk.min_relative, pk.block_reach,
                      pk.kx, pk.kv, pk.step_s, pk.min_height)
     taus, heights, bands = refine_peaks(idx, curve, pk.half_basis, gv, pk.omega,
@@ -128,7 +138,7 @@ class FusedHop:
             raise ValueError("the fused hop needs a PHAT front-end with CLEAN")
         cfg = gcc.config
         self._gcc, self._step, self._joint = gcc, step, joint
-        self._peaks, self._tables = peaks, tables
+        self._tables = (*peaks, *step.tables, *tables)
         self._start = gcc.band_start
         self._forgetting = (float(cfg.forgetting), float(cfg.min_forgetting),
                             cfg.hop / gcc.sample_rate, float(cfg.smear_budget_s))
@@ -145,9 +155,8 @@ class FusedHop:
         lam = rate_and_average(packed, rate, *self._forgetting, spec, self._start, avg, auto,
                                first, self._epsilon, gv)
         lag_s = gcc.age_by(lam, first)
-        pick_and_track(gcc.curve(gv), gv, self._peaks, profiles is not None, packed, dt, rate,
-                       lag_s, step.signature_profiles(profiles), step.tables, self._joint,
-                       self._tables)
+        pick_and_track(gcc.curve(gv), gv, profiles is not None, packed, dt, rate, lag_s,
+                       step.signature_profiles(profiles), self._joint, *self._tables)
         return step.messages()
 
 
@@ -170,5 +179,5 @@ def warm_up() -> None:
     joint = JointTables(table[0], 4.0, np.cos(table), -np.sin(table), -1.0, 1.0, 1e-5,
                         16000.0, 1.5, 2)
     for profiles in (np.zeros((0, 1)), np.ones((2, 1))):
-        pick_and_track(np.array([0.0, 1.0, 0.2, 0.5, 0.0]), gv, peaks, True, packed, 0.03, rate,
-                       0.07, profiles, steps, True, joint)
+        pick_and_track(np.array([0.0, 1.0, 0.2, 0.5, 0.0]), gv, True, packed, 0.03, rate, 0.07,
+                       profiles, True, *peaks, *steps, *joint)
