@@ -292,8 +292,8 @@ class CompiledStep:
         self._holds = False  # the packed array holds the tracks' state, the objects are stale
         self._picks = np.full(n, -1, dtype=np.intp)
         self._scratch = np.zeros((N_SCRATCH, n))
-        self._out = np.zeros((n, N_OUT))
-        self._live_biases: list[tuple[int, float]] = []
+        self._out = np.zeros((n, N_OUT))  # the last hop's messages (``warm`` has its own)
+        self._warm_out = np.zeros((n, N_OUT))
         self.tables = StepTables(self._par, self._limits[True], self._use_best, self._picks,
                                  self._scratch, self._out)
 
@@ -310,8 +310,8 @@ class CompiledStep:
 
     def live_biases(self) -> list[tuple[int, float]]:
         """(index, b [s/s]) of each live track (started, not lost)."""
-        if self._holds:
-            return self._live_biases
+        if self._holds:  # as the last hop left them (worked out here: few hops ask)
+            return [(i, row[4]) for i, row in enumerate(self._out.tolist()) if row[5] != 0.0]
         lost = TrackState.LOST
         return [(i, t.rate_bias) for i, t in enumerate(self._tracks)
                 if t.started and t.state is not lost]
@@ -322,7 +322,7 @@ class CompiledStep:
         ``dt`` [s] at the given rates ``rate`` (n,) [s/s] (non-finite: not known); ``refine``
         (``GccPhat.deflate``) refines the picked peaks jointly, None: not at all. Returns the
         tracks' messages."""
-        self._hop(self.packed(), result, dt, rate, valid, profiles, refine)
+        self._hop(self.packed(), result, dt, rate, valid, profiles, refine, self._out)
         return self.messages()
 
     def packed(self) -> FloatArray:
@@ -338,25 +338,22 @@ class CompiledStep:
         return profiles if profiles is not None and self._signatures else _NO_PROFILES
 
     def messages(self) -> list[SourceTdoa]:
-        """The messages of the hop just run (``_out``); its live tracks' biases kept."""
-        messages, live = [], []
-        for i, (tau, std, conf, state, bias, is_live) in enumerate(self._out.tolist()):
-            messages.append(SourceTdoa(tau, std, conf, _STATES[int(state)]))
-            if is_live != 0.0:
-                live.append((i, bias))
-        self._live_biases = live
-        return messages
+        """The messages of the hop just run (``_out``)."""
+        states = _STATES
+        return [SourceTdoa(tau, std, conf, states[int(state)])
+                for tau, std, conf, state, _, _ in self._out.tolist()]
 
     def warm(self, result: GccResult, rate: FloatArray, profiles: FloatArray | None,
              refine: Refine | None) -> None:
         """``run`` on ``result`` (``GccPhat.warm``'s) and a copy of the tracks, changing no
         state: the next hop finds the kernels in the caches (``TdoaTracker.warm``)."""
         copy = self._packed.copy() if self._holds else _packed(self._tracks)
-        self._hop(copy, result, 0.0, rate, True, profiles, refine)
+        self._hop(copy, result, 0.0, rate, True, profiles, refine, self._warm_out)
 
     def _hop(self, packed: FloatArray, result: GccResult, dt: float, rate: FloatArray,
-             valid: bool, profiles: FloatArray | None, refine: Refine | None) -> None:
-        """The kernels and the joint refinement on ``packed``; the messages into ``_out``."""
+             valid: bool, profiles: FloatArray | None, refine: Refine | None,
+             out: FloatArray) -> None:
+        """The kernels and the joint refinement on ``packed``; the messages into ``out``."""
         scratch = self._scratch
         count = predict_and_associate(
             packed, dt, rate, valid, result.taus, result.heights, result.band_coherence,
@@ -368,7 +365,7 @@ class CompiledStep:
                                 scratch[PICKED_HEIGHT, :count].copy())
             scratch[PICKED_TAU, :count] = refined
         update_and_coast(packed, self._picks, result.heights, result.lag_s, valid, self._par,
-                         scratch, self._out)
+                         scratch, out)
 
 
 def _packed(tracks: list[Track]) -> FloatArray:
