@@ -1,4 +1,5 @@
-"""``aural-servo doctor``: is this machine ready? PortAudio, capture devices, Zenoh, config."""
+"""``aural-servo doctor``: is this machine ready? Config, tracker, PortAudio, capture devices,
+Zenoh, home."""
 
 from __future__ import annotations
 
@@ -46,6 +47,22 @@ def _check_zenoh(config: ServiceConfig) -> tuple[bool, str]:
     )
 
 
+def _check_tracker(config: ServiceConfig) -> tuple[bool, str]:
+    """Build the TDOA tracker as ``run`` would: the settings that depend on what is installed
+    (pyFFTW) or on the rate and spacing (the FFT lag curve) are judged only there."""
+    from service.pipeline.build import build_tracker
+
+    try:
+        gcc = build_tracker(config).front_end
+    except AuralServoError as exc:
+        return False, str(exc)
+    curve = "one inverse FFT" if gcc.curve_by_fft else "the lag basis"
+    return True, (
+        f"{config.source.sample_rate} Hz, {gcc.config.frame_length}-sample window: FFT by "
+        f"{gcc.fft_backend.value}, lag curve by {curve}"
+    )
+
+
 def register(commands: argparse._SubParsersAction) -> None:
     parser = commands.add_parser("doctor", help="check PortAudio, devices, Zenoh and the config")
     add_config_argument(parser)
@@ -67,6 +84,8 @@ def handle(args: argparse.Namespace) -> int:
         )
     except AuralServoError as exc:
         checks["config"] = (False, str(exc))
+    if config is not None:
+        checks["tracker"] = _check_tracker(config)
     checks["portaudio"] = _check_portaudio()
     if config is not None:
         checks["zenoh"] = _check_zenoh(config)

@@ -6,7 +6,7 @@ import enum
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from service.dsp.fft import FftBackend
+from service.dsp.fft import FftBackend, fft_curve_length
 
 
 class Weighting(enum.Enum):
@@ -133,4 +133,19 @@ class GccPhatConfig(BaseModel):
             raise ValueError("band_hz must be (low, high) with low < high [Hz]")
         if self.min_forgetting > self.forgetting:
             raise ValueError("min_forgetting must not exceed forgetting")
+        if self.lag_curve is LagCurveMethod.FFT:
+            self._check_fft_curve()
         return self
+
+    def _check_fft_curve(self) -> None:
+        """What ``lag_curve = 'fft'`` needs that the section alone tells (whether pyFFTW is
+        installed, and the band and lag range, are judged when the front-end is built)."""
+        if self.weighting is not Weighting.PHAT:
+            raise ValueError(f"lag_curve = 'fft' serves weighting 'phat' only, not "
+                             f"'{self.weighting.value}'")
+        if self.fft_backend is FftBackend.SCIPY:
+            raise ValueError("lag_curve = 'fft' needs fft_backend 'fftw' or 'auto' (pyFFTW)")
+        if fft_curve_length(self.frame_length, self.grid_step_samples) is None:
+            raise ValueError(f"lag_curve = 'fft': grid_step_samples {self.grid_step_samples} "
+                             f"must divide the {self.frame_length}-sample frame into a longer "
+                             "transform of even length (0.25 or 0.5, not 1)")

@@ -173,6 +173,11 @@ class TdoaTracker:
         return self.identity_or_raise()
 
     @property
+    def front_end(self) -> GccPhat:
+        """The (first) GCC-PHAT front-end: its FFT backend and lag-curve method (``doctor``)."""
+        return self._gccs[0]
+
+    @property
     def identity(self) -> Identity | None:
         """The learned identity once every source is identified (or loaded), else None."""
         if any(s is None for s in self._learned):

@@ -193,3 +193,24 @@ def test_doctor_reports_a_bad_config_and_a_bad_home(folder: Path, wav: Path) -> 
     lines = result.stdout.splitlines()
     assert any(line.startswith("FAIL config:") and "colour" in line for line in lines), lines
     assert any(line.startswith("FAIL home:") and "version 3" in line for line in lines), lines
+
+
+def test_doctor_builds_the_tracker_and_says_which_fft_it_uses(
+    folder: Path, wav: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The settings that depend on what is installed are judged by building the tracker: an
+    FFT lag curve asked for where pyFFTW does not import is a FAIL line naming the fix."""
+    from service.dsp import fft as fft_module
+
+    config = wav_run_config(folder / "doctor_fft.toml", wav, '[tdoa.gcc]\nlag_curve = "fft"\n')
+    result = cli_inprocess("doctor", "--config", str(config))
+    lines = [line for line in result.stdout.splitlines() if "tracker: " in line]
+    assert len(lines) == 1, result.stdout
+    if fft_module.fftw_installed():
+        assert lines[0].startswith("ok") and "lag curve by one inverse FFT" in lines[0], lines
+    monkeypatch.setattr(fft_module, "_fftw_import_error", lambda: "No module named 'pyfftw'")
+    result = cli_inprocess("doctor", "--config", str(config))
+    assert result.returncode == 1 and "Traceback" not in result.stderr
+    lines = [line for line in result.stdout.splitlines() if "tracker: " in line]
+    assert len(lines) == 1 and lines[0].startswith("FAIL tracker:"), result.stdout
+    assert "pip install 'aural-servo[fftw]'" in lines[0], lines[0]

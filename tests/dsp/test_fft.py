@@ -6,6 +6,7 @@ import copy
 
 import numpy as np
 import pytest
+from pydantic import ValidationError
 
 import service.dsp.fft as fft_module
 from service.dsp.compiled import lag_curve
@@ -86,14 +87,21 @@ def test_auto_takes_the_fft_curve_where_the_basis_leaves_the_caches() -> None:
         GccPhat(GccPhatConfig.for_sample_rate(48000, lag_curve="fft", **wide), 48000, far)
 
 
-@needs_fftw
-def test_the_fft_curve_refuses_what_it_cannot_do() -> None:
+def test_the_config_refuses_an_fft_curve_the_section_rules_out() -> None:
+    with pytest.raises(ValidationError, match="needs fft_backend 'fftw' or 'auto'"):
+        GccPhatConfig(lag_curve="fft", fft_backend="scipy")
+    with pytest.raises(ValidationError, match=r"grid_step_samples 0\.3 must divide"):
+        GccPhatConfig(lag_curve="fft", grid_step_samples=0.3)
+    with pytest.raises(ValidationError, match="serves weighting 'phat' only"):
+        GccPhatConfig(lag_curve="fft", weighting="nonlin")
+
+
+def test_an_fft_curve_without_pyfftw_is_refused_when_built(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setattr(fft_module, "_fftw_import_error", lambda: "No module named 'pyfftw'")
     with pytest.raises(ConfigError, match="it needs FFTW"):
-        GccPhat(GccPhatConfig(lag_curve="fft", fft_backend="scipy"), 16000, MAX_TAU)
-    with pytest.raises(ConfigError, match=r"grid step \(0.3 sample\)"):
-        GccPhat(GccPhatConfig(lag_curve="fft", grid_step_samples=0.3), 16000, MAX_TAU)
-    with pytest.raises(ConfigError, match="PHAT only"):
-        GccPhat(GccPhatConfig(lag_curve="fft", weighting="nonlin"), 16000, MAX_TAU)
+        GccPhat(GccPhatConfig(lag_curve="fft"), 16000, MAX_TAU)
 
 
 def test_the_fft_curve_length_and_its_refusals() -> None:
