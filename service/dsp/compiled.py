@@ -355,14 +355,20 @@ def window_ring(data: npt.NDArray[np.float32], end: int, window: npt.NDArray[np.
     FFT's input read straight from the ring (``RingBuffer.window_latest``), the same float32
     products as ``np.multiply(frame.T, window)`` on a copied frame."""
     cap, n = data.shape[0], window.size
-    row = (end - n) % cap
-    for i in range(n):
-        w = window[i]
-        out[0, i] = data[row, 0] * w
-        out[1, i] = data[row, 1] * w
-        row += 1
-        if row == cap:
-            row = 0
+    start = (end - n) % cap
+    first = min(n, cap - start)  # frames before the wrap: two loops, no test per frame
+    _window_rows(data[start : start + first], window, out, 0)
+    _window_rows(data[: n - first], window, out, first)
+
+
+@numba.njit(cache=True, nogil=True)
+def _window_rows(rows: npt.NDArray[np.float32], window: npt.NDArray[np.float32],
+                 out: npt.NDArray[np.float32], at: int) -> None:
+    """out[:, at + i] = rows[i] * window[at + i] for the contiguous ring rows (m, 2)."""
+    for i in range(rows.shape[0]):
+        w = window[at + i]
+        out[0, at + i] = rows[i, 0] * w
+        out[1, at + i] = rows[i, 1] * w
 
 
 def warm_up() -> None:

@@ -49,30 +49,49 @@ class CheckLimits(NamedTuple):
 
 
 @numba.njit(cache=True, nogil=True)
-def _channel_stats(data: Float32Array, start: int, n: int, ch: int,
-                   clip_level: float) -> tuple[bool, float, int]:
-    """``segment_stats`` of one channel of the n ring rows from ``start`` (wrapping): (all
-    finite, variance of the samples less their first one, samples with |x| >= clip_level)."""
+def _rows_stats(data: Float32Array, lo: int, hi: int, first0: float, first1: float,
+                clip_level: float, acc: npt.NDArray[np.float64]) -> bool:
+    """Rows lo ... hi - 1 of the ring added to ``acc`` (6,): per channel the sums of x - first
+    and of its square, and the samples with |x| >= clip_level; False at a non-finite sample.
+    Both channels in one pass: four independent float64 chains instead of two after two (each
+    sum still in sample order, so the same to the bit as ``segment_stats``)."""
+    total0, square0, clipped0 = acc[0], acc[1], acc[2]
+    total1, square1, clipped1 = acc[3], acc[4], acc[5]
+    for row in range(lo, hi):
+        x0 = float(data[row, 0])
+        x1 = float(data[row, 1])
+        if not (np.isfinite(x0) and np.isfinite(x1)):
+            return False
+        d0 = x0 - first0  # removes a DC offset exactly before squaring
+        d1 = x1 - first1
+        total0 += d0
+        square0 += d0 * d0
+        total1 += d1
+        square1 += d1 * d1
+        clipped0 += 1.0 if abs(x0) >= clip_level else 0.0
+        clipped1 += 1.0 if abs(x1) >= clip_level else 0.0
+    acc[0], acc[1], acc[2] = total0, square0, clipped0
+    acc[3], acc[4], acc[5] = total1, square1, clipped1
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
+def _segment_stats(data: Float32Array, start: int, n: int,
+                   clip_level: float) -> tuple[bool, float, float, int]:
+    """``segment_stats`` of the n ring rows from ``start`` (wrapping): (all finite, the
+    variance of each channel's samples less its first one, samples with |x| >= clip_level)."""
     cap = data.shape[0]
-    row = start
-    first = float(data[row, ch])
-    total = 0.0
-    square = 0.0
-    clipped = 0
-    for _ in range(n):
-        x = float(data[row, ch])
-        if not np.isfinite(x):
-            return False, 0.0, 0
-        d = x - first  # removes a DC offset exactly before squaring
-        total += d
-        square += d * d
-        if abs(x) >= clip_level:
-            clipped += 1
-        row += 1
-        if row == cap:
-            row = 0
-    mean = total / n
-    return True, square / n - mean * mean, clipped
+    first0, first1 = float(data[start, 0]), float(data[start, 1])
+    acc = np.zeros(6)
+    head = min(n, cap - start)  # rows before the wrap, then the rest from row 0
+    if not _rows_stats(data, start, start + head, first0, first1, clip_level, acc):
+        return False, 0.0, 0.0, 0
+    if not _rows_stats(data, 0, n - head, first0, first1, clip_level, acc):
+        return False, 0.0, 0.0, 0
+    mean0, mean1 = acc[0] / n, acc[3] / n
+    var0 = acc[1] / n - mean0 * mean0
+    var1 = acc[4] / n - mean1 * mean1
+    return True, var0, var1, int(acc[2] + acc[5])
 
 
 @numba.njit(cache=True, nogil=True)
@@ -84,18 +103,15 @@ def check_and_window(data: Float32Array, end: int, n: int, clip_level: float,
     is OK and ``windowed``, ``out`` (2, window.size) also gets the latest window.size frames
     times ``window``, channel-major (``compiled.window_ring``)."""
     start = (end - n) % data.shape[0]
-    finite0, var0, clipped0 = _channel_stats(data, start, n, 0, clip_level)
-    if not finite0:
-        return NON_FINITE
-    finite1, var1, clipped1 = _channel_stats(data, start, n, 1, clip_level)
-    if not finite1:
+    finite, var0, var1, clipped = _segment_stats(data, start, n, clip_level)
+    if not finite:
         return NON_FINITE
     # the order of check_frame's tests: max of the variances, then their min, then clipping
     if var0 > absurd_var or var1 > absurd_var:  # no converter gives this: garbage, not sound
         return CLIPPED
     if var0 <= silence_var or var1 <= silence_var:
         return SILENT
-    if clipped0 + clipped1 > max_clipped:
+    if clipped > max_clipped:
         return CLIPPED
     if windowed:
         window_ring(data, end, window, out)
