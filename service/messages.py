@@ -109,6 +109,27 @@ class TdoaTracks:
         return np.array([s.confidence for s in self.sources], dtype=float)
 
 
+_new = object.__new__
+
+
+def source_tdoa(tau_s: float, std_s: float, confidence: float, state: TrackState) -> SourceTdoa:
+    """``SourceTdoa(tau_s, std_s, confidence, state)``, made in half the time, for a producer
+    of one per source per hop (``CompiledStep.messages``): the frozen dataclass's ``__init__``
+    assigns each field through ``object.__setattr__`` (~1.5 us for four on the build machine),
+    this fills the instance's ``__dict__`` in one update, the same keys in the same order, so
+    the value compares, hashes, prints and pickles as the constructor's."""
+    obj = _new(SourceTdoa)
+    obj.__dict__.update(tau_s=tau_s, std_s=std_s, confidence=confidence, state=state)
+    return obj
+
+
+def tdoa_tracks(sample_index: int, time_s: float, sources: tuple[SourceTdoa, ...]) -> TdoaTracks:
+    """``TdoaTracks(sample_index, time_s, sources)`` made as ``source_tdoa`` makes its value."""
+    obj = _new(TdoaTracks)
+    obj.__dict__.update(sample_index=sample_index, time_s=time_s, sources=sources)
+    return obj
+
+
 @dataclass(frozen=True)
 class Twist2D:
     """Planar velocity command in the robot base frame (REP 103: x forward, y left, z up).

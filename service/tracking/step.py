@@ -27,7 +27,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from service.messages import SourceTdoa, TrackState
+from service.messages import SourceTdoa, TrackState, source_tdoa
 from service.tracking.association import _limits_of
 from service.tracking.compiled import AssociationLimits, associate_peaks, measurement_var
 from service.tracking.tracks import Track
@@ -339,8 +339,8 @@ class CompiledStep:
 
     def messages(self) -> list[SourceTdoa]:
         """The messages of the hop just run (``_out``)."""
-        states = _STATES
-        return [SourceTdoa(tau, std, conf, states[int(state)])
+        states, made = _STATES, source_tdoa
+        return [made(tau, std, conf, states[int(state)])
                 for tau, std, conf, state, _, _ in self._out.tolist()]
 
     def warm(self, result: GccResult, rate: FloatArray, profiles: FloatArray | None,

@@ -27,11 +27,11 @@ import numpy.typing as npt
 
 from service.dsp.gcc_phat import FrameCheck, GccPhat, GccResult
 from service.dsp.ring_buffer import RingBuffer
-from service.dsp.ring_check import OK, CheckLimits, check_ring
+from service.dsp.ring_check import OK, RingCheck
 from service.dsp.ring_check import warm_up as warm_up_check
 from service.errors import ConfigError
 from service.geometry import SPEED_OF_SOUND, MicPair
-from service.messages import AudioBlock, TdoaTracks, TrackState
+from service.messages import AudioBlock, TdoaTracks, TrackState, tdoa_tracks
 from service.tracking.association import expected_profiles
 from service.tracking.band_coded import band_coded_hop, band_coded_picks
 from service.tracking.compiled import measurement_var, warm_up
@@ -117,7 +117,8 @@ class TdoaTracker:
         # band-coded: joint refinement only with a single band
         self._joint = self._gccs[0] if tcfg.joint_refinement and len(self._gccs) == 1 else None
         self._unknown = Rates.of(np.full(self.n_sources, np.nan))
-        self._limits = CheckLimits.of(self.config.gcc)
+        gcc = self._gccs[0]
+        self._check = RingCheck(self._ring, self.config.gcc, gcc.window, gcc.fft_input)
         # a PHAT front-end with CLEAN: the hops in three compiled calls (``fused``)
         fusable = self._compiled_hop and self._gccs[0].peak_tables() is not None
         self._fused = FusedHop(self._gccs[0], self._step, tcfg.joint_refinement) \
@@ -292,15 +293,13 @@ class TdoaTracker:
         Checking fixed hop-long segments (not the caller's blocks) keeps the result independent
         of how the stream was cut into blocks.
         """
-        gcfg = self.config.gcc
         total = self._ring.total_written
-        n = total if total <= gcfg.frame_length else gcfg.hop  # the first window: all new
         fused = self._fused is not None and self._identifying is None and \
             total > self._bad_until and total >= self._blind_until
-        gcc = self._gccs[0]
-        code = check_ring(self._ring, n, self._limits, gcc.window, gcc.fft_input, fused)
+        code = self._check(total, fused)
         if code == OK:
             return fused
+        gcfg = self.config.gcc
         self._bad_check = _VERDICTS[code]
         self._bad_until = max(self._bad_until, total - gcfg.hop + gcfg.frame_length)
         return False
@@ -314,8 +313,9 @@ class TdoaTracker:
         written = self._ring.total_written
         if fused:
             assert self._fused is not None
-            sources = tuple(self._fused.run(dt, rate.given, self._profiles))
-            return TdoaTracks(end_index - 1, (end_index - 1) / self.sample_rate, sources)
+            index = end_index - 1
+            return tdoa_tracks(index, index / self.sample_rate,
+                               tuple(self._fused.run(dt, rate.given, self._profiles)))
         if written <= self._bad_until:
             results = [g.empty(self._bad_check) for g in self._gccs]
         elif written < self._blind_until:
