@@ -273,6 +273,11 @@ class GccPhat:
             return self._avg, self._auto, True
         return self._avg, self._auto, False
 
+    @property
+    def age(self) -> float:
+        """The averaged estimate's age beyond half a frame [samples] (``lag_s``'s)."""
+        return self._age
+
     def age_by(self, lam: float, first: bool) -> float:
         """One hop's averaging at forgetting factor ``lam`` ages the estimate (not the first
         hop's, which starts it); the new ``lag_s`` [s]."""

@@ -29,7 +29,13 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from service.dsp.compiled import clean_pick, joint_refine, phat_average, refine_peaks
+from service.dsp.compiled import (
+    clean_pick,
+    joint_refine,
+    lag_curve,
+    phat_average,
+    refine_peaks,
+)
 from service.dsp.gcc_phat import GccPhat
 from service.dsp.joint import JointTables
 from service.dsp.peaks import PeakTables
@@ -128,6 +134,30 @@ def pick_and_track(curve: FloatArray, gv: npt.NDArray[np.float32], with_bands: b
     update_and_coast(packed, st.picks, heights, lag_s, True, st.par, scratch, st.out)
 
 
+@numba.njit(cache=True, nogil=True)
+def average_and_track(packed: FloatArray, rate: FloatArray, forgetting: float,
+                      min_forgetting: float, hop_s: float, smear_budget_s: float,
+                      spec: npt.NDArray[np.complex64], start: int,
+                      avg: npt.NDArray[np.complex64], auto: npt.NDArray[np.float32],
+                      first: bool, epsilon: float, gv: npt.NDArray[np.float32], age: float,
+                      hop: int, frame_length: int, sample_rate: int, with_bands: bool,
+                      dt: float, profiles: FloatArray, joint: bool, *tables: Any) -> float:
+    """Steps 3-5 of the hop in one call when the lag curve is the basis product
+    (``compiled.lag_curve`` on the ``PeakTables``' half basis): ``rate_and_average``, the
+    age of the estimate after it, the curve and ``pick_and_track``. ``age`` [samples] is the
+    front-end's before the hop (``GccPhat.age``); returns the forgetting factor, with which the
+    caller ages the front-end (``GccPhat.age_by``). Three dispatches and the Python between
+    them cost ~4 us a hop at 16 kHz; the arguments are those of the three kernels."""
+    lam = rate_and_average(packed, rate, forgetting, min_forgetting, hop_s, smear_budget_s,
+                           spec, start, avg, auto, first, epsilon, gv)
+    if not first:  # ``GccPhat.age_by`` and ``lag_s``, operation for operation
+        age = lam * (age + hop)
+    lag_s = (age + frame_length / 2.0) / sample_rate
+    curve = lag_curve(tables[8], gv)  # ``PeakTables.half_basis``
+    pick_and_track(curve, gv, with_bands, packed, dt, rate, lag_s, profiles, joint, *tables)
+    return lam
+
+
 class FusedHop:
     """Steps 2-5 of the hop (module docstring) for one PHAT front-end with CLEAN and the
     compiled tracking step; ``joint``: refine the picked peaks jointly."""
@@ -143,6 +173,8 @@ class FusedHop:
         self._forgetting = (float(cfg.forgetting), float(cfg.min_forgetting),
                             cfg.hop / gcc.sample_rate, float(cfg.smear_budget_s))
         self._epsilon = float(cfg.phat_epsilon)
+        self._sizes = (cfg.hop, cfg.frame_length, gcc.sample_rate)
+        self._basis = not gcc.curve_by_fft  # the curve inside the compiled call
 
     def run(self, dt: float, rate: FloatArray, profiles: FloatArray | None) -> list[SourceTdoa]:
         """One hop on the frame that ``check_and_window`` windowed into the FFT's input: ``dt``
@@ -152,6 +184,13 @@ class FusedHop:
         spec = gcc.transform()
         avg, auto, first = gcc.averages()
         packed, gv = step.packed(), gcc.weighted
+        if self._basis:
+            lam = average_and_track(packed, rate, *self._forgetting, spec, self._start, avg,
+                                    auto, first, self._epsilon, gv, gcc.age, *self._sizes,
+                                    profiles is not None, dt, step.signature_profiles(profiles),
+                                    self._joint, *self._tables)
+            gcc.age_by(lam, first)
+            return step.messages()
         lam = rate_and_average(packed, rate, *self._forgetting, spec, self._start, avg, auto,
                                first, self._epsilon, gv)
         lag_s = gcc.age_by(lam, first)
@@ -161,7 +200,7 @@ class FusedHop:
 
 
 def warm_up() -> None:
-    """Compile (or load from the cache) both kernels for the types the tracker passes."""
+    """Compile (or load from the cache) the kernels for the types the tracker passes."""
     packed, rate = np.zeros((2, N_COLUMNS)), np.zeros(2)
     packed[:, REACH], packed[:, STARTED], packed[:, P00] = 1e-3, 1.0, 1e-10
     spec = np.ones((2, 4), dtype=np.complex64)
@@ -181,3 +220,6 @@ def warm_up() -> None:
     for profiles in (np.zeros((0, 1)), np.ones((2, 1))):
         pick_and_track(np.array([0.0, 1.0, 0.2, 0.5, 0.0]), gv, True, packed, 0.03, rate, 0.07,
                        profiles, True, *peaks, *steps, *joint)
+        average_and_track(packed, rate, 0.9, 0.5, 0.03, 1e-5, spec, 1, avg, auto, True, 1e-3,
+                          gv, 0.0, 512, 2048, 16000, True, 0.03, profiles, True, *peaks, *steps,
+                          *joint)
