@@ -1,4 +1,4 @@
-"""A tracking hop of the identified mode in three compiled calls and one FFT (``TdoaTracker``).
+"""The identified mode's tracking hop in two or three compiled calls and an FFT (``TdoaTracker``).
 
 The hop used to be a dozen compiled kernels (the check of the newest samples, the windowing,
 the averaging, the lag curve, CLEAN, the refinement, the two tracking steps, the joint
@@ -13,6 +13,9 @@ refinement), each behind a few Python calls that checked and unpacked arguments,
 4. the lag curve (``GccPhat.curve``: the basis product, or the inverse FFT at 48 kHz);
 5. ``pick_and_track``: CLEAN, the refinement, and the tracking step with its joint refinement
    (``step.CompiledStep``), the messages' values left in the step's ``out``.
+
+With the basis product for the curve, steps 3-5 are one call (``average_and_track``): two
+compiled calls and the FFT a hop; the FFT curve (48 kHz) is a pyFFTW call between 3 and 5.
 
 Each kernel calls the very ones the separate path calls, in the same order on the same arrays,
 and its own arithmetic is that of the Python it replaces (no fastmath, Python's ``min`` /
