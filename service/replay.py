@@ -15,19 +15,26 @@ from service.config import IdentificationConfig, ServiceConfig
 from service.errors import ConfigError
 from service.home import HomeFile
 from service.pipeline.build import build_pipeline
-from service.pipeline.pipeline import HopResult
+from service.pipeline.pipeline import HopResult, ServicePipeline
 from service.sources import WavSourceConfig, make_source
+from service.sources.base import FrameSource
 
 
 @dataclass
 class ReplaySummary:
+    """What a replay took: ``setup_s`` [s] to build the pipeline (compiled kernels loaded from
+    numba's cache, FFT planned) and open the file, then ``wall_s`` [s] to process ``audio_s``
+    [s] of audio in ``hops`` hops."""
+
     hops: int = 0
     audio_s: float = 0.0
     wall_s: float = 0.0
+    setup_s: float = 0.0
 
     @property
     def speed(self) -> float:
-        """Audio seconds per wall second."""
+        """Audio seconds per wall second of processing (the set-up excluded: it does not grow
+        with the recording)."""
         return self.audio_s / self.wall_s if self.wall_s > 0 else 0.0
 
 
@@ -69,17 +76,27 @@ def replay(config: ServiceConfig, home: HomeFile) -> Iterator[HopResult]:
     """Every hop of the recording, in order."""
     pipeline = build_pipeline(config, home)
     with make_source(config.source) as source:
-        while (block := source.read()) is not None:
-            yield from pipeline.push(block)
+        yield from _hops(pipeline, source)
+
+
+def _hops(pipeline: ServicePipeline, source: FrameSource) -> Iterator[HopResult]:
+    while (block := source.read()) is not None:
+        yield from pipeline.push(block)
 
 
 def replay_to(config: ServiceConfig, home: HomeFile, out: TextIO | None) -> ReplaySummary:
+    """Replay, writing one JSON line per hop to ``out`` (None: none); the set-up is timed apart
+    from the processing."""
     summary = ReplaySummary()
     started = time.perf_counter()
-    for hop in replay(config, home):
-        summary.hops += 1
-        summary.audio_s = hop.tracks.time_s
-        if out is not None:
-            out.write(json.dumps(hop_record(hop)) + "\n")
-    summary.wall_s = time.perf_counter() - started
+    pipeline = build_pipeline(config, home)
+    with make_source(config.source) as source:
+        summary.setup_s = time.perf_counter() - started
+        started = time.perf_counter()
+        for hop in _hops(pipeline, source):
+            summary.hops += 1
+            summary.audio_s = hop.tracks.time_s
+            if out is not None:
+                out.write(json.dumps(hop_record(hop)) + "\n")
+        summary.wall_s = time.perf_counter() - started
     return summary

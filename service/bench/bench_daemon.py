@@ -31,7 +31,7 @@ from service.demo import free_port, teach_in_room
 from service.home import HomeFile
 from service.pipeline.build import build_pipeline
 from service.pipeline.runner import PipelineRunner, RunnerCounters
-from service.replay import replay_config, replay_to
+from service.replay import ReplaySummary, replay_config, replay_to
 from service.scene import DEFAULT_SCENE
 from service.sources import RoomConfig, SimSourceConfig, WavSourceConfig, make_source
 
@@ -133,12 +133,11 @@ def _first_publications(
     return latencies[skip:], puts[skip:]
 
 
-def measure_replay(seconds: float, folder: Path, home: HomeFile) -> tuple[float, float]:
-    """(audio seconds, wall seconds) of a replay of a rendered recording."""
+def measure_replay(seconds: float, folder: Path, home: HomeFile) -> ReplaySummary:
+    """The replay of a rendered recording (in this process, whose kernels are loaded)."""
     config = _config(free_port(), realtime=False)
     path = render_recording(config, folder / "replay.wav", seconds)
-    summary = replay_to(replay_config(config, path, home, IDENTIFY_S), home, None)
-    return summary.audio_s, summary.wall_s
+    return replay_to(replay_config(config, path, home, IDENTIFY_S), home, None)
 
 
 def measure_paced_compute(
@@ -186,7 +185,7 @@ def main(seconds: float, replay_seconds: float) -> None:
             label: measure_latency(seconds, Path(tmp), home, lead)
             for label, lead in (("warm-up on", None), ("warm-up off", 0.0))
         }
-        audio, wall = measure_replay(replay_seconds, Path(tmp), home)
+        replayed = measure_replay(replay_seconds, Path(tmp), home)
         paced = measure_paced_compute(min(seconds, 10.0), Path(tmp), home)
     window_ms = ServiceConfig().tdoa.gcc.frame_length / 16.0
     for label, (latencies, puts, lost, counters) in runs.items():
@@ -204,7 +203,8 @@ def main(seconds: float, replay_seconds: float) -> None:
             f"  of which block arrival -> twist put: median {statistics.median(puts) * 1e3:.2f} "
             f"ms, p99 {_percentile(puts, 99) * 1e3:.2f} ms"
         )
-    print(f"replay: {audio:.1f} s of audio in {wall:.2f} s = {audio / wall:.0f}x real time")
+    print(f"replay: {replayed.audio_s:.1f} s of audio in {replayed.wall_s:.2f} s = "
+          f"{replayed.speed:.0f}x real time (+ {replayed.setup_s * 1e3:.0f} ms of set-up)")
     print("one hop's compute (synchronous pipeline, same blocks), back to back vs paced:")
     for label, costs in paced.items():
         print(

@@ -51,7 +51,8 @@ def handle(args: argparse.Namespace) -> int:
         summary = replay_to(config, home, out)
     print(
         f"replayed {summary.audio_s:.1f} s of audio, {summary.hops} hops, in "
-        f"{summary.wall_s:.2f} s ({summary.speed:.0f}x real time)",
+        f"{summary.wall_s:.2f} s ({summary.speed:.0f}x real time), after {summary.setup_s:.2f} s "
+        "of set-up (compiled kernels loaded, FFT planned)",
         file=sys.stderr,
     )
     return 0

@@ -72,7 +72,7 @@ def test_replay_gives_tau_per_hop_matching_the_known_poses(home_file: Path, tmp_
         "replay", str(wav), "--home", str(home_file), "--out", str(log), "--identify-seconds", "1"
     )
     assert result.returncode == 0, result.stderr
-    assert "x real time" in result.stderr
+    assert "x real time" in result.stderr and "of set-up" in result.stderr
     records = [json.loads(line) for line in log.read_text().splitlines()]
     assert {"t", "tau_s", "confidence", "state", "twist"} <= set(records[0])
     for pose, start, stop in ((first, 3.5, switch), (second, switch + 0.6, switch + 2.9)):
