@@ -121,6 +121,14 @@ class ServoLaw:
         model = InteractionModel(config.strategy, desired, distance)
         return cls(config, model, dof)
 
+    def kernel_constants(
+        self,
+    ) -> tuple[FloatArray, bool, float, float, tuple[int, float, float, float], FloatArray]:
+        """(G (3, m), all DOF, rank tolerance, damping, gain, limits (m,)) in the types
+        ``compiled.weighted_command`` was compiled for (``compiled.servo_step``'s ``law``)."""
+        return (self._dof_matrix, self._all_dof, self._rank_tolerance, self._damping,
+                self._gain_parameters, self._limits)
+
     @property
     def max_tau(self) -> float:
         return self.interaction.desired.max_tau

@@ -17,6 +17,7 @@ import numpy as np
 from service.control.features import TdoaFeatures
 from service.control.interaction import predicted_tau_rate
 from service.control.law import ServoLaw
+from service.control.step import ServoStep, StepResult
 from service.errors import AuralServoError
 from service.kinematics import BaseModel, Mounting
 from service.messages import FloatArray, TdoaTracks, TrackState, Twist2D, VelocityCommand
@@ -67,6 +68,7 @@ class ServoStage:
         n = law.interaction.desired.n
         self._n_required = min(n, 3 if base_model is BaseModel.HOLONOMIC else 2)
         self._zero_rate = np.zeros(n)
+        self._step = ServoStep(law, mounting, base_model)  # the hop in one compiled call
 
     def distances(self) -> FloatArray:
         """Current distance estimates ell (n,) [m]: the provider's, else ell* of the law."""
@@ -85,16 +87,11 @@ class ServoStage:
         return ServoOutput(time_s, decision, Twist2D.zero(time_s), None, self._zero_rate)
 
     def warm(self, tracks: TdoaTracks) -> None:
-        """The control law again on ``tracks`` (the last hop's), changing no state: the next
-        hop then finds the law's code in the caches. Tracks it cannot use are skipped."""
-        distance = self.distances()
-        try:
-            features = self.law.features(tracks.taus())  # non-finite or beyond A: GeometryError
-            command = self.law.compute_features(features, distance)
-        except AuralServoError:
-            return
-        self.mounting.mic_to_base(command.u)
-        predicted_tau_rate(features, distance, command.u)
+        """The hop's computation again on ``tracks`` (the last hop's), changing no state: the
+        next hop then finds its code in the caches. Tracks it cannot use are skipped."""
+        _, weights, _ = self._usable(tracks)
+        if any(w > 0.0 for w in weights):
+            self._compiled_step(tracks, weights)
 
     def process(self, tracks: TdoaTracks) -> ServoOutput:
         now = tracks.time_s
@@ -103,9 +100,48 @@ class ServoStage:
         if not self.supervisor.wants_command(n_usable, self._n_required):
             health = FeatureHealth(n_usable, self._n_required, n_lost, None, None)
             return self._output(now, self.supervisor.decide(health, now), None)
+        step, distance = self._compiled_step(tracks, weights)
+        limit = self.supervisor.config.max_condition_number
+        if step is None or (self._fall_back and step.command.diagnostics.condition_number > limit):
+            # refused inputs, a command the law refuses, or a retry on ell*: the checked path
+            # (numpy and Python) raises, holds or retries with its own messages
+            return self._checked_process(tracks, usable_list, weights, n_lost, distance)
+        command = step.command
+        decision, detail = self._decide(now, command, usable_list, n_lost)
+        if not decision.may_move:
+            return ServoOutput(now, decision, Twist2D.zero(now), command, self._zero_rate)
+        twist = Twist2D(step.linear_x, step.linear_y, step.angular_z, now)
+        return ServoOutput(now, decision, twist, command, step.tau_rate, detail)
+
+    def _compiled_step(
+        self, tracks: TdoaTracks, weights: list[float]
+    ) -> tuple[StepResult | None, FloatArray | None]:
+        """(the hop through ``ServoStep``, None when it leaves the hop to the checked path;
+        the distances it used, None when the provider raised: the checked path asks again,
+        after the features, as it always did)."""
         try:
-            features = self.law.features(self._feature_taus(tracks, usable_list, n_usable))
             distance = self.distances()
+        except AuralServoError:
+            return None, None
+        taus = [s.tau_s for s in tracks.sources]
+        return self._step.run(taus, weights, distance, tracks.time_s), distance
+
+    def _checked_process(
+        self,
+        tracks: TdoaTracks,
+        usable_list: list[bool],
+        weights: list[float],
+        n_lost: int,
+        distance: FloatArray | None,
+    ) -> ServoOutput:
+        """``process`` through the law's Python API: features, ``compute_features``,
+        ``predicted_tau_rate``, ``mic_to_base``, each checking its inputs. ``distance``: the
+        provider's at this hop, None to ask it (after the features, which may refuse)."""
+        now = tracks.time_s
+        try:
+            features = self.law.features(self._feature_taus(tracks, usable_list, sum(usable_list)))
+            if distance is None:
+                distance = self.distances()
             command = self.law.compute_features(features, distance, weights, stamp=now)
             limit = self.supervisor.config.max_condition_number
             if self._fall_back and command.diagnostics.condition_number > limit:
@@ -115,6 +151,15 @@ class ServoStage:
                     command, distance = retry, desired
         except AuralServoError as exc:
             return self.hold(now, HoldReason.CONTROL_ERROR, str(exc))
+        decision, detail = self._decide(now, command, usable_list, n_lost)
+        return self._output(now, decision, command, features, distance, detail)
+
+    def _decide(
+        self, now: float, command: VelocityCommand, usable_list: list[bool], n_lost: int
+    ) -> tuple[Decision, str]:
+        """The supervisor's decision on the command's usable errors and condition number, and
+        the detail of a partial task."""
+        n_usable = sum(usable_list)
         errors = [e for e, ok in zip(command.error.tolist(), usable_list, strict=True) if ok]
         rms = math.sqrt(math.fsum(e * e for e in errors) / len(errors))
         health = FeatureHealth(
@@ -125,7 +170,7 @@ class ServoStage:
         if decision.may_move and n_usable < self._n_required:
             missing = ", ".join(f"S{i + 1}" for i, ok in enumerate(usable_list) if not ok)
             detail = f"partial task: {n_usable} of {self._n_required} features ({missing} missing)"
-        return self._output(now, decision, command, features, distance, detail)
+        return decision, detail
 
     def _usable(self, tracks: TdoaTracks) -> tuple[list[bool], list[float], int]:
         """Per source whether it is usable (not lost, confident enough) and its weight (its
