@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from service.values import quick_init
+
 FloatArray = npt.NDArray[np.float64]
 
 
@@ -109,6 +111,7 @@ class TdoaTracks:
         return np.array([s.confidence for s in self.sources], dtype=float)
 
 
+@quick_init  # built every hop
 @dataclass(frozen=True)
 class Twist2D:
     """Planar velocity command in the robot base frame (REP 103: x forward, y left, z up).
@@ -134,6 +137,7 @@ class Twist2D:
         return all(math.isfinite(v) for v in (self.linear_x, self.linear_y, self.angular_z))
 
 
+@quick_init  # built every hop
 @dataclass(frozen=True)
 class ControlDiagnostics:
     """What the pseudo-inverse did: rank, singular values and condition number of the weighted
@@ -148,6 +152,7 @@ class ControlDiagnostics:
     gain: float
 
 
+@quick_init  # built every hop
 @dataclass(frozen=True)
 class VelocityCommand:
     """Output of the control law.

@@ -20,8 +20,10 @@ from service.messages import AudioBlock, TdoaTracks, TrackState, Twist2D
 from service.pipeline.servo import ServoOutput, ServoStage, untrusted_clamped
 from service.tracking import TdoaTracker
 from service.tracking.phases import IdentificationPhases
+from service.values import quick_init
 
 
+@quick_init  # built every hop
 @dataclass(frozen=True)
 class HopResult:
     """One hop: the tracks, the servo output, and the compute time of each stage [s]."""

@@ -27,10 +27,12 @@ from service.pipeline.supervisor import (
     HoldReason,
     Supervisor,
 )
+from service.values import quick_init
 
 DistanceProvider = Callable[[], FloatArray]
 
 
+@quick_init  # built every hop
 @dataclass(frozen=True)
 class ServoOutput:
     """One hop's outcome: the decision, the base-frame twist (zero unless SERVOING), the law's
@@ -160,8 +162,10 @@ class ServoStage:
         """The supervisor's decision on the command's usable errors and condition number, and
         the detail of a partial task."""
         n_usable = sum(usable_list)
-        errors = [e for e, ok in zip(command.error.tolist(), usable_list, strict=True) if ok]
-        rms = math.sqrt(math.fsum(e * e for e in errors) / len(errors))
+        errors = command.error.tolist()
+        if n_usable < len(errors):
+            errors = [e for e, ok in zip(errors, usable_list, strict=True) if ok]
+        rms = math.sqrt(math.fsum([e * e for e in errors]) / len(errors))
         health = FeatureHealth(
             n_usable, self._n_required, n_lost, command.diagnostics.condition_number, rms
         )

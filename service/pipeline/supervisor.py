@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from service.values import quick_init
+
 
 class ServoState(enum.Enum):
     IDENTIFYING = "identifying"
@@ -88,6 +90,7 @@ class SupervisorConfig(BaseModel):
     )
 
 
+@quick_init  # built every hop
 @dataclass(frozen=True)
 class FeatureHealth:
     """What the servo stage saw at one hop: usable features, required count, condition."""
@@ -108,6 +111,12 @@ class Decision:
     def may_move(self) -> bool:
         return self.state is ServoState.SERVOING
 
+
+# each decision the supervisor can make, made once: it returns one per hop, and building a
+# frozen dataclass costs more than looking it up
+_DECISIONS = {
+    (state, reason): Decision(state, reason) for state in ServoState for reason in HoldReason
+}
 
 _EPS_S = 1e-9  # hop times are sums of floats: 1.5 - 1.3 < 0.2
 
@@ -171,18 +180,18 @@ class Supervisor:
 
     def fault(self, reason: HoldReason) -> Decision:
         self.state = ServoState.FAULT
-        return Decision(self.state, reason)
+        return _DECISIONS[self.state, reason]
 
     def identifying(self) -> Decision:
         self.state = ServoState.IDENTIFYING
-        return Decision(self.state, HoldReason.IDENTIFYING)
+        return _DECISIONS[self.state, HoldReason.IDENTIFYING]
 
     def hold(self, reason: HoldReason) -> Decision:
         if self.state is not ServoState.FAULT:
             self.state = ServoState.HOLD
         self._below_since = None
         self._partial.interrupted()
-        return Decision(self.state, reason)
+        return _DECISIONS[self.state, reason]
 
     def wants_command(self, n_usable: int, n_required: int) -> bool:
         """Whether the law's command (its errors, rank and condition) on ``n_usable`` features
@@ -197,7 +206,7 @@ class Supervisor:
     def decide(self, health: FeatureHealth, now: float) -> Decision:
         """Decision for one hop at time ``now`` [s], given the health of its features."""
         if self.state is ServoState.FAULT:
-            return Decision(self.state, HoldReason.SOURCE_FAILED)
+            return _DECISIONS[self.state, HoldReason.SOURCE_FAILED]
         short = health.n_usable < health.n_required
         if short:
             early = self._short_of_a_feature(health, now)
@@ -213,7 +222,7 @@ class Supervisor:
         if short:  # SERVOING on the features there are; never the start of CONVERGED
             self._below_since = None
             self.state = ServoState.SERVOING
-            return Decision(self.state, HoldReason.NONE)
+            return _DECISIONS[self.state, HoldReason.NONE]
         return self._converged_or_servoing(health.rms_error_s, now)
 
     def _short_of_a_feature(self, health: FeatureHealth, now: float) -> Decision | None:
@@ -226,21 +235,21 @@ class Supervisor:
         if self.state is ServoState.CONVERGED and rms is not None and rms <= resume:
             if not partial:
                 self._partial.interrupted()
-            return Decision(self.state, HoldReason.CONVERGED)
+            return _DECISIONS[self.state, HoldReason.CONVERGED]
         return None if window_open else self.hold(reason)
 
     def _converged_or_servoing(self, rms_error: float, now: float) -> Decision:
         threshold = self.config.converged_error_s
         resume = self.config.resume_factor * threshold
         if self.state is ServoState.CONVERGED and rms_error <= resume:
-            return Decision(self.state, HoldReason.CONVERGED)
+            return _DECISIONS[self.state, HoldReason.CONVERGED]
         if rms_error <= threshold:
             if self._below_since is None:
                 self._below_since = now
             if now - self._below_since >= self.config.converged_hold_s:
                 self.state = ServoState.CONVERGED
-                return Decision(self.state, HoldReason.CONVERGED)
+                return _DECISIONS[self.state, HoldReason.CONVERGED]
         else:
             self._below_since = None
         self.state = ServoState.SERVOING
-        return Decision(self.state, HoldReason.NONE)
+        return _DECISIONS[self.state, HoldReason.NONE]
