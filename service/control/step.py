@@ -52,6 +52,7 @@ class ServoStep:
         # u, e and tau_rate are views of one output buffer per hop (nothing writes it later)
         self._parts = (slice(0, 3), slice(3, 3 + n), slice(3 + n, 3 + 2 * n))
         self._singular_start = 3 + 2 * n
+        self._output_size = cs.output_size(n)
         cs.warm_up()  # compiled (or loaded) here, not at the first hop of a real-time loop
 
     def run(
@@ -68,7 +69,7 @@ class ServoStep:
             return None
         if hop.shape != (3 * self.n,):
             return None
-        out = np.empty(cs.output_size(self.n))
+        out = np.empty(self._output_size)
         (status, rank, n_singular, damped, condition, saturated, gain, error_norm, linear_x,
          linear_y, angular_z) = cs.servo_step(
             hop, self._task, self._strategy, self._all_dof, self._unicycle, out

@@ -4,6 +4,10 @@ It joins the control law (mic frame) and the supervisor, turns the command into 
 base frame through the mounting, and returns the motion prior tau_dot = J_tau u that the
 tracker uses at the next hop. It never returns a non-finite twist: whenever it cannot trust its
 features, the twist is zero and the reason says why.
+
+Per hop the arithmetic runs in one compiled call (``control.step.ServoStep``); the law's Python
+API (features, ``compute_features``, ``predicted_tau_rate``, ``mic_to_base``) remains the
+checked path, taken whenever that call leaves the inputs to it, and gives the same results.
 """
 
 from __future__ import annotations
