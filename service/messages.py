@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from service.values import quick_init
+
 FloatArray = npt.NDArray[np.float64]
 
 
@@ -72,6 +74,7 @@ class TrackState(enum.Enum):
     LOST = "lost"
 
 
+@quick_init  # built every hop, one per source
 @dataclass(frozen=True)
 class SourceTdoa:
     """One source's TDOA estimate at one hop.
@@ -88,6 +91,7 @@ class SourceTdoa:
     state: TrackState
 
 
+@quick_init  # built every hop
 @dataclass(frozen=True)
 class TdoaTracks:
     """Per-source TDOA estimates at one hop, in the sources' identification order.
@@ -109,27 +113,7 @@ class TdoaTracks:
         return np.array([s.confidence for s in self.sources], dtype=float)
 
 
-_new = object.__new__
-
-
-def source_tdoa(tau_s: float, std_s: float, confidence: float, state: TrackState) -> SourceTdoa:
-    """``SourceTdoa(tau_s, std_s, confidence, state)``, made in half the time, for a producer
-    of one per source per hop (``CompiledStep.messages``): the frozen dataclass's ``__init__``
-    assigns each field through ``object.__setattr__`` (~1.5 us for four on the build machine),
-    this fills the instance's ``__dict__`` in one update, the same keys in the same order, so
-    the value compares, hashes, prints and pickles as the constructor's."""
-    obj = _new(SourceTdoa)
-    obj.__dict__.update(tau_s=tau_s, std_s=std_s, confidence=confidence, state=state)
-    return obj
-
-
-def tdoa_tracks(sample_index: int, time_s: float, sources: tuple[SourceTdoa, ...]) -> TdoaTracks:
-    """``TdoaTracks(sample_index, time_s, sources)`` made as ``source_tdoa`` makes its value."""
-    obj = _new(TdoaTracks)
-    obj.__dict__.update(sample_index=sample_index, time_s=time_s, sources=sources)
-    return obj
-
-
+@quick_init  # built every hop
 @dataclass(frozen=True)
 class Twist2D:
     """Planar velocity command in the robot base frame (REP 103: x forward, y left, z up).
@@ -155,6 +139,7 @@ class Twist2D:
         return all(math.isfinite(v) for v in (self.linear_x, self.linear_y, self.angular_z))
 
 
+@quick_init  # built every hop
 @dataclass(frozen=True)
 class ControlDiagnostics:
     """What the pseudo-inverse did: rank, singular values and condition number of the weighted
@@ -169,6 +154,7 @@ class ControlDiagnostics:
     gain: float
 
 
+@quick_init  # built every hop
 @dataclass(frozen=True)
 class VelocityCommand:
     """Output of the control law.

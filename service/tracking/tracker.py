@@ -31,7 +31,7 @@ from service.dsp.ring_check import OK, RingCheck
 from service.dsp.ring_check import warm_up as warm_up_check
 from service.errors import ConfigError
 from service.geometry import SPEED_OF_SOUND, MicPair
-from service.messages import AudioBlock, TdoaTracks, TrackState, tdoa_tracks
+from service.messages import AudioBlock, TdoaTracks, TrackState
 from service.tracking.association import expected_profiles
 from service.tracking.band_coded import band_coded_hop, band_coded_picks
 from service.tracking.compiled import measurement_var, warm_up
@@ -314,7 +314,7 @@ class TdoaTracker:
         if fused:
             assert self._fused is not None
             index = end_index - 1
-            return tdoa_tracks(index, index / self.sample_rate,
+            return TdoaTracks(index, index / self.sample_rate,
                                tuple(self._fused.run(dt, rate.given, self._profiles)))
         if written <= self._bad_until:
             results = [g.empty(self._bad_check) for g in self._gccs]
