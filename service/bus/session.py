@@ -4,6 +4,7 @@ session is never closed hangs at exit), scouting off unless asked for."""
 from __future__ import annotations
 
 import json
+import logging
 import math
 import time
 from collections.abc import Iterator
@@ -16,6 +17,8 @@ from service.errors import BusError, ConfigError
 
 DEFAULT_ROUTER_LISTEN = ("tcp/127.0.0.1:7447",)
 RETRY_S = 0.5  # a client waiting for its router tries again this often [s]
+
+log = logging.getLogger("aural_servo.bus")
 
 
 def resolved_endpoints(config: BusConfig) -> tuple[SessionMode, tuple[str, ...], tuple[str, ...]]:
@@ -110,6 +113,7 @@ def _open_waiting(config: BusConfig) -> zenoh.Session:
     its signal handlers (one blocking zenoh.open with timeout -1 would ignore Ctrl-C)."""
     timeout = config.connect_timeout_s
     deadline = math.inf if timeout is None else time.monotonic() + timeout
+    warned = False
     while True:
         attempt = min(RETRY_S, max(deadline - time.monotonic(), 0.001))
         conf = build_zenoh_config(config)
@@ -119,3 +123,8 @@ def _open_waiting(config: BusConfig) -> zenoh.Session:
         except zenoh.ZError as exc:
             if "Unable to connect" not in str(exc) or time.monotonic() >= deadline:
                 raise _open_error(config, exc) from exc
+            if not warned:  # said once: a silent wait looks like a hang
+                warned = True
+                _, _, connect = resolved_endpoints(config)
+                log.warning("waiting for the Zenoh router at %s (start one with 'aural-servo "
+                            "router'; bus.connect_timeout_s bounds the wait)", ", ".join(connect))

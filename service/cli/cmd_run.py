@@ -39,8 +39,11 @@ def handle(args: argparse.Namespace) -> int:
     home.check_matches(
         mics.spacing_m, config.source.sample_rate, config.source_count(), origin=str(args.home)
     )
-    stop = stop_on_signals()
+    # the handlers go in once the session is open: while a client waits for its router,
+    # Ctrl-C (exit 130) and SIGTERM must end the process at once (nothing was published yet),
+    # and the daemon's handlers only set an event that the wait does not look at
     with open_session(config.bus) as session:
+        stop = stop_on_signals()
         counters = run_daemon(config, home, stop, session)
     log.info(
         "summary",

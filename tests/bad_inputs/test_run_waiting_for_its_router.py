@@ -1,0 +1,51 @@
+"""``aural-servo run`` as a client whose router is not up: it says that it waits, and Ctrl-C or
+SIGTERM end it at once (nothing was published yet; the daemon's own handlers, which only set an
+event, are installed once the session is open)."""
+
+from __future__ import annotations
+
+import signal
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from bad_input_helpers import noise, write_home, write_pcm16
+
+pytestmark = pytest.mark.zenoh
+
+
+def _unused_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        return int(probe.getsockname()[1])
+
+
+@pytest.mark.parametrize(("signum", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, -15)])
+def test_run_says_it_waits_for_its_router_and_stops_on_a_signal(
+    tmp_path: Path, signum: signal.Signals, code: int
+) -> None:
+    wav = write_pcm16(tmp_path / "noise.wav", noise(1.0))
+    config = tmp_path / "client.toml"
+    config.write_text(
+        f'n_sources = 3\n[source]\ntype = "wav"\npath = "{wav}"\n[bus]\nmode = "client"\n'
+        f'connect = ["tcp/127.0.0.1:{_unused_port()}"]\n'  # nothing listens there
+    )
+    home = write_home(tmp_path / "home.json")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "service", "run", "--config", str(config), "--home", str(home)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        assert proc.stderr is not None
+        line = proc.stderr.readline()  # blocks until the first log line (the timeout fails it)
+        assert "waiting for the Zenoh router at tcp/127.0.0.1:" in line, line
+        assert "aural-servo router" in line
+        proc.send_signal(signum)
+        assert proc.wait(timeout=10) == code
+        assert "Traceback" not in proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
