@@ -98,9 +98,12 @@ def read_channels(path: Path, channels: Sequence[int], sample_rate: int) -> npt.
     return np.ascontiguousarray(data, dtype=np.float32)
 
 
-def _read(fh: sf.SoundFile, path: Path, frames: int) -> npt.NDArray[np.float32]:
+def _read(fh: sf.SoundFile, path: Path, frames: int,
+          out: npt.NDArray[np.float32] | None = None) -> npt.NDArray[np.float32]:
+    """Up to ``frames`` frames (n, channels) float32, into ``out`` (frames, channels) when
+    given (then the frames read are its first rows, and the result a view of them)."""
     try:
-        return fh.read(frames, dtype="float32", always_2d=True)
+        return fh.read(frames, dtype="float32", always_2d=True, out=out)
     except (sf.LibsndfileError, RuntimeError) as exc:
         raise SourceError(f"{path}: corrupt or truncated audio data ({exc})") from exc
 
@@ -121,6 +124,8 @@ class WavSource(SourceBase):
             self._file.close()
             raise
         self._channels = list(config.channels)
+        # a stereo file read as it is: decoded straight into the pending buffer
+        self._as_is = self._file.channels == 2 and self._channels == [0, 1]
         self._resampler = None
         if self.file_sample_rate != self.sample_rate:
             self._resampler = soxr.ResampleStream(
@@ -147,11 +152,26 @@ class WavSource(SourceBase):
 
     def _pull(self) -> None:
         """Read one chunk of the file, resample it and append it to the pending frames."""
+        if self._resampler is None and self._as_is:
+            self._pull_as_is()
+            return
         raw = _read(self._file, self.path, self._chunk)[:, self._channels]
         self._eof = raw.shape[0] < self._chunk
         if self._resampler is not None:
             raw = self._resampler.resample_chunk(raw, last=self._eof)
         self._pending = np.concatenate((self._pending[self._offset :], raw))
+        self._offset = 0
+
+    def _pull_as_is(self) -> None:
+        """``_pull`` of a stereo file at the configured rate: the chunk decoded into a new
+        buffer after the frames still pending (one copy of the chunk less; a new buffer, as
+        the blocks already given out are views of the old one)."""
+        kept = self._pending.shape[0] - self._offset
+        pending = np.empty((kept + self._chunk, 2), dtype=np.float32)
+        pending[:kept] = self._pending[self._offset :]
+        got = _read(self._file, self.path, self._chunk, pending[kept:]).shape[0]
+        self._eof = got < self._chunk
+        self._pending = pending[: kept + got]
         self._offset = 0
 
     def read(self) -> AudioBlock | None:

@@ -48,6 +48,24 @@ def test_round_trip_in_every_format(
     assert {b.sample_rate for b in blocks} == {16000}
 
 
+@pytest.mark.parametrize("channels", [(0, 1), (1, 0)])
+def test_long_stereo_files_read_across_chunks_are_the_file(
+    tmp_path: Path, channels: tuple[int, int]
+) -> None:
+    """Over several read-ahead chunks (a stereo file in its own order is decoded straight into
+    the pending buffer, any other choice through a copy), the blocks are the file's frames, and
+    a block given out early still holds its frames at the end (blocks are views of buffers
+    that a later chunk must not overwrite)."""
+    data = np.random.default_rng(1).uniform(-0.9, 0.9, (3 * 65536 + 1234, 2)).astype(np.float32)
+    path = tmp_path / "long.wav"
+    sf.write(path, data, 16000, subtype="FLOAT")
+    got, blocks = _read_all(WavSourceConfig(path=path, channels=channels, block_size=1000))
+    want = data[:, list(channels)]
+    assert np.array_equal(got, want)
+    assert np.array_equal(blocks[0].samples, want[:1000])
+    assert all(b.samples.flags.c_contiguous for b in blocks)
+
+
 def test_resampling_48k_to_16k_keeps_the_inter_channel_delay(tmp_path: Path) -> None:
     fs_in, delay = 48000, 137.3e-6  # not a whole number of samples at either rate
     n = 4 * fs_in
