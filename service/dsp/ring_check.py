@@ -120,29 +120,30 @@ def check_and_window(data: Float32Array, end: int, n: int, clip_level: float,
 
 class RingCheck:
     """``check_and_window`` of the ring's newest hop (the first window: every frame it holds,
-    as no earlier hop judged them), the limits of ``config`` and the buffers bound once: a
-    hop's call is one compiled call and a few integer operations.
+    as no earlier hop judged them), the limits of ``config`` and the ring bound once: a hop's
+    call is one compiled call and a few integer operations.
 
-    window (frame_length,) float32 and out (2, frame_length) float32 as ``check_and_window``'s.
+    window (frame_length,) float32 as ``check_and_window``'s. The output buffer is given at
+    each call, not kept: it belongs to the FFT, and a copied or unpickled front-end makes its
+    own (``fft.StereoSpectra.__reduce__``), which a kept reference would miss.
     """
 
-    def __init__(self, ring: RingBuffer, config: GccPhatConfig, window: Float32Array,
-                 out: Float32Array) -> None:
+    def __init__(self, ring: RingBuffer, config: GccPhatConfig, window: Float32Array) -> None:
         self._data, _ = ring.storage()  # written in place by the ring: the same array for ever
         self._limits = CheckLimits.of(config)
         self._frame, self._hop = config.frame_length, config.hop
         self._hop_clipped = self._limits.max_clipped(config.hop)
-        self._window, self._out = window, out
+        self._window = window
 
-    def __call__(self, total: int, windowed: bool) -> int:
-        """The verdict code of the hop ending at ``total`` frames written; ``out`` the windowed
-        frame when ``windowed`` and OK."""
+    def __call__(self, total: int, windowed: bool, out: Float32Array) -> int:
+        """The verdict code of the hop ending at ``total`` frames written; ``out`` (2,
+        frame_length) float32 the windowed frame when ``windowed`` and OK."""
         hop, limits = self._hop, self._limits
         n = total if total <= self._frame else hop
         clipped = self._hop_clipped if n == hop else limits.max_clipped(n)
         return check_and_window(self._data, total % self._data.shape[0], n, limits.clip_level,
                                 limits.silence_var, clipped, ABSURD_VARIANCE, self._window,
-                                self._out, windowed)
+                                out, windowed)
 
 
 def warm_up() -> None:

@@ -118,7 +118,7 @@ class TdoaTracker:
         self._joint = self._gccs[0] if tcfg.joint_refinement and len(self._gccs) == 1 else None
         self._unknown = Rates.of(np.full(self.n_sources, np.nan))
         gcc = self._gccs[0]
-        self._check = RingCheck(self._ring, self.config.gcc, gcc.window, gcc.fft_input)
+        self._check = RingCheck(self._ring, self.config.gcc, gcc.window)
         # a PHAT front-end with CLEAN: the hops in three compiled calls (``fused``)
         fusable = self._compiled_hop and self._gccs[0].peak_tables() is not None
         self._fused = FusedHop(self._gccs[0], self._step, tcfg.joint_refinement) \
@@ -296,7 +296,7 @@ class TdoaTracker:
         total = self._ring.total_written
         fused = self._fused is not None and self._identifying is None and \
             total > self._bad_until and total >= self._blind_until
-        code = self._check(total, fused)
+        code = self._check(total, fused, self._gccs[0].fft_input)  # a copy's own buffer
         if code == OK:
             return fused
         gcfg = self.config.gcc

@@ -270,3 +270,21 @@ def test_merged_tracks_of_a_still_array_are_lost_as_before(mix) -> None:
     out = push_all(tracker, together, pos, rate=np.zeros(2))
     late = [o for o in out if o.time_s - out[0].time_s > 1.5]
     assert late and any(s.state is TrackState.LOST for o in late for s in o.sources)
+
+
+@pytest.mark.parametrize("clone", ["deepcopy", "pickle"])
+def test_a_copied_tracker_tracks_as_the_original(mix, clone: str) -> None:
+    """A deep copy or an unpickled copy, made mid-stream, gives the original's outputs to the
+    bit on the same audio: its FFT buffers are made anew (FFTW plans cannot be copied), and
+    every stage must window into the copy's own."""
+    import pickle
+
+    tracker, pos, together = identified(mix)
+    half = together.shape[0] // 2
+    push_all(tracker, together[:half], pos, rate=np.zeros(3))
+    twin = copy.deepcopy(tracker) if clone == "deepcopy" else pickle.loads(pickle.dumps(tracker))
+    rest, start = together[half:], pos + half
+    want = push_all(tracker, rest, start, rate=np.zeros(3))
+    got = push_all(twin, rest, start, rate=np.zeros(3))
+    assert len(got) == len(want) > 10 and got == want
+    assert all(s.state is TrackState.TRACKING for o in got[2:] for s in o.sources)
