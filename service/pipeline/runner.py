@@ -107,6 +107,7 @@ class PipelineRunner:
         self._source_done = threading.Event()
         self._done = threading.Event()
         self._send_lock = threading.Lock()
+        self._closed = False  # the final zero went out: nothing is published after it
         self._last_sent = -math.inf
         self._on_sent = on_sent
         self._latest: tuple[float, Any] | None = None
@@ -282,7 +283,9 @@ class PipelineRunner:
                 tick += 1
         finally:
             self._done.set()
-            self._send(Twist2D.zero(time.monotonic()), None)
+            # the last twist of the run: the processing thread may still finish a hop after
+            # this (it is joined below), and its twist must not follow the zero
+            self._send(Twist2D.zero(time.monotonic()), None, final=True)
             for thread in threads:
                 thread.join(timeout=2.0)
             if not self.counters.end_reason:
@@ -291,11 +294,15 @@ class PipelineRunner:
                 self._send_status(None)  # the last status says why the run ended
         return self.counters
 
-    def _send(self, twist: Twist2D, result: Any | None) -> None:
-        """Publish one twist (from the processing or the caller's thread, serialised)."""
+    def _send(self, twist: Twist2D, result: Any | None, final: bool = False) -> None:
+        """Publish one twist (from the processing or the caller's thread, serialised); none
+        after the ``final`` one (the run's closing zero)."""
         if not twist.is_finite():  # the servo stage never makes one; belt and braces
             twist = Twist2D.zero(twist.stamp)
         with self._send_lock:
+            if self._closed:
+                return
+            self._closed = final
             self._publish_twist(twist)
             self._last_sent = time.monotonic()
             self.counters.twists_published += 1
