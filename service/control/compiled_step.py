@@ -176,10 +176,19 @@ def servo_step(
         status = REFUSED  # Twist2D.is_finite: the stage holds on it
     out[:3] = u
     out[3:3 + n] = error
-    out[3 + n:3 + 2 * n] = current @ u  # predicted_tau_rate: J_tau u
+    out[3 + n:3 + 2 * n] = _motion_prior(current, u)  # predicted_tau_rate: J_tau u
     out[3 + 2 * n:3 + 2 * n + s.size] = s
     return (status, rank, s.size, damped, condition, clipped, lam, error_norm, linear_x,
             linear_y, angular_z)
+
+
+@numba.njit(cache=True, nogil=True)
+def _motion_prior(current: FloatArray, u: FloatArray) -> FloatArray:
+    """J_tau u (n,) [s/s] rounded as numpy's ``J_tau @ u`` is: a BLAS gemv, except for one row,
+    which numpy's matmul takes as a dot product (a gemv rounds it differently, 1 ulp)."""
+    if current.shape[0] == 1:
+        return np.array([np.dot(current[0], u)])
+    return current @ u
 
 
 def warm_up() -> None:

@@ -25,13 +25,16 @@ HOME = DEFAULT_SCENE.home.to_pose()
 MOUNTING = Mounting(offset_x=0.12, offset_y=-0.03, yaw=-1.4)
 
 
-def make_law(strategy: InteractionStrategy, model: BaseModel, adaptive: bool) -> ServoLaw:
-    _, ell_star = directions_and_distances(HOME, SOURCES)
+def make_law(
+    strategy: InteractionStrategy, model: BaseModel, adaptive: bool, n: int = 3
+) -> ServoLaw:
+    sources = SOURCES[:n]
+    _, ell_star = directions_and_distances(HOME, sources)
     config = ControlConfig(
         strategy=strategy, adaptive_gain=AdaptiveGainConfig() if adaptive else None
     )
     dof = DofSelection.for_base(model, MOUNTING)
-    return ServoLaw.for_home(config, ideal_tau(HOME, SOURCES, MICS), MICS.max_tau, ell_star, dof)
+    return ServoLaw.for_home(config, ideal_tau(HOME, sources, MICS), MICS.max_tau, ell_star, dof)
 
 
 def python_path(law, model, taus, weights, distance):
@@ -50,15 +53,15 @@ def python_path(law, model, taus, weights, distance):
     return command, (twist.linear_x, linear_y, twist.angular_z), rate
 
 
-def hops(rng: np.random.Generator, n: int = 60):
+def random_hops(rng: np.random.Generator, n: int = 60, sources: int = 3):
     """Random hops near and far from the home: taus up to beyond end-fire, some untrusted
     (weight 0), distances around ell*."""
-    tau_star = ideal_tau(HOME, SOURCES, MICS)
+    tau_star = ideal_tau(HOME, SOURCES[:sources], MICS)
     for k in range(n):
         spread = (1e-5, 1e-4, 4e-4)[k % 3]
-        taus = tau_star + rng.normal(0.0, spread, 3)
-        weights = [float(w) if w > 0.3 else 0.0 for w in rng.uniform(0.0, 1.0, 3)]
-        distance = rng.uniform(0.5, 4.0, 3)
+        taus = tau_star + rng.normal(0.0, spread, sources)
+        weights = [float(w) if w > 0.3 else 0.0 for w in rng.uniform(0.0, 1.0, sources)]
+        distance = rng.uniform(0.5, 4.0, sources)
         yield taus, weights, distance
 
 
@@ -67,10 +70,23 @@ def hops(rng: np.random.Generator, n: int = 60):
     list(itertools.product(InteractionStrategy, BaseModel, (False, True))),
 )
 def test_the_compiled_step_is_the_python_path_bit_for_bit(strategy, model, adaptive) -> None:
-    law = make_law(strategy, model, adaptive)
+    assert compare_paths(make_law(strategy, model, adaptive), model, 3) > 20
+
+
+@pytest.mark.parametrize("n", [1, 2])
+@pytest.mark.parametrize("strategy", list(InteractionStrategy))
+def test_with_one_or_two_sources_too(strategy: InteractionStrategy, n: int) -> None:
+    """One source: numpy's J_tau @ u is a dot product there, not a gemv (they differ by an
+    ulp), and the motion prior must round as the Python path's."""
+    law = make_law(strategy, BaseModel.HOLONOMIC, False, n)
+    assert compare_paths(law, BaseModel.HOLONOMIC, n, hops=600) > 100
+
+
+def compare_paths(law: ServoLaw, model: BaseModel, n: int, hops: int = 60) -> int:
+    """Hops where both paths computed a command (asserted equal to the bit)."""
     step = ServoStep(law, MOUNTING, model)
     compared = 0
-    for taus, weights, distance in hops(np.random.default_rng(7)):
+    for taus, weights, distance in random_hops(np.random.default_rng(7), hops, n):
         expected = python_path(law, model, taus, weights, distance)
         got = step.run(taus.tolist(), weights, distance, 2.0)
         if expected is None:
@@ -85,7 +101,7 @@ def test_the_compiled_step_is_the_python_path_bit_for_bit(strategy, model, adapt
         assert (got.linear_x, got.linear_y, got.angular_z) == twist
         assert got.tau_rate.tobytes() == rate.tobytes()
         compared += 1
-    assert compared > 20
+    return compared
 
 
 @pytest.mark.parametrize(
