@@ -17,6 +17,7 @@ from service.errors import BusError, ConfigError
 
 DEFAULT_ROUTER_LISTEN = ("tcp/127.0.0.1:7447",)
 RETRY_S = 0.5  # a client waiting for its router tries again this often [s]
+WAIT_NOTICE_S = 5.0  # a wait allowed to last longer than this is logged [s]
 
 log = logging.getLogger("aural_servo.bus")
 
@@ -123,7 +124,9 @@ def _open_waiting(config: BusConfig) -> zenoh.Session:
         except zenoh.ZError as exc:
             if "Unable to connect" not in str(exc) or time.monotonic() >= deadline:
                 raise _open_error(config, exc) from exc
-            if not warned:  # said once: a silent wait looks like a hang
+            # said once, as a silent wait looks like a hang; not for a short probe (doctor's),
+            # which reports on its own
+            if not warned and (timeout is None or timeout > WAIT_NOTICE_S):
                 warned = True
                 _, _, connect = resolved_endpoints(config)
                 log.warning("waiting for the Zenoh router at %s (start one with 'aural-servo "
