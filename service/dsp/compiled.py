@@ -251,32 +251,6 @@ def phat_average(spec: npt.NDArray[np.complex64], start: int, avg: npt.NDArray[n
 
 
 @numba.njit(cache=True, nogil=True)
-def segment_stats(chans: npt.NDArray[np.float32], clip_level: float) -> tuple[bool, FloatArray,
-                                                                              int]:
-    """One pass over channel-major samples (2, n): (all finite, per-channel variance (2,) of
-    the samples less their first one, samples with |x| >= clip_level)."""
-    n = chans.shape[1]
-    var = np.zeros(chans.shape[0])
-    clipped = 0
-    for ch in range(chans.shape[0]):
-        first = float(chans[ch, 0])
-        total = 0.0
-        square = 0.0
-        for i in range(n):
-            x = float(chans[ch, i])
-            if not np.isfinite(x):
-                return False, var, 0
-            d = x - first  # removes a DC offset exactly before squaring
-            total += d
-            square += d * d
-            if abs(x) >= clip_level:
-                clipped += 1
-        mean = total / n
-        var[ch] = square / n - mean * mean
-    return True, var, clipped
-
-
-@numba.njit(cache=True, nogil=True)
 def _solve_amplitudes(m: FloatArray, b: FloatArray) -> tuple[bool, FloatArray]:
     """(solved, x) with m x = b (k, k), by Gaussian elimination with partial pivoting;
     not solved when |det m| < 1e-12 (m has a unit diagonal: nearly merged kernels)."""
@@ -382,8 +356,6 @@ def warm_up() -> None:
         refine_peaks(np.array([1, 3], dtype=np.intp), curve, basis, np.zeros(4, np.float32),
                      np.ones(2), np.zeros(1, dtype=np.intp), np.ones(1), table[:5], 1.0,
                      newton, True)
-    segment_stats(np.zeros((2, 4), dtype=np.float32), 0.99)
-    segment_stats(np.zeros((4, 2), dtype=np.float32).T, 0.99)  # a ring's view, transposed
     window_ring(np.zeros((4, 2), dtype=np.float32), 1, np.ones(3, dtype=np.float32),
                 np.zeros((2, 3), dtype=np.float32))
     joint_refine(np.array([-1e-4, 0.0, 2e-4]), np.array([0.5, 0.3, 0.2]), table[0], 4.0,

@@ -22,14 +22,14 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from service.dsp.compiled import lag_curve, phat_average, refine_peaks, segment_stats, warm_up
+from service.dsp.compiled import lag_curve, phat_average, refine_peaks, warm_up
 from service.dsp.config import GccPhatConfig, LagCurveMethod, Weighting
 from service.dsp.fft import FftBackend, FftLagCurve, StereoSpectra, fft_curve_refusal
 from service.dsp.joint import JointRefiner, JointTables
 from service.dsp.kernel import band_starts, kernel_tables, lag_basis
 from service.dsp.peaks import PeakTables, SubGridKernel, pick_clean, pick_maxima
 from service.dsp.ring_buffer import RingBuffer
-from service.dsp.ring_check import ABSURD_VARIANCE
+from service.dsp.ring_check import ABSURD_VARIANCE, CheckLimits, check_and_window
 from service.errors import ConfigError
 
 FloatArray = npt.NDArray[np.float64]
@@ -45,22 +45,23 @@ class FrameCheck(enum.Enum):
     CLIPPED = "clipped"  # too many samples at full scale
 
 
+# ``ring_check``'s verdict codes as checks (its OK, NON_FINITE, SILENT, CLIPPED)
+VERDICTS = (FrameCheck.OK, FrameCheck.NON_FINITE, FrameCheck.SILENT, FrameCheck.CLIPPED)
+_NO_WINDOW = np.zeros(1, dtype=np.float32)  # check_frame windows nothing
+_NO_FRAME = np.zeros((2, 1), dtype=np.float32)
+
+
 def check_frame(frame: npt.NDArray[np.float32], config: GccPhatConfig) -> FrameCheck:
-    """Classify one analysis window (n, 2) or channel-major (2, n) float [FS] as usable or not
-    (one compiled pass over the samples, ``compiled.segment_stats``)."""
-    chans = frame if frame.shape[0] <= frame.shape[-1] else frame.T  # a view: no copy
-    if chans.dtype != np.float32:
-        chans = chans.astype(np.float32)
-    finite, var, clipped = segment_stats(chans, config.clip_level)
-    if not finite:
-        return FrameCheck.NON_FINITE
-    if float(var.max()) > ABSURD_VARIANCE:  # no converter gives this: garbage, not sound
-        return FrameCheck.CLIPPED
-    if float(var.min()) <= config.silence_rms**2:
-        return FrameCheck.SILENT
-    if clipped > max(1, int(config.max_clipped_fraction * chans.shape[1])):
-        return FrameCheck.CLIPPED
-    return FrameCheck.OK
+    """Classify one analysis window (n, 2) or channel-major (2, n) float [FS] as usable or not:
+    ``ring_check.check_and_window``'s rules (one compiled pass) on the window as a ring of n
+    frames, the same verdicts as the tracker's hops."""
+    rows = frame.T if frame.shape[0] <= frame.shape[-1] else frame  # (n, 2)
+    rows = np.ascontiguousarray(rows, dtype=np.float32)
+    limits = CheckLimits.of(config)
+    n = rows.shape[0]
+    code = check_and_window(rows, 0, n, limits.clip_level, limits.silence_var,
+                            limits.max_clipped(n), ABSURD_VARIANCE, _NO_WINDOW, _NO_FRAME, False)
+    return VERDICTS[code]
 
 
 @dataclass(frozen=True)

@@ -1,12 +1,11 @@
 """The check of a hop's newest samples and the windowing of the frame, in one compiled pass over
-the ring (``TdoaTracker``'s hop).
+the ring (``TdoaTracker``'s hop), and the rules of every frame check (``gcc_phat.check_frame``
+calls them on a window as a ring of its own).
 
-``gcc_phat.check_frame`` on the ring's latest segment and ``RingBuffer.window_latest`` did the
-same work as two calls, each with its argument checks, a view or a copy of the segment and a
-handful of numpy reductions around it: a few microseconds of a 32 ms hop spent on dispatch. Here
-both read the ring in place. The statistics are those of ``compiled.segment_stats`` operation for
-operation (float64 sums in sample order, channel 0 then 1; no fastmath) and the windowing is
-``compiled.window_ring``, so the verdicts and the FFT's input are the same to the bit.
+A check and a windowing as two calls, each with its argument checks, a view or a copy of the
+segment and a handful of numpy reductions around it, spent a few microseconds of a 32 ms hop
+on dispatch. Here both read the ring in place. The statistics are float64 sums in sample
+order, per channel (no fastmath), and the windowing is ``compiled.window_ring``.
 """
 
 from __future__ import annotations
@@ -54,7 +53,7 @@ def _rows_stats(data: Float32Array, lo: int, hi: int, first0: float, first1: flo
     """Rows lo ... hi - 1 of the ring added to ``acc`` (6,): per channel the sums of x - first
     and of its square, and the samples with |x| >= clip_level; False at a non-finite sample.
     Both channels in one pass: four independent float64 chains instead of two after two (each
-    sum still in sample order, so the same to the bit as ``segment_stats``)."""
+    sum still in sample order)."""
     total0, square0, clipped0 = acc[0], acc[1], acc[2]
     total1, square1, clipped1 = acc[3], acc[4], acc[5]
     for row in range(lo, hi):
@@ -76,10 +75,11 @@ def _rows_stats(data: Float32Array, lo: int, hi: int, first0: float, first1: flo
 
 
 @numba.njit(cache=True, nogil=True)
-def _segment_stats(data: Float32Array, start: int, n: int,
-                   clip_level: float) -> tuple[bool, float, float, int]:
-    """``segment_stats`` of the n ring rows from ``start`` (wrapping): (all finite, the
-    variance of each channel's samples less its first one, samples with |x| >= clip_level)."""
+def segment_stats(data: Float32Array, start: int, n: int,
+                  clip_level: float) -> tuple[bool, float, float, int]:
+    """One pass over the n ring rows from ``start`` (wrapping) of ``data`` (capacity, 2)
+    float32: (all finite, the variance of each channel's samples less its first one, samples
+    with |x| >= clip_level)."""
     cap = data.shape[0]
     first0, first1 = float(data[start, 0]), float(data[start, 1])
     acc = np.zeros(6)
@@ -103,7 +103,7 @@ def check_and_window(data: Float32Array, end: int, n: int, clip_level: float,
     is OK and ``windowed``, ``out`` (2, window.size) also gets the latest window.size frames
     times ``window``, channel-major (``compiled.window_ring``)."""
     start = (end - n) % data.shape[0]
-    finite, var0, var1, clipped = _segment_stats(data, start, n, clip_level)
+    finite, var0, var1, clipped = segment_stats(data, start, n, clip_level)
     if not finite:
         return NON_FINITE
     # the order of check_frame's tests: max of the variances, then their min, then clipping

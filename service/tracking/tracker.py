@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from service.dsp.gcc_phat import FrameCheck, GccPhat, GccResult
+from service.dsp.gcc_phat import VERDICTS, FrameCheck, GccPhat, GccResult
 from service.dsp.ring_buffer import RingBuffer
 from service.dsp.ring_check import OK, RingCheck
 from service.dsp.ring_check import warm_up as warm_up_check
@@ -49,7 +49,6 @@ from service.tracking.step import warm_up as warm_up_step
 from service.tracking.tracks import Track
 
 FloatArray = npt.NDArray[np.float64]
-_VERDICTS = (FrameCheck.OK, FrameCheck.NON_FINITE, FrameCheck.SILENT, FrameCheck.CLIPPED)
 
 
 class TdoaTracker:
@@ -119,10 +118,9 @@ class TdoaTracker:
         self._unknown = Rates.of(np.full(self.n_sources, np.nan))
         gcc = self._gccs[0]
         self._check = RingCheck(self._ring, self.config.gcc, gcc.window)
-        # a PHAT front-end with CLEAN: the hops in three compiled calls (``fused``)
-        fusable = self._compiled_hop and self._gccs[0].peak_tables() is not None
-        self._fused = FusedHop(self._gccs[0], self._step, tcfg.joint_refinement) \
-            if fusable else None
+        # a PHAT front-end with CLEAN: each hop in the fused compiled calls (``fused``)
+        fusable = self._compiled_hop and gcc.peak_tables() is not None
+        self._fused = FusedHop(gcc, self._step, tcfg.joint_refinement) if fusable else None
 
     # ----------------------------------------------------------------- identification
     def begin_identification(self, source_index: int) -> None:
@@ -300,7 +298,7 @@ class TdoaTracker:
         if code == OK:
             return fused
         gcfg = self.config.gcc
-        self._bad_check = _VERDICTS[code]
+        self._bad_check = VERDICTS[code]
         self._bad_until = max(self._bad_until, total - gcfg.hop + gcfg.frame_length)
         return False
 

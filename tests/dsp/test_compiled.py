@@ -10,8 +10,15 @@ from service.dsp.compiled import (
     newton_and_bands,
     phat_average,
     refine_peaks,
-    segment_stats,
 )
+from service.dsp.ring_check import segment_stats as ring_segment_stats
+
+
+def segment_stats(chans: np.ndarray, clip_level: float) -> tuple[bool, list[float], int]:
+    """The frame check's statistics of channel-major samples (2, n), as a ring of n frames."""
+    rows = np.ascontiguousarray(chans.T)
+    finite, var0, var1, clipped = ring_segment_stats(rows, 0, rows.shape[0], clip_level)
+    return finite, np.array([var0, var1]), clipped
 
 
 def test_segment_stats_matches_numpy_and_sees_a_last_bad_sample() -> None:
