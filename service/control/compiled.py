@@ -3,9 +3,10 @@
 A task has a few rows (one per source) and two or three columns (the DOF): numpy's SVD and the
 handful of array operations around it cost ~20 us per hop to dispatch, for a computation of a
 few hundred flops. One compiled call does the rest of the law once J_hat is known: scaling,
-weights, the SVD (LAPACK, as numpy's) and the inversion, the gain, the saturation and the DOF
-mapping. The operations are numpy's, one for one and in the same order (elementwise IEEE
-arithmetic, BLAS products), so the command is bit for bit the one numpy would compute.
+weights, the SVD (``small_svd``: one-sided Jacobi, not LAPACK) and the inversion, the gain,
+the saturation and the DOF mapping. Around the SVD the operations are numpy's, one for one and
+in the same order (elementwise IEEE arithmetic, BLAS products), so the checked Python path and
+the compiled servo step compute the same command to the bit.
 ``warm_up()`` compiles them (or loads them from the cache) before a real-time loop starts.
 """
 
@@ -16,6 +17,8 @@ import math
 import numba
 import numpy as np
 import numpy.typing as npt
+
+from service.control.small_svd import jacobi_svd
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -28,24 +31,39 @@ CONSTANT, ADAPTIVE = 0, 1  # gain kinds of ``weighted_command``
 def svd_pseudo_inverse(
     task: FloatArray, rank_tolerance: float, damping: float
 ) -> tuple[FloatArray, FloatArray, int, bool]:
-    """(J^+ (m, k), singular values (r,) descending, rank, damped) of a finite task J (k, m).
+    """(J^+ (m, k), singular values (r,) descending, r = min(k, m), rank, damped) of a finite
+    task J (k, m), through its SVD (``small_svd.jacobi_svd``).
 
     Singular values below rank_tolerance x the largest count as zero; when the smallest is
     below ``damping``, every one is inverted as s / (s^2 + damping^2) (damped least squares).
+    Raises ``LinAlgError`` on a non-finite task, as ``np.linalg.svd`` does.
     """
-    u, s, vt = np.linalg.svd(task, full_matrices=False)
-    threshold = rank_tolerance * s[0]
-    damped = s[s.size - 1] < damping
-    inverse = np.empty(s.size)
-    rank = 0
-    for i in range(s.size):
-        if s[i] > threshold:
-            rank += 1
-        if damped:
-            inverse[i] = s[i] / (s[i] * s[i] + damping * damping)
-        else:
-            inverse[i] = 1.0 / s[i] if s[i] > threshold else 0.0
-    return (vt.T * inverse) @ u.T, s, rank, damped
+    if not np.isfinite(task).all():
+        raise np.linalg.LinAlgError("Array must not contain infs or NaNs.")
+    k, m = task.shape
+    tall = k >= m
+    left, s, right = jacobi_svd(task if tall else task.T.copy())
+    r = s.size
+    inverse = np.zeros(r)
+    rank, damped = 0, False
+    if r > 0:
+        threshold = rank_tolerance * s[0]
+        damped = s[r - 1] < damping
+        for i in range(r):
+            if s[i] > threshold:
+                rank += 1
+            if damped:
+                inverse[i] = s[i] / (s[i] * s[i] + damping * damping)
+            else:
+                inverse[i] = 1.0 / s[i] if s[i] > threshold else 0.0
+    # J = Q S W^T when tall, W S Q^T otherwise: J^+ = W S^+ Q^T, or Q S^+ W^T
+    rows, cols = (right, left) if tall else (left, right)
+    out = np.zeros((m, k))
+    for i in range(m):
+        for j in range(k):
+            for t in range(r):
+                out[i, j] += rows[i, t] * inverse[t] * cols[j, t]
+    return out, s, rank, damped
 
 
 @numba.njit(cache=True, nogil=True)

@@ -4,7 +4,7 @@
 still made a dozen small Python and numpy calls per hop (validation, J_hat, tau_dot = J_tau u,
 the mounting transform), several times the cost of the arithmetic. ``servo_step`` does them
 all, with the operations of the Python path in the same order (elementwise IEEE arithmetic,
-the same BLAS and LAPACK calls), so that its results are bit for bit the Python path's.
+the same BLAS calls and SVD), so that its results are bit for bit the Python path's.
 
 Passing arguments to a compiled function costs ~0.2 us per array and returning an array more
 (numba unpickles its type each time): the constants of a task travel as one float64 vector

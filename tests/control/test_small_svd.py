@@ -1,0 +1,107 @@
+"""The compiled one-sided Jacobi SVD of small tasks against LAPACK's (numpy's)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from service.control.compiled import svd_pseudo_inverse
+from service.control.small_svd import jacobi_svd
+
+EPS = np.finfo(np.float64).eps
+
+
+def _random_tasks(count: int, seed: int) -> list[np.ndarray]:
+    """Tasks of 1-6 rows and 1-3 columns over six decades; a quarter of them with a row
+    parallel to another up to rounding, a quarter with one nearly parallel (a weakly
+    conditioned task)."""
+    rng = np.random.default_rng(seed)
+    tasks = []
+    for i in range(count):
+        k, m = int(rng.integers(1, 7)), int(rng.integers(1, 4))
+        task = rng.normal(size=(k, m)) * 10.0 ** rng.uniform(-3, 3)
+        if i % 4 == 0 and k >= 2:
+            task[-1] = task[0] * rng.uniform(-2.0, 2.0)
+        elif i % 4 == 1 and k >= 2:
+            nudge = rng.normal(size=m) * 10.0 ** rng.uniform(-9, -3)
+            task[-1] = task[0] + nudge * np.abs(task[0]).max()
+        tasks.append(task)
+    return tasks
+
+
+def _svd_of_any_shape(task: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(U (k, r), s (r,), Vt (r, m)) of a task (k, m) from ``jacobi_svd``."""
+    if task.shape[0] >= task.shape[1]:
+        left, s, right = jacobi_svd(task.copy())
+        return left, s, right.T
+    left, s, right = jacobi_svd(task.T.copy())
+    return right, s, left.T
+
+
+def test_singular_values_and_factors_match_lapack_to_a_few_ulps() -> None:
+    for task in _random_tasks(3000, seed=5):
+        tall = task if task.shape[0] >= task.shape[1] else task.T.copy()
+        left, s, right = jacobi_svd(tall.copy())
+        reference = np.linalg.svd(task, compute_uv=False)
+        scale = reference[0]
+        assert s.shape == reference.shape
+        assert np.all(np.diff(s) <= 0.0), "descending"
+        np.testing.assert_allclose(s, reference, rtol=0, atol=16 * EPS * scale)
+        np.testing.assert_allclose(left * s @ right.T, tall, rtol=0, atol=16 * EPS * scale)
+        np.testing.assert_allclose(right.T @ right, np.eye(s.size), atol=16 * EPS)
+        kept = s > 1e-12 * scale  # the columns of Q that belong to a non-zero singular value
+        np.testing.assert_allclose(left[:, kept].T @ left[:, kept], np.eye(kept.sum()),
+                                   atol=1e-10)
+        np.testing.assert_array_equal(left[:, s == 0.0], 0.0)
+
+
+def test_pseudo_inverse_matches_numpy_pinv_and_the_penrose_condition() -> None:
+    for task in _random_tasks(3000, seed=6):
+        inverse, s, rank, damped = svd_pseudo_inverse(task, 1e-6, 0.0)
+        reference = np.linalg.pinv(task, rcond=1e-6)
+        condition = s[0] / s[rank - 1]
+        size = np.abs(reference).max()
+        np.testing.assert_allclose(inverse, reference, rtol=0, atol=64 * EPS * condition * size)
+        u, sv, vt = np.linalg.svd(task, full_matrices=False)
+        truncated = u[:, :rank] * sv[:rank] @ vt[:rank]  # what J J^+ J is once ranks drop
+        np.testing.assert_allclose(task @ inverse @ task, truncated,
+                                   atol=1e-9 * np.abs(task).max())
+        assert rank == np.linalg.matrix_rank(task, tol=1e-6 * s[0])
+        assert not damped
+
+
+@pytest.mark.parametrize(
+    "task",
+    [
+        np.zeros((3, 3)),
+        np.array([[1.0, 2.0, 0.0], [2.0, 4.0, 0.0], [0.0, 0.0, 1.0]]),  # rows 1, 2 parallel
+        np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 2.0]]),  # a zero column
+        np.array([[1.0, 1.0, 1.0]]),
+        np.array([[3.0, 0.0], [0.0, 3.0], [0.0, 0.0]]),  # equal singular values
+        np.eye(3)[:, :2].copy(),
+    ],
+)
+def test_exactly_rank_deficient_and_degenerate_tasks(task: np.ndarray) -> None:
+    u, s, vt = _svd_of_any_shape(task)
+    np.testing.assert_allclose(s, np.linalg.svd(task, compute_uv=False), atol=1e-15)
+    np.testing.assert_allclose(u * s @ vt, task, atol=1e-15)
+    inverse, _, rank, _ = svd_pseudo_inverse(task.copy(), 1e-6, 0.0)
+    np.testing.assert_allclose(inverse, np.linalg.pinv(task, rcond=1e-6), atol=1e-14)
+    assert rank == np.linalg.matrix_rank(task)
+
+
+def test_damped_inverse_uses_every_singular_value() -> None:
+    task = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 1.0, 1e-4]])
+    inverse, _, rank, damped = svd_pseudo_inverse(task, 1e-6, 0.02)
+    u, reference, vt = np.linalg.svd(task)
+    expected = vt.T @ np.diag(reference / (reference**2 + 0.02**2)) @ u.T
+    assert damped and rank == 3
+    np.testing.assert_allclose(inverse, expected, atol=1e-12)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_a_non_finite_task_is_refused_as_numpy_refuses_it(bad: float) -> None:
+    task = np.eye(3)
+    task[1, 2] = bad
+    with pytest.raises(np.linalg.LinAlgError, match="infs or NaNs"):
+        svd_pseudo_inverse(task, 1e-6, 0.0)
