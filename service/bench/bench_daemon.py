@@ -4,7 +4,8 @@ Latency: a paced simulated room feeds the threaded runner; each twist published 
 ``<ns>/cmd_vel`` is received by a subscriber session (through a router on 127.0.0.1); the
 latency of a hop is (time received) - (time the block completing its analysis window arrived).
 The analysis window itself (frame_length / rate) comes on top and is stated separately.
-Replay: the synchronous pipeline over a rendered recording, as fast as possible.
+Replay: the synchronous pipeline over a rendered recording, as fast as possible, several times
+in a row (``--replay-runs``): the median speed is printed, with the range.
 Paced compute: the same blocks through a fresh synchronous pipeline three times: back to back,
 with one hop of sleep before each push (what the daemon sees: a block every 32 ms), and paced
 with the runner's warm-up (``pipeline.warm()`` warm_lead_s before each push), so that the cost
@@ -28,6 +29,7 @@ from service.bus import BusConfig, SessionMode, TwistPublisher, open_session
 from service.bus.keys import key_layout
 from service.config import IdentificationConfig, ServiceConfig
 from service.demo import free_port, teach_in_room
+from service.errors import ConfigError
 from service.home import HomeFile
 from service.pipeline.build import build_pipeline
 from service.pipeline.runner import PipelineRunner, RunnerCounters
@@ -133,11 +135,27 @@ def _first_publications(
     return latencies[skip:], puts[skip:]
 
 
-def measure_replay(seconds: float, folder: Path, home: HomeFile) -> ReplaySummary:
-    """The replay of a rendered recording (in this process, whose kernels are loaded)."""
+def measure_replay(
+    seconds: float, folder: Path, home: HomeFile, runs: int = 1
+) -> list[ReplaySummary]:
+    """``runs`` replays of one rendered recording, one after the other (in this process, whose
+    kernels are loaded). One replay of 60 s takes ~0.2 s, short enough for another tenant of
+    the host to slow it by 10-30 %: the median of several says what the code does."""
     config = _config(free_port(), realtime=False)
     path = render_recording(config, folder / "replay.wav", seconds)
-    return replay_to(replay_config(config, path, home, IDENTIFY_S), home, None)
+    settings = replay_config(config, path, home, IDENTIFY_S)
+    return [replay_to(settings, home, None) for _ in range(runs)]
+
+
+def replay_line(replays: list[ReplaySummary]) -> str:
+    """One line on the replays of one recording: the median speed, and the range if several."""
+    speeds = sorted(r.speed for r in replays)
+    middle = replays[[r.speed for r in replays].index(speeds[len(speeds) // 2])]
+    spread = "" if len(replays) == 1 else \
+        f"median of {len(replays)} runs ({speeds[0]:.0f}-{speeds[-1]:.0f}x), "
+    return (f"replay: {middle.audio_s:.1f} s of audio in {middle.wall_s:.2f} s = "
+            f"{middle.speed:.0f}x real time, {spread}"
+            f"+ {middle.setup_s * 1e3:.0f} ms of set-up")
 
 
 def measure_paced_compute(
@@ -177,7 +195,9 @@ def _percentile(values: list[float], q: float) -> float:
     return float(np.percentile(values, q)) if values else float("nan")
 
 
-def main(seconds: float, replay_seconds: float) -> None:
+def main(seconds: float, replay_seconds: float, replay_runs: int = 5) -> None:
+    if replay_runs < 1:
+        raise ConfigError(f"--replay-runs must be at least 1, got {replay_runs}")
     # the room and its home are the same for the three measurements (teaching is not paced)
     home = teach_in_room(_config(free_port(), realtime=False), DEFAULT_SCENE.home.to_pose())
     with tempfile.TemporaryDirectory() as tmp:
@@ -185,7 +205,7 @@ def main(seconds: float, replay_seconds: float) -> None:
             label: measure_latency(seconds, Path(tmp), home, lead)
             for label, lead in (("warm-up on", None), ("warm-up off", 0.0))
         }
-        replayed = measure_replay(replay_seconds, Path(tmp), home)
+        replayed = measure_replay(replay_seconds, Path(tmp), home, replay_runs)
         paced = measure_paced_compute(min(seconds, 10.0), Path(tmp), home)
     window_ms = ServiceConfig().tdoa.gcc.frame_length / 16.0
     for label, (latencies, puts, lost, counters) in runs.items():
@@ -203,8 +223,7 @@ def main(seconds: float, replay_seconds: float) -> None:
             f"  of which block arrival -> twist put: median {statistics.median(puts) * 1e3:.2f} "
             f"ms, p99 {_percentile(puts, 99) * 1e3:.2f} ms"
         )
-    print(f"replay: {replayed.audio_s:.1f} s of audio in {replayed.wall_s:.2f} s = "
-          f"{replayed.speed:.0f}x real time (+ {replayed.setup_s * 1e3:.0f} ms of set-up)")
+    print(replay_line(replayed))
     print("one hop's compute (synchronous pipeline, same blocks), back to back vs paced:")
     for label, costs in paced.items():
         print(
@@ -217,4 +236,6 @@ def register(benches: argparse._SubParsersAction) -> None:
     parser = benches.add_parser("daemon", help="hop-to-twist latency and replay speed")
     parser.add_argument("--seconds", type=float, default=20.0, help="latency run length [s]")
     parser.add_argument("--replay-seconds", type=float, default=60.0, help="recording [s]")
-    parser.set_defaults(handler=lambda a: main(a.seconds, a.replay_seconds) or 0)
+    parser.add_argument("--replay-runs", type=int, default=5,
+                        help="replays of the recording; the median speed is printed")
+    parser.set_defaults(handler=lambda a: main(a.seconds, a.replay_seconds, a.replay_runs) or 0)
