@@ -4,9 +4,10 @@ A task has a few rows (one per source) and two or three columns (the DOF): numpy
 handful of array operations around it cost ~20 us per hop to dispatch, for a computation of a
 few hundred flops. One compiled call does the rest of the law once J_hat is known: scaling,
 weights, the SVD (``small_svd``: one-sided Jacobi, not LAPACK) and the inversion, the gain,
-the saturation and the DOF mapping. Around the SVD the operations are numpy's, one for one and
-in the same order (elementwise IEEE arithmetic, BLAS products), so the checked Python path and
-the compiled servo step compute the same command to the bit.
+the saturation and the DOF mapping. J^+ is assembled from the SVD with loops; after it the
+operations are numpy's, one for one and in the same order (elementwise IEEE arithmetic, BLAS
+products). The checked Python path and the compiled servo step both call these kernels, so
+they compute the same command to the bit.
 ``warm_up()`` compiles them (or loads them from the cache) before a real-time loop starts.
 """
 

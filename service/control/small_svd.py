@@ -23,6 +23,18 @@ FloatArray = npt.NDArray[np.float64]
 
 MAX_SWEEPS = 40  # convergence is quadratic: a 3-column task takes 3-6 sweeps
 _EPS = float(np.finfo(np.float64).eps)
+# a column this small against the whole matrix (Frobenius) is a zero column's rounding noise:
+# rotating it against the others would shrink it by ~eps a sweep and never pass the
+# orthogonality test (a source at end-fire gives a zero row of J, two equal tracks two equal
+# rows); singular values this small fall far below any rank tolerance
+_NEGLIGIBLE = 2.0 * _EPS
+
+
+@numba.njit(cache=True, nogil=True)
+def _times_power_of_two(x: FloatArray, k: int) -> FloatArray:
+    """x 2^k, exactly (in two factors: 2^k alone over- or underflows for |k| > 1022)."""
+    half = k // 2
+    return x * math.ldexp(1.0, half) * math.ldexp(1.0, k - half)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -35,11 +47,13 @@ def _rotate(q: FloatArray, i: int, j: int, c: float, s: float) -> None:
 
 
 @numba.njit(cache=True, nogil=True)
-def _orthogonalise(q: FloatArray, w: FloatArray) -> None:
+def orthogonalise(q: FloatArray, w: FloatArray) -> int:
     """Rotate pairs of columns of q (p, r) until every pair is orthogonal to working
-    precision, applying the same rotations to w (r, r)."""
+    precision, applying the same rotations to w (r, r). Returns the sweeps it took
+    (MAX_SWEEPS + 1: it stopped without converging)."""
     p, r = q.shape
-    for _ in range(MAX_SWEEPS):
+    negligible = _NEGLIGIBLE * _NEGLIGIBLE * np.sum(q * q)  # rotations keep the sum
+    for sweep in range(MAX_SWEEPS):
         rotated = False
         for i in range(r - 1):
             for j in range(i + 1, r):
@@ -48,8 +62,10 @@ def _orthogonalise(q: FloatArray, w: FloatArray) -> None:
                     alpha += q[k, i] * q[k, i]
                     beta += q[k, j] * q[k, j]
                     gamma += q[k, i] * q[k, j]
+                if alpha <= negligible or beta <= negligible:
+                    continue  # a zero column, up to rounding
                 if abs(gamma) <= _EPS * math.sqrt(alpha) * math.sqrt(beta):
-                    continue  # orthogonal already (or a zero column)
+                    continue  # orthogonal already
                 rotated = True
                 # the rotation that zeroes the pair's inner product (the smaller angle)
                 zeta = (beta - alpha) / (2.0 * gamma)
@@ -58,17 +74,24 @@ def _orthogonalise(q: FloatArray, w: FloatArray) -> None:
                 _rotate(q, i, j, c, c * t)
                 _rotate(w, i, j, c, c * t)
         if not rotated:
-            return
+            return sweep + 1
+    return MAX_SWEEPS + 1
 
 
 @numba.njit(cache=True, nogil=True)
 def jacobi_svd(b: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
     """(Q (p, r), s (r,) descending, W (r, r)) with b = Q diag(s) W^T, for a finite b (p, r)
-    with p >= r: Q's columns orthonormal (zero where s is zero), W orthogonal."""
+    with p >= r: Q's columns orthonormal (zero where s is zero), W orthogonal.
+
+    b is scaled by a power of two that brings its largest entry into [0.5, 1): the squares
+    and sums then neither overflow nor underflow for any finite b, and for entries in the
+    usual range every operation gives the same digits as unscaled (scaling by 2^k is exact).
+    """
     p, r = b.shape
-    q = b.copy()
+    exponent = math.frexp(np.abs(b).max())[1] if b.size > 0 else 0
+    q = _times_power_of_two(b, -exponent)
     w = np.eye(r)
-    _orthogonalise(q, w)
+    orthogonalise(q, w)
     norms = np.empty(r)
     for j in range(r):
         total = 0.0
@@ -82,4 +105,4 @@ def jacobi_svd(b: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         right[:, new] = w[:, old]
         if norms[old] > 0.0:
             left[:, new] = q[:, old] / norms[old]
-    return left, norms[order], right
+    return left, _times_power_of_two(norms[order], exponent), right

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from service.control.compiled import svd_pseudo_inverse
-from service.control.small_svd import jacobi_svd
+from service.control.compiled import svd_pseudo_inverse, tau_rows
+from service.control.small_svd import jacobi_svd, orthogonalise
 
 EPS = np.finfo(np.float64).eps
 
@@ -105,3 +105,41 @@ def test_a_non_finite_task_is_refused_as_numpy_refuses_it(bad: float) -> None:
     task[1, 2] = bad
     with pytest.raises(np.linalg.LinAlgError, match="infs or NaNs"):
         svd_pseudo_inverse(task, 1e-6, 0.0)
+
+
+def test_a_zero_or_repeated_row_converges_in_a_few_sweeps() -> None:
+    """A source at end-fire (tau clamped to +-A) gives a zero row of J, two tracks on one tau
+    two equal rows: the column left with rounding noise must not be rotated for ever."""
+    rng = np.random.default_rng(7)
+    max_tau = 6e-4
+    for i in range(3000):
+        n = int(rng.integers(3, 9))
+        tau = rng.uniform(-max_tau, max_tau, size=n)
+        if i % 2:
+            tau[0] = max_tau
+        else:
+            tau[1] = tau[0]
+        task = tau_rows(tau, rng.uniform(0.5, 3.0, size=n), max_tau, max_tau**2) / max_tau
+        q = task.copy()
+        assert orthogonalise(q, np.eye(3)) <= 8
+        _, s, _ = jacobi_svd(task)
+        reference = np.linalg.svd(task, compute_uv=False)
+        np.testing.assert_allclose(s, reference, rtol=0, atol=16 * EPS * reference[0])
+
+
+@pytest.mark.parametrize("scale", [1e300, 1e155, 1e-155, 1e-300, 7 * 5e-324])
+def test_any_finite_scale_gives_the_singular_values_of_numpy(scale: float) -> None:
+    rng = np.random.default_rng(8)
+    for task in (np.eye(3) * scale, rng.normal(size=(8, 3)) * scale):
+        _, s, _ = jacobi_svd(task)
+        reference = np.linalg.svd(task, compute_uv=False)
+        assert np.all(np.isfinite(s))
+        np.testing.assert_allclose(s, reference, rtol=1e-15 * 16 if scale > 1e-300 else 1e-6)
+
+
+def test_damped_inverse_keeps_the_values_under_the_rank_threshold() -> None:
+    task = np.diag([1.0, 0.5, 1e-8])  # the last below 1e-6 x the largest: rank 2
+    inverse, _, rank, damped = svd_pseudo_inverse(task, 1e-6, 0.02)
+    assert damped and rank == 2
+    expected = np.diag(np.diag(task) / (np.diag(task) ** 2 + 0.02**2))
+    np.testing.assert_allclose(inverse, expected, rtol=1e-14, atol=0)
