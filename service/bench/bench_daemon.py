@@ -150,10 +150,10 @@ def measure_replay(
 def replay_line(replays: list[ReplaySummary]) -> str:
     """One line on the replays of one recording: the median speed (of an even count, the
     slower of the middle two), and the range if several."""
-    speeds = sorted(r.speed for r in replays)
-    middle = replays[[r.speed for r in replays].index(speeds[(len(speeds) - 1) // 2])]
-    spread = "" if len(replays) == 1 else \
-        f"median of {len(replays)} runs ({speeds[0]:.0f}-{speeds[-1]:.0f}x), "
+    ordered = sorted(replays, key=lambda r: r.speed)
+    middle = ordered[(len(ordered) - 1) // 2]
+    spread = "" if len(ordered) == 1 else \
+        f"median of {len(ordered)} runs ({ordered[0].speed:.0f}-{ordered[-1].speed:.0f}x), "
     return (f"replay: {middle.audio_s:.1f} s of audio in {middle.wall_s:.2f} s = "
             f"{middle.speed:.0f}x real time, {spread}"
             f"+ {middle.setup_s * 1e3:.0f} ms of set-up")
