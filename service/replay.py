@@ -19,6 +19,10 @@ from service.pipeline.pipeline import HopResult, ServicePipeline
 from service.sources import WavSourceConfig, make_source
 from service.sources.base import FrameSource
 
+# Frames per block read: the pipeline cuts blocks at its hop ends, so the hops are the same for
+# any size (tests/pipeline/test_block_invariance.py); larger blocks only read the file less often.
+REPLAY_BLOCK = 8192
+
 
 @dataclass
 class ReplaySummary:
@@ -42,7 +46,7 @@ def replay_config(
     base: ServiceConfig, path: Path, home: HomeFile, identify_seconds: float | None
 ) -> ServiceConfig:
     """The configuration of a replay: the file as source, at the home's sample rate."""
-    source = WavSourceConfig(path=path, sample_rate=home.sample_rate, block_size=1024)
+    source = WavSourceConfig(path=path, sample_rate=home.sample_rate, block_size=REPLAY_BLOCK)
     update: dict[str, Any] = {"source": source, "n_sources": home.n_sources}
     if identify_seconds is not None:
         kept = base.identification.model_dump()  # the gap and the rest of the section stay

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import datetime as dt
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -23,7 +23,7 @@ from service.control.law import DofSelection, ServoLaw, pseudo_inverse
 from service.errors import ConfigError
 from service.home import HomeFile
 from service.kinematics import BaseModel
-from service.messages import FloatArray, TrackState
+from service.messages import AudioBlock, FloatArray, TrackState
 from service.pipeline.pipeline import ServicePipeline
 from service.pipeline.servo import ServoStage
 from service.pipeline.supervisor import Supervisor
@@ -31,7 +31,7 @@ from service.sources.base import FrameSource
 from service.tracking import TdoaTracker
 from service.tracking.config import AssociationMode
 from service.tracking.identification import taught_tau_star_of
-from service.tracking.phases import IdentificationPhases
+from service.tracking.phases import HopSegments, IdentificationPhases
 
 log = logging.getLogger("aural_servo.build")
 
@@ -182,6 +182,20 @@ def _tau_star(
     return tau_star, spread, known.to_dict()
 
 
+def _pieces_until(source: FrameSource, segments: HopSegments,
+                  end_s: float) -> Iterator[AudioBlock]:
+    """The source's blocks cut into hop-segment pieces (``HopSegments.cut``), up to the first
+    segment that starts ``end_s`` [s of stream] or more after the first sample: the same hops
+    whatever the source's block size."""
+    while (block := source.read()) is not None:
+        for piece in segments.cut(block):
+            first = segments.first
+            assert first is not None
+            if (segments.segment_start(piece.first_sample) - first) / piece.sample_rate >= end_s:
+                return
+            yield piece
+
+
 def tracked_median(taus: FloatArray, good: np.ndarray) -> tuple[FloatArray, FloatArray]:
     """tau* (n,) [s] and spread (n,) [s] (1.4826 x the MAD) of each column of taus (T, n) over
     the hops where that source was tracked (``good`` (T, n), at least one per column)."""
@@ -204,23 +218,16 @@ def _record(
     (taus, usable flags) until ``end_s`` [s of stream]."""
     phases = (None if per_source is None
               else IdentificationPhases(tracker, per_source, config.identification.gap_s))
-    first: int | None = None
+    segments = HopSegments.of(tracker) if phases is None else phases.segments
     taus, good = [], []
     min_conf = config.supervisor.min_confidence
-    while (block := source.read()) is not None:
-        first = block.first_sample if first is None else first
-        if (block.first_sample - first) / block.sample_rate >= end_s:
-            break
-        identifying = None if phases is None else phases.advance(block)
-        for tracks in tracker.push(block):
+    for piece in _pieces_until(source, segments, end_s):
+        identifying = None if phases is None else phases.advance(piece)
+        for tracks in tracker.push(piece):
             if identifying is None:
                 taus.append(tracks.taus())
-                good.append(
-                    [
-                        s.state is TrackState.TRACKING and s.confidence >= min_conf
-                        for s in tracks.sources
-                    ]
-                )
+                good.append([s.state is TrackState.TRACKING and s.confidence >= min_conf
+                             for s in tracks.sources])
     if phases is not None and not phases.done:
         raise ConfigError("the source ended during identification: record longer")
     return np.array(taus), np.array(good, dtype=bool).reshape(-1, tracker.n_sources)

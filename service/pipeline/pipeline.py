@@ -3,7 +3,8 @@
 Driven in one thread by the threaded runner (daemon), by replay, and by the lockstep closed
 loop. The identification phase follows a schedule in stream time: source k plays alone during
 [k S, (k + 1) S) after the first sample, then all sources play together and servoing starts.
-The commanded velocity of each hop goes back to the tracker as tau_dot = J_tau u.
+The commanded velocity of each hop goes back to the tracker as tau_dot = J_tau u before the
+next hop, whatever the blocks: ``push`` cuts them at the hop ends.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from service.control.features import TdoaFeatures
 from service.messages import AudioBlock, TdoaTracks, TrackState, Twist2D
 from service.pipeline.servo import ServoOutput, ServoStage, untrusted_clamped
 from service.tracking import TdoaTracker
-from service.tracking.phases import IdentificationPhases
+from service.tracking.phases import HopSegments, IdentificationPhases
 from service.values import quick_init
 
 
@@ -91,6 +92,7 @@ class ServicePipeline:
             if identify_seconds is None
             else IdentificationPhases(tracker, identify_seconds, identify_gap_s)
         )
+        self._segments = HopSegments.of(tracker) if self._phases is None else self._phases.segments
         self._estimator = distance_estimator
         self._identifying: int | None = None
         self._tau_rate: np.ndarray | None = None
@@ -103,6 +105,16 @@ class ServicePipeline:
         return self._phases is None or self._phases.done
 
     def push(self, block: AudioBlock) -> list[HopResult]:
+        """The hops that ``block`` completes. The block is cut at the hop ends
+        (``HopSegments``), so each hop's command is fed back before the next hop and the
+        identification phases follow the hop grid: the results do not depend on the block
+        size."""
+        pieces = self._segments.cut(block)
+        if len(pieces) == 1:
+            return self._push_piece(block)
+        return [hop for piece in pieces for hop in self._push_piece(piece)]
+
+    def _push_piece(self, block: AudioBlock) -> list[HopResult]:
         if self._phases is not None:
             self._identifying = self._phases.advance(block)
         started = time.perf_counter()
