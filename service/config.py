@@ -8,12 +8,18 @@ its field description; ``deploy/config/*.toml`` shows them commented.
 from __future__ import annotations
 
 import math
+import os
 import tomllib
 from pathlib import Path
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
-from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
+from pydantic_settings import (
+    BaseSettings,
+    PydanticBaseSettingsSource,
+    SettingsConfigDict,
+    SettingsError,
+)
 
 from service.bus.config import BusConfig
 from service.control.config import ControlConfig
@@ -61,7 +67,57 @@ def _format_error(origin: str, exc: ValidationError) -> str:
     first = exc.errors()[0]
     where = ".".join(str(p) for p in first["loc"])
     more = f" (and {exc.error_count() - 1} more)" if exc.error_count() > 1 else ""
-    return f"{origin}: {where}: {first['msg']}{more}"
+    return f"{_origin_of(first['loc'], origin)}: {where}: {first['msg']}{more}"
+
+
+def _environment() -> dict[str, str]:
+    """The variables that override the configuration, by upper-case name (pydantic-settings
+    matches them case-insensitively)."""
+    return {k.upper(): v for k, v in os.environ.items() if k.upper().startswith(ENV_PREFIX)}
+
+
+def _origin_of(loc: tuple[Any, ...], origin: str) -> str:
+    """Where the value at ``loc`` came from: the environment variable that set it (or set the
+    section holding it), else ``origin`` (the file)."""
+    variables = _environment()
+    for depth in range(len(loc), 0, -1):
+        name = ENV_PREFIX + "__".join(str(part) for part in loc[:depth]).upper()
+        if name in variables:
+            return f"environment {name}"
+    return origin
+
+
+def _check_environment_sections(fields: set[str]) -> None:
+    """ConfigError for an override whose first part names no section or field: pydantic-
+    settings would ignore it silently, and the user would believe it applied."""
+    for name in sorted(_environment()):
+        section = name[len(ENV_PREFIX):].split("__", 1)[0].lower()
+        if section not in fields:
+            raise ConfigError(
+                f"environment {name}: no section or field '{section}' (there are "
+                f"{', '.join(sorted(fields))})"
+            )
+
+
+class _CheckedEnvironment(PydanticBaseSettingsSource):
+    """pydantic-settings' environment source, with its mistakes as ConfigError naming the
+    variables: an unknown section, or a nested value that is not valid JSON."""
+
+    def __init__(self, inner: PydanticBaseSettingsSource) -> None:
+        super().__init__(inner.settings_cls)
+        self._inner = inner
+
+    def get_field_value(self, field: Any, field_name: str) -> tuple[Any, str, bool]:
+        return self._inner.get_field_value(field, field_name)
+
+    def __call__(self) -> dict[str, Any]:
+        _check_environment_sections(set(self.settings_cls.model_fields))
+        try:
+            return self._inner()
+        except SettingsError as exc:
+            names = ", ".join(sorted(_environment()))
+            raise ConfigError(f"environment {names}: {exc} (a list or a section given in one "
+                              "variable must be JSON)") from None
 
 
 def read_toml(path: Path) -> dict[str, Any]:
@@ -95,7 +151,7 @@ class _Sections(BaseSettings):
         dotenv_settings: PydanticBaseSettingsSource,
         file_secret_settings: PydanticBaseSettingsSource,
     ) -> tuple[PydanticBaseSettingsSource, ...]:
-        return env_settings, init_settings
+        return _CheckedEnvironment(env_settings), init_settings
 
 
 class IdentificationConfig(BaseModel):
@@ -174,30 +230,39 @@ def load_config(path: Path | None = None, **overrides: Any) -> ServiceConfig:
         config = ServiceConfig(**data)
     except ValidationError as exc:
         raise ConfigError(_format_error(origin, exc)) from None
-    config = _gcc_at_source_rate(config)
+    config = gcc_at_source_rate(config)
     _check_consistency(config, origin)
     return config
 
 
-def _gcc_at_source_rate(config: ServiceConfig) -> ServiceConfig:
-    """The GCC window, hop and band that the file did not set, scaled to the source's rate.
+def gcc_at_source_rate(config: ServiceConfig) -> ServiceConfig:
+    """``config`` with the GCC window, hop and band that its file did not set scaled to the
+    source's rate (``gcc_at_rate``); every command that changes the source's rate calls it."""
+    gcc = gcc_at_rate(config.tdoa.gcc, config.source.sample_rate)
+    if gcc is config.tdoa.gcc:
+        return config
+    return config.model_copy(update={"tdoa": config.tdoa.model_copy(update={"gcc": gcc})})
+
+
+def gcc_at_rate(gcc: GccPhatConfig, rate: int) -> GccPhatConfig:
+    """The GCC window, hop and band that were not set, scaled to ``rate`` [Hz] (``gcc`` itself
+    when nothing changes).
 
     The defaults (2048 / 512 samples, 50-8000 Hz) are for 16 kHz; at 48 kHz they would give a
     43 ms window and a third of the band. Unset values keep their durations (128 ms / 32 ms)
     and the band goes to Nyquist, as ``GccPhatConfig.for_sample_rate``. A file that sets the
-    window or the hop keeps both as they are.
+    window or the hop keeps both as they are. Scaled values count as set: scaling twice, or
+    for the rate it was scaled to, changes nothing.
     """
-    gcc, rate = config.tdoa.gcc, config.source.sample_rate
     if rate == 16000:
-        return config
+        return gcc
     scaled = GccPhatConfig.for_sample_rate(rate)
     given = gcc.model_fields_set
     names = ["band_hz"] if {"frame_length", "hop"} & given else ["frame_length", "hop", "band_hz"]
     update = {name: getattr(scaled, name) for name in names if name not in given}
     if not update:
-        return config
-    new_gcc = GccPhatConfig.model_validate({**gcc.model_dump(), **update})
-    return config.model_copy(update={"tdoa": config.tdoa.model_copy(update={"gcc": new_gcc})})
+        return gcc
+    return GccPhatConfig.model_validate({**gcc.model_dump(), **update})
 
 
 def _check_sim_identification(config: ServiceConfig, source: SimSourceConfig, origin: str) -> None:

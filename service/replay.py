@@ -11,7 +11,7 @@ from typing import Any, TextIO
 
 from pydantic import ValidationError
 
-from service.config import IdentificationConfig, ServiceConfig
+from service.config import IdentificationConfig, ServiceConfig, gcc_at_source_rate
 from service.errors import ConfigError
 from service.home import HomeFile
 from service.pipeline.build import build_pipeline
@@ -45,7 +45,9 @@ class ReplaySummary:
 def replay_config(
     base: ServiceConfig, path: Path, home: HomeFile, identify_seconds: float | None
 ) -> ServiceConfig:
-    """The configuration of a replay: the file as source, at the home's sample rate."""
+    """The configuration of a replay: the file as source, at the home's sample rate (the file
+    is resampled to it), with the GCC window, hop and band that ``base`` did not set scaled to
+    that rate (``config.gcc_at_source_rate``)."""
     source = WavSourceConfig(path=path, sample_rate=home.sample_rate, block_size=REPLAY_BLOCK)
     update: dict[str, Any] = {"source": source, "n_sources": home.n_sources}
     if identify_seconds is not None:
@@ -55,11 +57,13 @@ def replay_config(
                 **{**kept, "seconds_per_source": identify_seconds}
             )
         except ValidationError as exc:
+            first = exc.errors()[0]
+            where = ".".join(str(part) for part in first["loc"]) or "identification"
             raise ConfigError(
-                f"--identify-seconds {identify_seconds}: must be more than twice "
-                f"identification.gap_s ({kept['gap_s']} s)"
-            ) from exc
-    return base.model_copy(update=update)
+                f"--identify-seconds {identify_seconds}: {first['msg']} ({where}; "
+                f"identification.gap_s is {kept['gap_s']} s)"
+            ) from None
+    return gcc_at_source_rate(base.model_copy(update=update))
 
 
 def hop_record(hop: HopResult) -> dict[str, Any]:

@@ -36,6 +36,30 @@ def test_environment_overrides_the_file(tmp_path: Path, monkeypatch) -> None:
 
 
 @pytest.mark.parametrize(
+    ("name", "value", "message"),
+    [
+        ("AURAL_SERVO__CONTROLL__GAIN", "0.5", "AURAL_SERVO__CONTROLL__GAIN: no section or "
+         "field 'controll'"),
+        ("AURAL_SERVO__CONTROL__GAIN", "abc", "environment AURAL_SERVO__CONTROL__GAIN: "
+         "control.gain: Input should be a valid number"),
+        ("AURAL_SERVO__TDOA__GCC__BAND_HZ", "[50,4000", "environment "
+         "AURAL_SERVO__TDOA__GCC__BAND_HZ: error parsing value"),
+        ("AURAL_SERVO__CONTROL", "{", "environment AURAL_SERVO__CONTROL: error parsing"),
+    ],
+)
+def test_environment_mistakes_name_the_variable(tmp_path: Path, monkeypatch, name: str,
+                                                value: str, message: str) -> None:
+    """A mistyped section would be ignored and a malformed value would raise pydantic's own
+    error; a wrong value would be blamed on the file."""
+    path = tmp_path / "c.toml"
+    path.write_text("[control]\ngain = 0.5\n")
+    monkeypatch.setenv(name, value)
+    with pytest.raises(ConfigError, match=message.replace("[", r"\[")) as caught:
+        load_config(path)
+    assert "\n" not in str(caught.value) and str(path) not in str(caught.value)
+
+
+@pytest.mark.parametrize(
     ("text", "message"),
     [
         ("[control]\ngainn = 1\n", "control.gainn: Extra inputs"),

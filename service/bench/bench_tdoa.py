@@ -183,7 +183,7 @@ def summarise(rec: Record) -> dict[str, float]:
 
 
 def crlb_us(cfg: TdoaConfig, snr_db: float = 20.0, fs: int = FS) -> float:
-    """Single-source CRLB std [us] for one frame (research/performance.md §2)."""
+    """Single-source CRLB std [us] for one frame (the Cramér-Rao bound of one GCC frame)."""
     rho = 10 ** (snr_db / 10)
     t = cfg.gcc.frame_length / fs
     f1, f2 = cfg.gcc.band_hz[0], min(cfg.gcc.band_hz[1], fs / 2)
@@ -267,7 +267,7 @@ def main(args: argparse.Namespace) -> int:
         _print(rows[-1])
         if fs == FS:  # the research figure is for the 16 kHz frame
             print("  (3-source stochastic CRB for this frame: ~1.2-2.0 us, "
-                  "research/performance.md §2)")
+                  "a study before this repository)")
     for rt in rts if "static" in cases else []:
         rows.append(run_case("static", rt, 3, n, False, False, args, cfg))
         _print(rows[-1])

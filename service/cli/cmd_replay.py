@@ -6,9 +6,13 @@ import argparse
 import contextlib
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from service.cli.common import add_config_argument, config_from_args
 from service.errors import ConfigError
+
+if TYPE_CHECKING:
+    from service.config import ServiceConfig
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -35,7 +39,12 @@ def handle(args: argparse.Namespace) -> int:
     home = load_home(args.home)
     if args.identify_seconds is not None and not args.identify_seconds > 0:
         raise ConfigError(f"--identify-seconds must be positive, got {args.identify_seconds}")
-    base = config_from_args(args) if args.config else ServiceConfig(n_sources=home.n_sources)
+    if args.config:  # the home must match the configuration the user gave, before the
+        base = config_from_args(args)  # file replaces its source at the home's rate
+        home.check_matches(base.microphones.spacing_m, base.source.sample_rate,
+                           _configured_count(base, home.n_sources), origin=str(args.home))
+    else:
+        base = ServiceConfig(n_sources=home.n_sources)
     config = replay_config(base, args.file, home, args.identify_seconds)
     home.check_matches(
         config.microphones.spacing_m,
@@ -56,3 +65,13 @@ def handle(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     return 0
+
+
+def _configured_count(config: ServiceConfig, home_count: int) -> int:
+    """The configuration's number of sources; the home's when it does not say (a live source
+    without ``n_sources``: the replay takes the home's)."""
+    from service.sources import SimSourceConfig
+
+    if config.n_sources is None and not isinstance(config.source, SimSourceConfig):
+        return home_count
+    return config.source_count()

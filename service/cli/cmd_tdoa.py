@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,6 +21,7 @@ import numpy as np
 import soundfile as sf
 from pydantic import ValidationError
 
+from service.config import ServiceConfig, gcc_at_rate, read_toml
 from service.errors import ConfigError, SourceError
 from service.messages import AudioBlock, TdoaTracks, TrackState
 from service.tracking import TdoaConfig, TdoaTracker
@@ -43,22 +44,26 @@ class TdoaRun:
 
 
 def load_config(path: Path | None) -> TdoaConfig:
-    """TdoaConfig from a TOML file with optional [gcc] and [tracker] tables (None: defaults)."""
+    """TdoaConfig from a TOML file (None: defaults): the [tdoa] section of a service
+    configuration (its other sections are not used: the geometry comes from the options, the
+    rate from the recording), or a file of [gcc] and [tracker] tables."""
     if path is None:
         return TdoaConfig()
-    if not path.is_file():
-        raise ConfigError(f"config file {path} does not exist")
+    data = read_toml(path)
+    service_file = bool(set(data) & set(ServiceConfig.model_fields))
+    section = "tdoa" if service_file else ""
     try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
-        return TdoaConfig.model_validate(data.get("tdoa", data))
-    except (tomllib.TOMLDecodeError, ValidationError) as exc:
-        first = str(exc).splitlines()
-        raise ConfigError(f"{path}: {' '.join(first[:3])}") from exc
+        return TdoaConfig.model_validate(data.get("tdoa", {}) if service_file else data)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        where = ".".join(str(part) for part in (section, *first["loc"]) if part)
+        raise ConfigError(f"{path}: {where}: {first['msg']}") from None
 
 
 def read_stereo(path: Path) -> tuple[np.ndarray, int]:
     """(n, 2) float32 samples and the sample rate [Hz]; SourceError/ConfigError on bad files."""
+    if not path.is_file():
+        raise SourceError(f"{path}: no such file" if not path.exists() else f"{path}: not a file")
     try:
         data, rate = sf.read(str(path), dtype="float32", always_2d=True)
     except (OSError, RuntimeError, sf.LibsndfileError) as exc:
@@ -92,7 +97,8 @@ def format_hop(tracks: TdoaTracks, phase: str, as_json: bool) -> str:
 def main(run: TdoaRun) -> int:
     """Identify each source in turn (if asked), then track; print every hop."""
     samples, rate = read_stereo(run.path)
-    tracker = TdoaTracker(run.config, run.n_sources, run.spacing, rate)
+    config = run.config.model_copy(update={"gcc": gcc_at_rate(run.config.gcc, rate)})
+    tracker = TdoaTracker(config, run.n_sources, run.spacing, rate)
     n_id = round(run.identify_seconds * rate)
     if n_id * run.n_sources >= samples.shape[0]:
         raise ConfigError(
@@ -133,10 +139,12 @@ def _stream(tracker: TdoaTracker, samples: np.ndarray, start: int, stop: int, ra
 def _handler(args: argparse.Namespace) -> int:
     if args.sources < 1:
         raise ConfigError("--sources must be >= 1")
-    if not args.spacing > 0:
+    if not (math.isfinite(args.spacing) and args.spacing > 0):
         raise ConfigError("--spacing must be a positive distance [m]")
-    if args.identify_seconds < 0:
-        raise ConfigError("--identify-seconds must be >= 0")
+    if not (math.isfinite(args.identify_seconds) and args.identify_seconds >= 0):
+        raise ConfigError(f"--identify-seconds must be >= 0 [s], got {args.identify_seconds}")
+    if not math.isfinite(args.gap_seconds):
+        raise ConfigError(f"--gap-seconds must be a duration [s], got {args.gap_seconds}")
     if args.gap_seconds != 0 and not 0 < args.gap_seconds < args.identify_seconds / 2:
         raise ConfigError("--gap-seconds must be >= 0 and under half of --identify-seconds")
     run = TdoaRun(Path(args.file), args.sources, args.spacing, args.identify_seconds,
@@ -157,6 +165,8 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--gap-seconds", type=float, default=0.0,
                         help="each identification slot starts with this much silence: the "
                         "source's onset then picks its direct path [s] (0: none)")
-    parser.add_argument("--config", default="", help="TOML file with [gcc] / [tracker] tables")
+    parser.add_argument("--config", default="", help="a service configuration (its [tdoa] "
+                        "section is used) or a TOML file with [gcc] / [tracker] tables; the "
+                        "window, hop and band it does not set scale to the file's rate")
     parser.add_argument("--json", action="store_true", help="one JSON object per hop")
     parser.set_defaults(handler=_handler)

@@ -29,7 +29,7 @@ class GccPhatConfig(BaseModel):
     """Windowed FFT per hop, PHAT weighting, recursive averaging and multi-peak extraction.
 
     Defaults (16 kHz): a 2048-sample Hann window (128 ms) resolves three white sources far better
-    than 1024 (research/performance.md §4.1: 57 % vs 24 % all-three at RT60 300 ms) and a 512
+    than 1024 (a study before this repository: 57 % vs 24 % all-three at RT60 300 ms) and a 512
     hop (32 ms, 75 % overlap) gives the control loop 31 estimates per second.
     """
 

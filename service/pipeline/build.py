@@ -182,18 +182,30 @@ def _tau_star(
     return tau_star, spread, known.to_dict()
 
 
-def _pieces_until(source: FrameSource, segments: HopSegments,
-                  end_s: float) -> Iterator[AudioBlock]:
+def _pieces_until(source: FrameSource, segments: HopSegments, end_s: float,
+                  identify_s: float) -> Iterator[AudioBlock]:
     """The source's blocks cut into hop-segment pieces (``HopSegments.cut``), up to the first
     segment that starts ``end_s`` [s of stream] or more after the first sample: the same hops
-    whatever the source's block size."""
+    whatever the source's block size. ConfigError when the source ends before: during the
+    ``identify_s`` [s] of identification, or before the end of teaching."""
+    heard = 0
     while (block := source.read()) is not None:
         for piece in segments.cut(block):
             first = segments.first
             assert first is not None
             if (segments.segment_start(piece.first_sample) - first) / piece.sample_rate >= end_s:
                 return
+            heard = piece.first_sample + piece.n_frames - first
             yield piece
+    heard_s = heard / source.sample_rate
+    if heard_s >= end_s:  # it ended right after the last segment that teaching needs
+        return
+    if heard_s < identify_s:
+        raise ConfigError(f"the source ended after {heard_s:.1f} s, during identification "
+                          f"({identify_s:g} s): record longer")
+    raise ConfigError(f"the source ended after {heard_s:.1f} s, before the end of teaching "
+                      f"at {end_s:g} s (identification included): record longer or teach for "
+                      "fewer seconds")
 
 
 def tracked_median(taus: FloatArray, good: np.ndarray) -> tuple[FloatArray, FloatArray]:
@@ -221,13 +233,12 @@ def _record(
     segments = HopSegments.of(tracker) if phases is None else phases.segments
     taus, good = [], []
     min_conf = config.supervisor.min_confidence
-    for piece in _pieces_until(source, segments, end_s):
+    identify_s = 0.0 if per_source is None else tracker.n_sources * per_source
+    for piece in _pieces_until(source, segments, end_s, identify_s):
         identifying = None if phases is None else phases.advance(piece)
         for tracks in tracker.push(piece):
             if identifying is None:
                 taus.append(tracks.taus())
                 good.append([s.state is TrackState.TRACKING and s.confidence >= min_conf
                              for s in tracks.sources])
-    if phases is not None and not phases.done:
-        raise ConfigError("the source ended during identification: record longer")
     return np.array(taus), np.array(good, dtype=bool).reshape(-1, tracker.n_sources)

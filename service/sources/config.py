@@ -114,7 +114,7 @@ class AlsaSourceConfig(_StreamConfig):
 
 
 # RT60 -> (wall energy absorption, image order), measured in the default 4.55 x 3.55 x 2.5 m room
-# (NOTES.md, research/performance.md section 4).
+# (Schroeder T20 of its RIRs, as service/experiments/rt60.py measures it; docs/experiments.md).
 CALIBRATED_RT60 = {0.075: (0.789, 16), 0.150: (0.504, 31), 0.300: (0.291, 40)}
 
 

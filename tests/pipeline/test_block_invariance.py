@@ -128,3 +128,18 @@ def test_teaching_gives_the_same_home_for_any_block_size(recording: Path) -> Non
         assert home.tau_star_s == homes[0].tau_star_s
         assert home.tau_spread_s == homes[0].tau_spread_s
         assert home.identity == homes[0].identity
+
+
+@pytest.mark.parametrize(("seconds", "message"), [(30.0, "before the end of teaching at 33"),
+                                                  (None, "during identification")])
+def test_teaching_longer_than_the_recording_is_refused(recording: Path, seconds: float | None,
+                                                       message: str) -> None:
+    """The recording has 3 s of identification and 4 s of all sources: 30 s of teaching, or
+    identification slots of 5 s, cannot be taught from it (teaching used to take what there
+    was, silently)."""
+    config = config_for(recording)
+    if seconds is None:
+        config = config.model_copy(
+            update={"identification": IdentificationConfig(seconds_per_source=5.0)})
+    with make_source(config.source) as source, pytest.raises(ConfigError, match=message):
+        teach(config, source, seconds=seconds or 1.0)
