@@ -19,12 +19,17 @@ DEFAULT_ROUTER_LISTEN = ("tcp/127.0.0.1:7447",)
 RETRY_S = 0.5  # a client waiting for its router tries again this often [s]
 WAIT_NOTICE_S = 5.0  # a wait allowed to last longer than this is logged [s]
 
+ZENOH_DEFAULT_MODE = SessionMode.PEER  # what Zenoh runs when its configuration names no mode
+
+Endpoints = tuple[SessionMode, tuple[str, ...], tuple[str, ...]]  # (mode, listen, connect)
+
 log = logging.getLogger("aural_servo.bus")
 
 
-def resolved_endpoints(config: BusConfig) -> tuple[SessionMode, tuple[str, ...], tuple[str, ...]]:
-    """(mode, listen, connect) used without a Zenoh file: a client connecting to the router on
-    tcp/127.0.0.1:7447; a router listens on tcp/127.0.0.1:7447 and connects nowhere."""
+def _default_endpoints(config: BusConfig) -> Endpoints:
+    """(mode, listen, connect) of the fields set, else the loopback defaults used without a Zenoh
+    file: a client connecting to the router on tcp/127.0.0.1:7447; a router listens on
+    tcp/127.0.0.1:7447 and connects nowhere."""
     mode = config.mode or SessionMode.CLIENT
     if mode is SessionMode.ROUTER:
         default_listen: tuple[str, ...] = DEFAULT_ROUTER_LISTEN
@@ -34,6 +39,30 @@ def resolved_endpoints(config: BusConfig) -> tuple[SessionMode, tuple[str, ...],
     listen = config.listen if config.listen is not None else default_listen
     connect = config.connect if config.connect is not None else default_connect
     return mode, listen, connect
+
+
+def resolved_endpoints(config: BusConfig) -> Endpoints:
+    """(mode, listen, connect) the session of ``config`` really uses, read back from the
+    zenoh.Config it is opened with: the Zenoh file's values with the fields set over them, or
+    the loopback defaults without a file. ConfigError for a missing or invalid file."""
+    return endpoints_of(build_zenoh_config(config))
+
+
+def endpoints_of(conf: zenoh.Config) -> Endpoints:
+    """(mode, listen, connect) of a zenoh.Config; an endpoint list given per mode
+    (``{router: [...], peer: [...]}``) is read for the config's own mode."""
+    mode_name = json.loads(conf.get_json("mode"))
+    mode = SessionMode(mode_name) if mode_name else ZENOH_DEFAULT_MODE
+    listen = _endpoints_for(conf, "listen/endpoints", mode)
+    return mode, listen, _endpoints_for(conf, "connect/endpoints", mode)
+
+
+def _endpoints_for(conf: zenoh.Config, key: str, mode: SessionMode) -> tuple[str, ...]:
+    value = json.loads(conf.get_json(key))
+    if isinstance(value, dict):
+        value = value.get(mode.value) or []  # Zenoh gives a mode left out no endpoint
+    # a connect entry may be a group of locators (a list): shown as Zenoh spells it
+    return tuple(e if isinstance(e, str) else json.dumps(e) for e in value)
 
 
 def _base_config(config: BusConfig) -> zenoh.Config:
@@ -53,7 +82,7 @@ def build_zenoh_config(config: BusConfig) -> zenoh.Config:
     or the loopback defaults without a file), then the scouting switches (always)."""
     conf = _base_config(config)
     has_file = config.zenoh_config_file is not None
-    mode, listen, connect = resolved_endpoints(config)
+    mode, listen, connect = _default_endpoints(config)
     overrides: dict[str, object] = {}
     if config.mode is not None or not has_file:
         overrides["mode"] = mode.value
@@ -91,9 +120,10 @@ def open_session(config: BusConfig) -> Iterator[zenoh.Session]:
 
 
 def _open_error(config: BusConfig, exc: Exception) -> BusError:
-    _, listen, connect = resolved_endpoints(config)
+    mode, listen, connect = resolved_endpoints(config)
     return BusError(
-        f"cannot open the Zenoh session (listen {list(listen)}, connect {list(connect)}): {exc}"
+        f"cannot open the Zenoh session ({mode.value}, listen {list(listen)}, connect "
+        f"{list(connect)}): {exc}"
     )
 
 
@@ -105,8 +135,10 @@ def _open_once(config: BusConfig) -> zenoh.Session:
 
 
 def _is_waiting_client(config: BusConfig) -> bool:
-    mode, _, connect = resolved_endpoints(config)
-    return config.zenoh_config_file is None and mode is SessionMode.CLIENT and bool(connect)
+    if config.zenoh_config_file is not None:
+        return False
+    mode, _, connect = _default_endpoints(config)
+    return mode is SessionMode.CLIENT and bool(connect)
 
 
 def _open_waiting(config: BusConfig) -> zenoh.Session:
@@ -128,6 +160,6 @@ def _open_waiting(config: BusConfig) -> zenoh.Session:
             # which reports on its own
             if not warned and (timeout is None or timeout > WAIT_NOTICE_S):
                 warned = True
-                _, _, connect = resolved_endpoints(config)
+                _, _, connect = _default_endpoints(config)  # no Zenoh file here
                 log.warning("waiting for the Zenoh router at %s (start one with 'aural-servo "
                             "router'; bus.connect_timeout_s bounds the wait)", ", ".join(connect))

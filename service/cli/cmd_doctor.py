@@ -1,5 +1,5 @@
-"""``aural-servo doctor``: is this machine ready? Config, tracker, PortAudio, capture devices,
-Zenoh, home."""
+"""``aural-servo doctor``: is this machine ready? Config, tracker, PortAudio, the configured
+source (audio file or capture device, found as ``run`` finds it), Zenoh, home."""
 
 from __future__ import annotations
 
@@ -26,25 +26,51 @@ def _check_portaudio() -> tuple[bool, str]:
     return True, f"PortAudio loaded; {len(devices)} capture device(s): {names}"
 
 
+def _check_source(config: ServiceConfig) -> tuple[bool, str]:
+    """Find the configured audio file or capture device the way ``run`` opens it."""
+    from service.cli.cmd_run import check_source
+
+    try:
+        return True, check_source(config.source)
+    except AuralServoError as exc:
+        return False, str(exc)
+
+
 def _check_zenoh(config: ServiceConfig) -> tuple[bool, str]:
+    """Open the session for 2 s at most; the mode and endpoints printed are those it uses."""
     from service.bus import BusConfig, open_session
     from service.bus.session import resolved_endpoints
 
-    bus = config.bus
-    probe = BusConfig(**{**bus.model_dump(), "connect_timeout_s": 2.0})
-    mode, listen, connect = resolved_endpoints(probe)
+    probe = BusConfig(**{**config.bus.model_dump(), "connect_timeout_s": 2.0})
     try:
+        mode, listen, connect = resolved_endpoints(probe)
         with open_session(probe) as session:
             routers = list(session.info.routers_zid())
             peers = list(session.info.peers_zid())
-    except AuralServoError as exc:
-        return False, f"cannot open a {mode.value} session (connect {list(connect)}): {exc}"
+    except AuralServoError as exc:  # it names the mode and endpoints
+        return False, str(exc)
     reached = len(routers) + len(peers)
     ok = reached > 0 or not connect
+    file = probe.zenoh_config_file
+    origin = f" (Zenoh file {file})" if file is not None else ""
     return ok, (
-        f"{mode.value} session, listen {list(listen)}, connect {list(connect)}: "
+        f"{mode.value} session{origin}, listen {list(listen)}, connect {list(connect)}: "
         f"{len(routers)} router(s), {len(peers)} peer(s) reachable"
     )
+
+
+def _check_home(path: Path, config: ServiceConfig | None) -> tuple[bool, str]:
+    """Validate the home file, and with a valid config check it as ``run`` does."""
+    from service.cli.cmd_run import check_home
+    from service.home import load_home
+
+    try:
+        home = load_home(path)
+        if config is not None:
+            check_home(config, home, str(path))
+    except AuralServoError as exc:
+        return False, str(exc)
+    return True, f"{path}: {home.n_sources} sources, valid"
 
 
 def _check_tracker(config: ServiceConfig) -> tuple[bool, str]:
@@ -72,8 +98,9 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
+    """Run every check (a failed one does not stop the others); exit 1 if any failed."""
     from service.config import load_config
-    from service.home import load_home
+
     checks: dict[str, tuple[bool, str]] = {}
     config: ServiceConfig | None = None
     try:
@@ -88,19 +115,10 @@ def handle(args: argparse.Namespace) -> int:
         checks["tracker"] = _check_tracker(config)
     checks["portaudio"] = _check_portaudio()
     if config is not None:
+        checks["source"] = _check_source(config)
         checks["zenoh"] = _check_zenoh(config)
     if args.home is not None:
-        try:
-            home = load_home(args.home)
-            if config is not None:
-                home.check_matches(
-                    config.microphones.spacing_m,
-                    config.source.sample_rate,
-                    config.source_count(),
-                )
-            checks["home"] = (True, f"{args.home}: {home.n_sources} sources, valid")
-        except AuralServoError as exc:
-            checks["home"] = (False, str(exc))
+        checks["home"] = _check_home(args.home, config)
     report: dict[str, Any] = {k: {"ok": ok, "detail": d} for k, (ok, d) in checks.items()}
     if args.json:
         print(json.dumps(report))

@@ -6,6 +6,7 @@ import argparse
 import logging
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from service.cli.common import (
     add_config_argument,
@@ -14,6 +15,12 @@ from service.cli.common import (
     setup_from_args,
     stop_on_signals,
 )
+from service.errors import AuralServoError, HomeFileError
+
+if TYPE_CHECKING:
+    from service.config import ServiceConfig
+    from service.home import HomeFile
+    from service.sources import SourceConfig
 
 log = logging.getLogger("aural_servo.cli")
 
@@ -26,6 +33,46 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=handle)
 
 
+def check_source(source: SourceConfig) -> str:
+    """Find what ``source`` reads, as the daemon will open it, and say what it is: the audio
+    file (opened and closed again), the capture device (its PortAudio name) or the simulated
+    room (not built here: that takes seconds, and it cannot be missing). SourceError when the
+    file or the device is not there."""
+    if source.type == "wav":
+        from service.sources.wav import WavSource
+
+        with WavSource(source) as wav:
+            return f"{wav.path}: {wav.file_info}, {wav.file_sample_rate} Hz"
+    if source.type == "alsa":
+        from service.sources.alsa import resolve_input_device
+
+        return f"capture device {resolve_input_device(source.device)!r}"
+    return f"simulated room, {len(source.sources)} sources"
+
+
+def check_home(config: ServiceConfig, home: HomeFile, origin: str) -> None:
+    """HomeFileError starting with ``origin`` (the file's path) when the home cannot serve
+    ``config``: other sources, spacing or rate, or, with ``identification.from_home``, stored
+    identities the tracker rejects (loaded the way build_pipeline loads them)."""
+    from service.pipeline.build import band_coded, build_tracker
+
+    mics = config.microphones
+    home.check_matches(
+        mics.spacing_m, config.source.sample_rate, config.source_count(), origin=origin
+    )
+    if not config.identification.from_home or band_coded(config):
+        return  # no identity is read from the file
+    if not home.identity:
+        raise HomeFileError(
+            f"{origin}: identification.from_home is set but the home file has no identity data"
+        )
+    tracker = build_tracker(config)  # a configuration error is not the home file's
+    try:
+        tracker.load_identity(home.identity)
+    except AuralServoError as exc:
+        raise HomeFileError(f"{origin}: {exc}") from exc
+
+
 def handle(args: argparse.Namespace) -> int:
     from service.bus import open_session
     from service.daemon import run_daemon
@@ -35,10 +82,10 @@ def handle(args: argparse.Namespace) -> int:
     setup_from_args(args)
     config = config_from_args(args)
     home = load_home(args.home)
-    mics = config.microphones
-    home.check_matches(
-        mics.spacing_m, config.source.sample_rate, config.source_count(), origin=str(args.home)
-    )
+    check_home(config, home, str(args.home))
+    # before the bus: a client may wait long for its router, and a missing file or device is
+    # a user mistake to report at once (the daemon opens the source again)
+    check_source(config.source)
     # the handlers go in once the session is open: while a client waits for its router,
     # Ctrl-C (exit 130) and SIGTERM must end the process at once (nothing was published yet),
     # and the daemon's handlers only set an event that the wait does not look at

@@ -138,6 +138,21 @@ def list_input_devices() -> list[dict[str, Any]]:
     ]
 
 
+def resolve_input_device(device: str | int | None) -> str:
+    """PortAudio name of the input device ``device`` designates (a case-insensitive name
+    substring, an index, or None for the default), as AlsaSource opens it; SourceError naming
+    the input devices there are if there is none or several."""
+    sd = _sounddevice()
+    try:
+        with _portaudio(f"capture device {device!r}"):
+            info = sd.query_devices(device, "input")
+    except (ValueError, sd.PortAudioError) as exc:
+        names = ", ".join(repr(d["name"]) for d in list_input_devices()) or "none"
+        which = "default capture device" if device is None else f"capture device {device!r}"
+        raise SourceError(f"{which}: {exc} (input devices: {names})") from exc
+    return str(info["name"])
+
+
 class CaptureRing:
     """Single-producer single-consumer ring of (frames, 2) samples that keeps the newest.
 
@@ -192,22 +207,10 @@ class AlsaSource(SourceBase):
         self._next_attempt = 0.0
         self._closer: threading.Thread | None = None
         self._wake = threading.Event()
-        self.device_name = self._resolve(config.device)
+        self.device_name = resolve_input_device(config.device)
         self._open()
 
     # ----------------------------------------------------------------- opening and closing
-    def _resolve(self, device: str | int | None) -> str:
-        """Name of the input device ``device`` designates; SourceError if none or ambiguous."""
-        sd = _sounddevice()
-        try:
-            with _portaudio(f"capture device {device!r}"):
-                info = sd.query_devices(device, "input")
-        except (ValueError, sd.PortAudioError) as exc:
-            names = ", ".join(repr(d["name"]) for d in list_input_devices()) or "none"
-            which = "default capture device" if device is None else f"capture device {device!r}"
-            raise SourceError(f"{which}: {exc} (input devices: {names})") from exc
-        return str(info["name"])
-
     def _open(self) -> None:
         sd = _sounddevice()
         cfg = self.config
