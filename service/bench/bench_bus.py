@@ -27,6 +27,7 @@ from service.bus.keys import key_layout
 from service.bus.publishers import TwistPublisher, wait_for_matching
 from service.bus.session import open_session
 from service.bus.subscriber import TwistSubscriber
+from service.cli.common import non_negative_float, positive_int
 from service.errors import BusError
 from service.messages import Twist2D
 
@@ -129,8 +130,9 @@ class Result:
 
 def register(benches: argparse._SubParsersAction) -> None:
     p = benches.add_parser("bus", help="twist publish -> receive latency on loopback (2 processes)")
-    p.add_argument("--count", type=int, default=1000, help="messages per variant")
-    p.add_argument("--interval", type=float, default=0.001, help="pacing between puts [s]")
+    p.add_argument("--count", type=positive_int, default=1000, help="messages per variant")
+    p.add_argument("--interval", type=non_negative_float, default=0.001,
+                   help="pacing between puts [s]")
     p.set_defaults(handler=lambda args: main(args.count, args.interval))
 
 

@@ -27,6 +27,7 @@ import soundfile as sf
 
 from service.bus import BusConfig, SessionMode, TwistPublisher, open_session
 from service.bus.keys import key_layout
+from service.cli.common import positive_float, seconds_at_least
 from service.config import IdentificationConfig, ServiceConfig
 from service.demo import free_port, teach_in_room
 from service.errors import ConfigError
@@ -235,8 +236,12 @@ def main(seconds: float, replay_seconds: float, replay_runs: int = 5) -> None:
 
 def register(benches: argparse._SubParsersAction) -> None:
     parser = benches.add_parser("daemon", help="hop-to-twist latency and replay speed")
-    parser.add_argument("--seconds", type=float, default=20.0, help="latency run length [s]")
-    parser.add_argument("--replay-seconds", type=float, default=60.0, help="recording [s]")
+    # the hops of the 3 s identification and a few more are left out of the latency: a
+    # shorter run has none left (the median of nothing, after ~20 s of work)
+    parser.add_argument("--seconds", type=seconds_at_least(1.0), default=20.0,
+                        help="latency run length [s], at least 1")
+    parser.add_argument("--replay-seconds", type=positive_float, default=60.0,
+                        help="recording [s]")
     parser.add_argument("--replay-runs", type=int, default=5,
                         help="replays of the recording; the median speed is printed")
     parser.set_defaults(handler=lambda a: main(a.seconds, a.replay_seconds, a.replay_runs) or 0)

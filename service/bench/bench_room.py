@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from service.cli.common import checked_by, finite_float, positive_float, positive_int
 from service.messages import Pose2D
 from service.scene import DEFAULT_SCENE
 from service.sources.config import RenderMethod, RoomConfig, SimSourceConfig
@@ -141,28 +142,29 @@ def register(benches: argparse._SubParsersAction) -> None:
     parser = benches.add_parser("room", help="simulated room: fast renderer vs naive rebuild")
     parser.add_argument(
         "--rt60",
-        type=float,
+        type=checked_by(RoomConfig, "rt60_s", finite_float),
         nargs="+",
         default=[0.075, 0.15, 0.3],
         help="reverberation times [s] (default: 0.075 0.15 0.3)",
     )
     parser.add_argument(
         "--seconds",
-        type=float,
+        type=positive_float,
         default=3.0,
         help="audio rendered by the fast renderer per RT60 [s]",
     )
     parser.add_argument(
         "--naive-seconds",
-        type=float,
+        type=positive_float,
         default=0.6,
         help="audio rendered by the naive renderer per RT60 [s]",
     )
-    parser.add_argument("--block", type=int, default=320, help="block size [samples]")
-    parser.add_argument(
-        "--sample-rate", type=int, default=16000, help="sample rate of the room [Hz]"
-    )
-    parser.add_argument(
-        "--update-s", type=float, default=0.064, help="longest audio time between RIR updates [s]"
-    )
+    parser.add_argument("--block", type=checked_by(SimSourceConfig, "block_size", positive_int),
+                        default=320, help="block size [samples]")
+    parser.add_argument("--sample-rate", type=checked_by(SimSourceConfig, "sample_rate",
+                                                         positive_int),
+                        default=16000, help="sample rate of the room [Hz]")
+    parser.add_argument("--update-s", type=checked_by(SimSourceConfig, "rir_update_s",
+                                                      finite_float),
+                        default=0.064, help="longest audio time between RIR updates [s]")
     parser.set_defaults(handler=_handler)

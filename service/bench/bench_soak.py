@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from service.cli.common import positive_float, positive_int
 from service.messages import AudioBlock
 
 IDENTIFY_S = 1.0
@@ -236,12 +237,15 @@ def main(hours: float, loop_seconds: float, max_backlog: int, calibrate_s: float
 
 def register(benches: argparse._SubParsersAction) -> None:
     parser = benches.add_parser("soak", help="hours of audio through the runner: RSS, drops")
-    parser.add_argument("--hours", type=float, default=1.0, help="audio to process [h]")
-    parser.add_argument("--loop-seconds", type=float, default=30.0, help="looped audio [s]")
+    parser.add_argument("--hours", type=positive_float, default=1.0, help="audio to process [h]")
+    parser.add_argument("--loop-seconds", type=positive_float, default=30.0,
+                        help="looped audio [s]")
     parser.add_argument(
-        "--max-backlog", type=int, default=8, help="source waits at this many queued blocks"
+        "--max-backlog", type=positive_int, default=8,
+        help="source waits at this many queued blocks"
     )
-    parser.add_argument("--calibrate-seconds", type=float, default=20.0, help="[s] of audio")
+    parser.add_argument("--calibrate-seconds", type=positive_float, default=20.0,
+                        help="[s] of audio")
     parser.set_defaults(
         handler=lambda a: main(a.hours, a.loop_seconds, a.max_backlog, a.calibrate_seconds)
     )

@@ -20,6 +20,7 @@ import json
 import math
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import pyroomacoustics as pra
@@ -38,6 +39,7 @@ from service.bench.tdoa_scenes import (
     static_signal,
     true_taus,
 )
+from service.cli.common import check_output_file, positive_float, positive_int
 from service.dsp.config import GccPhatConfig
 from service.dsp.gcc_phat import GccPhat
 from service.errors import ConfigError
@@ -241,6 +243,8 @@ def _print(row: dict) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    if args.json:  # written after the whole bench: a typo must not cost the bench
+        check_output_file(Path(args.json), "--json")
     fs = args.sample_rate
     if not 8000 <= fs <= 96000:
         raise ConfigError(f"--sample-rate must be 8000 ... 96000 Hz, got {fs}")
@@ -287,15 +291,19 @@ def main(args: argparse.Namespace) -> int:
 def register(benches: argparse._SubParsersAction) -> None:
     parser = benches.add_parser("tdoa", help="TDOA tracker vs plain GCC-PHAT vs pra SRP-PHAT")
     parser.add_argument("--quick", action="store_true", help="6 layouts, fewer cases")
-    parser.add_argument("--layouts", type=int, default=0, help="layouts per static case")
+    parser.add_argument("--layouts", type=positive_int, default=0,
+                        help="layouts per static case (default: 6 with --quick, else 100)")
     parser.add_argument("--rt60", default="", help="comma-separated RT60s [ms] from 0,75,150,300")
     parser.add_argument("--seed", type=int, default=2026, help="base random seed")
     parser.add_argument("--sample-rate", type=int, default=FS,
                         help="rendering and tracker rate [Hz] (default 16000; the GCC window "
                         "and hop keep 128 / 32 ms, the band goes to Nyquist)")
-    parser.add_argument("--t-id", type=float, default=1.0, help="identification per source [s]")
-    parser.add_argument("--t-mix", type=float, default=2.0, help="all sources together [s]")
-    parser.add_argument("--srp-every", type=int, default=1, help="run SRP on every k-th hop")
+    parser.add_argument("--t-id", type=positive_float, default=1.0,
+                        help="identification per source [s]")
+    parser.add_argument("--t-mix", type=positive_float, default=2.0,
+                        help="all sources together [s]")
+    parser.add_argument("--srp-every", type=positive_int, default=1,
+                        help="run SRP on every k-th hop")
     parser.add_argument("--cases", default="single,static,four,moving",
                         help="comma-separated subset of single,static,four,moving")
     parser.add_argument("--json", default="", help="also write the figures to this file")

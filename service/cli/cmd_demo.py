@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from service.cli.common import add_logging_arguments, setup_from_args
+from service.cli.common import add_logging_arguments, check_output_folder, setup_from_args
 from service.errors import ConfigError
 from service.kinematics import BaseModel
 
@@ -47,6 +47,7 @@ def handle(args: argparse.Namespace) -> int:
         raise ConfigError(f"--gamma must be in (0, 1], got {args.gamma}")
     if not args.max_time > 0:
         raise ConfigError(f"--max-time must be positive, got {args.max_time}")
+    check_output_folder(args.out, "--out")  # the plot is written after the whole run
     settings = DemoSettings(
         absorption=args.gamma,
         model=BaseModel(args.model),

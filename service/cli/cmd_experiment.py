@@ -7,7 +7,7 @@ import argparse
 import os
 from pathlib import Path
 
-from service.errors import ConfigError
+from service.cli.common import check_output_folder
 
 NAMES = ("fig3", "fig4", "fig5", "rooms", "distance")  # = service.experiments.EXPERIMENTS
 # = service.control.interaction.InteractionStrategy values; literal: --help loads no numpy
@@ -50,8 +50,7 @@ def handle(args: argparse.Namespace) -> int:
     from service.experiments import EXPERIMENTS, ExperimentOptions
     from service.experiments.options import DEFAULT_SAMPLE_RATE
 
-    if args.out.exists() and not args.out.is_dir():
-        raise ConfigError(f"--out {args.out} exists and is not a folder")
+    check_output_folder(args.out, "--out")  # the files are written after the runs
     options = ExperimentOptions(
         out=args.out, workers=args.workers, quick=args.quick, seed=args.seed, starts=args.starts,
         sample_rate=DEFAULT_SAMPLE_RATE if args.sample_rate is None else args.sample_rate,

@@ -17,7 +17,8 @@ from service.bus.config import BusConfig, RosTransport, TwistType
 from service.bus.keys import key_layout
 from service.bus.session import open_session
 from service.cli.cmd_base import stop_on_signals
-from service.errors import BusError
+from service.cli.common import positive_float, positive_int
+from service.errors import BusError, ConfigError
 from service.messages import Twist2D
 
 
@@ -29,14 +30,27 @@ def register(commands: argparse._SubParsersAction) -> None:
         metavar="KEYEXPR",
         help="key expression to watch, repeatable (default: <namespace>/**)",
     )
-    p.add_argument("--count", type=int, help="exit after this many data samples")
-    p.add_argument("--duration", type=float, help="exit after this long [s]")
+    p.add_argument("--count", type=positive_int, help="exit after this many data samples")
+    p.add_argument("--duration", type=positive_float, help="exit after this long [s]")
     add_bus_arguments(p)
     p.set_defaults(handler=_handle)
 
 
 def _handle(args: argparse.Namespace) -> int:
     return main(bus_config_from_args(args), args.key, args.count, args.duration)
+
+
+def checked_keys(keys: list[str]) -> list[str]:
+    """``keys`` if each is a valid Zenoh key expression, else a ConfigError naming the bad one
+    (checked before the session opens: zenoh's own error is a traceback from the subscriber)."""
+    for key in keys:
+        try:
+            zenoh.KeyExpr(key)
+        except zenoh.ZError as exc:
+            # zenoh repeats the key and appends " at <its Rust source file>:<line>": both go
+            reason = str(exc).removeprefix(f"Invalid Key Expr `{key}`: ").rsplit(" at /", 1)[0]
+            raise ConfigError(f"--key {key!r} is not a valid key expression: {reason}") from None
+    return keys
 
 
 def _twist_line(twist: Twist2D) -> str:
@@ -99,6 +113,7 @@ def main(
     duration_s: float | None = None,
 ) -> int:
     """Print samples until a signal, ``count`` data samples or ``duration_s`` [s]."""
+    keys = checked_keys(keys) if keys else default_keys(config)
     lines: queue.Queue[tuple[bool, str]] = queue.Queue()
 
     def on_data(sample: zenoh.Sample) -> None:
@@ -112,7 +127,7 @@ def main(
     deadline = None if duration_s is None else time.monotonic() + duration_s
     printed = 0
     with open_session(config) as session, stop_on_signals(stop):
-        subs = [session.declare_subscriber(k, on_data) for k in keys or default_keys(config)]
+        subs = [session.declare_subscriber(k, on_data) for k in keys]
         alive = key_layout(config).alive_prefix + "/**"
         subs.append(session.liveliness().declare_subscriber(alive, on_alive, history=True))
         while not stop.is_set() and (count is None or printed < count):

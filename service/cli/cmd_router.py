@@ -12,6 +12,7 @@ from pydantic import ValidationError
 from service.bus.config import BusConfig, SessionMode
 from service.bus.session import open_session, resolved_endpoints
 from service.cli.cmd_base import stop_on_signals
+from service.cli.common import positive_float
 from service.errors import ConfigError
 
 
@@ -38,7 +39,7 @@ def register(commands: argparse._SubParsersAction) -> None:
         metavar="FILE",
         help="Zenoh JSON5 configuration file (flags override it)",
     )
-    p.add_argument("--duration", type=float, help="stop after this long [s]")
+    p.add_argument("--duration", type=positive_float, help="stop after this long [s]")
     p.set_defaults(handler=_handle)
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 from service.cli.common import (
     add_config_argument,
     add_logging_arguments,
+    check_output_file,
     config_from_args,
     setup_from_args,
 )
@@ -60,8 +61,7 @@ def handle(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     if args.sim_home is not None:
         config = _at_sim_home(config, args.sim_home)
-    if not args.out.parent.is_dir():
-        raise ConfigError(f"{args.out.parent}: no such folder for the home file")
+    check_output_file(args.out, "--out")  # before teaching, which takes seconds to minutes
     with make_source(config.source) as source:
         home = teach(config, source, args.seconds)
     save_home(home, args.out)

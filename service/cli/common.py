@@ -3,11 +3,18 @@
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import signal
+import tempfile
 import threading
+from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
+from pydantic import BaseModel, ValidationError
+
+from service.errors import ConfigError
 from service.logs import setup_logging
 
 if TYPE_CHECKING:
@@ -52,3 +59,120 @@ def stop_on_signals() -> threading.Event:
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
     return stop
+
+
+# --------------------------------------------------------------------- argument types and paths
+# argparse calls a ``type`` with the text of an option; an ArgumentTypeError becomes one usage
+# line and exit 2 before the command runs. Defaults that are not strings skip the type, so a
+# command can keep a default the user may not type (``0`` = "choose for me").
+
+
+def finite_float(text: str) -> float:
+    """argparse type: a finite number (nan and inf would slip through every comparison)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0 (a duration [s] or [h], a length of audio, ...)."""
+    value = finite_float(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
+    return value
+
+
+def non_negative_float(text: str) -> float:
+    """argparse type: a finite number >= 0 (a pause [s] that may be none)."""
+    value = finite_float(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be zero or more, got {text!r}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """argparse type: a whole number >= 1 (a count of samples, runs, blocks, ...)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {text!r}")
+    return value
+
+
+def seconds_at_least(minimum_s: float) -> Callable[[str], float]:
+    """argparse type: a finite duration of at least ``minimum_s`` [s]."""
+
+    def check(text: str) -> float:
+        value = finite_float(text)
+        if value < minimum_s:
+            raise argparse.ArgumentTypeError(f"must be at least {minimum_s:g} s, got {text!r}")
+        return value
+
+    return check
+
+
+def checked_by(model: type[BaseModel], field: str,
+               parse: Callable[[str], Any]) -> Callable[[str], Any]:
+    """argparse type: ``parse`` the text, then let ``model`` check the value as its ``field``
+    (the bounds stay the model's own, checked before a command builds the model late)."""
+
+    def check(text: str) -> Any:
+        value = parse(text)
+        try:
+            model(**{field: value})
+        except ValidationError as exc:
+            reason = exc.errors()[0]["msg"]
+            if reason.startswith("Input should be "):
+                reason = "must be " + reason.removeprefix("Input should be ")
+            raise argparse.ArgumentTypeError(f"{reason}, got {text!r}") from None
+        return value
+
+    return check
+
+
+def check_output_file(path: Path, option: str) -> None:
+    """Raise ConfigError unless a file can be written at ``path``; call it before the job, so
+    that a typo in ``option`` costs a second, not the job. Leaves things as they were: an
+    existing file is opened for appending (not truncated), a new one created and removed."""
+    if path.is_dir():
+        raise ConfigError(f"{option} {path} is a folder, not a file")
+    folder = path.parent
+    if not folder.is_dir():
+        raise ConfigError(f"{option} {path}: no such folder {folder}")
+    existed = path.exists() or path.is_symlink()  # a dangling link is the user's: kept
+    try:
+        with path.open("ab"):
+            pass
+    except OSError as exc:
+        reason = exc.strerror or exc
+        raise ConfigError(f"{option} {path}: cannot write this file ({reason})") from None
+    if not existed:
+        path.unlink(missing_ok=True)
+
+
+def check_output_folder(path: Path, option: str) -> None:
+    """Raise ConfigError unless ``path`` is, or can be created as, a folder we can write
+    files in; called before the job. Leaves nothing behind: it probes the folder, or the
+    nearest folder above it that exists, with a temporary file or folder."""
+    existing = path
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if existing == path and not path.is_dir():
+        raise ConfigError(f"{option} {path} exists and is not a folder")
+    if not existing.is_dir():
+        raise ConfigError(f"{option} {path}: {existing} is a file, not a folder")
+    try:
+        if existing == path:
+            tempfile.TemporaryFile(dir=path).close()
+        else:
+            os.rmdir(tempfile.mkdtemp(dir=existing))
+    except OSError as exc:
+        action = "write in" if existing == path else "create"
+        reason = exc.strerror or exc
+        raise ConfigError(f"{option} {path}: cannot {action} this folder ({reason})") from None
