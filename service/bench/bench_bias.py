@@ -18,11 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from service.errors import ConfigError
-from service.experiments.campaign import execute
-from service.experiments.setup import FIG4_HOME, Reverb, Setup
 from service.geometry import MicPair, ideal_tau
 from service.messages import FloatArray, Pose2D
-from service.simulation.closed_loop import teach_home
 
 
 @dataclass(frozen=True)
@@ -38,6 +35,11 @@ class BiasPoint:
 
 def measure(gamma: float, sample_rate: int, offset_m: float, seconds: float) -> BiasPoint:
     """Static bias at the Fig. 4 home moved by ``offset_m`` along x (seed 0)."""
+    # imported here: the room simulation costs ~3 s of imports, which every command of the
+    # CLI would pay when it registers this bench
+    from service.experiments.setup import FIG4_HOME, Reverb, Setup
+    from service.simulation.closed_loop import teach_home
+
     setup = Setup(reverb=Reverb(gamma=gamma), sample_rate=sample_rate)
     room = setup.room_config(seed=0)
     pose = Pose2D(FIG4_HOME.x + offset_m, FIG4_HOME.y, FIG4_HOME.theta)
@@ -83,6 +85,8 @@ def _check(args: argparse.Namespace) -> None:
 
 
 def _handler(args: argparse.Namespace) -> int:
+    from service.experiments.campaign import execute
+
     _check(args)
     jobs = [(args.gamma, rate, cm / 100.0, args.seconds)
             for rate in args.rates for cm in args.offsets_cm]

@@ -29,7 +29,6 @@ from service.bus import BusConfig, SessionMode, TwistPublisher, open_session
 from service.bus.keys import key_layout
 from service.cli.common import positive_float, seconds_at_least
 from service.config import IdentificationConfig, ServiceConfig
-from service.demo import free_port, teach_in_room
 from service.errors import ConfigError
 from service.home import HomeFile
 from service.pipeline.build import build_pipeline
@@ -39,6 +38,14 @@ from service.scene import DEFAULT_SCENE
 from service.sources import RoomConfig, SimSourceConfig, WavSourceConfig, make_source
 
 IDENTIFY_S = 1.0
+
+
+def _free_port() -> int:
+    """A free TCP port on 127.0.0.1 (``demo.free_port``, imported when used: the demo pulls the
+    room simulation in, ~1.5 s that every command of the CLI would pay at its start)."""
+    from service.demo import free_port
+
+    return free_port()
 
 
 def _config(port: int, realtime: bool) -> ServiceConfig:
@@ -85,7 +92,7 @@ def measure_latency(
     received, arrival -> put), the number of twists that did not arrive, and the runner's
     counters. The audio is a recording paced at real time (a capture device's blocks cost
     nothing to produce; the room is rendered beforehand)."""
-    port = free_port()
+    port = _free_port()
     config = _paced_recording(seconds, folder, port, warm_lead_s)
     router = BusConfig(mode=SessionMode.ROUTER, listen=(f"tcp/127.0.0.1:{port}",))
     received: list[float] = []
@@ -142,7 +149,7 @@ def measure_replay(
     """``runs`` replays of one rendered recording, one after the other (in this process, whose
     kernels are loaded). One replay of 60 s takes ~0.2 s, short enough for another tenant of
     the host to slow it by 10-30 %: the median of several says what the code does."""
-    config = _config(free_port(), realtime=False)
+    config = _config(_free_port(), realtime=False)
     path = render_recording(config, folder / "replay.wav", seconds)
     settings = replay_config(config, path, home, IDENTIFY_S)
     return [replay_to(settings, home, None) for _ in range(runs)]
@@ -165,7 +172,7 @@ def measure_paced_compute(
 ) -> dict[str, list[float]]:
     """Per-push compute [s] of the synchronous pipeline, back to back and paced (a sleep of
     one block before each push), over the same rendered blocks (identification skipped)."""
-    config = _config(free_port(), realtime=False)
+    config = _config(_free_port(), realtime=False)
     path = render_recording(config, folder / "paced.wav", 3 * IDENTIFY_S + seconds)
     wav = config.model_copy(
         update={"source": WavSourceConfig(path=path, block_size=512), "n_sources": 3}
@@ -201,7 +208,9 @@ def main(seconds: float, replay_seconds: float, replay_runs: int = 5) -> None:
     if replay_runs < 1:
         raise ConfigError(f"--replay-runs must be at least 1, got {replay_runs}")
     # the room and its home are the same for the three measurements (teaching is not paced)
-    home = teach_in_room(_config(free_port(), realtime=False), DEFAULT_SCENE.home.to_pose())
+    from service.demo import teach_in_room
+
+    home = teach_in_room(_config(_free_port(), realtime=False), DEFAULT_SCENE.home.to_pose())
     with tempfile.TemporaryDirectory() as tmp:
         runs = {
             label: measure_latency(seconds, Path(tmp), home, lead)

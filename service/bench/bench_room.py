@@ -19,8 +19,6 @@ from service.cli.common import checked_by, finite_float, positive_float, positiv
 from service.messages import Pose2D
 from service.scene import DEFAULT_SCENE
 from service.sources.config import RenderMethod, RoomConfig, SimSourceConfig
-from service.sources.fast_rir import FastRirs, PyroomacousticsRirs
-from service.sources.sim_room import SimRoomSource
 
 
 @dataclass(frozen=True)
@@ -36,6 +34,8 @@ class RoomBenchRow:
 
 def _moving_rtf(config: SimSourceConfig, seconds: float) -> float:
     """Real-time factor rendering ``seconds`` of audio while the pose changes every block."""
+    from service.sources.sim_room import SimRoomSource  # scipy.signal: not at the CLI's start
+
     source = SimRoomSource(config)
     start = config.start_pose.to_pose()
     blocks = max(1, round(seconds * config.sample_rate / config.block_size))
@@ -56,6 +56,9 @@ def _pad(h: np.ndarray, n: int) -> np.ndarray:
 
 def rir_error(config: SimSourceConfig, poses: list[Pose2D]) -> tuple[float, int]:
     """(max relative L2 error of fast vs pyroomacoustics RIRs, images kept by the fast one)."""
+    from service.sources.fast_rir import FastRirs, PyroomacousticsRirs
+    from service.sources.sim_room import SimRoomSource
+
     source = SimRoomSource(config)
     args = (
         tuple(config.room.size),
@@ -86,6 +89,8 @@ def run(
     sample_rate: int = 16000,
 ) -> list[RoomBenchRow]:
     """One row per RT60 [s]; ``block`` [samples] at ``sample_rate`` [Hz]."""
+    from service.sources.sim_room import SimRoomSource
+
     rows = []
     poses = [DEFAULT_SCENE.start.to_pose(), DEFAULT_SCENE.home.to_pose(), Pose2D(2.6, 1.4, 0.7)]
     for rt60 in rt60s:

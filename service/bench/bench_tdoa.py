@@ -23,7 +23,6 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-import pyroomacoustics as pra
 from scipy.optimize import linear_sum_assignment
 
 from service.bench.tdoa_scenes import (
@@ -58,6 +57,8 @@ class SrpPhat:
     """
 
     def __init__(self, n_src: int, fs: int = FS) -> None:
+        import pyroomacoustics as pra  # ~1.5 s of imports: not at the start of every command
+
         mics = mic_xyz(np.zeros(3), 0.0)[:2]
         self.n_src = n_src
         self.nfft = round(256 * fs / FS)  # 16 ms snapshots at any rate

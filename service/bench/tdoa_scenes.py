@@ -25,8 +25,6 @@ import math
 from collections.abc import Callable, Iterator
 
 import numpy as np
-import pyroomacoustics as pra
-from scipy.signal import fftconvolve
 
 FS = 16000  # default sample rate [Hz]; ``--sample-rate`` renders at another
 C = 343.0
@@ -84,6 +82,8 @@ def random_layout(rng: np.random.Generator, n_src: int, centre_box: tuple) -> La
 
 def _room(rt60: int, mics: np.ndarray, sources: np.ndarray, order: int | None = None,
           fs: int = FS):
+    import pyroomacoustics as pra  # ~1.5 s of imports: not at the start of every command
+
     e_abs, max_order = RT60[rt60]
     room = pra.ShoeBox(list(ROOM), fs=fs, materials=pra.Material(e_abs),
                        max_order=max_order if order is None else min(order, max_order))
@@ -100,6 +100,8 @@ def _room(rt60: int, mics: np.ndarray, sources: np.ndarray, order: int | None = 
 @contextlib.contextmanager
 def _frac_delay_taps(taps: int) -> Iterator[None]:
     """pyroomacoustics' fractional-delay length (a global constant) set for one rendering."""
+    import pyroomacoustics as pra
+
     before = pra.constants.get("frac_delay_length")
     pra.constants.set("frac_delay_length", taps)
     try:
@@ -135,6 +137,8 @@ def finish(wet: np.ndarray, mix_start: int, rng: np.random.Generator) -> np.ndar
 def static_signal(layout: Layout, rt60: int, t_id: float, t_mix: float,
                   rng: np.random.Generator, fs: int = FS) -> np.ndarray:
     """Stereo recording (n, 2) of the identification schedule in a static room."""
+    from scipy.signal import fftconvolve  # ~1 s of imports: not at every command's start
+
     room = _room(rt60, mic_xyz(layout.centre, layout.theta), layout.sources, fs=fs)
     sig = schedule(len(layout.sources), t_id, t_mix, rng, fs)
     wet = np.zeros((2, sig.shape[1]))
@@ -153,6 +157,8 @@ def moving_signal(layout: Layout, rt60: int, t_id: float, t_mix: float, rng: np.
                   fs: int = FS) -> tuple[np.ndarray, Callable[[float], tuple]]:
     """Stereo recording (n, 2) with the array static during identification and moving (speed
     [m/s] towards the room centre, omega [rad/s]) during the mix; plus pose(t) [s] of the mix."""
+    from scipy.signal import fftconvolve
+
     n_src = len(layout.sources)
     mix0 = n_src * int(t_id * fs)
     to_centre = np.array([ROOM[0] / 2, ROOM[1] / 2, 1.2]) - layout.centre

@@ -6,7 +6,6 @@ import argparse
 import json
 import math
 
-from service.control.analysis import analyze_pose
 from service.errors import ConfigError
 from service.messages import Pose2D
 
@@ -52,6 +51,8 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
+    from service.control.analysis import analyze_pose  # scipy: not for every command's start
+
     result = analyze_pose(parse_sources(args.sources), parse_pose(args.pose))
     report = {
         "n_sources": result.n_sources,

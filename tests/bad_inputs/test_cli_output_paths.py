@@ -94,5 +94,6 @@ def test_experiment_where_no_folder_can_be_created(results: dict[str, CliResult]
 
 def test_bench_tdoa_json_where_no_file_can_be_created(results: dict[str, CliResult]) -> None:
     _refused_before_running(
-        results["bench tdoa json into /proc"], "bench", "--json", UNWRITABLE_FILE, "cannot write"
+        results["bench tdoa json into /proc"], "bench tdoa", "--json", UNWRITABLE_FILE,
+        "cannot write"
     )

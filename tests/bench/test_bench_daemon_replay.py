@@ -36,4 +36,4 @@ def test_one_run_is_printed_as_it_is() -> None:
 def test_no_replay_run_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["bench", "daemon", "--replay-runs", "0"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == ["aural-servo bench: error: --replay-runs must be at least 1, got 0"]
+    assert err == ["aural-servo bench daemon: error: --replay-runs must be at least 1, got 0"]
