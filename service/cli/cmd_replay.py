@@ -32,6 +32,7 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
+    from service.cli.cmd_run import check_home
     from service.config import ServiceConfig
     from service.home import load_home
     from service.replay import replay_config, replay_to
@@ -46,12 +47,7 @@ def handle(args: argparse.Namespace) -> int:
     else:
         base = ServiceConfig(n_sources=home.n_sources)
     config = replay_config(base, args.file, home, args.identify_seconds)
-    home.check_matches(
-        config.microphones.spacing_m,
-        config.source.sample_rate,
-        config.source_count(),
-        origin=str(args.home),
-    )
+    check_home(config, home, str(args.home))  # with from_home, its identities too
     with contextlib.ExitStack() as stack:
         try:
             out = stack.enter_context(args.out.open("w")) if args.out else sys.stdout

@@ -79,3 +79,18 @@ def test_a_reader_that_goes_away_ends_the_command_quietly(tmp_path: Path) -> Non
         stderr = process.stderr.read().decode()
         code = process.wait(timeout=120)
     assert code == 141 and "Traceback" not in stderr, stderr
+
+
+def test_replay_names_the_home_file_when_its_identities_are_missing(tmp_path: Path) -> None:
+    """``identification.from_home`` needs the identities stored in the home file; the error
+    must say which file (the pipeline itself has no path to give)."""
+    home = tmp_path / "plain_home.json"
+    save_home(SCENE_HOME, home)  # a valid home with no identity data
+    config = tmp_path / "from_home.toml"
+    config.write_text("n_sources = 3\n[source]\ntype = 'wav'\npath = 'x.wav'\n"
+                      "[identification]\nfrom_home = true\n")
+    wav = noise_wav(tmp_path / "r.wav", 16000, 0.5)
+    result = aural("replay", str(wav), "--home", str(home), "--config", str(config))
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert f"{home}: identification.from_home is set" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
