@@ -70,6 +70,17 @@ def finish(proc: subprocess.Popen[str], timeout: float = 60.0) -> CliResult:
     return CliResult(proc.returncode, out, err)
 
 
+def run_all(commands: dict[str, tuple[str, ...]], at_once: int = 2) -> dict[str, CliResult]:
+    """Each command line run as ``python -m service``, ``at_once`` at a time: their imports
+    cost seconds of CPU each, and more at once than cores only makes each one slower."""
+    results: dict[str, CliResult] = {}
+    names = list(commands)
+    for first in range(0, len(names), at_once):
+        batch = {name: cli_subprocess(*commands[name]) for name in names[first : first + at_once]}
+        results.update({name: finish(proc) for name, proc in batch.items()})
+    return results
+
+
 def assert_one_line_error(result: CliResult, command: str, *fragments: str) -> str:
     """Non-zero exit, no traceback, and stderr is exactly one line naming the command and
     containing every fragment (case-insensitive). Returns the line."""

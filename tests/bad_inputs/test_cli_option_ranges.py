@@ -10,7 +10,7 @@ from __future__ import annotations
 import socket
 
 import pytest
-from bad_input_helpers import CliResult, assert_one_line_error, cli_subprocess, finish
+from bad_input_helpers import CliResult, assert_one_line_error, run_all
 
 pytestmark = pytest.mark.timeout(300)  # the fixture runs every process: seconds each
 
@@ -57,20 +57,9 @@ def _command_line(args: tuple[str, ...], endpoint: str) -> tuple[str, ...]:
     return args
 
 
-def _run_all(commands: dict[str, tuple[str, ...]], at_once: int = 2) -> dict[str, CliResult]:
-    """Each command line run as ``python -m service``, ``at_once`` at a time: their imports
-    cost seconds of CPU each, and more at once than cores only makes each one slower."""
-    results: dict[str, CliResult] = {}
-    names = list(commands)
-    for first in range(0, len(names), at_once):
-        batch = {name: cli_subprocess(*commands[name]) for name in names[first : first + at_once]}
-        results.update({name: finish(proc) for name, proc in batch.items()})
-    return results
-
-
 @pytest.fixture(scope="module")
 def results() -> dict[str, CliResult]:
-    return _run_all(
+    return run_all(
         {name: _command_line(args, _free_loopback_endpoint()) for name, args, _, _ in CASES}
     )
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from bad_input_helpers import CliResult, assert_one_line_error, cli_subprocess, finish
+from bad_input_helpers import CliResult, assert_one_line_error, run_all
 
 pytestmark = [
     pytest.mark.timeout(300),  # the fixture runs every process: seconds each
@@ -25,17 +25,6 @@ TEACH_AN_HOUR = ("teach", "--config", str(SIMULATION), "--seconds", "3600",
                  "--sim-home", "3.1", "1.75", "10")
 
 
-def _run_all(commands: dict[str, tuple[str, ...]], at_once: int = 2) -> dict[str, CliResult]:
-    """Each command line run as ``python -m service``, ``at_once`` at a time: their imports
-    cost seconds of CPU each, and more at once than cores only makes each one slower."""
-    results: dict[str, CliResult] = {}
-    names = list(commands)
-    for first in range(0, len(names), at_once):
-        batch = {name: cli_subprocess(*commands[name]) for name in names[first : first + at_once]}
-        results.update({name: finish(proc) for name, proc in batch.items()})
-    return results
-
-
 @pytest.fixture(scope="module")
 def folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
     folder = tmp_path_factory.mktemp("output_paths")
@@ -46,7 +35,7 @@ def folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def results(folder: Path) -> dict[str, CliResult]:
-    return _run_all(
+    return run_all(
         {
             "teach into a folder": (*TEACH_AN_HOUR, "--out", str(folder / "a_folder")),
             "teach into /proc": (*TEACH_AN_HOUR, "--out", UNWRITABLE_FILE),
