@@ -20,6 +20,9 @@ import statistics
 import tempfile
 import threading
 import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +34,7 @@ from service.cli.common import positive_float, seconds_at_least
 from service.config import IdentificationConfig, ServiceConfig
 from service.errors import ConfigError
 from service.home import HomeFile
+from service.messages import Twist2D
 from service.pipeline.build import build_pipeline
 from service.pipeline.runner import PipelineRunner, RunnerCounters
 from service.replay import ReplaySummary, replay_config, replay_to
@@ -85,17 +89,58 @@ def _paced_recording(
     return rendered.model_copy(update={"source": source, "n_sources": 3})
 
 
-def measure_latency(
-    seconds: float, folder: Path, home: HomeFile, warm_lead_s: float | None = None
-) -> tuple[list[float], list[float], int, RunnerCounters]:
-    """Latencies [s] of the first publication of every hop after identification (arrival ->
-    received, arrival -> put), the number of twists that did not arrive, and the runner's
-    counters. The audio is a recording paced at real time (a capture device's blocks cost
-    nothing to produce; the room is rendered beforehand)."""
-    port = _free_port()
-    config = _paced_recording(seconds, folder, port, warm_lead_s)
+@dataclass
+class Latencies:
+    """Per hop [s], from the arrival of the block completing its window: to the twist received
+    (``received``), to the twist put (``put``); ``lost`` twists put and never received."""
+
+    received: list[float]
+    put: list[float]
+    lost: int
+
+    @property
+    def transport(self) -> list[float]:
+        """Put -> received [s] of each hop: the Zenoh leg."""
+        return [got - put for got, put in zip(self.received, self.put, strict=True)]
+
+
+@contextmanager
+def _twist_link(bus: BusConfig, port: int) -> Iterator[tuple[Callable[[Twist2D], None],
+                                                          list[float]]]:
+    """A router on tcp/127.0.0.1:``port``, a subscriber session noting when each twist on
+    ``<ns>/cmd_vel`` arrives (time.monotonic()), and a function putting a twist from a client
+    session of ``bus`` (matched to that subscriber); on leaving, up to 1 s for the twists still
+    on their way."""
     router = BusConfig(mode=SessionMode.ROUTER, listen=(f"tcp/127.0.0.1:{port}",))
     received: list[float] = []
+    put = 0
+    with open_session(router), open_session(bus) as listener:
+        sub = listener.declare_subscriber(
+            key_layout(bus).cmd_vel, lambda _s: received.append(time.monotonic())
+        )
+        with open_session(bus) as session, TwistPublisher(session, bus) as publisher:
+            publisher.wait_for_matching(5.0)
+
+            def publish(twist: Twist2D) -> None:
+                nonlocal put
+                publisher.publish(twist)
+                put += 1
+
+            yield publish, received
+            deadline = time.monotonic() + 1.0
+            while len(received) < put and time.monotonic() < deadline:
+                time.sleep(0.01)
+        sub.undeclare()
+
+
+def measure_latency(
+    seconds: float, folder: Path, home: HomeFile, warm_lead_s: float | None = None
+) -> tuple[Latencies, RunnerCounters]:
+    """The latencies of the first publication of every hop after identification, and the
+    runner's counters. The audio is a recording paced at real time (a capture device's blocks
+    cost nothing to produce; the room is rendered beforehand)."""
+    port = _free_port()
+    config = _paced_recording(seconds, folder, port, warm_lead_s)
     ticks: list[tuple[int, float, float]] = []  # (hop, arrival of its last block, put time)
 
     def on_sent(result) -> None:  # called right after each twist is put
@@ -103,29 +148,17 @@ def measure_latency(
         hop = (result.tracks.sample_index, result.arrival_s) if result else (-1, -1.0)
         ticks.append((*hop, now))
 
-    with open_session(router), open_session(config.bus) as listener:
-        sub = listener.declare_subscriber(
-            key_layout(config.bus).cmd_vel, lambda _s: received.append(time.monotonic())
-        )
-        with (
-            open_session(config.bus) as session,
-            TwistPublisher(session, config.bus) as publisher,
-            make_source(config.source) as source,
-        ):
-            publisher.wait_for_matching(5.0)
-            runner = PipelineRunner(source, build_pipeline(config, home), publisher.publish,
-                                    None, config.supervisor, on_sent=on_sent)
-            stop = threading.Event()
-            timer = threading.Timer(3 * IDENTIFY_S + seconds, stop.set)
-            timer.start()
-            counters = runner.run(stop)
-            timer.cancel()
-        deadline = time.monotonic() + 1.0
-        while len(received) < len(ticks) and time.monotonic() < deadline:
-            time.sleep(0.01)
-        sub.undeclare()
+    with _twist_link(config.bus, port) as (publish, received), \
+            make_source(config.source) as source:
+        runner = PipelineRunner(source, build_pipeline(config, home), publish,
+                                None, config.supervisor, on_sent=on_sent)
+        stop = threading.Event()
+        timer = threading.Timer(3 * IDENTIFY_S + seconds, stop.set)
+        timer.start()
+        counters = runner.run(stop)
+        timer.cancel()
     latencies, puts = _first_publications(ticks, received)
-    return latencies, puts, max(0, len(ticks) - len(received)), counters
+    return Latencies(latencies, puts, max(0, len(ticks) - len(received))), counters
 
 
 def _first_publications(
@@ -219,28 +252,26 @@ def main(seconds: float, replay_seconds: float, replay_runs: int = 5) -> None:
         replayed = measure_replay(replay_seconds, Path(tmp), home, replay_runs)
         paced = measure_paced_compute(min(seconds, 10.0), Path(tmp), home)
     window_ms = ServiceConfig().tdoa.gcc.frame_length / 16.0
-    for label, (latencies, puts, lost, counters) in runs.items():
+    for label, (latencies, counters) in runs.items():
         print(
             f"hop -> twist received on <ns>/cmd_vel over Zenoh loopback, {label} "
             f"({counters.warm_ups} warm-ups, {counters.warm_overruns} overran), "
-            f"{len(latencies)} hops:"
+            f"{len(latencies.received)} hops:"
         )
-        print(
-            f"  median {statistics.median(latencies) * 1e3:.2f} ms, "
-            f"p99 {_percentile(latencies, 99) * 1e3:.2f} ms, max {max(latencies) * 1e3:.2f} ms "
-            f"(+ the {window_ms:.0f} ms analysis window); twists lost: {lost}"
-        )
-        print(
-            f"  of which block arrival -> twist put: median {statistics.median(puts) * 1e3:.2f} "
-            f"ms, p99 {_percentile(puts, 99) * 1e3:.2f} ms"
-        )
+        print(f"  {_spread(latencies.received)}, max {max(latencies.received) * 1e3:.2f} ms "
+              f"(+ the {window_ms:.0f} ms analysis window); twists lost: {latencies.lost}")
+        print(f"  of which block arrival -> twist put: {_spread(latencies.put)}")
+        print(f"       and twist put -> received:      {_spread(latencies.transport)}")
     print(replay_line(replayed))
     print("one hop's compute (synchronous pipeline, same blocks), back to back vs paced:")
     for label, costs in paced.items():
-        print(
-            f"  {label:>13}: median {statistics.median(costs) * 1e3:.2f} ms, "
-            f"p99 {_percentile(costs, 99) * 1e3:.2f} ms"
-        )
+        print(f"  {label:>13}: {_spread(costs)}")
+
+
+def _spread(values: list[float]) -> str:
+    """'median X ms, p99 Y ms' of ``values`` [s]."""
+    median = statistics.median(values) if values else float("nan")
+    return f"median {median * 1e3:.2f} ms, p99 {_percentile(values, 99) * 1e3:.2f} ms"
 
 
 def register(benches: argparse._SubParsersAction) -> None:

@@ -178,11 +178,14 @@ class WavSource(SourceBase):
         """Next block of ``block_size`` frames (the last may be shorter); None after the end."""
         if self._file.closed:
             raise SourceError(f"{self.path}: source is closed")
+        # Paced before the file is read: read right after the last block was handed over, the
+        # next one held the GIL (~0.2 ms here) while that block's hop was being computed, and
+        # the hop waited for it (``aural-servo bench daemon``). A device's blocks cost nothing.
+        self._pace()
         while self._pending.shape[0] - self._offset < self.block_size and not self._eof:
             self._pull()
         if self._pending.shape[0] == self._offset:
             return None
         samples = self._pending[self._offset : self._offset + self.block_size]
         self._offset += samples.shape[0]
-        self._pace()
         return self._stamp(samples)

@@ -13,6 +13,7 @@ import soundfile as sf
 
 from service.errors import SourceError
 from service.sources import WavSourceConfig, make_source
+from service.sources.wav import WavSource
 
 FORMATS = [  # (container, subtype, max error [full scale])
     ("WAV", "PCM_16", 1 / 2**15),
@@ -97,6 +98,33 @@ def test_realtime_pacing(tmp_path: Path) -> None:
     assert 0.25 <= elapsed < 1.0  # 15 blocks of 20 ms: the last is due at 0.28 s
     lateness = [b.wall_time - blocks[0].wall_time - b.first_sample / 16000 for b in blocks]
     assert min(lateness) > -1e-3  # never ahead of real time
+
+
+class _PullTimes(WavSource):
+    """The real source, noting when it reads the file."""
+
+    pulls: list[float]
+
+    def _pull(self) -> None:
+        self.pulls.append(time.monotonic())
+        super()._pull()
+
+
+def test_realtime_reads_the_file_only_when_the_block_is_due(tmp_path: Path) -> None:
+    # a block read ahead, right after the last was handed over, held the GIL while that
+    # block's hop was being computed (the runner's processing thread waited ~0.2 ms for it)
+    sf.write(tmp_path / "p.wav", np.zeros((3200, 2)), 16000)
+    source = _PullTimes(WavSourceConfig(path=tmp_path / "p.wav", realtime=True, block_size=320))
+    source.pulls = []
+    with source:
+        blocks = list(iter(source.read, None))
+    assert len(blocks) == 10 and len(source.pulls) >= 10
+    t0 = blocks[0].wall_time
+    for block, pulled in zip(blocks[1:], source.pulls[1:], strict=False):
+        due = t0 + block.first_sample / 16000
+        early = due - pulled
+        assert early <= 1e-3, f"block at {block.first_sample} read {early:.4f} s early"
+        assert block.wall_time >= pulled
 
 
 def _truncated(tmp_path: Path) -> Path:
