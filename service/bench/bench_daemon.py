@@ -92,7 +92,8 @@ def _paced_recording(
 @dataclass
 class Latencies:
     """Per hop [s], from the arrival of the block completing its window: to the twist received
-    (``received``), to the twist put (``put``); ``lost`` twists put and never received."""
+    (``received``), to the start of its put (``put``); ``lost`` twists put and never
+    received."""
 
     received: list[float]
     put: list[float]
@@ -100,20 +101,22 @@ class Latencies:
 
     @property
     def transport(self) -> list[float]:
-        """Put -> received [s] of each hop: the Zenoh leg."""
+        """Put started -> received [s] of each hop: the Zenoh leg."""
         return [got - put for got, put in zip(self.received, self.put, strict=True)]
 
 
 @contextmanager
 def _twist_link(bus: BusConfig, port: int) -> Iterator[tuple[Callable[[Twist2D], None],
-                                                          list[float]]]:
+                                                          list[float], list[float]]]:
     """A router on tcp/127.0.0.1:``port``, a subscriber session noting when each twist on
-    ``<ns>/cmd_vel`` arrives (time.monotonic()), and a function putting a twist from a client
-    session of ``bus`` (matched to that subscriber); on leaving, up to 1 s for the twists still
-    on their way."""
+    ``<ns>/cmd_vel`` arrives, and a function putting a twist from a client session of ``bus``
+    (matched to that subscriber) that notes when each put starts: yields (put, arrival times,
+    put start times), time.monotonic() [s]. On leaving, up to 1 s for the twists still on their
+    way. The start is taken before the put: the subscriber's callback may run before the put
+    returns (the put releases the GIL)."""
     router = BusConfig(mode=SessionMode.ROUTER, listen=(f"tcp/127.0.0.1:{port}",))
     received: list[float] = []
-    put = 0
+    started: list[float] = []
     with open_session(router), open_session(bus) as listener:
         sub = listener.declare_subscriber(
             key_layout(bus).cmd_vel, lambda _s: received.append(time.monotonic())
@@ -122,13 +125,12 @@ def _twist_link(bus: BusConfig, port: int) -> Iterator[tuple[Callable[[Twist2D],
             publisher.wait_for_matching(5.0)
 
             def publish(twist: Twist2D) -> None:
-                nonlocal put
+                started.append(time.monotonic())
                 publisher.publish(twist)
-                put += 1
 
-            yield publish, received
+            yield publish, received, started
             deadline = time.monotonic() + 1.0
-            while len(received) < put and time.monotonic() < deadline:
+            while len(received) < len(started) and time.monotonic() < deadline:
                 time.sleep(0.01)
         sub.undeclare()
 
@@ -141,14 +143,13 @@ def measure_latency(
     cost nothing to produce; the room is rendered beforehand)."""
     port = _free_port()
     config = _paced_recording(seconds, folder, port, warm_lead_s)
-    ticks: list[tuple[int, float, float]] = []  # (hop, arrival of its last block, put time)
+    ticks: list[tuple[int, float, float]] = []  # (hop, arrival of its last block, put start)
 
-    def on_sent(result) -> None:  # called right after each twist is put
-        now = time.monotonic()
+    def on_sent(result) -> None:  # right after each put, in the thread that put (one at a time)
         hop = (result.tracks.sample_index, result.arrival_s) if result else (-1, -1.0)
-        ticks.append((*hop, now))
+        ticks.append((*hop, started[-1]))
 
-    with _twist_link(config.bus, port) as (publish, received), \
+    with _twist_link(config.bus, port) as (publish, received, started), \
             make_source(config.source) as source:
         runner = PipelineRunner(source, build_pipeline(config, home), publish,
                                 None, config.supervisor, on_sent=on_sent)
@@ -164,7 +165,7 @@ def measure_latency(
 def _first_publications(
     ticks: list[tuple[int, float, float]], received: list[float]
 ) -> tuple[list[float], list[float]]:
-    """(arrival -> received, arrival -> put) [s] of each hop's first twist, identification
+    """(arrival -> received, arrival -> put start) [s] of each hop's first twist, identification
     skipped; the heartbeat's repeats and the final zero are left out."""
     latencies, puts, seen = [], [], set()
     for (key, arrival, put), got in zip(ticks, received, strict=False):
@@ -261,7 +262,7 @@ def main(seconds: float, replay_seconds: float, replay_runs: int = 5) -> None:
         print(f"  {_spread(latencies.received)}, max {max(latencies.received) * 1e3:.2f} ms "
               f"(+ the {window_ms:.0f} ms analysis window); twists lost: {latencies.lost}")
         print(f"  of which block arrival -> twist put: {_spread(latencies.put)}")
-        print(f"       and twist put -> received:      {_spread(latencies.transport)}")
+        print(f"      and twist put -> received:       {_spread(latencies.transport)}")
     print(replay_line(replayed))
     print("one hop's compute (synchronous pipeline, same blocks), back to back vs paced:")
     for label, costs in paced.items():

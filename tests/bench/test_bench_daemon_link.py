@@ -12,18 +12,18 @@ from service.bus import BusConfig, SessionMode
 from service.messages import Twist2D
 
 
-def test_every_twist_put_on_the_link_is_received_after_it_was_put() -> None:
+def test_every_twist_put_on_the_link_is_received_after_its_put_started() -> None:
     port = _free_port()
     bus = BusConfig(mode=SessionMode.CLIENT, connect=(f"tcp/127.0.0.1:{port}",))
-    puts: list[float] = []
-    with _twist_link(bus, port) as (publish, received):
+    before: list[float] = []
+    with _twist_link(bus, port) as (publish, received, started):
         for _ in range(5):
-            puts.append(time.monotonic())
-            publish(Twist2D.zero(puts[-1]))
+            before.append(time.monotonic())
+            publish(Twist2D.zero(before[-1]))
             time.sleep(0.01)
     # leaving the link waited for the twists still on their way
-    assert len(received) == 5
-    assert all(got >= put for got, put in zip(received, puts, strict=True))
+    assert len(received) == len(started) == 5
+    assert all(a <= s <= got for a, s, got in zip(before, started, received, strict=True))
 
 
 def test_the_zenoh_leg_is_received_less_put() -> None:
