@@ -15,7 +15,7 @@ from service.cli.common import (
     setup_from_args,
     stop_on_signals,
 )
-from service.errors import AuralServoError, HomeFileError
+from service.errors import AuralServoError, ConfigError, HomeFileError
 
 if TYPE_CHECKING:
     from service.config import ServiceConfig
@@ -48,6 +48,18 @@ def check_source(source: SourceConfig) -> str:
 
         return f"capture device {resolve_input_device(source.device)!r}"
     return f"simulated room, {len(source.sources)} sources"
+
+
+def check_paced(source: SourceConfig) -> None:
+    """ConfigError unless ``source`` delivers its audio at real time, as the daemon needs: a
+    file or a simulated room read as fast as possible fills the runner's queue, which drops
+    the oldest blocks (most of the audio), while the base moves in real time."""
+    if source.type != "alsa" and not source.realtime:
+        raise ConfigError(
+            f"source.realtime is false: run plays a {source.type} source at real time only "
+            "(set source.realtime = true); to analyse a recording as fast as possible, use "
+            "aural-servo replay"
+        )
 
 
 def check_home(config: ServiceConfig, home: HomeFile, origin: str) -> None:
@@ -86,6 +98,7 @@ def handle(args: argparse.Namespace) -> int:
     # before the bus: a client may wait long for its router, and a missing file or device is
     # a user mistake to report at once (the daemon opens the source again)
     check_source(config.source)
+    check_paced(config.source)
     # the handlers go in once the session is open: while a client waits for its router,
     # Ctrl-C (exit 130) and SIGTERM must end the process at once (nothing was published yet),
     # and the daemon's handlers only set an event that the wait does not look at

@@ -110,7 +110,10 @@ class PipelineRunner:
         self._closed = False  # the final zero went out: nothing is published after it
         self._last_sent = -math.inf
         self._on_sent = on_sent
+        # (arrival of the block completing the latest hop [time.monotonic() s], its result):
+        # staleness is judged from the audio's arrival, not from when the hop was computed
         self._latest: tuple[float, Any] | None = None
+        self._device_lost = False  # between a DeviceLostError and the next block
         self._next_due: float | None = None  # monotonic time the next block should arrive
         self._warmed_for: float | None = None  # the _next_due that was warmed for (or skipped)
         self._next_frames = 0  # frames of the last block in, as many expected in the next
@@ -128,12 +131,17 @@ class PipelineRunner:
                 try:
                     block = self._source.read()
                 except DeviceLostError as exc:  # the source reopens itself, with backoff
-                    self.counters.device_losses += 1
-                    self.counters.last_source_error = str(exc)
+                    self.counters.last_source_error = str(exc)  # before the count: the log
+                    if not self._device_lost:  # one loss per outage, however many retries
+                        self.counters.device_losses += 1
+                    self._device_lost = True  # the robot holds from the next tick
                     continue
                 if block is None:
                     self.counters.end_reason = HoldReason.END_OF_STREAM.value
                     break
+                if self._device_lost:  # audio is back: the loss is over
+                    self._device_lost = False
+                    self.counters.last_source_error = ""
                 self._enqueue(block)
         except AuralServoError as exc:
             self.counters.end_reason = HoldReason.SOURCE_FAILED.value
@@ -229,8 +237,9 @@ class PipelineRunner:
         self.counters.audio_s += block.n_frames / block.sample_rate
         if results:
             self.counters.hops += len(results)
-            self._latest = (time.monotonic(), results[-1])
-            self._send(results[-1].twist, results[-1])  # at once: no thread hand-off
+            self._latest = (block.wall_time, results[-1])
+            twist, result = self._current_twist(time.monotonic())
+            self._send(twist, result)  # at once: no thread hand-off
 
     def _fail(self, error: str) -> None:
         self.counters.end_reason = HoldReason.PIPELINE_FAILED.value
@@ -246,8 +255,11 @@ class PipelineRunner:
         return max(0.0, wake - time.monotonic())
 
     def _current_twist(self, now: float) -> tuple[Twist2D, Any | None]:
+        """The latest hop's twist and result, or a zero twist and None when there is no hop,
+        its audio arrived more than audio_timeout_s ago (a backlog's hops included), or the
+        capture device is lost."""
         latest = self._latest
-        if latest is None or now - latest[0] > self._config.audio_timeout_s:
+        if latest is None or self._device_lost or now - latest[0] > self._config.audio_timeout_s:
             return Twist2D.zero(now), None
         return latest[1].twist, latest[1]
 

@@ -10,7 +10,9 @@ Dead device: when no frames arrive for ``stall_timeout_s`` while ``read()`` wait
 PortAudio's ``finished_callback`` fires, ``read()`` raises ``DeviceLostError`` (the pipeline
 holds the robot). Each later ``read()`` tries to reopen the device by name after a backoff
 (doubling up to ``backoff_max_s``), re-initialising PortAudio first because it caches its
-device list; it raises ``DeviceLostError`` again until the device is back.
+device list; it raises ``DeviceLostError`` again until the device is back. With
+``reopen = false`` the read after the loss raises ``SourceError`` instead: the source has
+failed for good (the runner ends with ``source_failed``).
 
 Ring overrun: the ring keeps the newest frames; ``read()`` notices frames overwritten before
 it took them, counts them in ``dropped_frames`` and skips them in ``first_sample``.
@@ -289,6 +291,9 @@ class AlsaSource(SourceBase):
         if self.state is DeviceState.CLOSED:
             raise SourceError(f"capture device {self.device_name!r}: source is closed")
         if self.state is DeviceState.LOST:
+            if not self.config.reopen:  # the run ends: the service reports a source failure
+                raise SourceError(f"capture device {self.device_name!r} lost "
+                                  f"({self._lost_because}); source.reopen is false")
             self._reopen()
         self._wait_for_block()
         return self._take_block()

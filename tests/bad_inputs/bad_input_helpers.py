@@ -160,7 +160,7 @@ def wav_run_config(path: Path, wav: Path, extra: str = "") -> Path:
     """A daemon configuration reading ``wav`` with a bus that connects nowhere (a peer with no
     endpoint: opening it needs no router, and nothing listens)."""
     path.write_text(
-        f'n_sources = 3\n[source]\ntype = "wav"\npath = "{wav}"\n'
+        f'n_sources = 3\n[source]\ntype = "wav"\npath = "{wav}"\nrealtime = true\n'
         '[bus]\nmode = "peer"\nlisten = []\nconnect = []\n' + extra
     )
     return path

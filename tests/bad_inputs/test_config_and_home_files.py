@@ -100,6 +100,18 @@ def test_bad_environment_override(
     assert_one_line_error(run(path, home), "run", "microphones.spacing_m")
 
 
+@pytest.mark.parametrize("kind", ["wav", "sim"])
+def test_run_refuses_a_source_that_is_not_paced(kind: str, folder: Path, wav: Path,
+                                                 home: Path) -> None:
+    # read as fast as possible, the runner's queue dropped most of the audio (370 of 437
+    # blocks) and the run ended on a misleading identification error
+    source = f'type = "wav"\npath = "{wav}"' if kind == "wav" else 'type = "sim"'
+    path = folder / f"unpaced_{kind}.toml"
+    path.write_text(f"n_sources = 3\n[source]\n{source}\nrealtime = false\n")
+    line = assert_one_line_error(run(path, home), "run", "source.realtime is false")
+    assert "aural-servo replay" in line
+
+
 def test_n_sources_differs_from_the_simulated_room(folder: Path, home: Path) -> None:
     path = folder / "sim.toml"
     path.write_text("n_sources = 2\n[source]\ntype = 'sim'\n")

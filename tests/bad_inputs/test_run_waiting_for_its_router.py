@@ -29,7 +29,8 @@ def test_run_says_it_waits_for_its_router_and_stops_on_a_signal(
     wav = write_pcm16(tmp_path / "noise.wav", noise(1.0))
     config = tmp_path / "client.toml"
     config.write_text(
-        f'n_sources = 3\n[source]\ntype = "wav"\npath = "{wav}"\n[bus]\nmode = "client"\n'
+        f'n_sources = 3\n[source]\ntype = "wav"\npath = "{wav}"\nrealtime = true\n'
+        '[bus]\nmode = "client"\n'
         f'connect = ["tcp/127.0.0.1:{_unused_port()}"]\n'  # nothing listens there
     )
     home = write_home(tmp_path / "home.json")

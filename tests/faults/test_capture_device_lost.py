@@ -125,6 +125,9 @@ def test_device_stall_loss_and_return(devices: Devices, tmp_path: Path) -> None:
             stop.set()
             thread.join(10)
         assert alsa.stats.reopens == 1
+    # one outage, however many reopen attempts failed during it; its message cleared after it
+    assert runner.counters.device_losses == 1
+    assert runner.counters.last_source_error == ""
 
     all_twists = twists.snapshot()
     assert all(np.isfinite(t.as_array()).all() for _, t in all_twists)

@@ -104,6 +104,25 @@ def test_stopped_device_is_detected_in_time_then_reopened(devices: Devices) -> N
         assert block.first_sample > last_start
 
 
+def test_without_reopen_a_lost_device_fails_for_good(devices: Devices) -> None:
+    from service.sources.alsa import DeviceLostError
+
+    writer = FifoWriter(
+        devices.fifo("mics"), _noise(3, 16000), chunk=1600, period_s=0.1, stall_after=8000
+    )
+    devices.start(mics=writer)
+    config = AlsaSourceConfig(device="mics", block_size=160, stall_timeout_s=0.3,
+                              close_timeout_s=0.2, backoff_initial_s=0.05, reopen=False)
+    with make_source(config) as source:
+        with pytest.raises(DeviceLostError, match=r"no audio for 0\.3 s"):
+            while True:
+                source.read()
+        writer.resume.set()  # the device would come back: it is not reopened
+        with pytest.raises(SourceError, match=r"lost \(no audio for 0\.3 s\); source\.reopen"):
+            source.read()
+        assert source.stats.reopens == 0
+
+
 def test_rescan_while_a_stream_closes_in_the_background_does_not_crash(devices: Devices) -> None:
     """close() hands the stream to a helper thread; rescanning at once used to free it under it.
 
