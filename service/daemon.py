@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import threading
+import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -49,15 +50,68 @@ def follow_base_pose(
         subscriber.undeclare()
 
 
+class RunLog:
+    """The daemon's log lines about a run, written by ``tick`` from the caller's thread (never
+    from the capture thread or an audio callback): every ``period_s`` [s] whatever the state,
+    a ``metrics`` line (the status being published, with the runner's counters) and a WARNING
+    when blocks were dropped since the last one; a WARNING once when the capture device is
+    lost and an INFO line once when hops resume after that."""
+
+    def __init__(self, runner: PipelineRunner, period_s: float = 5.0) -> None:
+        self._runner = runner
+        self._metrics = MetricsLogger(log, period_s)
+        self._dropped = 0  # blocks_dropped at the last metrics line
+        self._losses = 0  # device_losses seen
+        self._loss_pending = False  # a loss seen without its message yet (one tick more)
+        self._lost_since: float | None = None  # monotonic time [s] the outage was seen
+        self._lost_counts = (0, 0)  # (blocks_in, hops) when the last loss was seen
+
+    def tick(self, result: Any | None) -> None:
+        """Called at each publication tick with the fresh hop result (None: none fresh)."""
+        self._watch_device()
+        if self._metrics.due():
+            self._log_metrics(result)
+
+    def _watch_device(self) -> None:
+        c = self._runner.counters
+        if c.device_losses > self._losses:
+            if not c.last_source_error and not self._loss_pending:
+                self._loss_pending = True  # the capture thread writes the message next
+                return
+            self._losses, self._loss_pending = c.device_losses, False
+            self._lost_counts = (c.blocks_in, c.hops)  # audio after the last failed attempt
+            if self._lost_since is None:
+                self._lost_since = time.monotonic()
+                fields = {"error": c.last_source_error, "device_losses": c.device_losses}
+                log.warning("capture device lost", extra={"fields": fields})
+            return
+        blocks, hops = self._lost_counts
+        if self._lost_since is not None and c.blocks_in > blocks and c.hops > hops:
+            outage_s = round(time.monotonic() - self._lost_since, 3)
+            fields = {"outage_s": outage_s, "device_losses": c.device_losses}
+            log.info("capture resumed", extra={"fields": fields})
+            self._lost_since = None
+
+    def _log_metrics(self, result: Any | None) -> None:
+        status = self._runner.status(result)
+        log.info("metrics", extra={"fields": status})
+        dropped = status["runner"]["blocks_dropped"]
+        if dropped > self._dropped:
+            fields = {"dropped": dropped - self._dropped, "blocks_dropped": dropped}
+            log.warning("audio blocks dropped", extra={"fields": fields})
+            self._dropped = dropped
+
+
 def run_daemon(
     config: ServiceConfig,
     home: HomeFile,
     stop: threading.Event,
     session: zenoh.Session,
     on_tick: Callable[[Any | None], None] | None = None,
+    metrics_period_s: float = 5.0,
 ) -> RunnerCounters:
-    """Serve until ``stop`` is set or the source ends; the last twist sent is zero."""
-    metrics = MetricsLogger(log)
+    """Serve until ``stop`` is set or the source ends; the last twist sent is zero. The run's
+    log lines (see RunLog) come every ``metrics_period_s`` [s]."""
     with (
         TwistPublisher(session, config.bus) as twists,
         StatusPublisher(session, config.bus) as status,
@@ -66,10 +120,10 @@ def run_daemon(
         token = declare_liveliness(session, key_layout(config.bus).service_alive)
         pipeline = build_pipeline(config, home)
         runner = PipelineRunner(source, pipeline, twists.publish, status.publish, config.supervisor)
+        run_log = RunLog(runner, metrics_period_s)
 
         def tick(result: Any | None) -> None:
-            if result is not None:
-                metrics.maybe_log(runner.status(result))
+            run_log.tick(result)
             if on_tick is not None:
                 on_tick(result)
 
