@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import re
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -24,6 +25,13 @@ ZENOH_DEFAULT_MODE = SessionMode.PEER  # what Zenoh runs when its configuration 
 Endpoints = tuple[SessionMode, tuple[str, ...], tuple[str, ...]]  # (mode, listen, connect)
 
 log = logging.getLogger("aural_servo.bus")
+
+_RUST_SOURCE = re.compile(r"\s+at \S+\.rs:\d+(?::\d+)?")  # Zenoh's " at /root/.cargo/...rs:388"
+
+
+def zenoh_message(exc: Exception) -> str:
+    """A Zenoh error in one line, without the Rust source locations Zenoh appends."""
+    return " ".join(_RUST_SOURCE.sub("", str(exc)).split())
 
 
 def _default_endpoints(config: BusConfig) -> Endpoints:
@@ -74,7 +82,9 @@ def _base_config(config: BusConfig) -> zenoh.Config:
     try:
         return zenoh.Config.from_file(str(path))
     except zenoh.ZError as exc:
-        raise ConfigError(f"invalid Zenoh configuration file {path}: {exc}") from exc
+        raise ConfigError(
+            f"invalid Zenoh configuration file {path}: {zenoh_message(exc)}"
+        ) from exc
 
 
 def build_zenoh_config(config: BusConfig) -> zenoh.Config:
@@ -99,7 +109,7 @@ def build_zenoh_config(config: BusConfig) -> zenoh.Config:
         try:
             conf.insert_json5(key, json.dumps(value))
         except zenoh.ZError as exc:
-            raise ConfigError(f"Zenoh rejected {key}={value!r}: {exc}") from exc
+            raise ConfigError(f"Zenoh rejected {key}={value!r}: {zenoh_message(exc)}") from exc
     return conf
 
 
@@ -123,7 +133,7 @@ def _open_error(config: BusConfig, exc: Exception) -> BusError:
     mode, listen, connect = resolved_endpoints(config)
     return BusError(
         f"cannot open the Zenoh session ({mode.value}, listen {list(listen)}, connect "
-        f"{list(connect)}): {exc}"
+        f"{list(connect)}): {zenoh_message(exc)}"
     )
 
 

@@ -89,3 +89,20 @@ def test_cli_flags_make_a_bus_config_and_bad_ones_a_config_error() -> None:
     assert config.connect is None and config.ros_transport.value == "rmw_zenoh"
     with pytest.raises(ConfigError, match="listen"):
         bus_config_from_args(parser.parse_args(["-l", "nowhere"]))
+
+
+def test_a_zenoh_file_with_a_syntax_error_is_one_line_without_rust_locations(
+    tmp_path: Path,
+) -> None:
+    from service.bus.session import open_session, zenoh_message
+
+    bad = tmp_path / "bad.json5"
+    bad.write_text('{ mode: "client",\n  scouting: { multicast: { enabled: tru } } }\n')
+    with pytest.raises(ConfigError) as caught, open_session(BusConfig(zenoh_config_file=bad)):
+        pass
+    message = str(caught.value)
+    assert message.startswith(f"invalid Zenoh configuration file {bad}: ")
+    assert "\n" not in message and ".rs:" not in message
+    rust = RuntimeError("Unable to connect to tcp/127.0.0.1:1! at /root/.cargo/git/checkouts/"
+                        "zenoh/src/net/runtime/orchestrator.rs:388.")
+    assert zenoh_message(rust) == "Unable to connect to tcp/127.0.0.1:1!."
