@@ -38,7 +38,7 @@ ENV_PREFIX = "AURAL_SERVO__"
 class MicrophonesConfig(BaseModel):
     """The microphone pair and its mounting on the base (see README, 'Frames and signs')."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     spacing_m: float = Field(0.2, gt=0, le=5, description="distance d between the mics [m]")
     speed_of_sound: float = Field(
@@ -139,7 +139,8 @@ class _Sections(BaseSettings):
     """Base of ServiceConfig: environment overrides win over the TOML content (init values)."""
 
     model_config = SettingsConfigDict(
-        env_prefix=ENV_PREFIX, env_nested_delimiter="__", extra="forbid", frozen=True
+        env_prefix=ENV_PREFIX, env_nested_delimiter="__", extra="forbid", frozen=True,
+        allow_inf_nan=False,
     )
 
     @classmethod
@@ -158,7 +159,7 @@ class IdentificationConfig(BaseModel):
     """The identification phase at start-up: each source alone in turn, then all together
     (band-coded sources, ``tdoa.tracker.mode = "band_coded"``, have none)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     seconds_per_source: float = Field(
         2.0, gt=0, le=60, description="each source plays alone for this long, in order [s]"
@@ -287,6 +288,22 @@ def _check_sim_identification(config: ServiceConfig, source: SimSourceConfig, or
         )
 
 
+def _check_audio_timeout(config: ServiceConfig, origin: str) -> None:
+    """A hop comes every ``tdoa.gcc.hop`` samples (as scaled to the source's rate); a timeout
+    [s] shorter than two of them lets the last hop go stale between two hops, and the twist
+    alternates between the command and zero while the robot is driven."""
+    hop_s = config.tdoa.gcc.hop / config.source.sample_rate
+    timeout_s = config.supervisor.audio_timeout_s
+    if timeout_s < 2 * hop_s:
+        where = _origin_of(("supervisor", "audio_timeout_s"), origin)
+        raise ConfigError(
+            f"{where}: supervisor.audio_timeout_s ({timeout_s} s) is shorter than two hops of "
+            f"tdoa.gcc.hop ({config.tdoa.gcc.hop} samples = {hop_s * 1e3:g} ms at "
+            f"{config.source.sample_rate} Hz): the twist would alternate between the command "
+            "and zero"
+        )
+
+
 def _check_consistency(config: ServiceConfig, origin: str) -> None:
     """Cross-section checks that one section's model cannot make on its own."""
     source = config.source
@@ -298,6 +315,7 @@ def _check_consistency(config: ServiceConfig, origin: str) -> None:
             f"{source.sample_rate} Hz is shorter than twice the largest delay "
             f"{max_delay * 1e6:.0f} us of a {config.microphones.spacing_m} m pair"
         )
+    _check_audio_timeout(config, origin)
     if isinstance(source, SimSourceConfig):
         if not math.isclose(source.mic_spacing, config.microphones.spacing_m):
             raise ConfigError(

@@ -20,7 +20,7 @@ HOME_FILE_VERSION = 1
 class HomeFile(BaseModel):
     """Contents of home.json (version 1)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     version: Literal[1] = HOME_FILE_VERSION
     created_utc: str = Field(description="ISO 8601 time of teaching")
@@ -62,10 +62,17 @@ class HomeFile(BaseModel):
         return np.array(self.tau_star_s, dtype=float)
 
     def check_matches(
-        self, spacing_m: float, sample_rate: int, n_sources: int, origin: str = "home"
+        self,
+        spacing_m: float,
+        sample_rate: int,
+        n_sources: int,
+        origin: str = "home",
+        *,
+        speed_of_sound: float | None = None,
     ) -> None:
-        """Raise HomeFileError when the running configuration differs from the taught one;
-        ``origin`` (the file's path) starts the message."""
+        """Raise HomeFileError when the running configuration differs from the taught one:
+        sources, spacing [m], rate [Hz] and, when given, speed of sound [m/s] (the d / c that
+        scales tau*); ``origin`` (the file's path) starts the message."""
         if n_sources != self.n_sources:
             raise HomeFileError(
                 f"{origin}: has {self.n_sources} sources, the configuration {n_sources}"
@@ -74,6 +81,13 @@ class HomeFile(BaseModel):
             raise HomeFileError(
                 f"{origin}: taught with spacing {self.spacing_m} m, the configuration has "
                 f"{spacing_m} m"
+            )
+        if speed_of_sound is not None and not math.isclose(
+            speed_of_sound, self.speed_of_sound, rel_tol=1e-6
+        ):
+            raise HomeFileError(
+                f"{origin}: taught with speed of sound {self.speed_of_sound} m/s, the "
+                f"configuration has {speed_of_sound} m/s (microphones.speed_of_sound)"
             )
         if sample_rate != self.sample_rate:
             raise HomeFileError(

@@ -23,11 +23,13 @@ from service.messages import FloatArray, Pose2D
 class PoseConfig(BaseModel):
     """A planar pose: x, y [m]; theta_deg [deg], counter-clockwise from the world x axis."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
-    x: float
-    y: float
-    theta_deg: float = 0.0
+    x: float = Field(description="x of the pose in the world [m]")
+    y: float = Field(description="y of the pose in the world [m]")
+    theta_deg: float = Field(
+        0.0, description="heading, counter-clockwise from the world x axis [deg]"
+    )
 
     def to_pose(self) -> Pose2D:
         return Pose2D(self.x, self.y, math.radians(self.theta_deg))
@@ -36,7 +38,7 @@ class PoseConfig(BaseModel):
 class SceneConfig(BaseModel):
     """Room and static sources shared by the simulated room, the ideal loop and the experiments."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     room_size: tuple[float, float, float] = Field(
         (4.55, 3.55, 2.5), description="shoebox length x, width y, height z [m]"

@@ -10,14 +10,20 @@ here, it does relay between clients.
 from __future__ import annotations
 
 import enum
+import ipaddress
 import re
 from pathlib import Path
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
 DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
 
 _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream|unixpipe|serial)/\S+$")
+# the address of an IP locator, its '?metadata' and '#config' suffixes removed, is host:port:
+# a name or an IPv4 address, or an IPv6 one, bracketed or not ('[::1]:7447', '::1:7447', as
+# Zenoh splits at the last colon)
+_IP_PROTOCOLS = ("tcp", "udp", "tls", "quic")
+_HOST_PORT = re.compile(r"^(?:\[(?P<v6>[^\]]+)\]|(?P<host>[^\s/\[\]]+)):(?P<port>[0-9]{1,5})$")
 _CHUNK = re.compile(r"^[A-Za-z0-9_\-.]+$")
 
 
@@ -62,10 +68,38 @@ class StampSource(enum.Enum):
     ZERO = "zero"  # 0: diff_drive_controller then stamps on receipt (no latency check)
 
 
+def _is_host(match: re.Match[str]) -> bool:
+    """Whether the host of a ``_HOST_PORT`` match is a name, an IPv4 or an IPv6 address."""
+    host = match["v6"] if match["v6"] is not None else match["host"]
+    if match["v6"] is None and ":" not in host:
+        return True  # a name or an IPv4 address: the system resolves it
+    try:
+        ipaddress.IPv6Address(host)  # with its '%scope', if any
+    except ValueError:
+        return False
+    return True
+
+
+def _check_ip_endpoint(endpoint: str, *, listen: bool) -> None:
+    """ValueError unless a tcp/udp/tls/quic ``endpoint`` has a host and a port in 1..65535
+    (0 too for a listen endpoint: the system then picks a free port, as Zenoh does)."""
+    protocol, address = endpoint.split("/", 1)
+    if protocol not in _IP_PROTOCOLS:
+        return
+    address = re.split(r"[?#]", address, maxsplit=1)[0]
+    lowest = 0 if listen else 1
+    match = _HOST_PORT.match(address)
+    if match is None or not lowest <= int(match["port"]) <= 65535 or not _is_host(match):
+        raise ValueError(
+            f"not a Zenoh endpoint ({protocol}/host:port with a port in {lowest}..65535, e.g. "
+            f"'{protocol}/127.0.0.1:7447' or '{protocol}/[::1]:7447'): {endpoint!r}"
+        )
+
+
 class BusConfig(BaseModel):
     """Zenoh session and wire formats of aural-servo (one per process)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     mode: SessionMode | None = Field(
         default=None,
@@ -143,10 +177,13 @@ class BusConfig(BaseModel):
 
     @field_validator("listen", "connect")
     @classmethod
-    def _check_endpoints(cls, value: tuple[str, ...] | None) -> tuple[str, ...] | None:
+    def _check_endpoints(
+        cls, value: tuple[str, ...] | None, info: ValidationInfo
+    ) -> tuple[str, ...] | None:
         for endpoint in value or ():
             if not _ENDPOINT.match(endpoint):
                 raise ValueError(f"not a Zenoh endpoint (proto/address): {endpoint!r}")
+            _check_ip_endpoint(endpoint, listen=info.field_name == "listen")
         return value
 
     @field_validator("namespace")

@@ -43,7 +43,8 @@ def handle(args: argparse.Namespace) -> int:
     if args.config:  # the home must match the configuration the user gave, before the
         base = config_from_args(args)  # file replaces its source at the home's rate
         home.check_matches(base.microphones.spacing_m, base.source.sample_rate,
-                           _configured_count(base, home.n_sources), origin=str(args.home))
+                           _configured_count(base, home.n_sources), origin=str(args.home),
+                           speed_of_sound=base.microphones.speed_of_sound)
     else:
         base = ServiceConfig(n_sources=home.n_sources)
     config = replay_config(base, args.file, home, args.identify_seconds)

@@ -70,7 +70,8 @@ def check_home(config: ServiceConfig, home: HomeFile, origin: str) -> None:
 
     mics = config.microphones
     home.check_matches(
-        mics.spacing_m, config.source.sample_rate, config.source_count(), origin=origin
+        mics.spacing_m, config.source.sample_rate, config.source_count(), origin=origin,
+        speed_of_sound=mics.speed_of_sound,
     )
     if not config.identification.from_home or band_coded(config):
         return  # no identity is read from the file

@@ -10,6 +10,7 @@ from service.cli.common import (
     add_logging_arguments,
     check_output_file,
     config_from_args,
+    finite_float,
     setup_from_args,
 )
 from service.errors import ConfigError
@@ -30,7 +31,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--sim-home",
         nargs=3,
-        type=float,
+        type=finite_float,
         metavar=("X", "Y", "THETA_DEG"),
         help="simulated room only: hold its microphones at this mic-frame pose (the home) "
         "and render as fast as possible, instead of the configured start pose",

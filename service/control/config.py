@@ -11,7 +11,7 @@ from service.control.interaction import InteractionStrategy
 class AdaptiveGainConfig(BaseModel):
     """ViSP-style adaptive gain lambda(||e|| / A)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     at_zero: float = Field(2.0, gt=0, description="gain near the goal [1/s]")
     at_infinity: float = Field(0.4, gt=0, description="gain far from the goal [1/s]")
@@ -27,7 +27,7 @@ class AdaptiveGainConfig(BaseModel):
 class ControlConfig(BaseModel):
     """Control law u = -lambda J_hat^+ e (eq. 5) and its safety limits."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     strategy: InteractionStrategy = Field(
         InteractionStrategy.DESIRED_DISTANCE,
@@ -49,13 +49,14 @@ class ControlConfig(BaseModel):
         "[1/m or 1/rad]; 0 disables damping",
     )
     rank_tolerance: float = Field(
-        1e-6, gt=0, lt=1, description="singular values below this fraction of the largest are 0"
+        1e-6, gt=0, lt=1, description="singular values below this fraction of the largest are 0 [1]"
     )
     tau_tolerance: float = Field(
         0.05,
         ge=0,
         le=0.5,
-        description="a measured |tau| up to A (1 + this) is clamped to end-fire; beyond, rejected",
+        description="a measured |tau| up to A (1 + this) is clamped to end-fire; beyond, rejected "
+        "[1]",
     )
 
     def make_gain(self) -> Gain:

@@ -33,7 +33,7 @@ class GccPhatConfig(BaseModel):
     hop (32 ms, 75 % overlap) gives the control loop 31 estimates per second.
     """
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     frame_length: int = Field(2048, ge=64, le=65536, description="analysis window [samples]")
     hop: int = Field(512, ge=16, le=65536, description="hop between analysis windows [samples]")

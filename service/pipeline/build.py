@@ -68,7 +68,8 @@ def build_pipeline(
 ) -> ServicePipeline:
     """Tracker + servo stage for a taught home, checked against the configuration."""
     mics = config.microphones
-    home.check_matches(mics.spacing_m, config.source.sample_rate, config.source_count())
+    home.check_matches(mics.spacing_m, config.source.sample_rate, config.source_count(),
+                       speed_of_sound=mics.speed_of_sound)
     tracker = build_tracker(config)
     identify_seconds: float | None = config.identification.seconds_per_source
     if band_coded(config):

@@ -45,7 +45,7 @@ class HoldReason(enum.Enum):
 class SupervisorConfig(BaseModel):
     """When the supervisor lets the robot move, and how fast the twist is published."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     min_confidence: float = Field(
         0.3, ge=0, le=1, description="a feature under this tracker confidence is not trusted [1]"
@@ -75,7 +75,11 @@ class SupervisorConfig(BaseModel):
         "on the motion prior meanwhile [s]; 0 never servoes without every feature",
     )
     audio_timeout_s: float = Field(
-        0.2, gt=0, description="HOLD when no hop arrived for this long [s]"
+        0.2,
+        gt=0,
+        le=5.0,
+        description="HOLD when no hop arrived for this long: a zero twist goes out this long "
+        "after the last hop [s]; at least two hops (tdoa.gcc.hop), at most 5 s",
     )
     publish_rate_hz: float = Field(
         20.0, gt=0, le=1000, description="twist publication rate, zeros included [Hz]"

@@ -18,6 +18,7 @@ from pydantic import (
     ConfigDict,
     Field,
     TypeAdapter,
+    ValidationInfo,
     field_validator,
     model_validator,
 )
@@ -25,7 +26,7 @@ from pydantic import (
 from service.scene import DEFAULT_SCENE, PoseConfig
 from service.sources.signals import SignalConfig, WhiteNoise
 
-_FROZEN = ConfigDict(extra="forbid", frozen=True)
+_FROZEN = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)  # no NaN / inf
 
 
 class _StreamConfig(BaseModel):
@@ -98,7 +99,8 @@ class AlsaSourceConfig(_StreamConfig):
     stall_timeout_s: float = Field(
         0.5, gt=0, le=60, description="no callback progress for this long = device lost [s]"
     )
-    reopen: bool = Field(True, description="reopen a lost device by name, with backoff")
+    reopen: bool = Field(True, description="reopen a lost device by name, with backoff; "
+                         "false: a lost device ends the run (source_failed)")
     backoff_initial_s: float = Field(0.1, gt=0, description="first reopen delay [s]")
     backoff_max_s: float = Field(2.0, gt=0, description="longest reopen delay [s]")
     close_timeout_s: float = Field(
@@ -240,6 +242,24 @@ class SimSourceConfig(_StreamConfig):
         None, gt=0, description="end of stream after this much audio [s]; None = endless"
     )
     seed: int = Field(0, ge=0, description="seed of every random signal and of the sensor noise")
+
+    @field_validator("sources")
+    @classmethod
+    def _inside_the_room(
+        cls, sources: tuple[SimSourceSpec, ...], info: ValidationInfo
+    ) -> tuple[SimSourceSpec, ...]:
+        """Every source strictly inside the shoebox (pyroomacoustics refuses any other)."""
+        room = info.data.get("room")
+        if room is None:  # the room itself was refused
+            return sources
+        for i, spec in enumerate(sources):
+            point = (*spec.position, spec.height)
+            if not all(0 < v < side for v, side in zip(point, room.size, strict=True)):
+                raise ValueError(
+                    f"sources[{i}] at {spec.position} m, height {spec.height} m, is outside "
+                    f"the room {room.size} m (room.size)"
+                )
+        return sources
 
     @model_validator(mode="after")
     def _fast_has_no_ray_tracing(self) -> SimSourceConfig:

@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from service.errors import SourceError
 from service.messages import FloatArray
 
-_FROZEN = ConfigDict(extra="forbid", frozen=True)
+_FROZEN = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 def _scipy_signal():  # imported on first use: scipy.signal costs ~1 s at every CLI start

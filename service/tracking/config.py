@@ -19,7 +19,7 @@ class AssociationMode(enum.Enum):
 class TrackerConfig(BaseModel):
     """Kalman tracks on (tau, tau_dot), gating, global assignment, coasting and loss."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     mode: AssociationMode = Field(AssociationMode.IDENTIFIED, description="identity model")
     source_bands_hz: tuple[tuple[float, float], ...] = Field(
@@ -145,7 +145,7 @@ class TrackerConfig(BaseModel):
 class TdoaConfig(BaseModel):
     """The whole TDOA stage: GCC-PHAT front-end plus tracker."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     gcc: GccPhatConfig = Field(default_factory=GccPhatConfig, description="front-end")
     tracker: TrackerConfig = Field(default_factory=TrackerConfig, description="tracks")

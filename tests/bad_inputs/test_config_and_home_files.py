@@ -168,6 +168,7 @@ HOME_CASES = {
     ),
     "another spacing": ({"spacing_m": 0.3}, ("spacing 0.3 m", "0.2 m")),
     "another sample rate": ({"sample_rate": 48000}, ("48000 hz", "16000 hz")),
+    "another speed of sound": ({"speed_of_sound": 300.0}, ("speed of sound 300", "343")),
     "non-finite tau": ({"tau_star_s": [float("nan"), 1e-4, 2e-4]}, ("finite",)),
     "tau beyond d / c": ({"tau_star_s": [9e-4, 1e-4, 2e-4]}, ("exceeds d / c",)),
     "lengths differ": ({"tau_spread_s": [1e-6]}, ("differ in length",)),

@@ -64,3 +64,38 @@ def test_missing_and_garbage_files(tmp_path: Path) -> None:
 def test_mismatch_with_the_configuration(spacing, rate, n, message) -> None:
     with pytest.raises(HomeFileError, match=message):
         example_home().check_matches(spacing, rate, n, origin="h.json")
+
+
+@pytest.mark.parametrize("speed", [300.0, 343.5, 350.0])
+def test_a_home_taught_at_another_speed_of_sound_is_refused(speed: float) -> None:
+    """tau* scales with d / c: a home taught at c = 300 m/s is another home at 343 m/s."""
+    home = example_home().model_copy(update={"speed_of_sound": 300.0 if speed != 300 else 343.0})
+    with pytest.raises(HomeFileError) as info:
+        home.check_matches(0.2, 16000, 3, origin="h.json", speed_of_sound=speed)
+    message = str(info.value)
+    assert message.startswith("h.json: taught with speed of sound ") and "\n" not in message
+    assert f"{home.speed_of_sound} m/s" in message and f"{speed} m/s" in message
+    assert "microphones.speed_of_sound" in message
+
+
+def test_the_speed_of_sound_is_compared_to_float_rounding() -> None:
+    """343 m/s written by one tool and read back as 343.00000000001 is the same speed."""
+    example_home().check_matches(0.2, 16000, 3, origin="h.json", speed_of_sound=343.0 + 1e-9)
+    example_home().check_matches(0.2, 16000, 3, origin="h.json", speed_of_sound=343.0)
+
+
+@pytest.mark.parametrize(
+    ("key", "value"),
+    [("speed_of_sound", "Infinity"), ("spacing_m", "NaN"), ("condition_number", "NaN"),
+     ("desired_distance_m", "[1.5, Infinity, 1.5]")],
+)
+def test_non_finite_numbers_in_a_home_file_are_refused(tmp_path: Path, key: str,
+                                                       value: str) -> None:
+    """JSON readers take NaN and Infinity; a home file must not."""
+    raw = json.loads(example_home().model_dump_json())
+    raw[key] = "@"
+    path = tmp_path / "home.json"
+    path.write_text(json.dumps(raw).replace('"@"', value))
+    with pytest.raises(HomeFileError, match=f"{key}.*finite number") as info:
+        load_home(path)
+    assert str(path) in str(info.value)
