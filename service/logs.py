@@ -36,8 +36,10 @@ def json_safe(value: Any) -> Any:
 
 
 class JsonFormatter(logging.Formatter):
-    """{"t": unix time [s], "level", "logger", "msg", ...extra fields passed as ``fields``};
-    always valid JSON: a non-finite number is written as null."""
+    """{"t": unix time [s], "level", "logger", "msg", ...extra fields passed as ``fields``,
+    "exception": the traceback of ``log.exception``}; always valid JSON: a non-finite number
+    is written as null. A field never replaces one of the standard keys (it is kept as
+    ``field_<name>``)."""
 
     def format(self, record: logging.LogRecord) -> str:
         doc: dict[str, Any] = {
@@ -48,8 +50,14 @@ class JsonFormatter(logging.Formatter):
         }
         fields = getattr(record, "fields", None)
         if isinstance(fields, dict):
-            doc.update(json_safe(fields))
+            for key, value in json_safe(fields).items():
+                doc[f"field_{key}" if key in _STANDARD_KEYS else key] = value
+        if record.exc_info:
+            doc["exception"] = self.formatException(record.exc_info)
         return json.dumps(doc, default=str, allow_nan=False)
+
+
+_STANDARD_KEYS = frozenset(("t", "level", "logger", "msg", "exception"))
 
 
 def plain_value(value: Any) -> str:

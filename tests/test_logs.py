@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import sys
 from collections.abc import Iterator
 
 import numpy as np
@@ -93,3 +94,17 @@ def test_json_lines_are_valid_json_with_non_finite_numbers() -> None:
     assert doc["f32"] is None and doc["f64"] == 0.25 and doc["i64"] == 7
     assert doc["array"] == [1.0, None] and doc["flag"] is True
     assert doc["msg"] == "metrics" and doc["level"] == "info"
+
+
+def test_json_lines_keep_tracebacks_and_the_standard_keys() -> None:
+    try:
+        raise ValueError("the device went away")
+    except ValueError:
+        record = logging.LogRecord("aural_servo.test", logging.ERROR, __file__, 1, "failed",
+                                   None, exc_info=sys.exc_info())
+    record.fields = {"msg": "a field called msg", "level": 3, "hops": 7}
+    doc = json.loads(JsonFormatter().format(record))
+    assert doc["msg"] == "failed" and doc["level"] == "error"
+    assert doc["field_msg"] == "a field called msg" and doc["field_level"] == 3
+    assert doc["hops"] == 7
+    assert "ValueError: the device went away" in doc["exception"]
