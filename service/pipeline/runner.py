@@ -245,10 +245,15 @@ class PipelineRunner:
         self.counters.end_reason = HoldReason.PIPELINE_FAILED.value
         self.counters.errors.append(error)
 
-    def _wait_s(self, next_tick: float) -> float:
-        """Until the next tick, or until the latest hop goes stale if that comes first (the
-        zero twist then goes out audio_timeout_s after the last hop, not up to a tick later)."""
+    def _wait_s(self, next_tick: float, period: float) -> float:
+        """Until the next tick, one period after the last twist sent, or the latest hop going
+        stale, whichever comes first: twists come at least once a period however the hops
+        bunch (a heartbeat only at the ticks let gaps grow to ~2 periods with hops in bursts),
+        and the zero twist goes out audio_timeout_s after the last hop's audio, not up to a
+        tick later."""
         wake = next_tick
+        if math.isfinite(self._last_sent):
+            wake = min(wake, self._last_sent + period)
         latest = self._latest
         if latest is not None and latest is not self._stale:
             wake = min(wake, latest[0] + self._config.audio_timeout_s + 1e-3)
@@ -276,14 +281,14 @@ class PipelineRunner:
         period = 1.0 / self._config.publish_rate_hz
         tick, next_tick = 0, time.monotonic() + period
         try:
-            while not stop.wait(self._wait_s(next_tick)) and not self._done.is_set():
+            while not stop.wait(self._wait_s(next_tick, period)) and not self._done.is_set():
                 now = time.monotonic()
                 twist, result = self._current_twist(now)
                 if result is None:
                     self._stale = self._latest  # its deadline is handled: no more early wakes
-                if now < next_tick:  # woken at the audio deadline: the zero goes out at once
-                    if result is None:
-                        self._send(twist, None)
+                if now < next_tick:  # woken at the audio deadline (the zero goes out at once)
+                    if result is None or now - self._last_sent >= 0.99 * period:
+                        self._send(twist, result)  # or a period after the last twist
                     continue
                 next_tick = max(next_tick + period, now)
                 if now - self._last_sent >= 0.9 * period or result is None:
