@@ -10,8 +10,9 @@ processing thread: queue -> pipeline.push(block) -> latest hop result, published
                    of idling finds its code and data out of the caches and costs ~2x (see
                    ``aural-servo bench daemon``); the warm-up recomputes the last hop, changing
                    nothing, outside the queue's lock (capture never waits for it)
-caller's thread:   publishes the twist at a fixed rate, zeros included, so that a base's
-                   command timeout never fires while the service is healthy; a zero twist
+caller's thread:   publishes the twist at a fixed rate, zeros included, and at least once a
+                   period however the hops bunch, so that a base's command timeout never
+                   fires while the service is healthy; a zero twist
                    audio_timeout_s after the last hop when no other came (it wakes for that
                    deadline, not at the next tick); a zero twist and a last status on stop.
 """
