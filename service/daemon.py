@@ -61,10 +61,9 @@ class RunLog:
         self._runner = runner
         self._metrics = MetricsLogger(log, period_s)
         self._dropped = 0  # blocks_dropped at the last metrics line
-        self._losses = 0  # device_losses seen
-        self._loss_pending = False  # a loss seen without its message yet (one tick more)
+        self._losses = 0  # device_losses seen (the runner counts one per outage)
         self._lost_since: float | None = None  # monotonic time [s] the outage was seen
-        self._lost_counts = (0, 0)  # (blocks_in, hops) when the last loss was seen
+        self._lost_counts = (0, 0)  # (blocks_in, hops) when it was seen
 
     def tick(self, result: Any | None) -> None:
         """Called at each publication tick with the fresh hop result (None: none fresh)."""
@@ -74,16 +73,12 @@ class RunLog:
 
     def _watch_device(self) -> None:
         c = self._runner.counters
-        if c.device_losses > self._losses:
-            if not c.last_source_error and not self._loss_pending:
-                self._loss_pending = True  # the capture thread writes the message next
-                return
-            self._losses, self._loss_pending = c.device_losses, False
-            self._lost_counts = (c.blocks_in, c.hops)  # audio after the last failed attempt
-            if self._lost_since is None:
-                self._lost_since = time.monotonic()
-                fields = {"error": c.last_source_error, "device_losses": c.device_losses}
-                log.warning("capture device lost", extra={"fields": fields})
+        if c.device_losses > self._losses:  # a new outage; its message is written first
+            self._losses = c.device_losses
+            self._lost_counts = (c.blocks_in, c.hops)
+            self._lost_since = time.monotonic()
+            fields = {"error": c.last_source_error, "device_losses": c.device_losses}
+            log.warning("capture device lost", extra={"fields": fields})
             return
         blocks, hops = self._lost_counts
         if self._lost_since is not None and c.blocks_in > blocks and c.hops > hops:
