@@ -28,6 +28,13 @@ from service.sources.sim_room import SimRoomSource
 
 log = logging.getLogger("aural_servo.daemon")
 
+# counters that get a WARNING when they grew since the last metrics line
+GROWTH_WARNINGS = {
+    "blocks_dropped": "audio blocks dropped",  # the runner's queue was full
+    "overflows": "capture overflows",  # the device flagged input overflow
+    "dropped_frames": "capture frames lost",  # the capture ring was full or the device away
+}
+
 
 @contextlib.contextmanager
 def follow_base_pose(
@@ -53,14 +60,16 @@ def follow_base_pose(
 class RunLog:
     """The daemon's log lines about a run, written by ``tick`` from the caller's thread (never
     from the capture thread or an audio callback): every ``period_s`` [s] whatever the state,
-    a ``metrics`` line (the status being published, with the runner's counters) and a WARNING
-    when blocks were dropped since the last one; a WARNING once when the capture device is
-    lost and an INFO line once when hops resume after that."""
+    a ``metrics`` line (the status being published, with the runner's and the source's
+    counters) and a WARNING for each of ``GROWTH_WARNINGS`` that grew since the last one
+    (dropped blocks, device overflows, lost frames); a WARNING once when the capture device is
+    lost and an INFO line once when hops resume after that; ``finish`` writes the last metrics
+    line when the run has ended."""
 
     def __init__(self, runner: PipelineRunner, period_s: float = 5.0) -> None:
         self._runner = runner
         self._metrics = MetricsLogger(log, period_s)
-        self._dropped = 0  # blocks_dropped at the last metrics line
+        self._counts: dict[str, int] = {}  # GROWTH_WARNINGS' counters at the last metrics line
         self._losses = 0  # device_losses seen (the runner counts one per outage)
         self._lost_since: float | None = None  # monotonic time [s] the outage was seen
         self._lost_counts = (0, 0)  # (blocks_in, hops) when it was seen
@@ -70,6 +79,11 @@ class RunLog:
         self._watch_device()
         if self._metrics.due():
             self._log_metrics(result)
+
+    def finish(self) -> None:
+        """After the run: the last metrics line (the run's final status) and its warnings."""
+        self._watch_device()
+        self._log_metrics(None)
 
     def _watch_device(self) -> None:
         c = self._runner.counters
@@ -90,11 +104,14 @@ class RunLog:
     def _log_metrics(self, result: Any | None) -> None:
         status = self._runner.status(result)
         log.info("metrics", extra={"fields": status})
-        dropped = status["runner"]["blocks_dropped"]
-        if dropped > self._dropped:
-            fields = {"dropped": dropped - self._dropped, "blocks_dropped": dropped}
-            log.warning("audio blocks dropped", extra={"fields": fields})
-            self._dropped = dropped
+        # the device's own counters (in "source") when the source has them
+        counts = {**status.get("source", {}), **status["runner"]}
+        for key in GROWTH_WARNINGS.keys() & counts.keys():
+            count = counts[key]
+            if count > self._counts.get(key, 0):
+                fields = {"new": count - self._counts.get(key, 0), key: count}
+                log.warning(GROWTH_WARNINGS[key], extra={"fields": fields})
+                self._counts[key] = count
 
 
 def run_daemon(
@@ -131,6 +148,7 @@ def run_daemon(
             with follow:
                 log.info("serving", extra={"fields": {"source": config.source.type}})
                 counters = runner.run(stop, tick)
+            run_log.finish()
         finally:
             token.undeclare()
     log.info("stopped", extra={"fields": {"reason": counters.end_reason}})

@@ -20,6 +20,7 @@ caller's thread:   publishes the twist at a fixed rate, zeros included, and at l
 from __future__ import annotations
 
 import collections
+import dataclasses
 import logging
 import math
 import threading
@@ -32,6 +33,7 @@ from service.errors import AuralServoError
 from service.messages import AudioBlock, Twist2D
 from service.pipeline.supervisor import HoldReason, SupervisorConfig
 from service.sources.alsa import DeviceLostError
+from service.sources.base import SourceStats
 
 FAILED_REASONS = (HoldReason.PIPELINE_FAILED.value, HoldReason.SOURCE_FAILED.value)
 MAX_WARM_OVERRUNS = 5  # warm-ups are turned off past this many overruns (and 10 % of them)
@@ -51,6 +53,9 @@ class BlockPipeline(Protocol):
 
 
 class BlockSource(Protocol):
+    """What the runner reads; a source with a ``stats`` property (``SourceStats``: every
+    ``FrameSource``) has its counters in the status too."""
+
     def read(self) -> AudioBlock | None: ...
 
 
@@ -363,4 +368,7 @@ class PipelineRunner:
             "warm_overruns": c.warm_overruns,
             "warm_error": c.warm_error,
         }
+        stats = getattr(self._source, "stats", None)
+        if isinstance(stats, SourceStats):  # the device's own: overflows, dropped frames ...
+            status["source"] = dataclasses.asdict(stats)
         return status

@@ -5,6 +5,7 @@ within 200 ms, say why, retry with a growing backoff, and servo again when audio
 from __future__ import annotations
 
 import itertools
+import logging
 import threading
 import time
 from collections.abc import Iterator
@@ -16,12 +17,14 @@ from alsa_harness import HAVE_PORTAUDIO, NO_PORTAUDIO_REASON, Devices, write_aso
 from fault_helpers import IDENTIFY_S, Recorder, ResumingWriter, render_start, to_int16, write_home
 
 from service.config import IdentificationConfig, ServiceConfig
+from service.daemon import RunLog
 from service.home import load_home
 from service.messages import AudioBlock
 from service.pipeline.build import build_pipeline
 from service.pipeline.runner import PipelineRunner
 from service.sources import AlsaSourceConfig, make_source
 from service.sources.alsa import DeviceLostError
+from service.sources.base import SourceStats
 
 pytestmark = [
     pytest.mark.alsa,
@@ -50,6 +53,10 @@ class ObservedSource:
             self.losses(str(exc))
             raise
 
+    @property
+    def stats(self) -> SourceStats:
+        return self.source.stats
+
 
 @pytest.fixture
 def devices(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Devices]:
@@ -58,11 +65,37 @@ def devices(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Devices
     env.stop()
 
 
+class Warnings(logging.Handler):
+    """The daemon logger's records with one message."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(logging.WARNING)
+        self.message = message
+        self.items: list[logging.LogRecord] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if record.getMessage() == self.message:
+            self.items.append(record)
+
+
+@pytest.fixture
+def lost_frames() -> Iterator[Warnings]:
+    logger = logging.getLogger("aural_servo.daemon")
+    handler, level = Warnings("capture frames lost"), logger.level
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    yield handler
+    logger.removeHandler(handler)
+    logger.setLevel(level)
+
+
 def _moving(twist) -> bool:
     return bool(np.any(twist.as_array()))
 
 
-def test_device_stall_loss_and_return(devices: Devices, tmp_path: Path) -> None:
+def test_device_stall_loss_and_return(
+    devices: Devices, tmp_path: Path, lost_frames: Warnings
+) -> None:
     audio = to_int16(render_start(STALL_AFTER_S + 4.0))
     writer = ResumingWriter(
         devices.fifo("mics"),
@@ -99,7 +132,8 @@ def test_device_stall_loss_and_return(devices: Devices, tmp_path: Path) -> None:
             status_every=1,
             on_sent=sent,
         )
-        thread = threading.Thread(target=runner.run, args=(stop,), daemon=True)
+        run_log = RunLog(runner, period_s=0.5)
+        thread = threading.Thread(target=runner.run, args=(stop, run_log.tick), daemon=True)
         thread.start()
         try:
             # 1. servoing on live audio, then the writer stops: the device stalls, and its
@@ -124,10 +158,17 @@ def test_device_stall_loss_and_return(devices: Devices, tmp_path: Path) -> None:
         finally:
             stop.set()
             thread.join(10)
+        run_log.finish()
         assert alsa.stats.reopens == 1
     # one outage, however many reopen attempts failed during it; its message cleared after it
     assert runner.counters.device_losses == 1
     assert runner.counters.last_source_error == ""
+    # the device's own counters reach the status, and the frames lost in the outage a warning
+    final = statuses.snapshot()[-1][1]["source"]
+    assert final["device_losses"] == final["reopens"] == 1, final
+    assert final["dropped_frames"] > 0 and final["blocks"] == alsa.stats.blocks, final
+    assert lost_frames.items, "no warning for the frames lost in the outage"
+    assert lost_frames.items[-1].fields["dropped_frames"] <= final["dropped_frames"]
 
     all_twists = twists.snapshot()
     assert all(np.isfinite(t.as_array()).all() for _, t in all_twists)

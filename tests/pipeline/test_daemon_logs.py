@@ -144,5 +144,5 @@ def test_device_loss_resume_and_drops_are_logged(tmp_path: Path, lines: Lines) -
         assert fields["detail"] == LOST_ERROR and fields["runner"]["device_losses"] >= 1
     drops = lines.named("audio blocks dropped")
     last = lines.named("metrics")[-1][1]["runner"]["blocks_dropped"]
-    assert drops and sum(f["dropped"] for _, f in drops) == drops[-1][1]["blocks_dropped"] == last
+    assert drops and sum(f["new"] for _, f in drops) == drops[-1][1]["blocks_dropped"] == last
     assert all(r.levelno == logging.WARNING for _, r in lines.items if "lost" in r.getMessage())
