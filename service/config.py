@@ -13,7 +13,14 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 from pydantic_settings import (
     BaseSettings,
     PydanticBaseSettingsSource,
@@ -65,9 +72,21 @@ class MicrophonesConfig(BaseModel):
 
 def _format_error(origin: str, exc: ValidationError) -> str:
     first = exc.errors()[0]
-    where = ".".join(str(p) for p in first["loc"])
+    loc, tag = _without_union_tag(first["loc"])
+    where = ".".join(str(p) for p in loc)
+    kind = f" ({loc[0]}.type is {tag})" if tag is not None else ""
     more = f" (and {exc.error_count() - 1} more)" if exc.error_count() > 1 else ""
-    return f"{_origin_of(first['loc'], origin)}: {where}: {first['msg']}{more}"
+    return f"{_origin_of(loc, origin)}: {where}: {first['msg']}{kind}{more}"
+
+
+def _without_union_tag(loc: tuple[Any, ...]) -> tuple[tuple[Any, ...], str | None]:
+    """``loc`` as the user writes it, and the tag pydantic put in it: an error inside a
+    discriminated union (``source``) is at ("source", "sim", "block_size"), while the file
+    and the variable (AURAL_SERVO__SOURCE__BLOCK_SIZE) say source.block_size."""
+    field = ServiceConfig.model_fields.get(str(loc[0])) if loc else None
+    if field is None or field.discriminator is None or len(loc) < 2:
+        return tuple(loc), None
+    return (loc[0], *loc[2:]), str(loc[1])
 
 
 def _environment() -> dict[str, str]:
@@ -196,6 +215,15 @@ class ServiceConfig(_Sections):
     n_sources: int | None = Field(
         None, ge=1, le=16, description="number of sources; None: from the simulated room"
     )
+
+    @field_validator("source", mode="before")
+    @classmethod
+    def _source_type_defaults_to_sim(cls, value: Any) -> Any:
+        """A [source] table without ``type`` is the default source (sim), as a missing table
+        is: AURAL_SERVO__SOURCE__BLOCK_SIZE alone used to fail on the missing tag."""
+        if isinstance(value, dict) and "type" not in value:
+            return {"type": SimSourceConfig.model_fields["type"].default, **value}
+        return value
     identification: IdentificationConfig = Field(default_factory=IdentificationConfig)
     tdoa: TdoaConfig = Field(default_factory=TdoaConfig, description="GCC-PHAT and tracker")
     microphones: MicrophonesConfig = Field(default_factory=MicrophonesConfig)

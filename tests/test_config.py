@@ -35,6 +35,20 @@ def test_environment_overrides_the_file(tmp_path: Path, monkeypatch) -> None:
     assert load_config(path).control.gain == 1.25
 
 
+def test_a_source_override_without_a_source_table(tmp_path: Path, monkeypatch) -> None:
+    """The source is a union on ``type``: an override of one of its keys, with no [source] in
+    the file, used to fail with "Unable to extract tag"; a table without a type is the default
+    (simulated) source, and a file or device key in it is refused as not the simulator's."""
+    path = tmp_path / "c.toml"
+    path.write_text("[control]\ngain = 0.5\n")
+    monkeypatch.setenv("AURAL_SERVO__SOURCE__BLOCK_SIZE", "1024")
+    config = load_config(path)
+    assert (config.source.type, config.source.block_size) == ("sim", 1024)
+    path.write_text("[source]\ndevice = 'hw:1'\n")
+    with pytest.raises(ConfigError, match=r"source.device: Extra .* \(source.type is sim\)"):
+        load_config(path)
+
+
 @pytest.mark.parametrize(
     ("name", "value", "message"),
     [
@@ -45,6 +59,12 @@ def test_environment_overrides_the_file(tmp_path: Path, monkeypatch) -> None:
         ("AURAL_SERVO__TDOA__GCC__BAND_HZ", "[50,4000", "environment "
          "AURAL_SERVO__TDOA__GCC__BAND_HZ: error parsing value"),
         ("AURAL_SERVO__CONTROL", "{", "environment AURAL_SERVO__CONTROL: error parsing"),
+        # inside the source's union: the variable, and the path as written (no "sim" tag)
+        ("AURAL_SERVO__SOURCE__BLOCK_SIZE", "abc", "environment "
+         "AURAL_SERVO__SOURCE__BLOCK_SIZE: source.block_size: Input should be a valid integer"
+         ".* \\(source.type is sim\\)$"),
+        ("AURAL_SERVO__SOURCE__BLOK", "3", "environment AURAL_SERVO__SOURCE__BLOK: "
+         "source.blok: Extra inputs are not permitted"),
     ],
 )
 def test_environment_mistakes_name_the_variable(tmp_path: Path, monkeypatch, name: str,

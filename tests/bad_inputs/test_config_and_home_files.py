@@ -43,14 +43,14 @@ CONFIG_CASES = {
         "[supervisor]\nmin_confidense = 0.3\n",
         ("supervisor.min_confidense", "extra inputs"),
     ),
-    "unknown key in the source": ("", ("source.wav.gain", "extra inputs")),
+    "unknown key in the source": ("", ("source.gain", "extra inputs")),
     "wrong type": ("[microphones]\nspacing_m = 'wide'\n", ("microphones.spacing_m", "number")),
     "wrong type, table for a number": ("[control]\ngain = { value = 1 }\n", ("control",)),
     "negative spacing": (
         "[microphones]\nspacing_m = -0.2\n",
         ("microphones.spacing_m", "greater than 0"),
     ),
-    "zero sample rate": ("", ("source.wav.sample_rate", "greater than 0")),
+    "zero sample rate": ("", ("source.sample_rate", "greater than 0")),
     "window shorter than the largest delay": (
         "[microphones]\nspacing_m = 5.0\n[tdoa.gcc]\nframe_length = 256\nhop = 128\n",
         ("tdoa.gcc.frame_length", "shorter than twice the largest delay"),

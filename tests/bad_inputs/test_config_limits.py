@@ -64,13 +64,13 @@ def test_non_finite_environment_overrides_are_refused(
 @pytest.mark.parametrize(
     ("text", "where"),
     [
-        ("[source]\ntype = 'sim'\nstart_pose = { x = inf, y = 0.75 }\n", "source.sim.start_pose.x"),
+        ("[source]\ntype = 'sim'\nstart_pose = { x = inf, y = 0.75 }\n", "source.start_pose.x"),
         ("[source]\ntype = 'sim'\n[source.room]\nsize = [4.55, nan, 2.5]\n",
-         "source.sim.room.size.1"),
+         "source.room.size.1"),
         ("[source]\ntype = 'sim'\n[[source.sources]]\nposition = [inf, 1.0]\n",
-         "source.sim.sources.0.position.0"),
-        ("[source]\ntype = 'sim'\nsnr_db = nan\n", "source.sim.snr_db"),
-        ("n_sources = 3\n[source]\ntype = 'alsa'\nlatency = inf\n", "source.alsa.latency"),
+         "source.sources.0.position.0"),
+        ("[source]\ntype = 'sim'\nsnr_db = nan\n", "source.snr_db"),
+        ("n_sources = 3\n[source]\ntype = 'alsa'\nlatency = inf\n", "source.latency"),
         ("[tdoa.gcc]\nband_hz = [50.0, inf]\n", "tdoa.gcc.band_hz.1"),
         ("[control.adaptive_gain]\nat_zero = inf\n", "control.adaptive_gain.at_zero"),
     ],
@@ -135,7 +135,7 @@ def test_a_simulated_source_outside_its_room_is_refused(
     path = tmp_path / "c.toml"
     inside = "[[source.sources]]\nposition = [4.232, 2.734]\n"
     path.write_text(SIM_SOURCES + inside + f"[[source.sources]]\n{source}\n" + inside)
-    _refused(path, str(path), "source.sim.sources", shown,
+    _refused(path, str(path), "source.sources", shown,
              "outside the room (4.55, 3.55, 2.5) m")
 
 
