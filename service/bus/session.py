@@ -118,11 +118,12 @@ def open_session(config: BusConfig) -> Iterator[zenoh.Session]:
     """``with open_session(bus_config) as session:`` a Zenoh session, closed on exit.
 
     Raises BusError when Zenoh cannot open it (port in use, connect timeout ...). A client
-    without a Zenoh file waits for its router (``connect_timeout_s``, None: for ever) in short
-    attempts, so Ctrl-C works while it waits; a peer opens at once and keeps trying to connect
-    in the background.
+    waits for its router (``connect_timeout_s``, None: for ever; with a Zenoh file, the
+    file's ``connect.timeout_ms`` unless the field is set) in short attempts, so Ctrl-C works
+    while it waits; a peer opens at once and keeps trying to connect in the background.
     """
-    session = _open_waiting(config) if _is_waiting_client(config) else _open_once(config)
+    wait = _client_wait(config)
+    session = _open_once(config) if wait is None else _open_waiting(config, *wait)
     try:
         yield session
     finally:
@@ -144,18 +145,26 @@ def _open_once(config: BusConfig) -> zenoh.Session:
         raise _open_error(config, exc) from exc
 
 
-def _is_waiting_client(config: BusConfig) -> bool:
-    if config.zenoh_config_file is not None:
-        return False
-    mode, _, connect = _default_endpoints(config)
-    return mode is SessionMode.CLIENT and bool(connect)
+def _client_wait(config: BusConfig) -> tuple[float, tuple[str, ...]] | None:
+    """(how long [s] a client may wait for its router, inf: for ever; the endpoints it
+    connects to), read from the zenoh.Config it opens (a Zenoh file's values included); None
+    for a session that opens at once (a peer, a router, a client that tries only once)."""
+    conf = build_zenoh_config(config)
+    mode, _, connect = endpoints_of(conf)
+    if mode is not SessionMode.CLIENT or not connect:
+        return None
+    timeout_ms = json.loads(conf.get_json("connect/timeout_ms"))
+    if isinstance(timeout_ms, dict):  # given per mode
+        timeout_ms = timeout_ms.get(mode.value)
+    if not isinstance(timeout_ms, int | float) or timeout_ms == 0:  # Zenoh's client default
+        return None
+    return (math.inf if timeout_ms < 0 else timeout_ms / 1000), connect
 
 
-def _open_waiting(config: BusConfig) -> zenoh.Session:
-    """Attempts of at most ``RETRY_S`` until ``connect_timeout_s``: between attempts Python runs
-    its signal handlers (one blocking zenoh.open with timeout -1 would ignore Ctrl-C)."""
-    timeout = config.connect_timeout_s
-    deadline = math.inf if timeout is None else time.monotonic() + timeout
+def _open_waiting(config: BusConfig, timeout_s: float, connect: tuple[str, ...]) -> zenoh.Session:
+    """Attempts of at most ``RETRY_S`` for ``timeout_s`` [s]: between attempts Python runs its
+    signal handlers (one blocking zenoh.open with a long timeout would ignore Ctrl-C)."""
+    deadline = time.monotonic() + timeout_s
     warned = False
     while True:
         attempt = min(RETRY_S, max(deadline - time.monotonic(), 0.001))
@@ -168,8 +177,7 @@ def _open_waiting(config: BusConfig) -> zenoh.Session:
                 raise _open_error(config, exc) from exc
             # said once, as a silent wait looks like a hang; not for a short probe (doctor's),
             # which reports on its own
-            if not warned and (timeout is None or timeout > WAIT_NOTICE_S):
+            if not warned and timeout_s > WAIT_NOTICE_S:
                 warned = True
-                _, _, connect = _default_endpoints(config)  # no Zenoh file here
                 log.warning("waiting for the Zenoh router at %s (start one with 'aural-servo "
                             "router'; bus.connect_timeout_s bounds the wait)", ", ".join(connect))

@@ -22,16 +22,30 @@ def _unused_port() -> int:
         return int(probe.getsockname()[1])
 
 
+def _bus_section(tmp_path: Path, via_zenoh_file: bool) -> str:
+    """A client connecting where nothing listens: in the TOML, or in a Zenoh file that lets it
+    wait 60 s (a single blocking zenoh.open would ignore the signal for that long)."""
+    endpoint = f"tcp/127.0.0.1:{_unused_port()}"
+    if not via_zenoh_file:
+        return f'[bus]\nmode = "client"\nconnect = ["{endpoint}"]\n'
+    zenoh_file = tmp_path / "client.json5"
+    zenoh_file.write_text(
+        '{ mode: "client", connect: { endpoints: ["' + endpoint + '"], timeout_ms: 60000 },'
+        " scouting: { multicast: { enabled: false } } }"
+    )
+    return f'[bus]\nzenoh_config_file = "{zenoh_file}"\n'
+
+
+@pytest.mark.parametrize("via_zenoh_file", [False, True])
 @pytest.mark.parametrize(("signum", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, -15)])
 def test_run_says_it_waits_for_its_router_and_stops_on_a_signal(
-    tmp_path: Path, signum: signal.Signals, code: int
+    tmp_path: Path, signum: signal.Signals, code: int, via_zenoh_file: bool
 ) -> None:
     wav = write_pcm16(tmp_path / "noise.wav", noise(1.0))
     config = tmp_path / "client.toml"
     config.write_text(
         f'n_sources = 3\n[source]\ntype = "wav"\npath = "{wav}"\nrealtime = true\n'
-        '[bus]\nmode = "client"\n'
-        f'connect = ["tcp/127.0.0.1:{_unused_port()}"]\n'  # nothing listens there
+        + _bus_section(tmp_path, via_zenoh_file)
     )
     home = write_home(tmp_path / "home.json")
     proc = subprocess.Popen(
