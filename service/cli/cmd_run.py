@@ -62,6 +62,22 @@ def check_paced(source: SourceConfig) -> None:
         )
 
 
+def check_block_spacing(config: ServiceConfig) -> None:
+    """ConfigError when the source's blocks come further apart than half the audio timeout:
+    a block brings its hops at once, and the last of them goes stale before the next block,
+    so the twist would drop to zero between blocks while the robot is driven (the
+    configuration's own check covers the hops, ``config._check_audio_timeout``)."""
+    block_s = config.source.block_size / config.source.sample_rate
+    timeout_s = config.supervisor.audio_timeout_s
+    if timeout_s < 2 * block_s:
+        raise ConfigError(
+            f"supervisor.audio_timeout_s ({timeout_s:g} s) is shorter than two blocks of "
+            f"source.block_size ({config.source.block_size} frames = {block_s * 1e3:g} ms at "
+            f"{config.source.sample_rate} Hz): the twist would drop to zero between blocks "
+            "(use smaller blocks or a longer timeout)"
+        )
+
+
 def check_home(config: ServiceConfig, home: HomeFile, origin: str) -> None:
     """HomeFileError starting with ``origin`` (the file's path) when the home cannot serve
     ``config``: other sources, spacing or rate, or, with ``identification.from_home``, stored
@@ -100,6 +116,7 @@ def handle(args: argparse.Namespace) -> int:
     # a user mistake to report at once (the daemon opens the source again)
     check_source(config.source)
     check_paced(config.source)
+    check_block_spacing(config)
     # the handlers go in once the session is open: while a client waits for its router,
     # Ctrl-C (exit 130) and SIGTERM must end the process at once (nothing was published yet),
     # and the daemon's handlers only set an event that the wait does not look at

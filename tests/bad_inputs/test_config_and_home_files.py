@@ -112,6 +112,24 @@ def test_run_refuses_a_source_that_is_not_paced(kind: str, folder: Path, wav: Pa
     assert "aural-servo replay" in line
 
 
+def test_run_refuses_blocks_longer_than_half_the_audio_timeout(folder: Path, wav: Path,
+                                                             home: Path) -> None:
+    """A 256 ms block brings its eight hops at once; with the 0.2 s timeout the last one goes
+    stale before the next block, and the twist would drop to zero between blocks
+    (tests/pipeline/test_daemon_logs.py shows the hold between such bursts)."""
+    from service.cli.cmd_run import check_block_spacing
+    from service.config import load_config
+
+    path = folder / "long_blocks.toml"
+    path.write_text(f'n_sources = 3\n[source]\ntype = "wav"\npath = "{wav}"\nrealtime = true\n'
+                    "block_size = 4096\n")
+    assert_one_line_error(run(path, home), "run",
+                          "audio_timeout_s (0.2 s) is shorter than two blocks of "
+                          "source.block_size (4096 frames = 256 ms at 16000 Hz)")
+    path.write_text(path.read_text() + "[supervisor]\naudio_timeout_s = 0.6\n")
+    check_block_spacing(load_config(path))  # long enough for two blocks: accepted
+
+
 def test_n_sources_differs_from_the_simulated_room(folder: Path, home: Path) -> None:
     path = folder / "sim.toml"
     path.write_text("n_sources = 2\n[source]\ntype = 'sim'\n")
