@@ -7,9 +7,10 @@ import json
 import logging
 import math
 import re
-import time
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
+from typing import Any, cast
 
 import zenoh
 
@@ -17,7 +18,7 @@ from service.bus.config import DEFAULT_ROUTER_ENDPOINT, BusConfig, SessionMode
 from service.errors import BusError, ConfigError
 
 DEFAULT_ROUTER_LISTEN = ("tcp/127.0.0.1:7447",)
-RETRY_S = 0.5  # a client waiting for its router tries again this often [s]
+RETRY_S = 0.5  # while a client waits for its router, the caller's thread wakes this often [s]
 WAIT_NOTICE_S = 5.0  # a wait allowed to last longer than this is logged [s]
 
 ZENOH_DEFAULT_MODE = SessionMode.PEER  # what Zenoh runs when its configuration names no mode
@@ -162,22 +163,45 @@ def _client_wait(config: BusConfig) -> tuple[float, tuple[str, ...]] | None:
 
 
 def _open_waiting(config: BusConfig, timeout_s: float, connect: tuple[str, ...]) -> zenoh.Session:
-    """Attempts of at most ``RETRY_S`` for ``timeout_s`` [s]: between attempts Python runs its
-    signal handlers (one blocking zenoh.open with a long timeout would ignore Ctrl-C)."""
-    deadline = time.monotonic() + timeout_s
-    warned = False
-    while True:
-        attempt = min(RETRY_S, max(deadline - time.monotonic(), 0.001))
-        conf = build_zenoh_config(config)
-        conf.insert_json5("connect/timeout_ms", json.dumps(max(1, round(attempt * 1000))))
+    """One zenoh.open with the whole timeout, in a helper thread that the caller's thread
+    joins in short waits: its signal handlers run between them (Ctrl-C while a client waits),
+    and a handshake slower than one wait still completes (attempts of ``RETRY_S`` each
+    restarted it: a slow link or TLS never connected). A session that opens after the caller
+    gave up (an interrupt) is closed at once."""
+    conf = build_zenoh_config(config)
+    outcome: dict[str, Any] = {}
+    lock = threading.Lock()  # the session is kept, or closed, exactly once
+
+    def open_it() -> None:
         try:
-            return zenoh.open(conf)
+            session = zenoh.open(conf)
         except zenoh.ZError as exc:
-            if "Unable to connect" not in str(exc) or time.monotonic() >= deadline:
-                raise _open_error(config, exc) from exc
-            # said once, as a silent wait looks like a hang; not for a short probe (doctor's),
-            # which reports on its own
-            if not warned and timeout_s > WAIT_NOTICE_S:
-                warned = True
-                log.warning("waiting for the Zenoh router at %s (start one with 'aural-servo "
-                            "router'; bus.connect_timeout_s bounds the wait)", ", ".join(connect))
+            outcome["error"] = exc
+            return
+        with lock:
+            if outcome.get("given_up"):
+                session.close()
+            else:
+                outcome["session"] = session
+
+    opener = threading.Thread(target=open_it, name="zenoh-open", daemon=True)
+    opener.start()
+    try:
+        opener.join(RETRY_S)
+        # said once, as a silent wait looks like a hang; not for a short probe (doctor's),
+        # which reports on its own
+        if opener.is_alive() and timeout_s > WAIT_NOTICE_S:
+            log.warning("waiting for the Zenoh router at %s (start one with 'aural-servo "
+                        "router'; bus.connect_timeout_s, or a Zenoh file's connect.timeout_ms, "
+                        "bounds the wait)", ", ".join(connect))
+        while opener.is_alive():
+            opener.join(RETRY_S)
+    except BaseException:
+        with lock:
+            outcome["given_up"] = True
+            if "session" in outcome:
+                outcome.pop("session").close()
+        raise
+    if "error" in outcome:
+        raise _open_error(config, outcome["error"]) from outcome["error"]
+    return cast(zenoh.Session, outcome["session"])
