@@ -13,14 +13,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from pydantic import (
-    BaseModel,
-    ConfigDict,
-    Field,
-    ValidationError,
-    field_validator,
-    model_validator,
-)
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 from pydantic_settings import (
     BaseSettings,
     PydanticBaseSettingsSource,
@@ -29,6 +22,7 @@ from pydantic_settings import (
 )
 
 from service.bus.config import BusConfig
+from service.config_paths import dotted, written_path
 from service.control.config import ControlConfig
 from service.dsp.config import GccPhatConfig
 from service.errors import ConfigError
@@ -70,23 +64,43 @@ class MicrophonesConfig(BaseModel):
         return Mounting(self.offset_x_m, self.offset_y_m, math.radians(self.yaw_deg))
 
 
-def _format_error(origin: str, exc: ValidationError) -> str:
+def _format_error(origin: str, exc: ValidationError, given: dict[str, Any]) -> str:
+    """One line: where the first error's value came from, its path as written, the message,
+    and which kind of a union it was checked as (and where that kind was chosen: the
+    environment, ``origin``, whose content is ``given``, or the default)."""
     first = exc.errors()[0]
-    loc, tag = _without_union_tag(first["loc"])
-    where = ".".join(str(p) for p in loc)
-    kind = f" ({loc[0]}.type is {tag})" if tag is not None else ""
+    written = written_path(ServiceConfig, first["loc"])
+    loc, tagged = written.path, written.tagged
+    message = first["msg"]
+    if first["type"] == "union_tag_not_found" and written.expected:
+        key = str(first.get("ctx", {}).get("discriminator", "type")).strip("'")
+        tags = ", ".join(repr(t) for t in written.expected)
+        message = f"no {key} given: set {dotted((*loc, key))} to one of {tags}"
+    kind = ""
+    if tagged is not None:
+        chosen = _origin_of(tagged.key, origin)
+        if chosen == origin and not _holds(given, tagged.key):
+            chosen = "the default"
+        where = f", from {chosen}" if chosen != _origin_of(loc, origin) else ""
+        kind = f" ({dotted(tagged.key)} is {tagged.tag}{where})"
     more = f" (and {exc.error_count() - 1} more)" if exc.error_count() > 1 else ""
-    return f"{_origin_of(loc, origin)}: {where}: {first['msg']}{kind}{more}"
+    return f"{_origin_of(loc, origin)}: {dotted(loc)}: {message}{kind}{more}"
 
 
-def _without_union_tag(loc: tuple[Any, ...]) -> tuple[tuple[Any, ...], str | None]:
-    """``loc`` as the user writes it, and the tag pydantic put in it: an error inside a
-    discriminated union (``source``) is at ("source", "sim", "block_size"), while the file
-    and the variable (AURAL_SERVO__SOURCE__BLOCK_SIZE) say source.block_size."""
-    field = ServiceConfig.model_fields.get(str(loc[0])) if loc else None
-    if field is None or field.discriminator is None or len(loc) < 2:
-        return tuple(loc), None
-    return (loc[0], *loc[2:]), str(loc[1])
+def _holds(data: Any, path: tuple[Any, ...]) -> bool:
+    """Whether nested mappings and lists ``data`` have a value at ``path``."""
+    for part in path:
+        in_list = isinstance(data, list) and isinstance(part, int) and 0 <= part < len(data)
+        if not (in_list or (isinstance(data, dict) and part in data)):
+            return False
+        data = data[part]
+    return True
+
+
+def value_origin(loc: tuple[Any, ...], origin: str) -> str:
+    """Where the configuration's value at ``loc`` came from: "environment NAME" when a
+    variable set it (or the section holding it), else ``origin`` (the file)."""
+    return _origin_of(loc, origin)
 
 
 def _environment() -> dict[str, str]:
@@ -215,15 +229,6 @@ class ServiceConfig(_Sections):
     n_sources: int | None = Field(
         None, ge=1, le=16, description="number of sources; None: from the simulated room"
     )
-
-    @field_validator("source", mode="before")
-    @classmethod
-    def _source_type_defaults_to_sim(cls, value: Any) -> Any:
-        """A [source] table without ``type`` is the default source (sim), as a missing table
-        is: AURAL_SERVO__SOURCE__BLOCK_SIZE alone used to fail on the missing tag."""
-        if isinstance(value, dict) and "type" not in value:
-            return {"type": SimSourceConfig.model_fields["type"].default, **value}
-        return value
     identification: IdentificationConfig = Field(default_factory=IdentificationConfig)
     tdoa: TdoaConfig = Field(default_factory=TdoaConfig, description="GCC-PHAT and tracker")
     microphones: MicrophonesConfig = Field(default_factory=MicrophonesConfig)
@@ -254,11 +259,16 @@ def load_config(path: Path | None = None, **overrides: Any) -> ServiceConfig:
     """
     data = read_toml(path) if path is not None else {}
     data.update(overrides)
+    given = {**data}
+    # no [source] table: the default (simulated) source, which an environment override of one
+    # of its keys (AURAL_SERVO__SOURCE__BLOCK_SIZE) then changes; a table always names its
+    # type, lest a device's settings without it drive the robot from a simulated room
+    data.setdefault("source", {"type": SimSourceConfig.model_fields["type"].default})
     origin = str(path) if path is not None else "configuration"
     try:
         config = ServiceConfig(**data)
     except ValidationError as exc:
-        raise ConfigError(_format_error(origin, exc)) from None
+        raise ConfigError(_format_error(origin, exc, given)) from None
     config = gcc_at_source_rate(config)
     _check_consistency(config, origin)
     return config

@@ -104,8 +104,8 @@ class RunLog:
     def _log_metrics(self, result: Any | None) -> None:
         status = self._runner.status(result)
         log.info("metrics", extra={"fields": status})
-        # the device's own counters (in "source") when the source has them
-        counts = {**status.get("source", {}), **status["runner"]}
+        # the device's own counters ("source_stats") when the source has them
+        counts = {**status.get("source_stats", {}), **status["runner"]}
         for key in GROWTH_WARNINGS.keys() & counts.keys():
             count = counts[key]
             if count > self._counts.get(key, 0):

@@ -37,16 +37,53 @@ def test_environment_overrides_the_file(tmp_path: Path, monkeypatch) -> None:
 
 def test_a_source_override_without_a_source_table(tmp_path: Path, monkeypatch) -> None:
     """The source is a union on ``type``: an override of one of its keys, with no [source] in
-    the file, used to fail with "Unable to extract tag"; a table without a type is the default
-    (simulated) source, and a file or device key in it is refused as not the simulator's."""
+    the file, used to fail with "Unable to extract tag"; without the table the source is the
+    default (simulated) one, which the override changes. A table without a type is refused:
+    a device's settings that forgot it must not drive the robot from a simulated room."""
     path = tmp_path / "c.toml"
     path.write_text("[control]\ngain = 0.5\n")
     monkeypatch.setenv("AURAL_SERVO__SOURCE__BLOCK_SIZE", "1024")
     config = load_config(path)
     assert (config.source.type, config.source.block_size) == ("sim", 1024)
-    path.write_text("[source]\ndevice = 'hw:1'\n")
-    with pytest.raises(ConfigError, match=r"source.device: Extra .* \(source.type is sim\)"):
+    path.write_text("[source]\nsample_rate = 48000\n")
+    with pytest.raises(ConfigError, match=r"c.toml: source: no type given: set source.type to "
+                       r"one of 'wav', 'alsa', 'sim'$"):
         load_config(path)
+
+
+@pytest.mark.parametrize(
+    ("text", "variables", "message"),
+    [
+        # the kind was chosen elsewhere than the faulty value: both are named
+        ('[source]\ntype = "wav"\npath = "x.wav"\n', {"AURAL_SERVO__SOURCE__TYPE": "alsa"},
+         r"c.toml: source.path: Extra inputs are not permitted \(source.type is alsa, from "
+         r"environment AURAL_SERVO__SOURCE__TYPE\)$"),
+        ("[control]\ngain = 0.5\n", {"AURAL_SERVO__SOURCE__BLOK": "1"},
+         r"environment AURAL_SERVO__SOURCE__BLOK: source.blok: Extra inputs are not permitted "
+         r"\(source.type is sim, from the default\)$"),
+        # a union inside a union: the path as written, the innermost kind
+        ('[source]\ntype = "sim"\n[[source.sources]]\nposition = [1.0, 1.0]\n'
+         'signal = { kind = "white", foo = 1 }\n', {},
+         r"c.toml: source.sources.0.signal.foo: Extra inputs are not permitted "
+         r"\(source.sources.0.signal.kind is white\)"),
+        ('[source]\ntype = "sim"\n[[source.sources]]\nposition = [1.0, 1.0]\n'
+         "signal = { level_db = -20.0 }\n", {},
+         r"c.toml: source.sources.0.signal: no kind given: set source.sources.0.signal.kind "
+         r"to one of 'white', 'band', 'speech', 'file' \(source.type is sim\)"),
+    ],
+)
+def test_errors_in_a_union_say_the_path_as_written_and_the_kind(
+    tmp_path: Path, monkeypatch, text: str, variables: dict[str, str], message: str
+) -> None:
+    """pydantic puts the union's tag in the error's path (source.sim.block_size,
+    source.sources.0.signal.white.foo): the user wrote neither."""
+    path = tmp_path / "c.toml"
+    path.write_text(text)
+    for name, value in variables.items():
+        monkeypatch.setenv(name, value)
+    with pytest.raises(ConfigError, match=message) as caught:
+        load_config(path)
+    assert ".sim." not in str(caught.value) and ".white." not in str(caught.value)
 
 
 @pytest.mark.parametrize(
@@ -62,7 +99,7 @@ def test_a_source_override_without_a_source_table(tmp_path: Path, monkeypatch) -
         # inside the source's union: the variable, and the path as written (no "sim" tag)
         ("AURAL_SERVO__SOURCE__BLOCK_SIZE", "abc", "environment "
          "AURAL_SERVO__SOURCE__BLOCK_SIZE: source.block_size: Input should be a valid integer"
-         ".* \\(source.type is sim\\)$"),
+         ".* \\(source.type is sim, from the default\\)$"),
         ("AURAL_SERVO__SOURCE__BLOK", "3", "environment AURAL_SERVO__SOURCE__BLOK: "
          "source.blok: Extra inputs are not permitted"),
     ],

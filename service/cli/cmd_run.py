@@ -62,16 +62,22 @@ def check_paced(source: SourceConfig) -> None:
         )
 
 
-def check_block_spacing(config: ServiceConfig) -> None:
+def check_block_spacing(config: ServiceConfig, origin: str) -> None:
     """ConfigError when the source's blocks come further apart than half the audio timeout:
     a block brings its hops at once, and the last of them goes stale before the next block,
     so the twist would drop to zero between blocks while the robot is driven (the
-    configuration's own check covers the hops, ``config._check_audio_timeout``)."""
+    configuration's own check covers the hops, ``config._check_audio_timeout``). The error
+    starts with where the values came from: an environment variable, else ``origin``."""
+    from service.config import value_origin
+
     block_s = config.source.block_size / config.source.sample_rate
     timeout_s = config.supervisor.audio_timeout_s
     if timeout_s < 2 * block_s:
+        where = value_origin(("source", "block_size"), origin)
+        if where == origin:  # the block size is the file's or the default: maybe the timeout
+            where = value_origin(("supervisor", "audio_timeout_s"), origin)
         raise ConfigError(
-            f"supervisor.audio_timeout_s ({timeout_s:g} s) is shorter than two blocks of "
+            f"{where}: supervisor.audio_timeout_s ({timeout_s:g} s) is shorter than two blocks of "
             f"source.block_size ({config.source.block_size} frames = {block_s * 1e3:g} ms at "
             f"{config.source.sample_rate} Hz): the twist would drop to zero between blocks "
             "(use smaller blocks or a longer timeout)"
@@ -116,7 +122,7 @@ def handle(args: argparse.Namespace) -> int:
     # a user mistake to report at once (the daemon opens the source again)
     check_source(config.source)
     check_paced(config.source)
-    check_block_spacing(config)
+    check_block_spacing(config, str(args.config))
     # the handlers go in once the session is open: while a client waits for its router,
     # Ctrl-C (exit 130) and SIGTERM must end the process at once (nothing was published yet),
     # and the daemon's handlers only set an event that the wait does not look at

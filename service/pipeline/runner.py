@@ -370,5 +370,5 @@ class PipelineRunner:
         }
         stats = getattr(self._source, "stats", None)
         if isinstance(stats, SourceStats):  # the device's own: overflows, dropped frames ...
-            status["source"] = dataclasses.asdict(stats)
+            status["source_stats"] = dataclasses.asdict(stats)
         return status

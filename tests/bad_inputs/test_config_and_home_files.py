@@ -120,14 +120,19 @@ def test_run_refuses_blocks_longer_than_half_the_audio_timeout(folder: Path, wav
     from service.cli.cmd_run import check_block_spacing
     from service.config import load_config
 
-    path = folder / "long_blocks.toml"
-    path.write_text(f'n_sources = 3\n[source]\ntype = "wav"\npath = "{wav}"\nrealtime = true\n'
-                    "block_size = 4096\n")
+    # a peer that connects nowhere: without the check, run would play the file and fail
+    # otherwise, not wait for a router
+    path = wav_run_config(folder / "long_blocks.toml", wav)
+    path.write_text(path.read_text().replace("realtime = true\n", "realtime = true\n"
+                                             "block_size = 4096\n"))
     assert_one_line_error(run(path, home), "run",
-                          "audio_timeout_s (0.2 s) is shorter than two blocks of "
-                          "source.block_size (4096 frames = 256 ms at 16000 Hz)")
+                          f"{path}: supervisor.audio_timeout_s (0.2 s) is shorter than two "
+                          "blocks of source.block_size (4096 frames = 256 ms at 16000 Hz)")
+    doctor = cli_inprocess("doctor", "--config", str(path))
+    assert doctor.returncode == 1 and "FAIL source: " in doctor.stdout
+    assert "two blocks" in doctor.stdout
     path.write_text(path.read_text() + "[supervisor]\naudio_timeout_s = 0.6\n")
-    check_block_spacing(load_config(path))  # long enough for two blocks: accepted
+    check_block_spacing(load_config(path), str(path))  # long enough for two blocks: accepted
 
 
 def test_n_sources_differs_from_the_simulated_room(folder: Path, home: Path) -> None:

@@ -164,11 +164,11 @@ def test_device_stall_loss_and_return(
     assert runner.counters.device_losses == 1
     assert runner.counters.last_source_error == ""
     # the device's own counters reach the status, and the frames lost in the outage a warning
-    final = statuses.snapshot()[-1][1]["source"]
+    final = statuses.snapshot()[-1][1]["source_stats"]
     assert final["device_losses"] == final["reopens"] == 1, final
     assert final["dropped_frames"] > 0 and final["blocks"] == alsa.stats.blocks, final
     assert lost_frames.items, "no warning for the frames lost in the outage"
-    assert lost_frames.items[-1].fields["dropped_frames"] <= final["dropped_frames"]
+    assert lost_frames.items[-1].fields["dropped_frames"] == final["dropped_frames"]  # all said
 
     all_twists = twists.snapshot()
     assert all(np.isfinite(t.as_array()).all() for _, t in all_twists)
