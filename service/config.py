@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -148,9 +149,21 @@ class _CheckedEnvironment(PydanticBaseSettingsSource):
         try:
             return self._inner()
         except SettingsError as exc:
-            names = ", ".join(sorted(_environment()))
+            names = ", ".join(_culprits(str(exc)))
             raise ConfigError(f"environment {names}: {exc} (a list or a section given in one "
                               "variable must be JSON)") from None
+
+
+def _culprits(message: str) -> list[str]:
+    """The variables of the section that pydantic-settings could not parse (its message
+    names the field: 'error parsing value for field "control" ...'), else all of ours."""
+    variables = sorted(_environment())
+    match = re.search(r'for field "([^"]+)"', message)
+    if match is None:
+        return variables
+    field = match.group(1).lower()
+    named = [n for n in variables if n[len(ENV_PREFIX):].split("__", 1)[0].lower() == field]
+    return named or variables
 
 
 def read_toml(path: Path) -> dict[str, Any]:
@@ -310,18 +323,25 @@ def _check_sim_identification(config: ServiceConfig, source: SimSourceConfig, or
     if config.tdoa.tracker.mode is AssociationMode.BAND_CODED:
         if source.identification_s != 0:
             raise ConfigError(
-                f"{origin}: source.identification_s must be 0 with band-coded sources "
+                f"{_blame(origin, ('source', 'identification_s'))}: source.identification_s "
+                "must be 0 with band-coded sources "
                 f"(tdoa.tracker.mode): they are told apart by their bands, not identified"
             )
+    elif config.identification.from_home and source.identification_s == 0:
+        return  # run with the identities of the home: all sources play from the start
     elif not math.isclose(source.identification_s, config.identification.seconds_per_source):
+        where = _blame(origin, ("source", "identification_s"), ("identification",))
         raise ConfigError(
-            f"{origin}: source.identification_s ({source.identification_s} s) differs from "
+            f"{where}: source.identification_s ({source.identification_s} s) differs from "
             f"identification.seconds_per_source "
             f"({config.identification.seconds_per_source} s)"
+            + (" (or is 0 with identification.from_home)" if config.identification.from_home
+               else "")
         )
     elif not math.isclose(source.identification_gap_s, config.identification.gap_s):
+        where = _blame(origin, ("source", "identification_gap_s"), ("identification", "gap_s"))
         raise ConfigError(
-            f"{origin}: source.identification_gap_s ({source.identification_gap_s} s) differs "
+            f"{where}: source.identification_gap_s ({source.identification_gap_s} s) differs "
             f"from identification.gap_s ({config.identification.gap_s} s)"
         )
 
@@ -342,26 +362,34 @@ def _check_audio_timeout(config: ServiceConfig, origin: str) -> None:
         )
 
 
+def _blame(origin: str, *locs: tuple[Any, ...]) -> str:
+    """Where a cross-check's values came from: the first variable that set one of ``locs``,
+    else ``origin`` (the file)."""
+    return next((o for o in (_origin_of(loc, origin) for loc in locs) if o != origin), origin)
+
+
 def _check_consistency(config: ServiceConfig, origin: str) -> None:
     """Cross-section checks that one section's model cannot make on its own."""
     source = config.source
     gcc = config.tdoa.gcc
     max_delay = config.microphones.spacing_m / config.microphones.speed_of_sound
     if gcc.frame_length / source.sample_rate <= 2 * max_delay:
+        where = _blame(origin, ("tdoa", "gcc", "frame_length"), ("microphones",), ("source",))
         raise ConfigError(
-            f"{origin}: tdoa.gcc.frame_length: {gcc.frame_length} samples at "
+            f"{where}: tdoa.gcc.frame_length: {gcc.frame_length} samples at "
             f"{source.sample_rate} Hz is shorter than twice the largest delay "
             f"{max_delay * 1e6:.0f} us of a {config.microphones.spacing_m} m pair"
         )
     _check_audio_timeout(config, origin)
     if isinstance(source, SimSourceConfig):
         if not math.isclose(source.mic_spacing, config.microphones.spacing_m):
+            where = _blame(origin, ("source", "mic_spacing"), ("microphones", "spacing_m"))
             raise ConfigError(
-                f"{origin}: source.mic_spacing ({source.mic_spacing} m) differs from "
+                f"{where}: source.mic_spacing ({source.mic_spacing} m) differs from "
                 f"microphones.spacing_m ({config.microphones.spacing_m} m)"
             )
         _check_sim_identification(config, source, origin)
     try:
         config.source_count()
     except ConfigError as exc:
-        raise ConfigError(f"{origin}: {exc}") from None
+        raise ConfigError(f"{_blame(origin, ('n_sources',), ('source',))}: {exc}") from None

@@ -86,6 +86,33 @@ def test_errors_in_a_union_say_the_path_as_written_and_the_kind(
     assert ".sim." not in str(caught.value) and ".white." not in str(caught.value)
 
 
+def test_cross_checks_name_the_variable_and_from_home_lets_the_room_play_at_once(
+    tmp_path: Path, monkeypatch
+) -> None:
+    """A cross-section check used to blame the file for a value the environment gave; with
+    identification.from_home the simulated sources may all play from the start (no
+    succession to identify), which the check refused."""
+    path = tmp_path / "c.toml"
+    path.write_text('[source]\ntype = "sim"\n')
+    monkeypatch.setenv("AURAL_SERVO__SOURCE__IDENTIFICATION_S", "0")
+    with pytest.raises(ConfigError, match=r"^environment AURAL_SERVO__SOURCE__IDENTIFICATION_S: "
+                       r"source.identification_s \(0.0 s\) differs"):
+        load_config(path)
+    monkeypatch.setenv("AURAL_SERVO__IDENTIFICATION__FROM_HOME", "true")
+    assert load_config(path).source.identification_s == 0
+    monkeypatch.setenv("AURAL_SERVO__N_SOURCES", "2")
+    with pytest.raises(ConfigError, match=r"^environment AURAL_SERVO__N_SOURCES: n_sources = 2 "
+                       "but the simulated room has 3 sources"):
+        load_config(path)
+
+
+def test_a_bad_json_override_names_only_its_variable(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setenv("AURAL_SERVO__BUS__CONNECT", '["tcp/127.0.0.1:17601"]')  # valid
+    monkeypatch.setenv("AURAL_SERVO__CONTROL", "{")
+    with pytest.raises(ConfigError, match=r"^environment AURAL_SERVO__CONTROL: error parsing"):
+        load_config(None)
+
+
 @pytest.mark.parametrize(
     ("name", "value", "message"),
     [

@@ -26,15 +26,17 @@ def _check_portaudio() -> tuple[bool, str]:
     return True, f"PortAudio loaded; {len(devices)} capture device(s): {names}"
 
 
-def _check_source(config: ServiceConfig, origin: str) -> tuple[bool, str]:
-    """Find the configured audio file or capture device the way ``run`` opens it, and check
+def _check_source(config: ServiceConfig, origin: str | None) -> tuple[bool, str]:
+    """Find the configured audio file or capture device the way ``run`` opens it, and, for a
+    configuration file (``origin``; None: the defaults, which ``run`` never reads), check
     what ``run`` asks of a source beyond that (paced, blocks short enough for the timeout)."""
     from service.cli.cmd_run import check_block_spacing, check_paced, check_source
 
     try:
         found = check_source(config.source)
-        check_paced(config.source)
-        check_block_spacing(config, origin)
+        if origin is not None:
+            check_paced(config.source)
+            check_block_spacing(config, origin)
     except AuralServoError as exc:
         return False, str(exc)
     return True, found
@@ -119,7 +121,7 @@ def handle(args: argparse.Namespace) -> int:
         checks["tracker"] = _check_tracker(config)
     checks["portaudio"] = _check_portaudio()
     if config is not None:
-        checks["source"] = _check_source(config, str(args.config or "configuration"))
+        checks["source"] = _check_source(config, None if args.config is None else str(args.config))
         checks["zenoh"] = _check_zenoh(config)
     if args.home is not None:
         checks["home"] = _check_home(args.home, config)

@@ -49,7 +49,8 @@ def record(config: SourceConfig, seconds: float, out: Path, subtype: str = "PCM_
         sink = sf.SoundFile(
             str(out), "w", samplerate=config.sample_rate, channels=2, subtype=subtype
         )
-    except (sf.LibsndfileError, RuntimeError, OSError, ValueError) as exc:
+    except (sf.LibsndfileError, RuntimeError, OSError, ValueError, TypeError) as exc:
+        # TypeError: soundfile's "no format specified" for a name without a known extension
         raise ConfigError(f"{out}: cannot write audio file ({exc})") from exc
     with sink, make_source(config) as source:
         while frames < wanted and (block := source.read()) is not None:

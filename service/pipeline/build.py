@@ -109,9 +109,11 @@ def home_condition_number(config: ServiceConfig, tau_star: FloatArray) -> float:
 def teach(config: ServiceConfig, source: FrameSource, seconds: float) -> HomeFile:
     """Identify the sources, then record tau* for ``seconds`` of all sources together.
 
-    Raises ConfigError when fewer sources are tracked than the base's DOF need; logs a warning
+    Raises ConfigError when there are, or when fewer are tracked, fewer sources than the
+    base's DOF need; logs a warning
     with the condition number when the home is near a singular configuration.
     """
+    _check_enough_sources(config)
     tracker = build_tracker(config)
     per_source = None if band_coded(config) else config.identification.seconds_per_source
     end_s = seconds if per_source is None else tracker.n_sources * per_source + seconds
@@ -136,6 +138,18 @@ def teach(config: ServiceConfig, source: FrameSource, seconds: float) -> HomeFil
         condition_number=condition,
         identity=identity,
     )
+
+
+def _check_enough_sources(config: ServiceConfig) -> None:
+    """Refuse, before teaching, a layout with fewer sources than the base's DOF: one source
+    controls one DOF, however well each is tracked."""
+    n, needed = config.source_count(), required_dof(config)
+    if n < needed:
+        fewer = ', or microphones.base_model = "unicycle" (2 DOF)' if n == 2 else ""
+        raise ConfigError(
+            f"{n} source{'s' if n > 1 else ''} cannot home the base's {needed} DOF, one "
+            f"source controlling one DOF: add sources{fewer}"
+        )
 
 
 def _check_tracked(config: ServiceConfig, good: np.ndarray) -> None:

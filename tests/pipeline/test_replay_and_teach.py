@@ -6,6 +6,7 @@ import json
 import math
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -101,6 +102,34 @@ def test_teach_refuses_when_too_few_sources_are_tracked(tmp_path: Path) -> None:
     )
     assert result.returncode == 2
     assert "tracked reliably" in result.stderr and result.stderr.count("\n") == 1
+
+
+@pytest.mark.parametrize(("model", "message"), [
+    ("holonomic", '2 sources cannot home the base\'s 3 DOF, one source controlling one DOF: add '
+                  'sources, or microphones.base_model = "unicycle" (2 DOF)'),
+    ("unicycle", None),
+])
+def test_teach_with_fewer_sources_than_the_dof_says_so(tmp_path: Path, model: str,
+                                                      message: str | None) -> None:
+    """It used to teach for seconds and then say "only 2 of 2 sources were tracked reliably
+    (sources [] were not)", blaming the tracking; it now says so before teaching."""
+    config = write_config(
+        tmp_path / "two.toml",
+        HOME,
+        "[[source.sources]]\nposition = [4.232, 2.734]\n"
+        "[[source.sources]]\nposition = [2.969, 3.244]\n"
+        f'[microphones]\nbase_model = "{model}"\n',
+    )
+    started = time.monotonic()
+    result = aural(
+        "teach", "--config", str(config), "--out", str(tmp_path / "h.json"), "--seconds", "2"
+    )
+    if message is None:
+        assert result.returncode == 0, result.stderr
+        return
+    assert result.returncode == 2 and result.stderr.count("\n") == 1, result.stderr
+    assert message in result.stderr
+    assert time.monotonic() - started < 30  # refused before the room's seconds of teaching
 
 
 def test_replay_errors_are_one_line(home_file: Path, tmp_path: Path) -> None:

@@ -109,6 +109,17 @@ def test_record_user_mistakes_are_one_line(tmp_path: Path, capsys, argv, message
     assert message in err and err.count("\n") == 1
 
 
+@pytest.mark.parametrize("name", ["x.mp9", "noext"])
+def test_record_to_a_name_without_a_known_format_is_one_line(tmp_path: Path, capsys,
+                                                             name: str) -> None:
+    """soundfile raises TypeError there: it was a 25-line traceback, exit 1."""
+    out = tmp_path / name
+    code = main(["record", "--source", "sim", "--seconds", "0.1", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1, err
+    assert f"{out}: cannot write audio file (No format specified" in err
+
+
 @pytest.mark.alsa
 @pytest.mark.skipif(not HAVE_PORTAUDIO, reason=NO_PORTAUDIO_REASON)
 @pytest.mark.timeout(60)
