@@ -98,12 +98,6 @@ def _holds(data: Any, path: tuple[Any, ...]) -> bool:
     return True
 
 
-def value_origin(loc: tuple[Any, ...], origin: str) -> str:
-    """Where the configuration's value at ``loc`` came from: "environment NAME" when a
-    variable set it (or the section holding it), else ``origin`` (the file)."""
-    return _origin_of(loc, origin)
-
-
 def _environment() -> dict[str, str]:
     """The variables that override the configuration, by upper-case name (pydantic-settings
     matches them case-insensitively)."""
@@ -323,14 +317,14 @@ def _check_sim_identification(config: ServiceConfig, source: SimSourceConfig, or
     if config.tdoa.tracker.mode is AssociationMode.BAND_CODED:
         if source.identification_s != 0:
             raise ConfigError(
-                f"{_blame(origin, ('source', 'identification_s'))}: source.identification_s "
+                f"{blame(origin, ('source', 'identification_s'))}: source.identification_s "
                 "must be 0 with band-coded sources "
                 f"(tdoa.tracker.mode): they are told apart by their bands, not identified"
             )
     elif config.identification.from_home and source.identification_s == 0:
         return  # run with the identities of the home: all sources play from the start
     elif not math.isclose(source.identification_s, config.identification.seconds_per_source):
-        where = _blame(origin, ("source", "identification_s"), ("identification",))
+        where = blame(origin, ("source", "identification_s"), ("identification",))
         raise ConfigError(
             f"{where}: source.identification_s ({source.identification_s} s) differs from "
             f"identification.seconds_per_source "
@@ -339,7 +333,7 @@ def _check_sim_identification(config: ServiceConfig, source: SimSourceConfig, or
                else "")
         )
     elif not math.isclose(source.identification_gap_s, config.identification.gap_s):
-        where = _blame(origin, ("source", "identification_gap_s"), ("identification", "gap_s"))
+        where = blame(origin, ("source", "identification_gap_s"), ("identification", "gap_s"))
         raise ConfigError(
             f"{where}: source.identification_gap_s ({source.identification_gap_s} s) differs "
             f"from identification.gap_s ({config.identification.gap_s} s)"
@@ -362,7 +356,7 @@ def _check_audio_timeout(config: ServiceConfig, origin: str) -> None:
         )
 
 
-def _blame(origin: str, *locs: tuple[Any, ...]) -> str:
+def blame(origin: str, *locs: tuple[Any, ...]) -> str:
     """Where a cross-check's values came from: the first variable that set one of ``locs``,
     else ``origin`` (the file)."""
     return next((o for o in (_origin_of(loc, origin) for loc in locs) if o != origin), origin)
@@ -374,7 +368,7 @@ def _check_consistency(config: ServiceConfig, origin: str) -> None:
     gcc = config.tdoa.gcc
     max_delay = config.microphones.spacing_m / config.microphones.speed_of_sound
     if gcc.frame_length / source.sample_rate <= 2 * max_delay:
-        where = _blame(origin, ("tdoa", "gcc", "frame_length"), ("microphones",), ("source",))
+        where = blame(origin, ("tdoa", "gcc", "frame_length"), ("microphones",), ("source",))
         raise ConfigError(
             f"{where}: tdoa.gcc.frame_length: {gcc.frame_length} samples at "
             f"{source.sample_rate} Hz is shorter than twice the largest delay "
@@ -383,7 +377,7 @@ def _check_consistency(config: ServiceConfig, origin: str) -> None:
     _check_audio_timeout(config, origin)
     if isinstance(source, SimSourceConfig):
         if not math.isclose(source.mic_spacing, config.microphones.spacing_m):
-            where = _blame(origin, ("source", "mic_spacing"), ("microphones", "spacing_m"))
+            where = blame(origin, ("source", "mic_spacing"), ("microphones", "spacing_m"))
             raise ConfigError(
                 f"{where}: source.mic_spacing ({source.mic_spacing} m) differs from "
                 f"microphones.spacing_m ({config.microphones.spacing_m} m)"
@@ -392,4 +386,4 @@ def _check_consistency(config: ServiceConfig, origin: str) -> None:
     try:
         config.source_count()
     except ConfigError as exc:
-        raise ConfigError(f"{_blame(origin, ('n_sources',), ('source',))}: {exc}") from None
+        raise ConfigError(f"{blame(origin, ('n_sources',), ('source',))}: {exc}") from None

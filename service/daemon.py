@@ -20,7 +20,7 @@ from service.bus.codec import decode_odometry
 from service.config import ServiceConfig
 from service.errors import AuralServoError
 from service.home import HomeFile
-from service.logs import MetricsLogger
+from service.logs import PeriodTimer
 from service.pipeline.build import build_pipeline
 from service.pipeline.runner import PipelineRunner, RunnerCounters
 from service.sources import make_source
@@ -68,7 +68,7 @@ class RunLog:
 
     def __init__(self, runner: PipelineRunner, period_s: float = 5.0) -> None:
         self._runner = runner
-        self._metrics = MetricsLogger(log, period_s)
+        self._metrics = PeriodTimer(period_s)
         self._counts: dict[str, int] = {}  # GROWTH_WARNINGS' counters at the last metrics line
         self._losses = 0  # device_losses seen (the runner counts one per outage)
         self._lost_since: float | None = None  # monotonic time [s] the outage was seen

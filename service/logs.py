@@ -118,12 +118,10 @@ def setup_logging(level: str = "info", structured: bool = True) -> None:
     root.propagate = False
 
 
-class MetricsLogger:
-    """Says when the runner's metrics are due, every ``period_s`` [s] (called from the
-    publishing thread)."""
+class PeriodTimer:
+    """Says when a periodic log line is due, every ``period_s`` [s] from its creation."""
 
-    def __init__(self, logger: logging.Logger, period_s: float = 5.0) -> None:
-        self._log = logger
+    def __init__(self, period_s: float = 5.0) -> None:
         self._period = period_s
         self._next = time.monotonic() + period_s
 
@@ -134,8 +132,3 @@ class MetricsLogger:
             return False
         self._next = now + self._period
         return True
-
-    def maybe_log(self, fields: dict[str, Any]) -> None:
-        """One ``metrics`` line with ``fields`` when due."""
-        if self.due():
-            self._log.info("metrics", extra={"fields": fields})

@@ -123,8 +123,9 @@ def open_session(config: BusConfig) -> Iterator[zenoh.Session]:
     file's ``connect.timeout_ms`` unless the field is set) in short attempts, so Ctrl-C works
     while it waits; a peer opens at once and keeps trying to connect in the background.
     """
-    wait = _client_wait(config)
-    session = _open_once(config) if wait is None else _open_waiting(config, *wait)
+    conf = build_zenoh_config(config)  # once: a Zenoh file is read here
+    wait = _client_wait(conf)
+    session = _open_once(config, conf) if wait is None else _open_waiting(config, conf, *wait)
     try:
         yield session
     finally:
@@ -139,18 +140,17 @@ def _open_error(config: BusConfig, exc: Exception) -> BusError:
     )
 
 
-def _open_once(config: BusConfig) -> zenoh.Session:
+def _open_once(config: BusConfig, conf: zenoh.Config) -> zenoh.Session:
     try:
-        return zenoh.open(build_zenoh_config(config))
+        return zenoh.open(conf)
     except zenoh.ZError as exc:
         raise _open_error(config, exc) from exc
 
 
-def _client_wait(config: BusConfig) -> tuple[float, tuple[str, ...]] | None:
+def _client_wait(conf: zenoh.Config) -> tuple[float, tuple[str, ...]] | None:
     """(how long [s] a client may wait for its router, inf: for ever; the endpoints it
     connects to), read from the zenoh.Config it opens (a Zenoh file's values included); None
     for a session that opens at once (a peer, a router, a client that tries only once)."""
-    conf = build_zenoh_config(config)
     mode, _, connect = endpoints_of(conf)
     if mode is not SessionMode.CLIENT or not connect:
         return None
@@ -162,13 +162,14 @@ def _client_wait(config: BusConfig) -> tuple[float, tuple[str, ...]] | None:
     return (math.inf if timeout_ms < 0 else timeout_ms / 1000), connect
 
 
-def _open_waiting(config: BusConfig, timeout_s: float, connect: tuple[str, ...]) -> zenoh.Session:
+def _open_waiting(
+    config: BusConfig, conf: zenoh.Config, timeout_s: float, connect: tuple[str, ...]
+) -> zenoh.Session:
     """One zenoh.open with the whole timeout, in a helper thread that the caller's thread
     joins in short waits: its signal handlers run between them (Ctrl-C while a client waits),
     and a handshake slower than one wait still completes (attempts of ``RETRY_S`` each
     restarted it: a slow link or TLS never connected). A session that opens after the caller
     gave up (an interrupt) is closed at once."""
-    conf = build_zenoh_config(config)
     outcome: dict[str, Any] = {}
     lock = threading.Lock()  # the session is kept, or closed, exactly once
 

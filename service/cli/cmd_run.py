@@ -68,14 +68,12 @@ def check_block_spacing(config: ServiceConfig, origin: str) -> None:
     so the twist would drop to zero between blocks while the robot is driven (the
     configuration's own check covers the hops, ``config._check_audio_timeout``). The error
     starts with where the values came from: an environment variable, else ``origin``."""
-    from service.config import value_origin
+    from service.config import blame
 
     block_s = config.source.block_size / config.source.sample_rate
     timeout_s = config.supervisor.audio_timeout_s
     if timeout_s < 2 * block_s:
-        where = value_origin(("source", "block_size"), origin)
-        if where == origin:  # the block size is the file's or the default: maybe the timeout
-            where = value_origin(("supervisor", "audio_timeout_s"), origin)
+        where = blame(origin, ("source", "block_size"), ("supervisor", "audio_timeout_s"))
         raise ConfigError(
             f"{where}: supervisor.audio_timeout_s ({timeout_s:g} s) is shorter than two blocks of "
             f"source.block_size ({config.source.block_size} frames = {block_s * 1e3:g} ms at "
