@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from typing import Any, Protocol, runtime_checkable
 
-from service.kinematics import BaseModel as KinematicModel
+from service.kinematics import DriveModel
 from service.messages import Pose2D, Twist2D
 
 
@@ -28,7 +28,7 @@ class BaseAdapter(Protocol):
     """A robot base that takes base-frame twists (see the module docstring)."""
 
     @property
-    def model(self) -> KinematicModel: ...
+    def model(self) -> DriveModel: ...
 
     @property
     def pose(self) -> Pose2D: ...

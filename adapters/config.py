@@ -7,7 +7,7 @@ import re
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from service.kinematics import BaseModel as KinematicModel
+from service.kinematics import DriveModel
 
 
 class LimitsConfig(BaseModel):
@@ -46,8 +46,8 @@ class SimBaseConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    model: KinematicModel = Field(
-        KinematicModel.HOLONOMIC,
+    model: DriveModel = Field(
+        DriveModel.HOLONOMIC,
         description="holonomic (vx, vy, wz) or unicycle (v, wz; linear_y ignored). Unitless.",
     )
     governor: GovernorConfig = Field(

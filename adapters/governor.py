@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from adapters.config import GovernorConfig
-from service.kinematics import BaseModel as KinematicModel
+from service.kinematics import DriveModel
 from service.messages import Twist2D
 
 _CLOCK_SLACK_S = 1e-9  # sums of float periods land a hair past the timeout (50 x 0.01 s)
@@ -36,11 +36,11 @@ class CommandGovernor:
     the change from the current twist is rate limited (whole change scaled).
     """
 
-    def __init__(self, config: GovernorConfig, model: KinematicModel) -> None:
+    def __init__(self, config: GovernorConfig, model: DriveModel) -> None:
         lim = config.limits
         self._timeout = config.command_timeout_s
         self._vmax = np.array([lim.max_linear_x, lim.max_linear_y, lim.max_angular_z])
-        if model is KinematicModel.UNICYCLE:
+        if model is DriveModel.UNICYCLE:
             self._vmax[1] = 0.0
         self._amax = np.array(
             [lim.max_accel_linear_x, lim.max_accel_linear_y, lim.max_accel_angular_z]

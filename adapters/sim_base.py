@@ -15,8 +15,7 @@ from typing import Any
 from adapters.config import SimBaseConfig
 from adapters.governor import CommandGovernor
 from service.errors import GeometryError
-from service.kinematics import BaseModel as KinematicModel
-from service.kinematics import Mounting, integrate_base, wrap_angle
+from service.kinematics import DriveModel, Mounting, integrate_base, wrap_angle
 from service.messages import Pose2D, Twist2D
 
 ORIGIN = Pose2D(0.0, 0.0, 0.0)
@@ -62,7 +61,7 @@ class SimBase:
         )
 
     @property
-    def model(self) -> KinematicModel:
+    def model(self) -> DriveModel:
         return self.config.model
 
     @property

@@ -28,8 +28,7 @@ from service.control.config import ControlConfig
 from service.dsp.config import GccPhatConfig
 from service.errors import ConfigError
 from service.geometry import SPEED_OF_SOUND, MicPair
-from service.kinematics import BaseModel as KinematicModel
-from service.kinematics import Mounting
+from service.kinematics import DriveModel, Mounting
 from service.pipeline.supervisor import SupervisorConfig
 from service.sources.config import SimSourceConfig, SourceConfig
 from service.tracking.config import AssociationMode, TdoaConfig
@@ -54,8 +53,8 @@ class MicrophonesConfig(BaseModel):
         le=180,
         description="angle of x_M (towards mic 1) from the base's x axis [deg]; -90: mic 1 right",
     )
-    base_model: KinematicModel = Field(
-        KinematicModel.HOLONOMIC, description="DOF of the base: holonomic | unicycle"
+    base_model: DriveModel = Field(
+        DriveModel.HOLONOMIC, description="DOF of the base: holonomic | unicycle"
     )
 
     def mic_pair(self) -> MicPair:

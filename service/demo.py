@@ -25,7 +25,7 @@ from service.bus import BusConfig, SessionMode, open_session
 from service.config import IdentificationConfig, MicrophonesConfig, ServiceConfig
 from service.daemon import run_daemon
 from service.home import HomeFile
-from service.kinematics import BaseModel
+from service.kinematics import DriveModel
 from service.messages import Pose2D
 from service.pipeline.build import teach
 from service.pipeline.supervisor import ServoState
@@ -42,7 +42,7 @@ class DemoSettings:
     """gamma: wall energy absorption (the paper's reverberation); max_time_s after start [s]."""
 
     absorption: float = 0.9
-    model: BaseModel = BaseModel.HOLONOMIC
+    model: DriveModel = DriveModel.HOLONOMIC
     max_time_s: float = 60.0
     scene: SceneConfig = DEFAULT_SCENE
     out_dir: Path | None = None
@@ -93,7 +93,7 @@ def straight_ahead_start(scene: SceneConfig, distance_m: float = 0.8) -> PoseCon
 
 def demo_config(settings: DemoSettings, port: int) -> ServiceConfig:
     scene = settings.scene
-    start = scene.start if settings.model is BaseModel.HOLONOMIC else straight_ahead_start(scene)
+    start = scene.start if settings.model is DriveModel.HOLONOMIC else straight_ahead_start(scene)
     room = SimSourceConfig(
         room=RoomConfig(size=scene.room_size, absorption=settings.absorption),
         start_pose=start,

@@ -21,7 +21,7 @@ from service.errors import GeometryError
 from service.messages import FloatArray, Pose2D, Twist2D
 
 
-class BaseModel(enum.Enum):
+class DriveModel(enum.Enum):
     """Which planar DOF a base can move."""
 
     HOLONOMIC = "holonomic"  # (vx, vy, wz)
@@ -56,7 +56,7 @@ class Mounting:
         off = _rot(theta) @ np.array([self.offset_x, self.offset_y])
         return Pose2D(mic.x - off[0], mic.y - off[1], theta)
 
-    def base_to_mic_matrix(self, model: BaseModel = BaseModel.HOLONOMIC) -> FloatArray:
+    def base_to_mic_matrix(self, model: DriveModel = DriveModel.HOLONOMIC) -> FloatArray:
         """G (3, k): u_mic = G q, with q the base command ((vx, vy, wz) or (v, wz)) in F_B.
 
         The mic origin moves with v_B + w x offset (lever arm), expressed in F_M by R(yaw)^T.
@@ -68,7 +68,7 @@ class Mounting:
         g[:2, 1] = r_t @ np.array([0.0, 1.0])
         g[:2, 2] = r_t @ lever
         g[2, 2] = 1.0
-        return g if model is BaseModel.HOLONOMIC else g[:, [0, 2]]
+        return g if model is DriveModel.HOLONOMIC else g[:, [0, 2]]
 
     def mic_to_base(self, u: FloatArray, stamp: float = 0.0) -> Twist2D:
         """Base-frame twist that moves the mic frame with u = (vx, vy, wz) given in F_M."""
@@ -101,9 +101,9 @@ def integrate_body_twist(pose: Pose2D, vx: float, vy: float, wz: float, dt: floa
     return Pose2D(pose.x + c * dx - s * dy, pose.y + s * dx + c * dy, pose.theta + phi)
 
 
-def integrate_base(pose: Pose2D, twist: Twist2D, dt: float, model: BaseModel) -> Pose2D:
+def integrate_base(pose: Pose2D, twist: Twist2D, dt: float, model: DriveModel) -> Pose2D:
     """Advance a base pose by a base-frame twist; a unicycle ignores linear_y (it cannot slide)."""
-    vy = twist.linear_y if model is BaseModel.HOLONOMIC else 0.0
+    vy = twist.linear_y if model is DriveModel.HOLONOMIC else 0.0
     return integrate_body_twist(pose, twist.linear_x, vy, twist.angular_z, dt)
 
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from service.kinematics import BaseModel, Mounting, integrate_base, integrate_body_twist
+from service.kinematics import DriveModel, Mounting, integrate_base, integrate_body_twist
 from service.messages import Pose2D, Twist2D
 
 
@@ -30,7 +30,7 @@ def test_lever_arm_moves_the_mic_frame_as_the_base_rotates() -> None:
     base, dt = Pose2D(1.0, 2.0, 0.3), 1e-6
     u = np.array([0.05, 0.02, 0.5])
     twist = mounting.mic_to_base(u)
-    moved = integrate_base(base, twist, dt, BaseModel.HOLONOMIC)
+    moved = integrate_base(base, twist, dt, DriveModel.HOLONOMIC)
     before, after = mounting.mic_pose(base), mounting.mic_pose(moved)
     velocity_world = (after.as_array() - before.as_array()) / dt
     c, s = math.cos(before.theta), math.sin(before.theta)
@@ -52,5 +52,5 @@ def test_integrator_is_exact_on_an_arc() -> None:
 
 
 def test_unicycle_cannot_slide() -> None:
-    pose = integrate_base(Pose2D(0, 0, 0), Twist2D(0.0, 1.0, 0.0), 1.0, BaseModel.UNICYCLE)
+    pose = integrate_base(Pose2D(0, 0, 0), Twist2D(0.0, 1.0, 0.0), 1.0, DriveModel.UNICYCLE)
     assert pose.as_array() == pytest.approx([0, 0, 0])

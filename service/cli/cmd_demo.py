@@ -8,7 +8,7 @@ from pathlib import Path
 
 from service.cli.common import add_logging_arguments, check_output_folder, setup_from_args
 from service.errors import ConfigError
-from service.kinematics import BaseModel
+from service.kinematics import DriveModel
 
 SUCCESS_POSITION_M = 0.05
 SUCCESS_HEADING_DEG = 2.0
@@ -27,8 +27,8 @@ def register(commands: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--model",
-        choices=[m.value for m in BaseModel],
-        default=BaseModel.HOLONOMIC.value,
+        choices=[m.value for m in DriveModel],
+        default=DriveModel.HOLONOMIC.value,
         help="holonomic: the paper's task; unicycle: a home 0.8 m straight ahead",
     )
     parser.add_argument("--max-time", type=float, default=60.0, help="give up after [s]")
@@ -50,7 +50,7 @@ def handle(args: argparse.Namespace) -> int:
     check_output_folder(args.out, "--out")  # the plot is written after the whole run
     settings = DemoSettings(
         absorption=args.gamma,
-        model=BaseModel(args.model),
+        model=DriveModel(args.model),
         max_time_s=args.max_time,
         out_dir=args.out,
     )

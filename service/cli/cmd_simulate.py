@@ -8,7 +8,7 @@ import json
 from service.control.config import ControlConfig
 from service.control.interaction import InteractionStrategy
 from service.errors import ConfigError
-from service.kinematics import BaseModel
+from service.kinematics import DriveModel
 from service.simulation.ideal import IdealLoopSettings, run_ideal_homing
 
 
@@ -29,7 +29,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--gain", type=float, default=0.8, help="lambda [1/s] (default 0.8)")
     parser.add_argument(
-        "--model", choices=[m.value for m in BaseModel], default=BaseModel.HOLONOMIC.value
+        "--model", choices=[m.value for m in DriveModel], default=DriveModel.HOLONOMIC.value
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.set_defaults(handler=handle)
@@ -43,7 +43,7 @@ def handle(args: argparse.Namespace) -> int:
     if not args.gain > 0:
         raise ConfigError(f"--gain must be positive, got {args.gain}")
     control = ControlConfig(strategy=InteractionStrategy(args.strategy), gain=args.gain)
-    run = run_ideal_homing(control, settings=IdealLoopSettings(base_model=BaseModel(args.model)))
+    run = run_ideal_homing(control, settings=IdealLoopSettings(base_model=DriveModel(args.model)))
     summary = run.summary()
     if args.json:
         print(json.dumps(summary))

@@ -26,7 +26,7 @@ from service.control.config import ControlConfig
 from service.control.features import TdoaFeatures
 from service.control.interaction import InteractionModel
 from service.errors import ControlError
-from service.kinematics import BaseModel, Mounting
+from service.kinematics import DriveModel, Mounting
 from service.messages import ControlDiagnostics, FloatArray, VelocityCommand
 
 
@@ -68,10 +68,10 @@ class DofSelection:
     angular: tuple[bool, ...]
 
     @classmethod
-    def for_base(cls, model: BaseModel, mounting: Mounting | None = None) -> DofSelection:
+    def for_base(cls, model: DriveModel, mounting: Mounting | None = None) -> DofSelection:
         """Holonomic: q = u (vx, vy, wz) in the mic frame. Unicycle: q = (v, wz) of the base,
         through the columns of J_hat that the base can drive (mounting and lever arm included)."""
-        if model is BaseModel.HOLONOMIC:
+        if model is DriveModel.HOLONOMIC:
             return cls(np.eye(3), (False, False, True))
         return cls((mounting or Mounting()).base_to_mic_matrix(model), (False, True))
 
@@ -92,7 +92,7 @@ class ServoLaw:
     ) -> None:
         self.config = config
         self.interaction = interaction
-        self.dof = dof or DofSelection.for_base(BaseModel.HOLONOMIC)
+        self.dof = dof or DofSelection.for_base(DriveModel.HOLONOMIC)
         self._gain = config.make_gain()
         self._limits = np.array(
             [config.max_angular_speed if a else config.max_linear_speed for a in self.dof.angular]

@@ -17,7 +17,7 @@ from service.control import compiled_step as cs
 from service.control.compiled import ADAPTIVE, OK
 from service.control.interaction import InteractionStrategy
 from service.control.law import ServoLaw
-from service.kinematics import BaseModel, Mounting
+from service.kinematics import DriveModel, Mounting
 from service.messages import ControlDiagnostics, FloatArray, VelocityCommand
 
 STRATEGY_CODES = {
@@ -43,12 +43,12 @@ class ServoStep:
     """``ServoLaw.compute_features`` (weighted) + ``predicted_tau_rate`` + ``mic_to_base``
     for measured tau in one ``compiled_step.servo_step`` call per hop."""
 
-    def __init__(self, law: ServoLaw, mounting: Mounting, base_model: BaseModel) -> None:
+    def __init__(self, law: ServoLaw, mounting: Mounting, base_model: DriveModel) -> None:
         model = law.interaction
         self.n = n = model.desired.n
         self._strategy = STRATEGY_CODES[model.strategy]
         self._task, self._all_dof = _task(law, mounting)
-        self._unicycle = base_model is BaseModel.UNICYCLE
+        self._unicycle = base_model is DriveModel.UNICYCLE
         # u, e and tau_rate are views of one output buffer per hop (nothing writes it later)
         self._parts = (slice(0, 3), slice(3, 3 + n), slice(3 + n, 3 + 2 * n))
         self._singular_start = 3 + 2 * n

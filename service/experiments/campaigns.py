@@ -50,7 +50,7 @@ from service.experiments.setup import (
     Setup,
 )
 from service.experiments.starts import forward_line_starts, uniform_starts
-from service.kinematics import BaseModel
+from service.kinematics import DriveModel
 from service.messages import Pose2D
 from service.sources.fast_rir import Absorption, SurfaceAbsorption
 
@@ -169,7 +169,7 @@ def _rooms_plan(opts: ExperimentOptions) -> list[tuple[Condition, Sequence[Pose2
     plan = []
     for reverb in ROOM_REVERBS:
         for n in (3, 4):
-            for base, base_starts in ((BaseModel.HOLONOMIC, starts), (BaseModel.UNICYCLE, line)):
+            for base, base_starts in ((DriveModel.HOLONOMIC, starts), (DriveModel.UNICYCLE, line)):
                 setup = Setup(reverb=reverb, n_sources=n, base=base,
                               control=opts.control(), sample_rate=opts.sample_rate,
                               identification_s=ROOM_IDENTIFICATION_S,
@@ -213,7 +213,7 @@ def _failure_trace(plan, groups, opts: ExperimentOptions) -> list:
     plot its tau errors: the evidence of what limits success there."""
     for cond, _ in reversed(plan):
         failed = [r for r in groups[cond.name] if not r.success]
-        if cond.settings.base.model is BaseModel.HOLONOMIC and failed:
+        if cond.settings.base.model is DriveModel.HOLONOMIC and failed:
             r = failed[0]
             spec = make_specs(cond, teach(cond), [r.start], opts.seed, keep_run=True)[0]
             spec = replace(spec, index=r.index, seed=opts.seed * 1000 + r.index)

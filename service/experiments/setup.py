@@ -17,7 +17,7 @@ from service.control.config import ControlConfig
 from service.dsp.config import GccPhatConfig
 from service.experiments.campaign import Condition
 from service.experiments.options import DEFAULT_SAMPLE_RATE
-from service.kinematics import BaseModel
+from service.kinematics import DriveModel
 from service.messages import Pose2D
 from service.pipeline.supervisor import SupervisorConfig
 from service.scene import DEFAULT_SCENE
@@ -88,7 +88,7 @@ class Setup:
 
     reverb: Reverb = field(default_factory=lambda: Reverb(gamma=0.7))
     n_sources: int = 3
-    base: BaseModel = BaseModel.HOLONOMIC
+    base: DriveModel = DriveModel.HOLONOMIC
     snr_db: float = 20.0
     control: ControlConfig = field(default_factory=ControlConfig)
     distance_mode: DistanceMode = DistanceMode.TRUE

@@ -22,7 +22,7 @@ from service.config import ServiceConfig
 from service.control.law import DofSelection, ServoLaw, pseudo_inverse
 from service.errors import ConfigError
 from service.home import HomeFile
-from service.kinematics import BaseModel
+from service.kinematics import DriveModel
 from service.messages import AudioBlock, FloatArray, TrackState
 from service.pipeline.pipeline import ServicePipeline
 from service.pipeline.servo import ServoStage
@@ -58,7 +58,7 @@ def band_coded(config: ServiceConfig) -> bool:
 
 def required_dof(config: ServiceConfig) -> int:
     """DOF the base has: 3 for a holonomic base, 2 for a unicycle."""
-    return 3 if config.microphones.base_model is BaseModel.HOLONOMIC else 2
+    return 3 if config.microphones.base_model is DriveModel.HOLONOMIC else 2
 
 
 def build_pipeline(

@@ -23,7 +23,7 @@ from service.control.interaction import predicted_tau_rate
 from service.control.law import ServoLaw
 from service.control.step import ServoStep, StepResult
 from service.errors import AuralServoError
-from service.kinematics import BaseModel, Mounting
+from service.kinematics import DriveModel, Mounting
 from service.messages import FloatArray, TdoaTracks, TrackState, Twist2D, VelocityCommand
 from service.pipeline.supervisor import (
     Decision,
@@ -58,7 +58,7 @@ class ServoStage:
         law: ServoLaw,
         supervisor: Supervisor,
         mounting: Mounting,
-        base_model: BaseModel = BaseModel.HOLONOMIC,
+        base_model: DriveModel = DriveModel.HOLONOMIC,
         distance: DistanceProvider | None = None,
         fall_back_to_desired: bool = False,
     ) -> None:
@@ -72,7 +72,7 @@ class ServoStage:
         self._distance = distance
         self._fall_back = fall_back_to_desired
         n = law.interaction.desired.n
-        self._n_required = min(n, 3 if base_model is BaseModel.HOLONOMIC else 2)
+        self._n_required = min(n, 3 if base_model is DriveModel.HOLONOMIC else 2)
         self._zero_rate = np.zeros(n)
         self._step = ServoStep(law, mounting, base_model)  # the hop in one compiled call
 
@@ -217,7 +217,7 @@ class ServoStage:
         if not decision.may_move or command is None or features is None:
             return ServoOutput(now, decision, Twist2D.zero(now), command, self._zero_rate)
         twist = self.mounting.mic_to_base(command.u, stamp=now)
-        if self.base_model is BaseModel.UNICYCLE:
+        if self.base_model is DriveModel.UNICYCLE:
             twist = Twist2D(twist.linear_x, 0.0, twist.angular_z, now)
         if not twist.is_finite():
             return self.hold(now, HoldReason.CONTROL_ERROR, "non-finite command")

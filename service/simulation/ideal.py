@@ -13,7 +13,7 @@ from service.control.config import ControlConfig
 from service.control.interaction import InteractionStrategy
 from service.control.law import DofSelection, ServoLaw
 from service.geometry import FieldModel, MicPair, directions_and_distances, ideal_tau
-from service.kinematics import BaseModel, Mounting, integrate_base, wrap_angle
+from service.kinematics import DriveModel, Mounting, integrate_base, wrap_angle
 from service.messages import FloatArray, Pose2D
 from service.scene import DEFAULT_SCENE, SceneConfig
 
@@ -28,7 +28,7 @@ class IdealLoopSettings:
     position_tolerance: float = 1e-3
     heading_tolerance_deg: float = 0.1
     field_model: FieldModel = FieldModel.FAR
-    base_model: BaseModel = BaseModel.HOLONOMIC
+    base_model: DriveModel = DriveModel.HOLONOMIC
     mounting: Mounting = field(default_factory=Mounting)
     spacing: float = 0.2
 

@@ -38,8 +38,7 @@ from service.bus import (
     open_session,
     wait_for_matching,
 )
-from service.kinematics import BaseModel as KinematicModel
-from service.kinematics import integrate_base
+from service.kinematics import DriveModel, integrate_base
 from service.messages import Pose2D, Twist2D
 
 pytestmark = pytest.mark.zenoh
@@ -101,8 +100,8 @@ def _pose(state: State) -> Pose2D:
     return codec.pose_from_dict(state["base_pose"])
 
 
-@pytest.mark.parametrize("model", [KinematicModel.HOLONOMIC, KinematicModel.UNICYCLE])
-def test_a_published_twist_moves_the_base_in_another_process(model: KinematicModel) -> None:
+@pytest.mark.parametrize("model", [DriveModel.HOLONOMIC, DriveModel.UNICYCLE])
+def test_a_published_twist_moves_the_base_in_another_process(model: DriveModel) -> None:
     with router_with_base("--model", model.value) as rig:
         states = rig.states
         with TwistPublisher(rig.session, BusConfig()) as pub:
@@ -117,7 +116,7 @@ def test_a_published_twist_moves_the_base_in_another_process(model: KinematicMod
         trace = states.snapshot()[: stop + 1]
     first = next(i for i, s in enumerate(trace) if _moving(s))
     start, end = _pose(trace[first - 1]), _pose(trace[stop])
-    vy = 0.1 if model is KinematicModel.HOLONOMIC else 0.0
+    vy = 0.1 if model is DriveModel.HOLONOMIC else 0.0
     plateau = [s["twist"] for s in trace if s["twist"]["linear_x"] == 0.2]
     assert len(plateau) >= 25 and all(t["linear_y"] == pytest.approx(vy) for t in plateau)
     # every received step is the exact integration of the twist the base reports applying

@@ -10,7 +10,7 @@ import pytest
 
 from adapters.config import GovernorConfig, LimitsConfig
 from adapters.governor import CommandGovernor, Reason
-from service.kinematics import BaseModel as KinematicModel
+from service.kinematics import DriveModel
 from service.messages import Twist2D
 
 FAST = LimitsConfig(max_accel_linear_x=1e9, max_accel_linear_y=1e9, max_accel_angular_z=1e9)
@@ -19,7 +19,7 @@ FAST = LimitsConfig(max_accel_linear_x=1e9, max_accel_linear_y=1e9, max_accel_an
 def governor(
     limits: LimitsConfig = FAST,
     timeout: float = 0.5,
-    model: KinematicModel = KinematicModel.HOLONOMIC,
+    model: DriveModel = DriveModel.HOLONOMIC,
 ) -> CommandGovernor:
     return CommandGovernor(GovernorConfig(command_timeout_s=timeout, limits=limits), model)
 
@@ -78,6 +78,6 @@ def test_latest_command_wins() -> None:
 
 
 def test_unicycle_drops_sideways_velocity_without_slowing_the_rest() -> None:
-    g = governor(model=KinematicModel.UNICYCLE)
+    g = governor(model=DriveModel.UNICYCLE)
     g.command(Twist2D(0.3, 5.0, 0.4), now=0.0)
     assert g.update(0.0, 0.02).as_array().tolist() == [0.3, 0.0, 0.4]

@@ -10,14 +10,13 @@ from adapters.base import BaseAdapter
 from adapters.config import GovernorConfig, LimitsConfig, SimBaseConfig
 from adapters.sim_base import SimBase
 from service.errors import GeometryError
-from service.kinematics import BaseModel as KinematicModel
-from service.kinematics import Mounting, integrate_body_twist, wrap_angle
+from service.kinematics import DriveModel, Mounting, integrate_body_twist, wrap_angle
 from service.messages import Pose2D, Twist2D
 
 FAST = LimitsConfig(max_accel_linear_x=1e9, max_accel_linear_y=1e9, max_accel_angular_z=1e9)
 
 
-def sim(model: KinematicModel, timeout: float = 10.0, **kwargs: object) -> SimBase:
+def sim(model: DriveModel, timeout: float = 10.0, **kwargs: object) -> SimBase:
     governor = GovernorConfig(command_timeout_s=timeout, limits=FAST)
     return SimBase(SimBaseConfig(model=model, governor=governor), **kwargs)
 
@@ -27,9 +26,9 @@ def _close(a: Pose2D, b: Pose2D, tol: float = 1e-9) -> bool:
 
 
 @pytest.mark.parametrize(
-    ("model", "vy_expected"), [(KinematicModel.HOLONOMIC, 0.1), (KinematicModel.UNICYCLE, 0.0)]
+    ("model", "vy_expected"), [(DriveModel.HOLONOMIC, 0.1), (DriveModel.UNICYCLE, 0.0)]
 )
-def test_constant_twist_follows_the_exact_arc(model: KinematicModel, vy_expected: float) -> None:
+def test_constant_twist_follows_the_exact_arc(model: DriveModel, vy_expected: float) -> None:
     start = Pose2D(1.0, 2.0, 0.3)
     base = sim(model, start=start)
     base.apply(Twist2D(0.2, 0.1, 0.5), now=0.0)
@@ -41,7 +40,7 @@ def test_constant_twist_follows_the_exact_arc(model: KinematicModel, vy_expected
 
 
 def test_lockstep_timeout_is_on_the_simulation_clock() -> None:
-    base = sim(KinematicModel.HOLONOMIC, timeout=0.5)
+    base = sim(DriveModel.HOLONOMIC, timeout=0.5)
     base.apply(Twist2D(0.4, 0.0, 0.0), now=base.time)
     for _ in range(100):  # 1 s of simulated time, much faster than real time
         base.step(0.01)

@@ -15,7 +15,7 @@ from service.control.interaction import InteractionStrategy
 from service.control.law import DofSelection, ServoLaw, pseudo_inverse, saturate
 from service.errors import AuralServoError, ControlError
 from service.geometry import MicPair, directions_and_distances, ideal_tau
-from service.kinematics import BaseModel
+from service.kinematics import DriveModel
 from service.messages import Pose2D
 from service.scene import DEFAULT_SCENE, PoseConfig
 from service.simulation.ideal import IdealLoopSettings, run_ideal_homing
@@ -65,7 +65,7 @@ def test_unicycle_reaches_a_home_straight_ahead() -> None:
     )
     control = ControlConfig(strategy=InteractionStrategy.DESIRED_DISTANCE)
     settings = IdealLoopSettings(
-        base_model=BaseModel.UNICYCLE, position_tolerance=0.01, heading_tolerance_deg=0.5
+        base_model=DriveModel.UNICYCLE, position_tolerance=0.01, heading_tolerance_deg=0.5
     )
     run = run_ideal_homing(control, scene, settings)
     assert run.converged
@@ -190,7 +190,7 @@ def test_adaptive_gain_is_large_near_goal_and_small_far() -> None:
 
 
 def test_unicycle_dof_selection_uses_the_columns_the_base_has() -> None:
-    dof = DofSelection.for_base(BaseModel.UNICYCLE)
+    dof = DofSelection.for_base(DriveModel.UNICYCLE)
     # default mounting: base forward = +y_M, so the columns are (vy, wz)
     np.testing.assert_allclose(dof.matrix, [[0, 0], [1, 0], [0, 1]], atol=1e-15)
     law = ServoLaw(home_law().config, home_law().interaction, dof)

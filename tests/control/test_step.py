@@ -15,7 +15,7 @@ from service.control.law import DofSelection, ServoLaw
 from service.control.step import ServoStep
 from service.errors import AuralServoError
 from service.geometry import MicPair, directions_and_distances, ideal_tau
-from service.kinematics import BaseModel, Mounting
+from service.kinematics import DriveModel, Mounting
 from service.pipeline.servo import untrusted_clamped
 from service.scene import DEFAULT_SCENE
 
@@ -26,7 +26,7 @@ MOUNTING = Mounting(offset_x=0.12, offset_y=-0.03, yaw=-1.4)
 
 
 def make_law(
-    strategy: InteractionStrategy, model: BaseModel, adaptive: bool, n: int = 3
+    strategy: InteractionStrategy, model: DriveModel, adaptive: bool, n: int = 3
 ) -> ServoLaw:
     sources = SOURCES[:n]
     _, ell_star = directions_and_distances(HOME, sources)
@@ -47,7 +47,7 @@ def python_path(law, model, taus, weights, distance):
         rate = predicted_tau_rate(features, distance, command.u)
     except AuralServoError:
         return None
-    linear_y = 0.0 if model is BaseModel.UNICYCLE else twist.linear_y
+    linear_y = 0.0 if model is DriveModel.UNICYCLE else twist.linear_y
     if not all(map(math.isfinite, (twist.linear_x, linear_y, twist.angular_z))):
         return None
     return command, (twist.linear_x, linear_y, twist.angular_z), rate
@@ -67,7 +67,7 @@ def random_hops(rng: np.random.Generator, n: int = 60, sources: int = 3):
 
 @pytest.mark.parametrize(
     ("strategy", "model", "adaptive"),
-    list(itertools.product(InteractionStrategy, BaseModel, (False, True))),
+    list(itertools.product(InteractionStrategy, DriveModel, (False, True))),
 )
 def test_the_compiled_step_is_the_python_path_bit_for_bit(strategy, model, adaptive) -> None:
     assert compare_paths(make_law(strategy, model, adaptive), model, 3) > 20
@@ -78,11 +78,11 @@ def test_the_compiled_step_is_the_python_path_bit_for_bit(strategy, model, adapt
 def test_with_one_or_two_sources_too(strategy: InteractionStrategy, n: int) -> None:
     """One source: numpy's J_tau @ u is a dot product there, not a gemv (they differ by an
     ulp), and the motion prior must round as the Python path's."""
-    law = make_law(strategy, BaseModel.HOLONOMIC, False, n)
-    assert compare_paths(law, BaseModel.HOLONOMIC, n, hops=600) > 100
+    law = make_law(strategy, DriveModel.HOLONOMIC, False, n)
+    assert compare_paths(law, DriveModel.HOLONOMIC, n, hops=600) > 100
 
 
-def compare_paths(law: ServoLaw, model: BaseModel, n: int, hops: int = 60) -> int:
+def compare_paths(law: ServoLaw, model: DriveModel, n: int, hops: int = 60) -> int:
     """Hops where both paths computed a command (asserted equal to the bit)."""
     step = ServoStep(law, MOUNTING, model)
     compared = 0
@@ -117,19 +117,19 @@ def compare_paths(law: ServoLaw, model: BaseModel, n: int, hops: int = 60) -> in
     ],
 )
 def test_inputs_the_python_path_refuses_are_left_to_it(taus, weights, distance) -> None:
-    law = make_law(InteractionStrategy.CURRENT, BaseModel.HOLONOMIC, False)
-    step = ServoStep(law, MOUNTING, BaseModel.HOLONOMIC)
+    law = make_law(InteractionStrategy.CURRENT, DriveModel.HOLONOMIC, False)
+    step = ServoStep(law, MOUNTING, DriveModel.HOLONOMIC)
     assert step.run(list(taus), list(weights), np.array(distance), 1.0) is None
 
 
 def test_an_untrusted_track_beyond_end_fire_is_clamped_as_the_stage_does() -> None:
-    law = make_law(InteractionStrategy.DESIRED_DISTANCE, BaseModel.HOLONOMIC, False)
-    step = ServoStep(law, MOUNTING, BaseModel.HOLONOMIC)
+    law = make_law(InteractionStrategy.DESIRED_DISTANCE, DriveModel.HOLONOMIC, False)
+    step = ServoStep(law, MOUNTING, DriveModel.HOLONOMIC)
     taus = ideal_tau(HOME, SOURCES, MICS) + 1e-5
     taus[1] = math.inf  # a coasting track far beyond A: weight 0, clamped to A
     weights = [0.9, 0.0, 0.9]
     ell_star = law.interaction.desired_distance
-    expected = python_path(law, BaseModel.HOLONOMIC, taus, weights, ell_star)
+    expected = python_path(law, DriveModel.HOLONOMIC, taus, weights, ell_star)
     got = step.run(taus.tolist(), weights, ell_star, 2.0)
     assert expected is not None and got is not None
     assert got.command.u.tobytes() == expected[0].u.tobytes()

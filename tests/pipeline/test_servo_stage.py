@@ -12,7 +12,7 @@ from service.control.config import ControlConfig
 from service.control.interaction import InteractionStrategy
 from service.control.law import ServoLaw
 from service.geometry import MicPair, directions_and_distances, ideal_tau
-from service.kinematics import BaseModel, Mounting
+from service.kinematics import DriveModel, Mounting
 from service.messages import Pose2D, SourceTdoa, TdoaTracks, TrackState
 from service.pipeline.servo import ServoStage
 from service.pipeline.supervisor import (
@@ -224,7 +224,7 @@ def test_one_feature_never_drives_a_unicycle() -> None:
     _, ell_star = directions_and_distances(HOME, SOURCES)
     law = ServoLaw.for_home(ControlConfig(), ideal_tau(HOME, SOURCES, MICS), MICS.max_tau, ell_star)
     stage = ServoStage(law, Supervisor(SupervisorConfig(partial_after_s=0.0)), Mounting(),
-                       BaseModel.UNICYCLE)
+                       DriveModel.UNICYCLE)
     states = [TrackState.TRACKING, TrackState.LOST, TrackState.LOST]
     for k in range(10):
         out = stage.process(tracks_at(DEFAULT_SCENE.start.to_pose(), 0.1 * k, (0.9, 0, 0), states))
