@@ -244,9 +244,8 @@ class GccPhat:
         measure_power : also fill ``band_power`` (needed while identifying a source).
         with_bands : also fill ``band_coherence`` (zeros otherwise; the signatures need it).
         """
-        lam = self.forgetting_for(tau_rate)
-        avg, auto, first = self.averages()
-        self.age_by(lam, first)
+        lam, first = self.advance(tau_rate)
+        avg, auto = self.averages
         # PHAT on averaged spectra: <X2 X1*> / <|X1||X2|>, linear in the sources' contributions;
         # the weighted cross-spectrum as interleaved (Re, Im) floats for the lag-basis product
         gv = self._gv  # rewritten every hop: nothing keeps it past the hop
@@ -263,28 +262,26 @@ class GccPhat:
             taus, heights, bands, band_power, self.lag_s(), FrameCheck.OK, self._clean
         )
 
-    def averages(self) -> tuple[npt.NDArray[np.complex64], npt.NDArray[np.float32], bool]:
-        """The averaged <X2 X1*> (n,) complex64 and <|X1||X2|> (n,) float32 over the band's n
-        bins, and whether they hold nothing yet (this hop sets them, ``compiled.phat_average``'s
-        ``first``): allocated, at age 0, after ``reset``."""
-        if self._avg is None or self._auto is None:
+    def advance(self, tau_rate: float | None) -> tuple[float, bool]:
+        """One hop's averaging step: the forgetting factor for the expected |tau_dot| [s/s]
+        (``forgetting_for``) and whether the averages start anew (``first``: at the first hop
+        and after ``reset``, when ``compiled.phat_average`` sets them to this hop's); the
+        estimate ages by the hop (not the first hop's, which starts it, ``lag_s``)."""
+        lam = self.forgetting_for(tau_rate)
+        if self._avg is None:
             self._avg = np.empty(self._omega.size, dtype=np.complex64)
             self._auto = np.empty(self._omega.size, dtype=np.float32)
             self._age = 0.0
-            return self._avg, self._auto, True
-        return self._avg, self._auto, False
+            return lam, True
+        self._age = lam * (self._age + self.config.hop)
+        return lam, False
 
     @property
-    def age(self) -> float:
-        """The averaged estimate's age beyond half a frame [samples] (``lag_s``'s)."""
-        return self._age
-
-    def age_by(self, lam: float, first: bool) -> float:
-        """One hop's averaging at forgetting factor ``lam`` ages the estimate (not the first
-        hop's, which starts it); the new ``lag_s`` [s]."""
-        if not first:
-            self._age = lam * (self._age + self.config.hop)
-        return self.lag_s()
+    def averages(self) -> tuple[npt.NDArray[np.complex64], npt.NDArray[np.float32]]:
+        """The averaged <X2 X1*> (n,) complex64 and <|X1||X2|> (n,) float32 over the band's n
+        bins, that ``phat_average`` updates (allocated by the first ``advance``)."""
+        assert self._avg is not None and self._auto is not None, "averages before advance"
+        return self._avg, self._auto
 
     def warm(self) -> GccResult | None:
         """The last hop's peaks again, from the weighted cross-spectrum that hop left, changing
@@ -316,9 +313,9 @@ class GccPhat:
                           float(sub.min_height), self._half_basis, self._omega, self._edges,
                           self._band_scale, self.lags, float(self._reach))
 
-    def joint_tables(self) -> JointTables | None:
-        """``deflate``'s kernel arguments for compiled callers; None unless PHAT (no deflation)."""
-        return self._joint.tables() if self.config.weighting is Weighting.PHAT else None
+    def joint_tables(self) -> JointTables:
+        """``deflate``'s tables for compiled callers (its lobe model holds for PHAT only)."""
+        return self._joint.tables()
 
     def deflate(self, taus: FloatArray, heights: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Joint refinement of the peaks known to be sources (``service.dsp.joint``): remove

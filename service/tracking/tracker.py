@@ -25,28 +25,30 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from service.dsp.compiled import phat_average
+from service.dsp.config import Weighting
 from service.dsp.gcc_phat import VERDICTS, FrameCheck, GccPhat, GccResult
 from service.dsp.ring_buffer import RingBuffer
 from service.dsp.ring_check import OK, RingCheck
-from service.dsp.ring_check import warm_up as warm_up_check
 from service.errors import ConfigError
 from service.geometry import SPEED_OF_SOUND, MicPair
-from service.messages import AudioBlock, TdoaTracks, TrackState
+from service.messages import AudioBlock, SourceTdoa, TdoaTracks
 from service.tracking.association import expected_profiles
-from service.tracking.band_coded import band_coded_hop, band_coded_picks
-from service.tracking.compiled import measurement_var, warm_up
 from service.tracking.config import AssociationMode, TdoaConfig
-from service.tracking.fused import FusedHop
-from service.tracking.fused import warm_up as warm_up_fused
+from service.tracking.hop import (
+    average_and_track,
+    identification_hop,
+    pick_and_track,
+    rate_hint,
+    track_hop,
+    warm_up,
+)
 from service.tracking.identification import (
     IdentificationAccumulator,
     Identity,
     SourceIdentity,
 )
-from service.tracking.rates import Rates
-from service.tracking.step import CompiledStep, Refine
-from service.tracking.step import warm_up as warm_up_step
-from service.tracking.tracks import Track
+from service.tracking.tracks import LOST, N_COLUMNS, STARTED, STATE, STATES, parameters, start
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -86,7 +88,8 @@ class TdoaTracker:
             self._gccs = [GccPhat(gcfg, sample_rate, self.mics.max_tau)]
         self._reach = self.mics.max_tau + gcfg.margin_samples / sample_rate
         self._ring = RingBuffer(gcfg.frame_length + gcfg.hop)
-        self._tracks = [Track(reach=self._reach) for _ in range(self.n_sources)]
+        self._tracks = np.zeros((self.n_sources, N_COLUMNS))  # rows: ``tracks``' columns
+        self._tracks[:, STATE] = LOST
         self._set_up_hops()
         self._learned: list[SourceIdentity | None] = [None] * self.n_sources
         self._profiles: FloatArray | None = None
@@ -100,27 +103,25 @@ class TdoaTracker:
         self._bad_check = FrameCheck.OK
 
     def _set_up_hops(self) -> None:
-        """The tracking hop's helpers: the compiled step (identified mode), the joint
-        refinement, the rates of a push without any; its kernels compiled (or loaded) now,
-        not at a real-time hop."""
-        tcfg = self.config.tracker
+        """The compiled hop's settings and buffers, its functions compiled (or loaded) now, not
+        at a real-time hop."""
+        tcfg, gcc = self.config.tracker, self._gccs[0]
         warm_up()
-        warm_up_step()
-        warm_up_check()
-        warm_up_fused()
-        self._step = CompiledStep(
-            tcfg, self._tracks, self.config.gcc.min_peak_separation_samples / self.sample_rate
-        )
-        self._compiled_hop = tcfg.mode is AssociationMode.IDENTIFIED
-        self._refine: Refine | None = self._gccs[0].deflate if tcfg.joint_refinement else None
-        # band-coded: joint refinement only with a single band
-        self._joint = self._gccs[0] if tcfg.joint_refinement and len(self._gccs) == 1 else None
-        self._unknown = Rates.of(np.full(self.n_sources, np.nan))
-        gcc = self._gccs[0]
+        min_separation_s = self.config.gcc.min_peak_separation_samples / self.sample_rate
+        self._par = parameters(tcfg, self._reach, min_separation_s)
+        self._out = np.zeros((self.n_sources, 4))  # the hop's messages (``hop``)
+        self._warm_out = np.zeros((self.n_sources, 4))
+        self._unknown = np.full(self.n_sources, np.nan)  # the rates of a push without any
         self._check = RingCheck(self._ring, self.config.gcc, gcc.window)
-        # a PHAT front-end with CLEAN: each hop in the fused compiled calls (``fused``)
-        fusable = self._compiled_hop and gcc.peak_tables() is not None
-        self._fused = FusedHop(gcc, self._step, tcfg.joint_refinement) if fusable else None
+        self._banded = tcfg.mode is AssociationMode.BAND_CODED
+        # the joint refinement needs PHAT (its lobe model) and sources sharing one GCC
+        phat = self.config.gcc.weighting is Weighting.PHAT
+        self._joint = tcfg.joint_refinement and phat and not self._banded
+        self._joint_tables = tuple(gcc.joint_tables())
+        peaks = gcc.peak_tables()
+        # a PHAT front-end with CLEAN: each tracking hop in one or two compiled calls
+        self._fused_tables = None if peaks is None or self._banded else \
+            (*peaks, *self._joint_tables)
 
     # ----------------------------------------------------------------- identification
     def begin_identification(self, source_index: int) -> None:
@@ -130,14 +131,12 @@ class TdoaTracker:
             raise ConfigError("band-coded sources need no identification")
         if not 0 <= source_index < self.n_sources:
             raise ConfigError(f"source index {source_index} not in [0, {self.n_sources})")
-        self._step.release()  # the tracks are Python's again until the next tracking hop
         self._identifying = int(source_index)
         settle = self.config.tracker.identification_settle_hops
         self._accumulator = IdentificationAccumulator(settle)
         self._gccs[0].reset()
         self._blind_until = self._ring.total_written + self.config.gcc.frame_length
-        track = self._tracks[source_index]
-        track.started, track.state = False, TrackState.LOST
+        self._tracks[source_index, STARTED], self._tracks[source_index, STATE] = 0.0, LOST
 
     def end_identification(self, onset_tau_s: float | None = None) -> SourceIdentity:
         """Finish the current source's identification; its track restarts at the learned tau.
@@ -148,7 +147,6 @@ class TdoaTracker:
         """
         if self._identifying is None or self._accumulator is None:
             raise ConfigError("end_identification() without begin_identification()")
-        self._step.release()
         index, acc = self._identifying, self._accumulator
         self._identifying, self._accumulator = None, None
         self._gccs[0].reset()
@@ -202,7 +200,6 @@ class TdoaTracker:
             )
         if len(ident.band_centres_hz) != self._gccs[0].n_bands:
             raise ConfigError("stored identity has another number of signature bands")
-        self._step.release()
         self._learned = list(ident.sources)
         for i, s in enumerate(ident.sources):
             self._start_from(i, s)
@@ -217,10 +214,8 @@ class TdoaTracker:
         self._profiles = profiles if useful else None
 
     def _start_from(self, index: int, learned: SourceIdentity) -> None:
-        tcfg = self.config.tracker
-        track = self._tracks[index]
-        track.start(learned.tau_s, max(tcfg.init_std_s, learned.tau_std_s), tcfg.init_rate_std)
-        track.state, track.confidence = TrackState.COASTING, 0.0
+        tau_std = max(self.config.tracker.init_std_s, learned.tau_std_s)
+        start(self._tracks[index], learned.tau_s, tau_std, self._par)
 
     # ----------------------------------------------------------------- streaming
     def push(self, block: AudioBlock, tau_rate: npt.ArrayLike | None = None) -> list[TdoaTracks]:
@@ -230,7 +225,7 @@ class TdoaTracker:
             or None when the motion is unknown (non-finite entries count as unknown). An entry
             of exactly 0 says the array is commanded still: the sources being static, that
             track coasts without its unexplained rate while it has no measurement
-            (``Track.hold_still``).
+            (``tracks.predict``).
         """
         samples = np.asarray(block.samples)
         if samples.ndim != 2 or samples.shape[1] != 2:
@@ -253,18 +248,18 @@ class TdoaTracker:
             self._feed(samples[skip:] if skip else samples, samples.shape[0] - skip, rate, out)
         return out
 
-    def _rates(self, tau_rate: npt.ArrayLike | None) -> Rates:
-        """The push's rates, worked out once for all its hops."""
+    def _rates(self, tau_rate: npt.ArrayLike | None) -> FloatArray:
+        """The push's rates (n_sources,) [s/s], NaN where not known, as the hop takes them."""
         if tau_rate is None:
             return self._unknown
         rate = np.asarray(tau_rate, dtype=float)
-        if rate.ndim != 1 or not rate.flags.c_contiguous:  # one layout: one compiled kernel
+        if rate.ndim != 1 or not rate.flags.c_contiguous:  # one layout: one compiled hop
             rate = np.ascontiguousarray(rate.reshape(-1))
         if rate.size != self.n_sources:
             raise ConfigError(f"tau_rate must have {self.n_sources} entries, got {rate.size}")
-        return Rates.of(rate)
+        return rate
 
-    def _feed(self, samples: np.ndarray | None, n: int, rate: Rates,
+    def _feed(self, samples: np.ndarray | None, n: int, rate: FloatArray,
               out: list[TdoaTracks]) -> None:
         pos = 0
         start = self._stream_start or 0
@@ -285,14 +280,14 @@ class TdoaTracker:
     def _check_segment(self) -> bool:
         """Judge the hop's newest samples in the ring (at the first hop the whole window, whose
         older samples no earlier hop judged); a bad segment blinds every window that holds it.
-        Returns whether the fused hop analyses this window: it is then windowed into the FFT's
-        input already (``ring_check.check_and_window``).
+        Returns whether the fused hop (``_fused_hop``) analyses this window: it is then
+        windowed into the FFT's input already (``ring_check.check_and_window``).
 
         Checking fixed hop-long segments (not the caller's blocks) keeps the result independent
         of how the stream was cut into blocks.
         """
         total = self._ring.total_written
-        fused = self._fused is not None and self._identifying is None and \
+        fused = self._fused_tables is not None and self._identifying is None and \
             total > self._bad_until and total >= self._blind_until
         code = self._check(total, fused, self._gccs[0].fft_input)  # a copy's own buffer
         if code == OK:
@@ -302,7 +297,7 @@ class TdoaTracker:
         self._bad_until = max(self._bad_until, total - gcfg.hop + gcfg.frame_length)
         return False
 
-    def _hop(self, end_index: int, rate: Rates, fused: bool = False) -> TdoaTracks:
+    def _hop(self, end_index: int, rate: FloatArray, fused: bool = False) -> TdoaTracks:
         """Analyse the window ending just before stream index ``end_index`` (``fused``: by
         the fused hop, on the frame ``_check_segment`` windowed)."""
         last = self._last_hop_end
@@ -310,26 +305,71 @@ class TdoaTracker:
         self._last_hop_end = end_index
         written = self._ring.total_written
         if fused:
-            assert self._fused is not None
-            index = end_index - 1
-            return TdoaTracks(index, index / self.sample_rate,
-                               tuple(self._fused.run(dt, rate.given, self._profiles)))
-        if written <= self._bad_until:
-            results = [g.empty(self._bad_check) for g in self._gccs]
-        elif written < self._blind_until:
-            results = [g.empty(FrameCheck.OK) for g in self._gccs]  # no peaks: tracks coast
+            self._fused_hop(dt, rate)
         else:
-            results = self._analyse(self._rate_hint(rate))
-        if self._identifying is None and self._compiled_hop:
-            sources = tuple(self._step.run(results[0], dt, rate.given, results[0].valid,
-                                           self._profiles, self._refine))
-        else:
-            confs = (self._identify_hop(results[0], dt) if self._identifying is not None else
-                     band_coded_hop(self._tracks, results, dt, rate.ul, rate.kl,
-                                    self.config.tracker, self._joint))
-            sources = tuple(t.message(c) for t, c in zip(self._tracks, confs, strict=True))
+            if written <= self._bad_until:
+                results = [g.empty(self._bad_check) for g in self._gccs]
+            elif written < self._blind_until:  # no peaks: the tracks coast
+                results = [g.empty(FrameCheck.OK) for g in self._gccs]
+            else:
+                results = self._analyse(rate)
+            if self._accumulator is not None:
+                self._accumulator.add(results[0])
+            self._track(results, dt, rate, self._out)
         index = end_index - 1
-        return TdoaTracks(index, index / self.sample_rate, sources)
+        return TdoaTracks(index, index / self.sample_rate, self._messages())
+
+    def _fused_hop(self, dt: float, rate: FloatArray) -> None:
+        """A tracking hop on the frame that ``check_and_window`` windowed into the FFT's input:
+        the FFT, the averaging step, then one compiled call (the basis product for the lag
+        curve) or two around the FFT curve (``hop.average_and_track``, ``pick_and_track``)."""
+        gcc, tables = self._gccs[0], self._fused_tables
+        assert tables is not None
+        spec = gcc.transform()
+        lam, first = gcc.advance(rate_hint(self._tracks, rate))
+        (avg, auto), gv, lag_s = gcc.averages, gcc.weighted, gcc.lag_s()
+        eps, bands, profiles = self.config.gcc.phat_epsilon, self._profiles is not None, \
+            self._signatures()
+        if gcc.curve_by_fft:
+            phat_average(spec, gcc.band_start, avg, auto, lam, first, eps, gv)
+            pick_and_track(gcc.curve(gv), gv, bands, self._tracks, dt, rate, lag_s, profiles,
+                           self._par, self._out, self._joint, *tables)
+        else:
+            average_and_track(spec, gcc.band_start, avg, auto, lam, first, eps, gv, bands,
+                              self._tracks, dt, rate, lag_s, profiles, self._par, self._out,
+                              self._joint, *tables)
+
+    def _track(self, results: list[GccResult], dt: float, rate: FloatArray, out: FloatArray,
+               tracks: FloatArray | None = None) -> None:
+        """The hop of ``tracks`` (the tracker's by default) on the front-ends' results, its
+        messages' values into ``out``."""
+        tracks = self._tracks if tracks is None else tracks
+        valid = all(r.valid for r in results)
+        first = results[0]
+        if self._identifying is not None:
+            identification_hop(tracks, self._identifying, dt, valid, first.taus, first.heights,
+                               first.lag_s, self._par, out)
+            return
+        if self._banded:  # every band's peaks, each tagged with its band's track
+            taus = np.concatenate([r.taus for r in results])
+            heights = np.concatenate([r.heights for r in results])
+            bands = np.concatenate([r.band_coherence for r in results])
+            owner = np.repeat(np.arange(len(results)), [r.taus.size for r in results])
+        else:
+            taus, heights, bands, owner = first.taus, first.heights, first.band_coherence, \
+                _NO_OWNER
+        track_hop(tracks, dt, rate, valid, taus, heights, bands, owner, self._banded,
+                  first.lag_s, first.cleaned, self._signatures(), self._par, out, self._joint,
+                  *self._joint_tables)
+
+    def _messages(self) -> tuple[SourceTdoa, ...]:
+        """The messages of the hop just run (``_out``)."""
+        return tuple(SourceTdoa(tau, std, conf, STATES[int(state)])
+                     for tau, std, conf, state in self._out.tolist())
+
+    def _signatures(self) -> FloatArray:
+        """The profiles the association compares signatures with (none: an empty array)."""
+        return self._profiles if self._profiles is not None else _NO_PROFILES
 
     def hop_within(self, frames: int) -> bool:
         """Whether a block of ``frames`` samples, pushed next, completes a hop."""
@@ -344,55 +384,21 @@ class TdoaTracker:
         self._spectra()  # the hop's scratch buffers
         results = [g.warm() for g in self._gccs]
         if self._identifying is None and all(r is not None for r in results):
-            if self._compiled_hop:
-                self._step.warm(results[0], self._unknown.given,  # type: ignore[arg-type]
-                                self._profiles, self._refine)
-            else:
-                band_coded_picks(self._tracks, results, np.zeros(self.n_sources),  # type: ignore[arg-type]
-                                 self.config.tracker, self._joint)
+            self._track(results, 0.0, self._unknown, self._warm_out,  # type: ignore[arg-type]
+                        self._tracks.copy())
 
-    def _rate_hint(self, rate: Rates) -> float | None:
-        """Largest expected |tau_dot| [s/s] of a live track (sets the averaging memory)."""
-        if self._identifying is not None:
-            return None
-        ul = rate.ul
-        biases = self._step.live_biases()
-        if not biases:
-            return None
-        fastest = max([abs(ul[i] + bias) for i, bias in biases])
-        return fastest if rate.any_known or fastest > 0 else None
-
-    def _analyse(self, rate_hint: float | None) -> list[GccResult]:
+    def _analyse(self, rate: FloatArray) -> list[GccResult]:
         spec = self._spectra()  # every segment of the window already passed the checks
-        power = self._identifying is not None
+        identifying = self._identifying is not None
+        hint = None if identifying else rate_hint(self._tracks, rate)
         bands = self._profiles is not None
-        return [g.process_spectra(spec, rate_hint, power, bands) for g in self._gccs]
+        return [g.process_spectra(spec, hint, identifying, bands) for g in self._gccs]
 
     def _spectra(self) -> np.ndarray:
         """(2, n_bins) complex64 spectra of the ring's latest window: the first front-end's
         buffer, shared by every band's front-end for this hop."""
         return self._gccs[0].spectra_of_ring(self._ring)
 
-    def _identify_hop(self, result: GccResult, dt: float) -> list[float]:
-        assert self._identifying is not None and self._accumulator is not None
-        self._accumulator.add(result)
-        tcfg = self.config.tracker
-        confs = [0.0] * self.n_sources
-        track = self._tracks[self._identifying]
-        if result.valid and result.taus.size:
-            z, h = float(result.taus[0]), float(result.heights[0])
-            if not track.started:
-                track.start(z, tcfg.init_std_s, tcfg.init_rate_std)
-            track.predict(dt, 0.0, tcfg.rate_noise_free, tcfg.tau_noise)
-            track.update(z, result.lag_s, 0.0, self._meas_var_scalar(h), tcfg.max_rate)
-            track.state, track.confidence = TrackState.TRACKING, self._conf(h)
-            confs[self._identifying] = track.confidence
-        return confs
 
-    def _meas_var_scalar(self, height: float) -> float:
-        """Measurement variance [s^2] of a peak of this height (lower: less trusted)."""
-        tcfg = self.config.tracker
-        return measurement_var(height, tcfg.measurement_std_s, tcfg.full_confidence_height)
-
-    def _conf(self, height: float) -> float:
-        return min(1.0, max(0.0, height / self.config.tracker.full_confidence_height))
+_NO_OWNER = np.zeros(0, dtype=np.intp)
+_NO_PROFILES = np.zeros((0, 1))
