@@ -19,7 +19,7 @@ FloatArray = npt.NDArray[np.float64]
 
 
 @numba.njit(cache=True, nogil=True)
-def _kernel_at(x: float, x0: float, per: float, kv: FloatArray) -> float:
+def _lobe_at(x: float, x0: float, per: float, kv: FloatArray) -> float:
     """K(x) by linear interpolation of the uniform table kv on x0 + i / per (ends held)."""
     last = kv.size - 1
     pos = (x - x0) * per
@@ -43,9 +43,9 @@ def _highest_free_maximum(res: FloatArray, free: npt.NDArray[np.bool_]) -> int:
 
 
 @numba.njit(cache=True, nogil=True)
-def _remove_peak(res: FloatArray, j: int, grid_kernel: FloatArray, kx: FloatArray,
+def _remove_peak(res: FloatArray, j: int, grid_lobe: FloatArray, kx: FloatArray,
                  kv: FloatArray, step: float, min_height: float) -> None:
-    """Subtract peak j's kernel: at its parabola-refined lag and height when it is at least
+    """Subtract peak j's lobe: at its parabola-refined lag and height when it is at least
     ``min_height`` high with a curved top, else its height times K at the grid point."""
     n = res.size
     a, b, c = res[j - 1], res[j], res[j + 1]
@@ -55,15 +55,15 @@ def _remove_peak(res: FloatArray, j: int, grid_kernel: FloatArray, kx: FloatArra
         top = b - 0.25 * (a - c) * delta
         x0, per = kx[0], (kx.size - 1) / (kx[-1] - kx[0])
         for i in range(n):
-            res[i] -= top * _kernel_at((i - (j + delta)) * step, x0, per, kv)
+            res[i] -= top * _lobe_at((i - (j + delta)) * step, x0, per, kv)
     else:
         centre = n - 1
         for i in range(n):
-            res[i] -= b * grid_kernel[centre - j + i]
+            res[i] -= b * grid_lobe[centre - j + i]
 
 
 @numba.njit(cache=True, nogil=True)
-def clean_pick(curve: FloatArray, grid_kernel: FloatArray, max_peaks: int, min_relative: float,
+def clean_pick(curve: FloatArray, grid_lobe: FloatArray, max_peaks: int, min_relative: float,
                block_reach: int, kx: FloatArray, kv: FloatArray, step: float,
                min_height: float) -> npt.NDArray[np.intp]:
     """CLEAN on the lag grid (``peaks.pick_clean``): grid indices (k,), highest first."""
@@ -81,7 +81,7 @@ def clean_pick(curve: FloatArray, grid_kernel: FloatArray, max_peaks: int, min_r
             break
         kept[k] = j
         k += 1
-        _remove_peak(res, j, grid_kernel, kx, kv, step, min_height)
+        _remove_peak(res, j, grid_lobe, kx, kv, step, min_height)
         free[max(0, j - block_reach) : min(res.size, j + block_reach + 1)] = False
     return kept[:k]
 
@@ -253,7 +253,7 @@ def phat_average(spec: npt.NDArray[np.complex64], start: int, avg: npt.NDArray[n
 @numba.njit(cache=True, nogil=True)
 def _solve_amplitudes(m: FloatArray, b: FloatArray) -> tuple[bool, FloatArray]:
     """(solved, x) with m x = b (k, k), by Gaussian elimination with partial pivoting;
-    not solved when |det m| < 1e-12 (m has a unit diagonal: nearly merged kernels)."""
+    not solved when |det m| < 1e-12 (m has a unit diagonal: nearly merged lobes)."""
     k = b.size
     a, x = m.copy(), b.copy()
     det = 1.0
@@ -288,9 +288,9 @@ def joint_refine(taus: FloatArray, heights: FloatArray, x0: float, per: float, k
                  min_gap_samples: float, passes: int) -> tuple[FloatArray, FloatArray]:
     """Refined lags (k,) [s] and amplitudes (k,) of peaks known to be sources
     (``joint.JointRefiner.refine``): ``passes`` rounds of solving K(t_p - est_q) a = heights
-    and moving each peak by the pull of the others' kernels, at most ``cap`` [s]. Unchanged
+    and moving each peak by the pull of the others' lobes, at most ``cap`` [s]. Unchanged
     when fewer than two peaks, two nearer than ``min_gap_samples``, a singular system or an
-    amplitude that is not positive. Kernel tables kv, kd on x0 + i / per [s]."""
+    amplitude that is not positive. Lobe tables kv, kd on x0 + i / per [s]."""
     k = taus.size
     if k < 2:
         return taus, heights
@@ -303,8 +303,8 @@ def joint_refine(taus: FloatArray, heights: FloatArray, x0: float, per: float, k
     for _ in range(passes):
         for p in range(k):
             for q in range(k):
-                m[p, q] = _kernel_at(taus[p] - est[q], x0, per, kv)
-                slope[p, q] = _kernel_at(taus[p] - est[q], x0, per, kd)
+                m[p, q] = _lobe_at(taus[p] - est[q], x0, per, kv)
+                slope[p, q] = _lobe_at(taus[p] - est[q], x0, per, kd)
         solved, amp = _solve_amplitudes(m, heights)
         if not solved or amp.min() <= 0.0:
             return taus, heights
@@ -346,7 +346,7 @@ def _window_rows(rows: npt.NDArray[np.float32], window: npt.NDArray[np.float32],
 
 
 def warm_up() -> None:
-    """Compile (or load from the cache) every kernel, on tiny inputs."""
+    """Compile (or load from the cache) every compiled function of the front-end, on tiny inputs."""
     curve = np.array([0.0, 1.0, 0.2, 0.5, 0.0])
     table = np.linspace(-1.0, 1.0, 9)
     clean_pick(curve, np.zeros(9), 2, 0.05, 1, table, np.cos(table), 0.1, 0.3)

@@ -78,13 +78,13 @@ class GccPhatConfig(BaseModel):
     max_peaks: int = Field(6, ge=1, le=64, description="peaks returned per hop, highest first")
     clean_sidelobes: bool = Field(
         True,
-        description="PHAT: remove each found peak's correlation kernel before picking the next "
+        description="PHAT: remove each found peak's correlation lobe before picking the next "
         "(CLEAN), so that a loud source's sidelobes do not hide a weak source",
     )
     clean_subgrid_height: float = Field(
         0.5, gt=0.0, le=1.0,
         description="CLEAN removes peaks at least this high at their refined lag and height "
-        "(a near source's kernel then leaves ~1 % beside it instead of ~7 %) [1]",
+        "(a near source's lobe then leaves ~1 % beside it instead of ~7 %) [1]",
     )
     min_peak_separation_samples: float = Field(
         1.0, gt=0.0, description="minimum distance between returned peaks [samples]"

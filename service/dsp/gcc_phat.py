@@ -26,8 +26,8 @@ from service.dsp.compiled import lag_curve, phat_average, refine_peaks, warm_up
 from service.dsp.config import GccPhatConfig, LagCurveMethod, Weighting
 from service.dsp.fft import FftBackend, FftLagCurve, StereoSpectra, fft_curve_refusal
 from service.dsp.joint import JointRefiner, JointTables
-from service.dsp.kernel import band_starts, kernel_tables, lag_basis
-from service.dsp.peaks import PeakTables, SubGridKernel, pick_clean, pick_maxima
+from service.dsp.lobe import band_starts, lag_basis, lobe_tables
+from service.dsp.peaks import PeakTables, SubGridLobe, pick_clean, pick_maxima
 from service.dsp.ring_buffer import RingBuffer
 from service.dsp.ring_check import ABSURD_VARIANCE, CheckLimits, check_and_window
 from service.errors import ConfigError
@@ -75,7 +75,7 @@ class GccResult:
     lag_s : age of the estimate relative to the last sample (window centre plus averaging
         memory) [s]; a tau moving at rate r is seen as tau - r lag_s.
     check : why the frame gave no estimate (k = 0), or OK.
-    cleaned : the peaks were picked with each higher peak's kernel removed (no sidelobes).
+    cleaned : the peaks were picked with each higher peak's lobe removed (no sidelobes).
     """
 
     taus: FloatArray
@@ -134,7 +134,7 @@ class GccPhat:
             self._cos = np.ascontiguousarray(basis[:, 0::2])
             self._msin = np.ascontiguousarray(basis[:, 1::2])
         self._reach = reach
-        kx, kv, kd = kernel_tables(self._omega, reach)
+        kx, kv, kd = lobe_tables(self._omega, reach)
         k2 = -float(np.mean(self._omega**2))  # K''(0)
         self._joint = JointRefiner(kx, kv, kd, k2, reach, self.sample_rate)
         self._alpha = 10.0 / (max_tau * sample_rate)
@@ -142,9 +142,9 @@ class GccPhat:
         self._block_reach = int(np.ceil(self._min_sep)) - 1
         self._clean = config.clean_sidelobes and config.weighting is Weighting.PHAT
         offsets = np.arange(-(self.lags.size - 1), self.lags.size) * (self.lags[1] - self.lags[0])
-        self._grid_kernel = np.interp(offsets, kx, kv)  # K(m step), m = -(L-1)..L-1
+        self._grid_lobe = np.interp(offsets, kx, kv)  # K(m step), m = -(L-1)..L-1
         self._step = float(self.lags[1] - self.lags[0])
-        self._subgrid = SubGridKernel(kx, kv, self._step, config.clean_subgrid_height)
+        self._subgrid = SubGridLobe(kx, kv, self._step, config.clean_subgrid_height)
         warm_up()  # compiled (or loaded) here, not at the first hop of a real-time loop
         self._gv = np.empty(2 * sel.size, dtype=np.float32)
         self._avg: npt.NDArray[np.complex64] | None = None
@@ -308,7 +308,7 @@ class GccPhat:
         if not self._clean:
             return None
         cfg, sub = self.config, self._subgrid
-        return PeakTables(self._grid_kernel, cfg.max_peaks, float(cfg.min_relative_height),
+        return PeakTables(self._grid_lobe, cfg.max_peaks, float(cfg.min_relative_height),
                           max(self._block_reach, 1), sub.kx, sub.kv, sub.step_s,
                           float(sub.min_height), self._half_basis, self._omega, self._edges,
                           self._band_scale, self.lags, float(self._reach))
@@ -319,7 +319,7 @@ class GccPhat:
 
     def deflate(self, taus: FloatArray, heights: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Joint refinement of the peaks known to be sources (``service.dsp.joint``): remove
-        the bias that each one's kernel puts on the others. PHAT only; other weightings are
+        the bias that each one's lobe puts on the others. PHAT only; other weightings are
         returned unchanged. taus (k,) [s], heights (k,) -> refined taus (k,) [s], amplitudes.
         """
         if self.config.weighting is not Weighting.PHAT:
@@ -365,7 +365,7 @@ class GccPhat:
         """Indices of local maxima, highest first, min separation and relative height applied."""
         cfg = self.config
         if self._clean:
-            return pick_clean(curve, self._grid_kernel, cfg.max_peaks, cfg.min_relative_height,
+            return pick_clean(curve, self._grid_lobe, cfg.max_peaks, cfg.min_relative_height,
                               max(self._block_reach, 1), self._subgrid)
         return pick_maxima(curve, cfg.max_peaks, cfg.min_relative_height, self._min_sep,
                            self._block_reach)

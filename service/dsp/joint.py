@@ -1,12 +1,12 @@
-"""Joint refinement of PHAT peaks known to be sources: remove the bias each kernel puts on the
+"""Joint refinement of PHAT peaks known to be sources: remove the bias each lobe puts on the
 others.
 
 With G = <X2 X1*> / <|X1||X2|>, sources at lags tau_q give R(tau) ~ sum_q a_q K(tau - tau_q),
-K(x) = mean_k cos(w_k x) (``service.dsp.kernel``). The amplitudes solve K(tau_p - tau_q) a =
+K(x) = mean_k cos(w_k x) (``service.dsp.lobe``). The amplitudes solve K(tau_p - tau_q) a =
 heights; each observed peak then moves to where its own term alone would peak:
 tau_p = obs_p + sum_{q != p} a_q K'(obs_p - tau_q) / (a_p K''(0)).
 
-The kernel is looked up by linear interpolation of its uniform table and the small system
+The lobe is looked up by linear interpolation of its uniform table and the small system
 solved by elimination, in one compiled call (``compiled.joint_refine``): for two to six peaks
 the cost was that of the Python around the arithmetic.
 """
@@ -29,7 +29,7 @@ _MAX_SHIFT_SAMPLES = 0.25  # sidelobe biases are a fraction of a sample
 
 class JointTables(NamedTuple):
     """``joint_refine``'s arguments after the peaks, as one argument of compiled callers
-    (``JointRefiner.tables``): the kernel tables kv, kd on x0 + i / per [s], k2 [1/s^2], the
+    (``JointRefiner.tables``): the lobe tables kv, kd on x0 + i / per [s], k2 [1/s^2], the
     reach and the largest shift [s], the sample rate [Hz], the smallest gap [samples] and the
     passes."""
 
@@ -48,7 +48,7 @@ class JointTables(NamedTuple):
 class JointRefiner:
     """Joint refinement for one front-end's band and lag reach.
 
-    kx (m,) uniform lags [s], kv (m,) K(kx), kd (m,) K'(kx) [1/s]: the shared kernel tables;
+    kx (m,) uniform lags [s], kv (m,) K(kx), kd (m,) K'(kx) [1/s]: the shared lobe tables;
     k2 = K''(0) [1/s^2]; reach [s]: refined lags are clamped to +-reach.
     """
 
@@ -63,7 +63,7 @@ class JointRefiner:
         self._cap = _MAX_SHIFT_SAMPLES / sample_rate
 
     def tables(self) -> JointTables:
-        """What ``refine`` passes to the kernel besides the peaks."""
+        """What ``refine`` passes to the compiled refinement besides the peaks."""
         return JointTables(self._x0, self._per_s, self._kv, self._kd, self._k2, self._reach,
                            self._cap, self._rate, _MIN_GAP_SAMPLES, _PASSES)
 

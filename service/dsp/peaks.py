@@ -47,8 +47,8 @@ def pick_maxima(
 
 
 @dataclass(frozen=True)
-class SubGridKernel:
-    """The kernel K on a fine table (kx [s], kv), the lag-grid step [s], and the height from
+class SubGridLobe:
+    """The lobe K on a fine table (kx [s], kv), the lag-grid step [s], and the height from
     which CLEAN removes a peak at its parabola-refined lag and height instead of its grid
     point: a loud peak off the grid otherwise leaves ~7 % of itself beside it, enough to hide
     a source 50 times weaker."""
@@ -59,23 +59,23 @@ class SubGridKernel:
     min_height: float
 
 
-_NO_SUBGRID = SubGridKernel(np.array([-1.0, 1.0]), np.zeros(2), 1.0, np.inf)
+_NO_SUBGRID = SubGridLobe(np.array([-1.0, 1.0]), np.zeros(2), 1.0, np.inf)
 
 
 def pick_clean(
-    curve: FloatArray, grid_kernel: FloatArray, max_peaks: int, min_relative: float,
-    block_reach: int, subgrid: SubGridKernel | None = None,
+    curve: FloatArray, grid_lobe: FloatArray, max_peaks: int, min_relative: float,
+    block_reach: int, subgrid: SubGridLobe | None = None,
 ) -> npt.NDArray[np.intp]:
-    """CLEAN: take the highest local maximum, subtract its height times the kernel
+    """CLEAN: take the highest local maximum, subtract its height times the lobe
     K(lag - lag_peak) from the curve, repeat. A loud source's sidelobes (up to ~0.12 of its
     height) go with it, and a weak source beside it stays visible. Peaks at least
-    ``subgrid.min_height`` high are removed at their refined lag (``SubGridKernel``).
+    ``subgrid.min_height`` high are removed at their refined lag (``SubGridLobe``).
     Compiled (``compiled.clean_pick``): the passes over the grid are its whole cost.
 
-    grid_kernel : (2 n_lags - 1,) K(m step) for m = -(n_lags - 1) ... n_lags - 1.
+    grid_lobe : (2 n_lags - 1,) K(m step) for m = -(n_lags - 1) ... n_lags - 1.
     """
     sub = subgrid if subgrid is not None else _NO_SUBGRID
-    return clean_pick(np.ascontiguousarray(curve, dtype=np.float64), grid_kernel, max_peaks,
+    return clean_pick(np.ascontiguousarray(curve, dtype=np.float64), grid_lobe, max_peaks,
                       min_relative, block_reach, sub.kx, sub.kv, sub.step_s, sub.min_height)
 
 
@@ -83,14 +83,14 @@ class PeakTables(NamedTuple):
     """What CLEAN (``pick_clean``) and the Newton refinement (``compiled.refine_peaks``) of one
     PHAT front-end read, as one argument of compiled callers (``GccPhat.peak_tables``).
 
-    grid_kernel (2 L - 1,) K(m step); max_peaks; min_relative; block_reach [grid steps];
-    kx [s], kv (m,) the fine kernel table and step_s [s], min_height: ``SubGridKernel``;
+    grid_lobe (2 L - 1,) K(m step); max_peaks; min_relative; block_reach [grid steps];
+    kx [s], kv (m,) the fine lobe table and step_s [s], min_height: ``SubGridLobe``;
     half_basis (h, 2 n) float32 the lag basis of the lags >= 0; omega (n,) [rad/s];
     band_starts (n_bands,), band_scale (n_bands,): the signature bands; lags (L,) [s] the grid;
     reach [s] the refined lags' bound.
     """
 
-    grid_kernel: FloatArray
+    grid_lobe: FloatArray
     max_peaks: int
     min_relative: float
     block_reach: int

@@ -31,7 +31,7 @@ ABSURD_VARIANCE = 1e6
 
 
 class CheckLimits(NamedTuple):
-    """``check_frame``'s thresholds as the kernel takes them: clip level [FS], the silence
+    """``check_frame``'s thresholds as the compiled check takes them: clip level [FS], the silence
     floor as a variance [FS^2], and the clipped samples allowed in a segment of ``n`` frames."""
 
     clip_level: float
@@ -147,7 +147,7 @@ class RingCheck:
 
 
 def warm_up() -> None:
-    """Compile (or load from the cache) the kernel for the ring's types."""
+    """Compile (or load from the cache) the compiled check for the ring's types."""
     out = np.zeros((2, 3), dtype=np.float32)
     check_and_window(np.ones((4, 2), dtype=np.float32), 1, 3, 0.99, 1e-8, 1, ABSURD_VARIANCE,
                      np.ones(3, dtype=np.float32), out, True)

@@ -49,7 +49,7 @@ class TrackerConfig(BaseModel):
     min_relative_height: float = Field(
         0.15, ge=0.0, le=1.0,
         description="... and so are peaks lower than this fraction of the hop's highest: a "
-        "strong source's kernel sidelobes reach ~0.12 of its peak [1]",
+        "strong source's sidelobes reach ~0.12 of its peak [1]",
     )
     min_relative_height_cleaned: float = Field(
         0.03, ge=0.0, le=1.0,
@@ -80,7 +80,7 @@ class TrackerConfig(BaseModel):
     )
     joint_refinement: bool = Field(
         True, description="refine the peaks given to tracks jointly, removing the bias each "
-        "source's correlation kernel puts on the others",
+        "source's correlation lobe puts on the others",
     )
     likelihood_cost: bool = Field(
         True, description="assignment cost y^2/S + ln(S/S_best) (the Gaussian negative "
@@ -115,7 +115,7 @@ class TrackerConfig(BaseModel):
     reacquire_relative: float = Field(
         0.25, ge=0.0, le=1.0,
         description="... and at least this fraction of the hop's highest peak (a strong "
-        "source's kernel sidelobes reach ~0.12 of it) [1]",
+        "source's sidelobes reach ~0.12 of it) [1]",
     )
     teach_max_jump_samples: float = Field(
         0.25, ge=0.0,

@@ -124,7 +124,7 @@ def test_bad_frames_give_no_estimate(spoil: str, expected: FrameCheck) -> None:
 
 
 def test_joint_refinement_removes_the_mutual_sidelobe_bias() -> None:
-    taus = np.array([-120e-6, 40e-6, 200e-6])  # 2.6 samples apart: kernels pull on each other
+    taus = np.array([-120e-6, 40e-6, 200e-6])  # 2.6 samples apart: lobes pull on each other
     gcc = GccPhat(GccPhatConfig(), FS, MICS.max_tau)
     x = delayed_pair(list(taus), 2048 * 12, seed=11, snr_db=30.0)
     for k in range(0, x.shape[0] - 2048 + 1, 512):
@@ -157,7 +157,7 @@ def test_clean_removes_the_sidelobes_that_outrank_a_weak_source() -> None:
     """A source 4x quieter in amplitude (16x in power, like 0.6 m vs 2.3 m away) peaks at ~1/15
     of the loud one, below the loud one's sidelobes (~0.12). Plain picking returns those
     sidelobes ranked above it (so a tracker must ignore low peaks); CLEAN (each found peak's
-    kernel removed before the next is picked) returns only the two sources."""
+    lobe removed before the next is picked) returns only the two sources."""
     loud, weak = 4.3 / FS, -7.9 / FS  # 269 us and -494 us
     x = _weighted_pair([loud, weak], [1.0, 0.25], 2048 * 8, seed=3)
     results = {}
@@ -174,7 +174,7 @@ def test_clean_removes_the_sidelobes_that_outrank_a_weak_source() -> None:
     assert len(sidelobes) >= 3, plain  # the sidelobes outrank the weak source
     cleaned = results[True].taus
     assert cleaned.size == 2, cleaned
-    # the weak lag is refined on the original curve, where the loud source's kernel tail
+    # the weak lag is refined on the original curve, where the loud source's lobe tail
     # bends it: within a grid step (15.6 us); the joint refinement then removes that bias
     assert abs(cleaned[1] - weak) < 15.6e-6
     refined, _ = GccPhat(GccPhatConfig(), FS, MICS.max_tau).deflate(cleaned, results[True].heights)

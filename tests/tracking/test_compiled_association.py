@@ -4,20 +4,22 @@ import numpy as np
 import pytest
 from scipy.optimize import linear_sum_assignment
 
-from service.tracking.compiled import (
+from service.tracking.association import (
     FORBIDDEN,
-    AssociationLimits,
-    associate_peaks,
+    associate_shared,
     gated_assignment,
     min_cost_assignment,
 )
+from service.tracking.config import TrackerConfig
+from service.tracking.tracks import COASTING, LOST, N_COLUMNS, P00, STARTED, STATE, TAU, parameters
 
-LIMITS = AssociationLimits(
-    min_height=0.02, relative_height=0.1, measurement_std_s=5e-6, full_confidence_height=0.3,
-    gate_sigmas=4.0, gate_min_s=20e-6, gate_max_s=60e-6, signature_weight=0.0,
-    min_separation_s=60e-6, merge_separation_s=10e-6, reacquire_height=0.08,
-    reacquire_relative=0.5,
+CONFIG = TrackerConfig(
+    min_height=0.02, min_relative_height=0.1, min_relative_height_cleaned=0.1,
+    measurement_std_s=5e-6, full_confidence_height=0.3, gate_sigmas=4.0, gate_min_s=20e-6,
+    gate_max_s=60e-6, signature_weight=0.0, merge_separation_s=10e-6, reacquire_height=0.08,
+    reacquire_relative=0.5, likelihood_cost=True,
 )
+PAR = parameters(CONFIG, 1e-3, 60e-6)  # reach [s], the minimum peak separation [s]
 NO_PROFILES = np.zeros((0, 4))
 
 
@@ -55,10 +57,13 @@ def test_contended_peaks_follow_the_augmented_problem() -> None:
 
 def _associate(taus, heights, tau, started, live, u=None):
     n = len(tau)
-    return associate_peaks(
-        np.array(taus), np.array(heights), np.zeros((len(taus), 4)), 0.05, np.array(tau),
-        np.full(n, (4e-6) ** 2), np.array(started), np.array(live),
-        np.zeros(n) if u is None else np.array(u), NO_PROFILES, LIMITS, True,
+    tracks = np.zeros((n, N_COLUMNS))
+    tracks[:, TAU], tracks[:, P00] = tau, (4e-6) ** 2
+    tracks[:, STARTED] = started
+    tracks[:, STATE] = np.where(live, COASTING, LOST)
+    return associate_shared(
+        tracks, np.zeros(n) if u is None else np.array(u), np.array(taus), np.array(heights),
+        np.zeros((len(taus), 4)), 0.05, True, NO_PROFILES, PAR,
     ).tolist()
 
 

@@ -2,7 +2,7 @@
 
 At the Fig. 4 start (3.93, 2.21, 1 deg) S1 is 0.6 m from the microphones and S3 2.3 m: S3's
 GCC peak is ~1/18 of S1's, below S1's sidelobes. Before the front-end removed each found
-peak's kernel (CLEAN) and the tracker lowered its relative floor for cleaned peaks, S3 was
+peak's lobe (CLEAN) and the tracker lowered its relative floor for cleaned peaks, S3 was
 never tracked once all sources played, and the supervisor held the robot for the whole run.
 """
 
@@ -48,4 +48,4 @@ def test_weak_source_is_tracked_only_with_clean_sidelobes(clean: bool) -> None:
         return
     assert states == [TrackState.TRACKING] * 3
     errors = np.abs(last.taus() - true)
-    assert np.all(errors < 20e-6), errors * 1e6  # S3 carries S1's kernel tail: ~10 us
+    assert np.all(errors < 20e-6), errors * 1e6  # S3 carries S1's lobe tail: ~10 us
