@@ -1,12 +1,13 @@
 """The compiled tracking hop against the Python reference (``tests.reference.tracking``).
 
-Tolerances: tau within 0.1 us, its std within 1 ns, confidence within 1e-9, states (and so
-the identity each track keeps) equal.
+Tolerances: tau within 0.1 us, its std within 1 ns, confidence within 1e-9, states equal; on
+the streamed scenes, the true source nearest each track (its identity) equal too.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -143,9 +144,18 @@ def _identity(taus: tuple[float, ...], gcc: GccPhat, fs: int) -> Identity:
     return Identity(sources, tuple(gcc.band_centres_hz().tolist()), fs, D)
 
 
+def _identities(sources: list[SourceTdoa] | tuple[SourceTdoa, ...],
+                truth: np.ndarray) -> list[int]:
+    """The true source (index into ``truth`` (n,) [s]) nearest each track's tau."""
+    return [int(np.argmin(np.abs(truth - s.tau_s))) for s in sources]
+
+
 def _compare_streams(cfg: TdoaConfig, fs: int, x: np.ndarray, taus: tuple[float, ...],
-                     rate_of: callable) -> TdoaTracker:
-    """The tracker's hops (their fused path) against the reference's, hop-sized blocks."""
+                     rate_of: Callable[[float], np.ndarray | None],
+                     truth_of: Callable[[float], np.ndarray] | None = None) -> TdoaTracker:
+    """The tracker's hops (their fused path) against the reference's, hop-sized blocks; with
+    ``truth_of`` (the true taus (n,) [s] at a time [s]) the identities of the tracking hops
+    are compared too."""
     tracker = TdoaTracker(cfg, len(taus), D, fs)
     identity = _identity(taus, tracker.front_end, fs)
     tracker.load_identity(identity)
@@ -160,27 +170,47 @@ def _compare_streams(cfg: TdoaConfig, fs: int, x: np.ndarray, taus: tuple[float,
         dt = 0.0 if last is None else hop / fs
         want = reference.hop(x[end - frame : end], rate, dt)
         _assert_close(list(got[0].sources), want)
+        if truth_of is not None:
+            truth = truth_of(end / fs)
+            assert _identities(got[0].sources, truth) == _identities(want, truth)
         compared, last = compared + 1, end
     assert compared > 20
     return tracker
 
 
-def test_the_fused_hop_of_crossing_sources_follows_the_reference(mix) -> None:
-    """16 kHz, the lag curve by the basis product (one compiled call a hop); the array
-    rotates with the motion given: rate hints, crossing (merged) tracks, joint refinement."""
-    omega, a = math.radians(40.0), D / 343.0
-    beta0 = (math.radians(50.0), math.radians(-10.0), math.radians(120.0))
+SCENES = [  # (n sources, their bearings at t = 0 [deg], the array's turn rate [deg/s], seed)
+    (1, (50.0,), 0.0, 31),
+    (2, (50.0, -40.0), 0.0, 32),
+    (3, (50.0, -10.0, 120.0), 0.0, 33),
+    (1, (70.0,), 40.0, 34),
+    (2, (20.0, -30.0), 40.0, 35),
+    (3, (50.0, -10.0, 120.0), 40.0, 21),
+]
 
-    def tau_fn(b0: float):
-        return lambda t: a * np.cos(b0 - omega * t)
 
-    x = mix([tau_fn(b) for b in beta0], int(2.5 * FS), seed=21)
+@pytest.mark.parametrize(("n", "bearings", "turn", "seed"), SCENES)
+def test_the_fused_hop_follows_the_reference_on_a_scene(mix, n: int, bearings: tuple[float, ...],
+                                                        turn: float, seed: int) -> None:
+    """16 kHz, the lag curve by the basis product (one compiled call a hop): 1-3 sources,
+    the array still (commanded still) or turning with the motion given (rate hints, crossing
+    and merged tracks), joint refinement; the identities equal at every hop."""
+    omega, a = math.radians(turn), D / 343.0
+    beta0 = [math.radians(b) for b in bearings]
+    assert len(beta0) == n
+
+    def truth_of(t: float) -> np.ndarray:
+        return np.array([a * math.cos(b - omega * t) for b in beta0])
 
     def rate_of(t: float) -> np.ndarray:
         return np.array([a * omega * math.sin(b - omega * t) for b in beta0])
 
-    taus = tuple(float(tau_fn(b)(np.zeros(1))[0]) for b in beta0)
-    tracker = _compare_streams(TdoaConfig(), FS, x, taus, rate_of)
+    if turn:
+        sources = [(lambda t, b=b: a * np.cos(b - omega * t)) for b in beta0]
+    else:
+        sources = [float(tau) for tau in truth_of(0.0)]
+    x = mix(sources, int(2.5 * FS), seed=seed)
+    taus = tuple(truth_of(0.0).tolist())
+    tracker = _compare_streams(TdoaConfig(), FS, x, taus, rate_of, truth_of)
     assert not tracker.front_end.curve_by_fft
 
 
@@ -195,6 +225,6 @@ def test_the_fused_hop_at_48_khz_follows_the_reference(backend: str) -> None:
     def rate_of(t: float) -> np.ndarray | None:
         return None if t < 0.8 else np.zeros(len(taus))
 
-    tracker = _compare_streams(cfg, fs, x, taus, rate_of)
+    tracker = _compare_streams(cfg, fs, x, taus, rate_of, lambda t: np.array(taus))
     if backend == "scipy":
         assert not tracker.front_end.curve_by_fft
