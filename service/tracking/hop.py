@@ -11,10 +11,10 @@ playing alone. Tracks and settings as in ``tracks``; a message row is (tau [s], 
 confidence, state code).
 
 The compiled functions take plain arrays and numbers: a hop's Python boxes a few arrays, not a
-dozen objects (with three or four tracks the Python around the arithmetic once cost more than
+dozen objects (with three or four tracks, Python around the arithmetic would cost more than
 the front-end's lag curve). The joint refinement's and the peak picking's tables come as
-trailing arguments, one each (numba types a tuple argument in Python: a namedtuple of arrays
-cost ~8 us a call, its fields ~1.5).
+trailing arguments, one each: numba types a tuple argument in Python on every call, which
+costs several times more for a namedtuple of arrays than for its fields passed one by one.
 """
 
 from __future__ import annotations
