@@ -83,12 +83,19 @@ class SourceTdoa:
         track carries its last value and confidence 0).
     std_s : standard deviation of tau [s].
     confidence : in [0, 1].
+    nis : normalised innovation squared y^2 / S of this hop's Kalman update [1], chi-square
+        with 1 dof when the track follows its source; -1 when the track took no peak.
+    mismatch : 1 - cosine between the band coherence of the peak it took and the source's
+        learned signature, in [0, 1]; -1 when it took none or the sources have no signatures.
+    (-1, not NaN: messages compare equal when their values are.)
     """
 
     tau_s: float
     std_s: float
     confidence: float
     state: TrackState
+    nis: float = -1.0
+    mismatch: float = -1.0
 
 
 @quick_init  # built every hop

@@ -28,7 +28,7 @@ from service.pipeline.pipeline import ServicePipeline
 from service.pipeline.servo import ServoStage
 from service.pipeline.supervisor import Supervisor
 from service.sources.base import FrameSource
-from service.tracking import TdoaTracker
+from service.tracking import Identity, TdoaTracker
 from service.tracking.config import AssociationMode
 from service.tracking.identification import taught_tau_star_of
 from service.tracking.phases import HopSegments, IdentificationPhases
@@ -89,8 +89,9 @@ def build_pipeline(
     servo = ServoStage(
         law, Supervisor(config.supervisor), mics.mounting(), mics.base_model, distance
     )
+    taught = Identity.from_dict(home.identity) if home.identity else None
     return ServicePipeline(tracker, servo, identify_seconds,
-                           identify_gap_s=config.identification.gap_s)
+                           identify_gap_s=config.identification.gap_s, taught=taught)
 
 
 def home_condition_number(config: ServiceConfig, tau_star: FloatArray) -> float:

@@ -18,8 +18,11 @@ import numpy as np
 from service.control.distance import DistanceEstimator
 from service.control.features import TdoaFeatures
 from service.messages import AudioBlock, TdoaTracks, TrackState, Twist2D
+from service.pipeline.integrity import IntegrityMonitor
 from service.pipeline.servo import ServoOutput, ServoStage, untrusted_clamped
-from service.tracking import TdoaTracker
+from service.pipeline.supervisor import HoldReason
+from service.tracking import Identity, TdoaTracker
+from service.tracking.identification import check_same_sources
 from service.tracking.phases import HopSegments, IdentificationPhases
 from service.values import quick_init
 
@@ -84,7 +87,10 @@ class ServicePipeline:
         identify_seconds: float | None,
         distance_estimator: DistanceEstimator | None = None,
         identify_gap_s: float = 0.0,
+        taught: Identity | None = None,
     ) -> None:
+        """``taught``: the home's identity, which the sources identified now must match
+        (``identification.check_same_sources``; None: not checked)."""
         self.tracker = tracker
         self.servo = servo
         self._phases = (
@@ -93,12 +99,16 @@ class ServicePipeline:
             else IdentificationPhases(tracker, identify_seconds, identify_gap_s)
         )
         self._segments = HopSegments.of(tracker) if self._phases is None else self._phases.segments
+        self._taught = taught if self._phases is not None else None
         self._estimator = distance_estimator
         self._identifying: int | None = None
         self._tau_rate: np.ndarray | None = None
         self._last_u = np.zeros(3)
         self._last_time: float | None = None
         self._last_tracks: TdoaTracks | None = None
+        checks = servo.supervisor.config.integrity
+        self._integrity = IntegrityMonitor(checks, servo.law.interaction.desired_matrix) \
+            if checks.enabled else None
 
     @property
     def identified(self) -> bool:
@@ -117,6 +127,9 @@ class ServicePipeline:
     def _push_piece(self, block: AudioBlock) -> list[HopResult]:
         if self._phases is not None:
             self._identifying = self._phases.advance(block)
+            if self._taught is not None and self._phases.done:
+                check_same_sources(self.tracker.identity_or_raise(), self._taught)
+                self._taught = None
         started = time.perf_counter()
         all_tracks = self.tracker.push(
             block, None if self._identifying is not None else self._tau_rate
@@ -145,11 +158,21 @@ class ServicePipeline:
             out = self.servo.identifying(tracks.time_s)
         else:
             self._update_distances(tracks)
-            out = self.servo.process(tracks)
+            out = self._checked_servo(tracks)
             self._tau_rate = out.tau_rate
             self._last_u = out.command.u if out.decision.may_move and out.command else np.zeros(3)
         servo_s = time.perf_counter() - started
         return HopResult(tracks, out, tracker_s, servo_s, self._identifying, arrival_s)
+
+    def _checked_servo(self, tracks: TdoaTracks) -> ServoOutput:
+        """The servo stage's output, or HOLD ``integrity`` naming the sources while any fails
+        the integrity monitor, given the tau rates and the velocity commanded since the last
+        hop."""
+        if self._integrity is not None:
+            verdict = self._integrity.check(tracks, self._tau_rate, self._last_u)
+            if not verdict.ok:
+                return self.servo.hold(tracks.time_s, HoldReason.INTEGRITY, verdict.detail())
+        return self.servo.process(tracks)
 
     def _update_distances(self, tracks: TdoaTracks) -> None:
         if self._estimator is None:

@@ -1,7 +1,8 @@
 """The supervisor: decides, hop by hop, whether the robot may move.
 
 States: IDENTIFYING (sources playing in succession), SERVOING, HOLD (a feature is lost, the
-confidence is too low, the task is ill-conditioned, the audio failed, or the law refused ->
+confidence is too low, a track failed the integrity monitor (``pipeline.integrity``), the task
+is ill-conditioned, the audio failed, or the law refused ->
 zero twist, with the reason; one feature short, after ``partial_after_s`` the others servo
 for up to ``partial_task_s``), CONVERGED (error under a threshold for a while -> zero twist),
 FAULT (the source ended or cannot be reopened -> zero twist until the process exits).
@@ -14,6 +15,7 @@ from dataclasses import dataclass
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from service.pipeline.integrity import IntegrityConfig
 from service.values import quick_init
 
 
@@ -39,6 +41,7 @@ class HoldReason(enum.Enum):
     END_OF_STREAM = "end_of_stream"
     SOURCE_FAILED = "source_failed"
     PIPELINE_FAILED = "pipeline_failed"  # a stage raised (e.g. identification heard nothing)
+    INTEGRITY = "integrity"  # a track failed the integrity monitor (the detail names it)
     STOPPED = "stopped"
 
 
@@ -83,6 +86,9 @@ class SupervisorConfig(BaseModel):
     )
     publish_rate_hz: float = Field(
         20.0, gt=0, le=1000, description="twist publication rate, zeros included [Hz]"
+    )
+    integrity: IntegrityConfig = Field(
+        IntegrityConfig(), description="the integrity monitor's tests (pipeline.integrity)"
     )
     warm_lead_s: float = Field(
         0.002,

@@ -8,7 +8,7 @@ refinement on a lag curve, and ``average_and_track`` after the front-end's avera
 curve too (the basis product): with a PHAT front-end with CLEAN a whole hop is then one
 compiled call after the FFT (``TdoaTracker``). ``identification_hop`` is the hop of a source
 playing alone. Tracks and settings as in ``tracks``; a message row is (tau [s], std [s],
-confidence, state code).
+confidence, state code, NIS, signature mismatch) (``tracks.message``).
 
 The compiled functions take plain arrays and numbers: a hop's Python boxes a few arrays, not a
 dozen objects (with three or four tracks, Python around the arithmetic would cost more than
@@ -31,14 +31,21 @@ from service.dsp.compiled import warm_up as compiled_warm_up
 from service.dsp.joint import JointTables
 from service.dsp.peaks import PeakTables
 from service.dsp.ring_check import warm_up as check_warm_up
-from service.tracking.association import associate_banded, associate_shared, merged_and_heard
+from service.tracking.association import (
+    associate_banded,
+    associate_shared,
+    merged_and_heard,
+    signature_mismatch,
+)
 from service.tracking.config import TrackerConfig
 from service.tracking.tracks import (
     BIAS,
     INFLATION,
     INIT_STD,
     INTERFERENCE_SEP,
+    MISMATCH,
     N_COLUMNS,
+    N_MESSAGE,
     coast,
     is_live,
     message,
@@ -103,6 +110,9 @@ def _track(tracks: FloatArray, dt: float, rate: FloatArray, valid: bool, taus: F
             inflation = par[INFLATION] if crowded[i] else 1.0
             conf = update(tracks[i], z[count], heights[picks[i]], lag_s, u[i], inflation,
                           4.0 * par[INIT_STD], par)
+            if profiles.shape[0]:
+                j = picks[i]
+                tracks[i, MISMATCH] = signature_mismatch(bands[j:j + 1], profiles[i:i + 1])[0, 0]
             count += 1
         else:
             conf = coast(tracks[i], merged[i], valid, par)
@@ -122,7 +132,8 @@ def track_hop(tracks: FloatArray, dt: float, rate: FloatArray, valid: bool, taus
     take any (``associate_shared``, ``profiles`` (n, n_bands) or empty: the signatures);
     ``cleaned``: CLEAN picked them. ``joint``: the picked peaks are refined jointly with the
     front-end's ``joint_tables`` (``dsp.joint.JointTables``' fields) when two or more. The
-    messages' values go to ``out`` (n, 4)."""
+    messages' values go to ``out`` (n, N_MESSAGE); a track's signature mismatch is that of the
+    peak it took against its own profile (NaN without ``profiles``)."""
     _track(tracks, dt, rate, valid, taus, heights, bands, owner, banded, lag_s, cleaned,
            profiles, par, out, joint, joint_tables)
 
@@ -181,7 +192,7 @@ def warm_up() -> None:
     compiled_warm_up()
     check_warm_up()
     par = parameters(TrackerConfig(), 6e-4, 1.25e-4)
-    tracks, out, rate = np.zeros((2, N_COLUMNS)), np.zeros((2, 4)), np.zeros(2)
+    tracks, out, rate = np.zeros((2, N_COLUMNS)), np.zeros((2, N_MESSAGE)), np.zeros(2)
     taus, heights, bands = np.array([1e-4, -2e-4]), np.array([0.5, 0.2]), np.zeros((2, 3))
     table = np.linspace(-1.0, 1.0, 9)
     joint = JointTables(-1.0, 4.0, np.cos(table), -np.sin(table), -1.0, 1.0, 1e-5, 16000.0,

@@ -14,7 +14,7 @@ import numpy as np
 import numpy.typing as npt
 
 from service.dsp.gcc_phat import GccResult
-from service.errors import AuralServoError
+from service.errors import AuralServoError, ConfigError
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -23,6 +23,19 @@ FORMAT_VERSION = 1
 
 class IdentificationError(AuralServoError, ValueError):
     """The identification phase cannot produce a usable identity (no valid hop, bad data)."""
+
+
+class ScheduleError(IdentificationError):
+    """The identification schedule does not fit the audio: a slot heard a source that another
+    slot heard, or none at all."""
+
+
+class SpacingError(ConfigError):
+    """The microphone spacing is contradicted by the measured delays (|tau| > d / c)."""
+
+
+class SignatureError(IdentificationError):
+    """The sources identified now are not those the home was taught with."""
 
 
 @dataclass(frozen=True)
@@ -110,6 +123,7 @@ class IdentificationAccumulator:
         self._settle = settle_hops
         self._seen = 0
         self._peaks: list[FloatArray] = []  # each hop's, highest first
+        self._heights: list[float] = []  # each hop's highest peak's [1]
         self._power: list[np.ndarray] = []
 
     def add(self, result: GccResult) -> None:
@@ -120,17 +134,26 @@ class IdentificationAccumulator:
         if self._seen <= self._settle:
             return
         self._peaks.append(np.array(result.taus, dtype=float))
+        self._heights.append(float(result.heights[0]))
         self._power.append(result.band_power)
 
-    def finish(self, index: int, onset_tau_s: float | None = None,
-               match_s: float = 0.0) -> SourceIdentity:
+    def finish(self, index: int, onset_tau_s: float | None = None, match_s: float = 0.0,
+               min_height: float = 0.0) -> SourceIdentity:
         """The identity of source ``index``: the median of the hops' highest peaks over the
         second half of the phase, or, given the onset TDOA [s], of each hop's peak nearest
         to it within ``match_s`` [s] (the onset TDOA itself when no hop has one: the
         detector only gives a coherent onset at the expected time). Raises
-        IdentificationError without valid hops."""
+        IdentificationError without valid hops, ScheduleError when the median highest peak
+        is under ``min_height`` (the slot holds no source, only noise)."""
         if not self._peaks:
             raise IdentificationError(f"source {index}: no usable hop during its identification")
+        height = float(np.median(self._heights))
+        if height < min_height:
+            raise ScheduleError(
+                f"identification slot {index + 1} holds no source (its GCC peaks reach "
+                f"{height:.3f}, under tdoa.tracker.min_height {min_height:g}): the schedule "
+                "does not fit the audio"
+            )
         chosen = [float(p[0]) for p in self._peaks]
         if onset_tau_s is not None:
             near = [_nearest(p, onset_tau_s) for p in self._peaks]
@@ -141,6 +164,59 @@ class IdentificationAccumulator:
         spread = float(1.4826 * np.median(np.abs(taus - tau)))
         power = np.mean(self._power, axis=0)
         return SourceIdentity(tau, max(spread, 1e-6), tuple(float(p) for p in power), len(taus))
+
+
+def check_slot(learned: list[SourceIdentity | None], index: int, reach_s: float,
+               max_tau_s: float, min_separation_s: float) -> None:
+    """Refuse source ``index``'s identity ``learned[index]`` when it contradicts the
+    configuration: identified beyond the pair's d / c = ``max_tau_s`` [s] by more than
+    half the margin to the search reach ``reach_s`` [s] (SpacingError: the spacing is
+    wrong), or within ``min_separation_s`` [s] of a source identified in another slot
+    (ScheduleError: the same source played in both, the slots do not fit the recording's,
+    or two sources stand in one direction, which the tracker cannot tell apart)."""
+    me = learned[index]
+    assert me is not None
+    limit = max_tau_s + 0.5 * (reach_s - max_tau_s)
+    if abs(me.tau_s) > limit:
+        raise SpacingError(
+            f"source {index + 1} was identified at tau = {me.tau_s * 1e6:.1f} us, beyond "
+            f"d / c = {max_tau_s * 1e6:.1f} us: the microphones are farther apart than "
+            "microphones.spacing_m (or --spacing) says"
+        )
+    for j, other in enumerate(learned):
+        if j == index or other is None or abs(other.tau_s - me.tau_s) >= min_separation_s:
+            continue
+        raise ScheduleError(
+            f"identification slots {j + 1} and {index + 1} heard the same source (tau "
+            f"{other.tau_s * 1e6:.1f} and {me.tau_s * 1e6:.1f} us): the identification "
+            "schedule (seconds per source) does not fit the recording's, or two sources "
+            "stand in one direction"
+        )
+
+
+def check_same_sources(identified: Identity, taught: Identity, min_cosine: float = 0.9) -> None:
+    """Refuse (SignatureError) sources identified now that are not the ones ``taught`` (the
+    home's identity) names: source i's band amplitude spectrum (the square root of its band
+    powers) is compared with each taught source's by their cosine; it must reach
+    ``min_cosine`` with its own, and match no other taught source better by more than 0.02.
+    Sources of one spectrum (white noise) all match: the check then only refuses another
+    count of bands."""
+    new, old = np.sqrt(identified.band_power()), np.sqrt(taught.band_power())
+    if new.shape != old.shape:
+        raise SignatureError(
+            f"the home's identity has {old.shape[0]} sources in {old.shape[1]} bands, the one "
+            f"identified now {new.shape[0]} in {new.shape[1]}: teach the home again"
+        )
+    norm = np.linalg.norm(new, axis=1)[:, None] * np.linalg.norm(old, axis=1)[None, :]
+    cosine = new @ old.T / np.maximum(norm, 1e-30)
+    for i, row in enumerate(cosine):
+        best = int(np.argmax(row))
+        if row[i] < min_cosine or (best != i and row[best] - row[i] > 0.02):
+            raise SignatureError(
+                f"source {i + 1} identified now does not sound like the home's source {i + 1} "
+                f"(spectral cosine {row[i]:.2f}, {row[best]:.2f} with the home's source "
+                f"{best + 1}): the home was taught with other sources, or in another order"
+            )
 
 
 def _nearest(peaks: FloatArray, tau: float) -> float:

@@ -30,7 +30,7 @@ from service.dsp.config import Weighting
 from service.dsp.gcc_phat import VERDICTS, FrameCheck, GccPhat, GccResult
 from service.dsp.ring_buffer import RingBuffer
 from service.dsp.ring_check import OK, RingCheck
-from service.errors import ConfigError
+from service.errors import AuralServoError, ConfigError
 from service.geometry import SPEED_OF_SOUND, MicPair
 from service.messages import AudioBlock, SourceTdoa, TdoaTracks
 from service.tracking.association import expected_profiles
@@ -47,8 +47,18 @@ from service.tracking.identification import (
     IdentificationAccumulator,
     Identity,
     SourceIdentity,
+    check_slot,
 )
-from service.tracking.tracks import LOST, N_COLUMNS, STARTED, STATE, STATES, parameters, start
+from service.tracking.tracks import (
+    LOST,
+    N_COLUMNS,
+    N_MESSAGE,
+    STARTED,
+    STATE,
+    STATES,
+    parameters,
+    start,
+)
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -109,8 +119,8 @@ class TdoaTracker:
         warm_up()
         min_separation_s = self.config.gcc.min_peak_separation_samples / self.sample_rate
         self._par = parameters(tcfg, self._reach, min_separation_s)
-        self._out = np.zeros((self.n_sources, 4))  # the hop's messages (``hop``)
-        self._warm_out = np.zeros((self.n_sources, 4))
+        self._out = np.zeros((self.n_sources, N_MESSAGE))  # the hop's messages (``hop``)
+        self._warm_out = np.zeros((self.n_sources, N_MESSAGE))
         self._unknown = np.full(self.n_sources, np.nan)  # the rates of a push without any
         self._check = RingCheck(self._ring, self.config.gcc, gcc.window)
         self._banded = tcfg.mode is AssociationMode.BAND_CODED
@@ -143,7 +153,8 @@ class TdoaTracker:
         ``onset_tau_s`` [s], the TDOA of the source's onset (``tracking.onset``), picks the
         peak of its direct path among those of the hops (``tracker.onset_match_s``).
 
-        Raises IdentificationError if no usable hop was seen.
+        Raises IdentificationError if no usable hop was seen, ScheduleError or SpacingError
+        when the slot contradicts the configuration (``identification.check_slot``).
         """
         if self._identifying is None or self._accumulator is None:
             raise ConfigError("end_identification() without begin_identification()")
@@ -151,8 +162,15 @@ class TdoaTracker:
         self._identifying, self._accumulator = None, None
         self._gccs[0].reset()
         self._blind_until = self._ring.total_written + self.config.gcc.frame_length
-        learned = acc.finish(index, onset_tau_s, self.config.tracker.onset_match_s)
+        tcfg = self.config.tracker
+        learned = acc.finish(index, onset_tau_s, tcfg.onset_match_s, tcfg.min_height)
         self._learned[index] = learned
+        separation = self.config.gcc.min_peak_separation_samples / self.sample_rate
+        try:
+            check_slot(self._learned, index, self._reach, self.mics.max_tau, separation)
+        except AuralServoError:
+            self._learned[index] = None  # not an identity to track with
+            raise
         self._start_from(index, learned)
         if all(s is not None for s in self._learned):
             self._set_profiles(self.identity_or_raise())
@@ -364,8 +382,8 @@ class TdoaTracker:
 
     def _messages(self) -> tuple[SourceTdoa, ...]:
         """The messages of the hop just run (``_out``)."""
-        return tuple(SourceTdoa(tau, std, conf, STATES[int(state)])
-                     for tau, std, conf, state in self._out.tolist())
+        return tuple(SourceTdoa(tau, std, conf, STATES[int(state)], nis, mismatch)
+                     for tau, std, conf, state, nis, mismatch in self._out.tolist())
 
     def _signatures(self) -> FloatArray:
         """The profiles the association compares signatures with (none: an empty array)."""

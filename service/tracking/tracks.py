@@ -29,10 +29,14 @@ from service.tracking.config import TrackerConfig
 FloatArray = npt.NDArray[np.float64]
 
 # columns of a track row: tau [s], b [s/s], covariance of (tau, b) p00 [s^2], p01 [s^2/s],
-# p11 [s^2/s^2], state code, started (1.0 / 0.0), time since the last update [s], and the
-# confidence of the last update in [0, 1]
-TAU, BIAS, P00, P01, P11, STATE, STARTED, COAST, CONF = range(9)
-N_COLUMNS = 9
+# p11 [s^2/s^2], state code, started (1.0 / 0.0), time since the last update [s], the
+# confidence of the last update in [0, 1], and what the integrity monitor reads of the hop
+# (``pipeline.integrity``): the normalised innovation squared y^2 / S of this hop's update [1]
+# and the signature mismatch of the peak it took, in [0, 1] (both NaN without an update, the
+# mismatch NaN without signatures)
+TAU, BIAS, P00, P01, P11, STATE, STARTED, COAST, CONF, NIS, MISMATCH = range(11)
+N_COLUMNS = 11
+N_MESSAGE = 6  # entries of a message row (``message``)
 TRACKING, COASTING, LOST = 0.0, 1.0, 2.0  # STATE codes, in the order of STATES
 STATES = (TrackState.TRACKING, TrackState.COASTING, TrackState.LOST)
 
@@ -65,6 +69,7 @@ def start(row: FloatArray, tau: float, tau_std: float, par: FloatArray) -> None:
     row[TAU], row[BIAS] = min(max(tau, -reach), reach), 0.0
     row[P00], row[P01], row[P11] = tau_std * tau_std, 0.0, rate_std * rate_std
     row[STATE], row[STARTED], row[COAST], row[CONF] = COASTING, 1.0, 0.0, 0.0
+    row[NIS], row[MISMATCH] = math.nan, math.nan
 
 
 @numba.njit(cache=True, nogil=True)
@@ -111,7 +116,8 @@ def update(row: FloatArray, z: float, height: float, lag: float, u: float, infla
            start_std: float, par: FloatArray) -> float:
     """Kalman update with the peak (z [s], ``height``) seen ``lag`` [s] in the past at input
     rate ``u`` [s/s], its variance times ``inflation``; a track that never started starts at z
-    with std ``start_std`` [s] first. TRACKING from now on; returns its confidence."""
+    with std ``start_std`` [s] first. TRACKING from now on, its NIS that of this update, its
+    signature mismatch not known (NaN: the hop sets it); returns its confidence."""
     if row[STARTED] == 0.0:
         start(row, z, start_std, par)
     r = measurement_var(height, par) * inflation
@@ -124,6 +130,7 @@ def update(row: FloatArray, z: float, height: float, lag: float, u: float, infla
     row[P01] -= k0 * k1 * s
     row[P11] -= k1 * k1 * s
     row[COAST], row[STATE] = 0.0, TRACKING
+    row[NIS], row[MISMATCH] = y * y / s, math.nan
     row[CONF] = min(1.0, max(0.0, height / par[FULL_HEIGHT]))
     return row[CONF]
 
@@ -133,7 +140,8 @@ def coast(row: FloatArray, merged: bool, valid: bool, par: FloatArray) -> float:
     """A track that took no peak this hop: COASTING while its coast lasts ``lost_after_s``
     (``merged_lost_after_s`` when ``merged``, see ``association.merged_and_heard``), else LOST.
     Returns its confidence for the hop: the last one fading to 0 over ``lost_after_s``, 0 on a
-    hop that is not ``valid``."""
+    hop that is not ``valid``. No update: its NIS and mismatch are NaN."""
+    row[NIS], row[MISMATCH] = math.nan, math.nan
     lost_after = par[LOST_AFTER]
     limit = max(lost_after, par[MERGED_LOST_AFTER]) if merged else lost_after
     if row[STARTED] != 0.0 and row[COAST] <= limit and row[STATE] != LOST:
@@ -159,10 +167,14 @@ def near_a_live_track(tracks: FloatArray, separation_s: float) -> npt.NDArray[np
 
 @numba.njit(cache=True, nogil=True)
 def message(row: FloatArray, confidence: float, par: FloatArray, out: FloatArray) -> None:
-    """``out`` (4,) = the track's message: tau [s], its std [s], the confidence (0 when
-    LOST), the state code; never NaN (a never-started track reports tau 0)."""
+    """``out`` (N_MESSAGE,) = the track's message: tau [s], its std [s], the confidence (0
+    when LOST), the state code, never NaN (a never-started track reports tau 0); then the NIS
+    and the signature mismatch of this hop's update (-1 without one, see
+    ``messages.SourceTdoa``)."""
     std = math.sqrt(max(row[P00], 0.0))
     out[0] = row[TAU] if math.isfinite(row[TAU]) else 0.0
     out[1] = std if math.isfinite(std) else par[REACH]
     out[2] = 0.0 if row[STATE] == LOST else min(1.0, max(0.0, confidence))
     out[3] = row[STATE]
+    out[4] = row[NIS] if row[STARTED] != 0.0 and math.isfinite(row[NIS]) else -1.0
+    out[5] = row[MISMATCH] if row[STARTED] != 0.0 and math.isfinite(row[MISMATCH]) else -1.0

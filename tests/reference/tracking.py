@@ -38,6 +38,8 @@ class Track:
     started: bool = False
     coast_s: float = 0.0
     confidence: float = 0.0
+    nis: float = -1.0  # of this hop's update (-1: none)
+    mismatch: float = -1.0  # of the peak taken this hop (-1: none, or no signatures)
 
     @property
     def live(self) -> bool:
@@ -61,6 +63,7 @@ def start(t: Track, tau: float, tau_std: float, st: Settings) -> None:
     t.tau, t.bias = clip(tau, st.reach), 0.0
     t.p00, t.p01, t.p11 = tau_std**2, 0.0, st.cfg.init_rate_std**2
     t.state, t.started, t.coast_s, t.confidence = TrackState.COASTING, True, 0.0, 0.0
+    t.nis, t.mismatch = -1.0, -1.0
 
 
 def measurement_var(height: float, cfg: TrackerConfig) -> float:
@@ -93,11 +96,13 @@ def update(t: Track, z: float, h: float, lag: float, u: float, inflation: float,
     t.bias = clip(t.bias + k1 * y, cfg.max_rate)
     t.p00, t.p01, t.p11 = t.p00 - k0 * k0 * s, t.p01 - k0 * k1 * s, t.p11 - k1 * k1 * s
     t.coast_s, t.state = 0.0, TrackState.TRACKING
+    t.nis, t.mismatch = y * y / s, -1.0
     t.confidence = min(1.0, max(0.0, h / cfg.full_confidence_height))
     return t.confidence
 
 
 def coast(t: Track, merged: bool, valid: bool, cfg: TrackerConfig) -> float:
+    t.nis, t.mismatch = -1.0, -1.0
     limit = max(cfg.lost_after_s, cfg.merged_lost_after_s) if merged else cfg.lost_after_s
     if t.live and t.coast_s <= limit:
         t.state = TrackState.COASTING
@@ -108,7 +113,8 @@ def coast(t: Track, merged: bool, valid: bool, cfg: TrackerConfig) -> float:
 
 def message(t: Track, confidence: float, st: Settings) -> SourceTdoa:
     conf = 0.0 if t.state is TrackState.LOST else min(1.0, max(0.0, confidence))
-    return SourceTdoa(t.tau, math.sqrt(max(t.p00, 0.0)), conf, t.state)
+    nis, mismatch = (t.nis, t.mismatch) if t.started else (-1.0, -1.0)
+    return SourceTdoa(t.tau, math.sqrt(max(t.p00, 0.0)), conf, t.state, nis, mismatch)
 
 
 def strong(heights: np.ndarray, cleaned: bool, cfg: TrackerConfig) -> np.ndarray:
@@ -236,8 +242,10 @@ def hop(tracks: list[Track], results: list[GccResult], dt: float, rate: np.ndarr
         for i, j in enumerate(associate_banded(tracks, u, results, st)):
             if j is not None:
                 peaks[i] = (results[i].taus[j], results[i].heights[j])
-    elif valid and results[0].taus.size:
-        for i, j in enumerate(associate_shared(tracks, u, results[0], profiles, st)):
+    picked = [-1] * len(tracks)  # the peak index of each track in the one GCC's, -1: none
+    if valid and not banded and results[0].taus.size:
+        picked = associate_shared(tracks, u, results[0], profiles, st)
+        for i, j in enumerate(picked):
             if j >= 0:
                 peaks[i] = (results[0].taus[j], results[0].heights[j])
     crowded = near_a_live_track(tracks, cfg.interference_separation_s)
@@ -259,6 +267,10 @@ def hop(tracks: list[Track], results: list[GccResult], dt: float, rate: np.ndarr
             inflation = cfg.interference_inflation if crowded[i] else 1.0
             conf = update(t, p[0], p[1], results[0].lag_s, u[i], inflation, 4 * cfg.init_std_s,
                           st)
+            j = picked[i]
+            if profiles is not None and j >= 0:
+                bands = results[0].band_coherence[j : j + 1]
+                t.mismatch = float(signature_mismatch(bands, profiles[i : i + 1])[0, 0])
         out.append(message(t, conf, st))
     return out
 

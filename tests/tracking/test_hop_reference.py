@@ -1,6 +1,7 @@
 """The compiled tracking hop against the Python reference (``tests.reference.tracking``).
 
-Tolerances: tau within 0.1 us, its std within 1 ns, confidence within 1e-9, states equal; on
+Tolerances: tau within 0.1 us, its std within 1 ns, confidence within 1e-9, the NIS within
+1e-6 relative, the signature mismatch within 1e-9, states equal; on
 the streamed scenes, the true source nearest each track (its identity) equal too.
 """
 
@@ -17,7 +18,7 @@ from service.dsp.gcc_phat import FrameCheck, GccPhat, GccResult
 from service.messages import AudioBlock, SourceTdoa, TrackState
 from service.tracking import Identity, SourceIdentity, TdoaConfig, TdoaTracker, TrackerConfig
 from service.tracking.hop import identification_hop, track_hop
-from service.tracking.tracks import N_COLUMNS, STATES, parameters
+from service.tracking.tracks import N_COLUMNS, N_MESSAGE, STATES, parameters
 from tests.reference import tracking as ref
 
 FS = 16000
@@ -31,7 +32,7 @@ def _rows(tracks: list[ref.Track]) -> np.ndarray:
     out = np.zeros((len(tracks), N_COLUMNS))
     for row, t in zip(out, tracks, strict=True):
         row[:] = (t.tau, t.bias, t.p00, t.p01, t.p11, STATES.index(t.state), t.started,
-                  t.coast_s, t.confidence)
+                  t.coast_s, t.confidence, math.nan, math.nan)
     return out
 
 
@@ -75,10 +76,13 @@ def _assert_close(got: list[SourceTdoa], want: list[SourceTdoa]) -> None:
         assert abs(g.tau_s - w.tau_s) <= TAU_TOL
         assert abs(g.std_s - w.std_s) <= STD_TOL
         assert abs(g.confidence - w.confidence) <= CONF_TOL
+        assert g.nis == pytest.approx(w.nis, rel=1e-6, abs=1e-9)
+        assert abs(g.mismatch - w.mismatch) <= CONF_TOL
 
 
 def _messages(out: np.ndarray) -> list[SourceTdoa]:
-    return [SourceTdoa(tau, std, conf, STATES[int(s)]) for tau, std, conf, s in out.tolist()]
+    return [SourceTdoa(tau, std, conf, STATES[int(s)], nis, mismatch)
+            for tau, std, conf, s, nis, mismatch in out.tolist()]
 
 
 @pytest.mark.parametrize("mode", ["shared", "joint", "banded", "identification"])
@@ -96,7 +100,7 @@ def test_the_compiled_hop_follows_the_reference(n: int, mode: str) -> None:
     for trial in range(120):
         profiles = rng.uniform(0.0, 1.0, (n, n_bands)) if trial % 2 and not banded else None
         tracks = _random_tracks(rng, n, st)
-        rows, out = _rows(tracks), np.zeros((n, 4))
+        rows, out = _rows(tracks), np.zeros((n, N_MESSAGE))
         for _ in range(int(rng.integers(1, 6))):  # hops in a row: the state carries on
             dt = float(rng.choice([0.0, 0.032, rng.uniform(0.0, 0.1)]))
             lag_s, rate = rng.uniform(0.0, 0.3), _random_rate(rng, n)
