@@ -19,6 +19,12 @@ autonomous integrity monitoring (GNSS RAIM), each naming the sources that fail i
   displacement). r^T C^-1 r is chi-square with k dof; above its 1 - ``motion_false_alarm``
   point the test fails, and the source blamed is the largest normalised residual
   |(C^-1 r)_i| / sqrt((C^-1)_ii) (Baarda's w-test).
+  A track that comes back to TRACKING (re-acquired after a loss, or the window's start not
+  tracked) is tested alone against its last tau while tracking, moved by the motion prior
+  since then, with the same covariance over that span and the chi-square(1) gate at
+  ``motion_false_alarm`` (test ``reacquired``): a track re-acquired on a reflection or on
+  another source lies far from where its source can be. It stays failed until its tau is
+  back where its source can be.
 - **signature**: the mean signature mismatch (``SourceTdoa.mismatch``, 1 - cosine between the
   band coherence of the peak a track took and its learned signature) over its last
   ``window_hops`` updates above ``mismatch_max``. Only with signatures (sources that the band
@@ -42,7 +48,7 @@ from service.messages import TdoaTracks, TrackState
 
 FloatArray = npt.NDArray[np.float64]
 
-INNOVATION, MOTION, SIGNATURE = "innovation", "motion", "signature"  # the tests' names
+INNOVATION, MOTION, REACQUIRED, SIGNATURE = "innovation", "motion", "reacquired", "signature"
 
 
 class IntegrityConfig(BaseModel):
@@ -63,9 +69,9 @@ class IntegrityConfig(BaseModel):
     tau_wander_s: float = Field(12e-6, gt=0, description="std of a correct track's tau change "
                                 "over the motion window beyond its own std: the wander of "
                                 "reverberant peaks [s]")
-    slip_m_s: float = Field(0.01, ge=0, description="std of the motion not commanded, per "
+    slip_m_s: float = Field(0.002, ge=0, description="std of the motion not commanded, per "
                             "second of window, each axis [m/s]")
-    slip_rad_s: float = Field(0.02, ge=0, description="... of the rotation [rad/s]")
+    slip_rad_s: float = Field(0.005, ge=0, description="... of the rotation [rad/s]")
     motion_rel: float = Field(0.3, ge=0, description="std of the motion made relative to the "
                               "commanded displacement (latency, the law's distances) [1]")
     mismatch_max: float = Field(0.35, gt=0, le=1, description="a track fails the signature "
@@ -122,6 +128,12 @@ class IntegrityMonitor:
         self._commanded = np.zeros(3)
         self._last_time: float | None = None
         self._failed_until = np.full(n, -math.inf)  # a failed source resumes at this time [s]
+        # per track, its last hop tracking and trusted: time [s], tau [s], std [s], cumulative
+        # predicted tau change (n,) [s] and |commanded displacement| (3,) then (None: never)
+        self._anchor: list[tuple[float, float, float, FloatArray, FloatArray] | None] = \
+            [None] * n
+        self._was_tracking = np.zeros(n, dtype=bool)
+        self._suspect = np.zeros(n, dtype=bool)
         self._gates = {k: float(chi2.isf(config.motion_false_alarm, k)) for k in range(1, n + 1)}
 
     def check(self, tracks: TdoaTracks, tau_rate: FloatArray | None,
@@ -152,6 +164,9 @@ class IntegrityMonitor:
         blamed = self._motion_blames(tracks)
         if blamed is not None:
             failing.setdefault(blamed, []).append(MOTION)
+        for i in self._returns_elsewhere(tracks):
+            failing.setdefault(i, []).append(REACQUIRED)
+        self._keep_anchors(tracks, failing)
         resume = self.config.resume_s
         for i in failing:
             self._failed_until[i] = now + resume
@@ -160,6 +175,36 @@ class IntegrityMonitor:
         if not held:
             return PASS
         return IntegrityVerdict(tuple(held), tuple(tuple(failing.get(i, ())) for i in held))
+
+    def _returns_elsewhere(self, tracks: TdoaTracks) -> list[int]:
+        """The tracks back to TRACKING (or suspect since) whose tau is not where their source
+        can be: their anchor's tau moved by the motion prior since (``reacquired``)."""
+        cfg, now, out = self.config, tracks.time_s, []
+        for i, s in enumerate(tracks.sources):
+            tracking = s.state is TrackState.TRACKING
+            back = tracking and not self._was_tracking[i]
+            self._was_tracking[i] = tracking
+            anchor = self._anchor[i]
+            if not tracking or anchor is None or not (back or self._suspect[i]):
+                continue
+            then, tau0, std0, predicted0, commanded0 = anchor
+            span = now - then
+            sigma_q = np.array([cfg.slip_m_s, cfg.slip_m_s, cfg.slip_rad_s]) * span + \
+                cfg.motion_rel * (self._commanded - commanded0)
+            jac = self._jacobian[i]
+            var = s.std_s ** 2 + std0 ** 2 + cfg.tau_wander_s ** 2 + float(jac ** 2 @ sigma_q ** 2)
+            residual = s.tau_s - tau0 - (self._predicted[i] - predicted0[i])
+            self._suspect[i] = residual * residual / var > self._gates[1]
+            if self._suspect[i]:
+                out.append(i)
+        return out
+
+    def _keep_anchors(self, tracks: TdoaTracks, failing: dict[int, list[str]]) -> None:
+        """Each track tracking and failing no test is its source's anchor from now on."""
+        for i, s in enumerate(tracks.sources):
+            if s.state is TrackState.TRACKING and i not in failing:
+                self._anchor[i] = (tracks.time_s, s.tau_s, s.std_s, self._predicted.copy(),
+                                   self._commanded.copy())
 
     def _innovation_fails(self, i: int) -> bool:
         gate = self.config.nis_gate

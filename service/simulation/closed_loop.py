@@ -76,7 +76,8 @@ class TaughtHome:
 @dataclass(frozen=True)
 class LoopRun:
     """Per hop: times (T,) [s] since the end of identification, true mic poses (T, 3),
-    measured tau (T, n) [s], true near-field tau (T, n) [s], twists (T, 3), states (T,)."""
+    measured tau (T, n) [s], true near-field tau (T, n) [s], twists (T, 3), states (T,) and
+    the supervisor's reasons (T,)."""
 
     times: FloatArray
     poses: FloatArray
@@ -90,6 +91,7 @@ class LoopRun:
     converged_at_s: float | None
     failure: str = ""
     distance_estimates: FloatArray | None = None
+    reasons: tuple[str, ...] = ()
 
 
 def _room(config: SimSourceConfig, start: Pose2D, hop: int) -> SimRoomSource:
@@ -178,7 +180,8 @@ def run_closed_loop(
 
 def _loop(source, pipeline, base, taught, positions, mics, cfg, estimator) -> LoopRun:
     id_end = source.schedule.identification_end_s
-    rows: dict[str, list] = {k: [] for k in ("t", "pose", "tau", "true", "twist", "state", "ell")}
+    rows: dict[str, list] = {k: [] for k in ("t", "pose", "tau", "true", "twist", "state", "reason",
+                                                "ell")}
     converged_at, failure = None, ""
     while True:
         block = source.read()
@@ -197,6 +200,7 @@ def _loop(source, pipeline, base, taught, positions, mics, cfg, estimator) -> Lo
             rows["true"].append(ideal_tau(mic, positions, mics, FieldModel.NEAR))
             rows["twist"].append(hop.twist.as_array())
             rows["state"].append(hop.servo.decision.state.value)
+            rows["reason"].append(hop.servo.decision.reason.value)
             if estimator is not None:
                 rows["ell"].append(estimator.distances.copy())
             if hop.servo.decision.state is ServoState.CONVERGED and converged_at is None:
@@ -228,4 +232,5 @@ def _loop(source, pipeline, base, taught, positions, mics, cfg, estimator) -> Lo
         converged_at_s=converged_at,
         failure=failure,
         distance_estimates=np.array(rows["ell"]) if rows["ell"] else None,
+        reasons=tuple(rows["reason"]),
     )

@@ -19,6 +19,10 @@ from service.errors import AuralServoError, ConfigError
 FloatArray = npt.NDArray[np.float64]
 
 FORMAT_VERSION = 1
+# two slots whose sources were identified closer than this [samples] heard one source: a still
+# source's identified tau spreads by well under a tenth of a sample, and two distinct sources
+# that close could not be told apart by any test of the tracker
+SAME_SOURCE_SAMPLES = 0.25
 
 
 class IdentificationError(AuralServoError, ValueError):
@@ -144,15 +148,16 @@ class IdentificationAccumulator:
         to it within ``match_s`` [s] (the onset TDOA itself when no hop has one: the
         detector only gives a coherent onset at the expected time). Raises
         IdentificationError without valid hops, ScheduleError when the median highest peak
-        is under ``min_height`` (the slot holds no source, only noise)."""
+        is under ``min_height`` (the slot holds no source, only noise: the tracker starts
+        no track on peaks that low)."""
         if not self._peaks:
             raise IdentificationError(f"source {index}: no usable hop during its identification")
         height = float(np.median(self._heights))
         if height < min_height:
             raise ScheduleError(
                 f"identification slot {index + 1} holds no source (its GCC peaks reach "
-                f"{height:.3f}, under tdoa.tracker.min_height {min_height:g}): the schedule "
-                "does not fit the audio"
+                f"{height:.3f}, under the {min_height:g} that starts a track, "
+                "tdoa.tracker.reacquire_height): the schedule does not fit the audio"
             )
         chosen = [float(p[0]) for p in self._peaks]
         if onset_tau_s is not None:
@@ -167,11 +172,11 @@ class IdentificationAccumulator:
 
 
 def check_slot(learned: list[SourceIdentity | None], index: int, reach_s: float,
-               max_tau_s: float, min_separation_s: float) -> None:
+               max_tau_s: float, same_within_s: float) -> None:
     """Refuse source ``index``'s identity ``learned[index]`` when it contradicts the
     configuration: identified beyond the pair's d / c = ``max_tau_s`` [s] by more than
     half the margin to the search reach ``reach_s`` [s] (SpacingError: the spacing is
-    wrong), or within ``min_separation_s`` [s] of a source identified in another slot
+    wrong), or within ``same_within_s`` [s] of a source identified in another slot
     (ScheduleError: the same source played in both, the slots do not fit the recording's,
     or two sources stand in one direction, which the tracker cannot tell apart)."""
     me = learned[index]
@@ -184,7 +189,7 @@ def check_slot(learned: list[SourceIdentity | None], index: int, reach_s: float,
             "microphones.spacing_m (or --spacing) says"
         )
     for j, other in enumerate(learned):
-        if j == index or other is None or abs(other.tau_s - me.tau_s) >= min_separation_s:
+        if j == index or other is None or abs(other.tau_s - me.tau_s) >= same_within_s:
             continue
         raise ScheduleError(
             f"identification slots {j + 1} and {index + 1} heard the same source (tau "

@@ -44,6 +44,7 @@ from service.tracking.hop import (
     warm_up,
 )
 from service.tracking.identification import (
+    SAME_SOURCE_SAMPLES,
     IdentificationAccumulator,
     Identity,
     SourceIdentity,
@@ -163,11 +164,11 @@ class TdoaTracker:
         self._gccs[0].reset()
         self._blind_until = self._ring.total_written + self.config.gcc.frame_length
         tcfg = self.config.tracker
-        learned = acc.finish(index, onset_tau_s, tcfg.onset_match_s, tcfg.min_height)
+        learned = acc.finish(index, onset_tau_s, tcfg.onset_match_s, tcfg.reacquire_height)
         self._learned[index] = learned
-        separation = self.config.gcc.min_peak_separation_samples / self.sample_rate
+        same = SAME_SOURCE_SAMPLES / self.sample_rate
         try:
-            check_slot(self._learned, index, self._reach, self.mics.max_tau, separation)
+            check_slot(self._learned, index, self._reach, self.mics.max_tau, same)
         except AuralServoError:
             self._learned[index] = None  # not an identity to track with
             raise
