@@ -200,9 +200,11 @@ class IntegrityMonitor:
         return out
 
     def _keep_anchors(self, tracks: TdoaTracks, failing: dict[int, list[str]]) -> None:
-        """Each track tracking and failing no test is its source's anchor from now on."""
+        """Each track tracking and failing no test is its source's anchor from now on; one
+        that has none yet takes its tau as it stands (at the first hop, the identified one)."""
         for i, s in enumerate(tracks.sources):
-            if s.state is TrackState.TRACKING and i not in failing:
+            tracking = s.state is TrackState.TRACKING
+            if (tracking and i not in failing) or self._anchor[i] is None:
                 self._anchor[i] = (tracks.time_s, s.tau_s, s.std_s, self._predicted.copy(),
                                    self._commanded.copy())
 

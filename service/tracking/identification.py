@@ -19,10 +19,14 @@ from service.errors import AuralServoError, ConfigError
 FloatArray = npt.NDArray[np.float64]
 
 FORMAT_VERSION = 1
-# two slots whose sources were identified closer than this [samples] heard one source: a still
-# source's identified tau spreads by well under a tenth of a sample, and two distinct sources
-# that close could not be told apart by any test of the tracker
+# two slots whose sources were identified closer than this [samples] heard one source: a
+# still source's identified tau (a median over half a slot) varies far less, and two distinct
+# sources that close could not be told apart by the tracker
 SAME_SOURCE_SAMPLES = 0.25
+# a slot's highest peaks whose tau wanders by more than this (median absolute deviation
+# [samples]) follow no source: measured, a source alone (even beside a louder reflection)
+# under 0.01 sample, noise alone 0.16-0.18 sample at 16 and 48 kHz
+NOISE_WANDER_SAMPLES = 0.08
 
 
 class IdentificationError(AuralServoError, ValueError):
@@ -142,22 +146,27 @@ class IdentificationAccumulator:
         self._power.append(result.band_power)
 
     def finish(self, index: int, onset_tau_s: float | None = None, match_s: float = 0.0,
-               min_height: float = 0.0) -> SourceIdentity:
+               min_height: float = 0.0, max_wander_s: float = math.inf) -> SourceIdentity:
         """The identity of source ``index``: the median of the hops' highest peaks over the
         second half of the phase, or, given the onset TDOA [s], of each hop's peak nearest
         to it within ``match_s`` [s] (the onset TDOA itself when no hop has one: the
         detector only gives a coherent onset at the expected time). Raises
-        IdentificationError without valid hops, ScheduleError when the median highest peak
-        is under ``min_height`` (the slot holds no source, only noise: the tracker starts
-        no track on peaks that low)."""
+        IdentificationError without valid hops, ScheduleError when the highest peaks of that
+        second half are low (median under ``min_height``: the tracker starts no track on
+        them) and wander (median absolute deviation of their tau over ``max_wander_s`` [s]):
+        the slot holds no source, only noise."""
         if not self._peaks:
             raise IdentificationError(f"source {index}: no usable hop during its identification")
-        height = float(np.median(self._heights))
-        if height < min_height:
+        half = len(self._heights) // 2
+        height = float(np.median(self._heights[half:]))
+        tops = np.array([float(p[0]) for p in self._peaks[half:]])
+        wander = float(np.median(np.abs(tops - np.median(tops))))
+        if height < min_height and wander > max_wander_s:
             raise ScheduleError(
                 f"identification slot {index + 1} holds no source (its GCC peaks reach "
                 f"{height:.3f}, under the {min_height:g} that starts a track, "
-                "tdoa.tracker.reacquire_height): the schedule does not fit the audio"
+                "tdoa.tracker.reacquire_height, and wander): the schedule does not fit the "
+                "audio"
             )
         chosen = [float(p[0]) for p in self._peaks]
         if onset_tau_s is not None:

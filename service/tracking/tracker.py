@@ -44,6 +44,7 @@ from service.tracking.hop import (
     warm_up,
 )
 from service.tracking.identification import (
+    NOISE_WANDER_SAMPLES,
     SAME_SOURCE_SAMPLES,
     IdentificationAccumulator,
     Identity,
@@ -164,7 +165,8 @@ class TdoaTracker:
         self._gccs[0].reset()
         self._blind_until = self._ring.total_written + self.config.gcc.frame_length
         tcfg = self.config.tracker
-        learned = acc.finish(index, onset_tau_s, tcfg.onset_match_s, tcfg.reacquire_height)
+        learned = acc.finish(index, onset_tau_s, tcfg.onset_match_s, tcfg.reacquire_height,
+                             NOISE_WANDER_SAMPLES / self.sample_rate)
         self._learned[index] = learned
         same = SAME_SOURCE_SAMPLES / self.sample_rate
         try:

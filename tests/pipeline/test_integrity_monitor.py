@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from service.messages import SourceTdoa, TdoaTracks, TrackState
 from service.pipeline.integrity import (
     INNOVATION,
     MOTION,
+    REACQUIRED,
     SIGNATURE,
     IntegrityConfig,
     IntegrityMonitor,
@@ -132,3 +132,36 @@ def test_tracks_not_tracking_are_not_tested() -> None:
     hops = [hop(k, (1e-4, -2e-4 + k * 1e-5, 3e-4), (0.5, -1.0, -1.0), states=states)
             for k in range(40)]
     assert all(v.ok for v in run(monitor, hops, np.zeros(3), np.zeros(3)))
+
+
+def test_a_track_re_acquired_away_from_its_source_fails_until_it_is_back() -> None:
+    """The array held still: track 3 is lost for a while, comes back 300 us away (a
+    reflection, another source) and fails; back on its source's tau it passes again."""
+    cfg = IntegrityConfig(resume_s=0.0)
+    monitor = IntegrityMonitor(cfg, JACOBIAN)
+    taus = np.array([1e-4, -2e-4, 3e-4])
+    lost = (TRACKING, TRACKING, TrackState.LOST)
+    still = np.zeros(3)
+    hops = [hop(k, taus) for k in range(20)]
+    hops += [hop(20 + k, taus, (0.5, 0.5, -1.0), states=lost) for k in range(30)]
+    assert all(v.ok for v in run(monitor, hops, still, still))
+    elsewhere = taus + np.array([0.0, 0.0, -3e-4])
+    verdicts = run(monitor, [hop(50 + k, elsewhere) for k in range(40)], still, still)
+    assert all(v.failed == (2,) and REACQUIRED in v.tests[0] for v in verdicts)
+    back = run(monitor, [hop(90 + k, taus) for k in range(30)], still, still)
+    assert not any(REACQUIRED in t for v in back for t in v.tests)
+    # the jump back stays in the motion window for its span, then every test passes
+    settled = back[round(cfg.motion_window_s / HOP_S) + 1:]
+    assert settled and all(v.ok for v in settled)
+
+
+def test_a_track_re_acquired_where_the_motion_took_its_source_passes() -> None:
+    cfg = IntegrityConfig()
+    u = np.array([0.05, 0.0, 0.1])
+    rate = JACOBIAN @ u
+    monitor = IntegrityMonitor(cfg, JACOBIAN)
+    taus = np.array([1e-4, -2e-4, 3e-4])
+    lost = (TRACKING, TRACKING, TrackState.COASTING)
+    states = [(TRACKING,) * 3] * 20 + [lost] * 20 + [(TRACKING,) * 3] * 20
+    hops = [hop(k, taus + rate * k * HOP_S, states=s) for k, s in enumerate(states)]
+    assert all(v.ok for v in run(monitor, hops, rate, u))
