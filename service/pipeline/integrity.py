@@ -74,7 +74,7 @@ class IntegrityConfig(BaseModel):
     slip_rad_s: float = Field(0.005, ge=0, description="... of the rotation [rad/s]")
     motion_rel: float = Field(0.3, ge=0, description="std of the motion made relative to the "
                               "commanded displacement (latency, the law's distances) [1]")
-    mismatch_max: float = Field(0.35, gt=0, le=1, description="a track fails the signature "
+    mismatch_max: float = Field(0.6, gt=0, le=1, description="a track fails the signature "
                                 "test when its mean mismatch over the window exceeds this [1]")
     resume_s: float = Field(1.0, ge=0, description="a failed source resumes after passing "
                             "every test this long [s]")

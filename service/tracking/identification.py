@@ -23,10 +23,9 @@ FORMAT_VERSION = 1
 # still source's identified tau (a median over half a slot) varies far less, and two distinct
 # sources that close could not be told apart by the tracker
 SAME_SOURCE_SAMPLES = 0.25
-# a slot's highest peaks whose tau wanders by more than this (median absolute deviation
-# [samples]) follow no source: measured, a source alone (even beside a louder reflection)
-# under 0.01 sample, noise alone 0.16-0.18 sample at 16 and 48 kHz
-NOISE_WANDER_SAMPLES = 0.08
+# a slot this much quieter than another [dB] holds no source, only the sensors' noise: sources
+# differ in level by a few dB, a 20 dB SNR puts the noise 20 dB under the quietest
+EMPTY_SLOT_DB = 15.0
 
 
 class IdentificationError(AuralServoError, ValueError):
@@ -131,7 +130,6 @@ class IdentificationAccumulator:
         self._settle = settle_hops
         self._seen = 0
         self._peaks: list[FloatArray] = []  # each hop's, highest first
-        self._heights: list[float] = []  # each hop's highest peak's [1]
         self._power: list[np.ndarray] = []
 
     def add(self, result: GccResult) -> None:
@@ -142,32 +140,17 @@ class IdentificationAccumulator:
         if self._seen <= self._settle:
             return
         self._peaks.append(np.array(result.taus, dtype=float))
-        self._heights.append(float(result.heights[0]))
         self._power.append(result.band_power)
 
-    def finish(self, index: int, onset_tau_s: float | None = None, match_s: float = 0.0,
-               min_height: float = 0.0, max_wander_s: float = math.inf) -> SourceIdentity:
+    def finish(self, index: int, onset_tau_s: float | None = None,
+               match_s: float = 0.0) -> SourceIdentity:
         """The identity of source ``index``: the median of the hops' highest peaks over the
         second half of the phase, or, given the onset TDOA [s], of each hop's peak nearest
         to it within ``match_s`` [s] (the onset TDOA itself when no hop has one: the
         detector only gives a coherent onset at the expected time). Raises
-        IdentificationError without valid hops, ScheduleError when the highest peaks of that
-        second half are low (median under ``min_height``: the tracker starts no track on
-        them) and wander (median absolute deviation of their tau over ``max_wander_s`` [s]):
-        the slot holds no source, only noise."""
+        IdentificationError without valid hops."""
         if not self._peaks:
             raise IdentificationError(f"source {index}: no usable hop during its identification")
-        half = len(self._heights) // 2
-        height = float(np.median(self._heights[half:]))
-        tops = np.array([float(p[0]) for p in self._peaks[half:]])
-        wander = float(np.median(np.abs(tops - np.median(tops))))
-        if height < min_height and wander > max_wander_s:
-            raise ScheduleError(
-                f"identification slot {index + 1} holds no source (its GCC peaks reach "
-                f"{height:.3f}, under the {min_height:g} that starts a track, "
-                "tdoa.tracker.reacquire_height, and wander): the schedule does not fit the "
-                "audio"
-            )
         chosen = [float(p[0]) for p in self._peaks]
         if onset_tau_s is not None:
             near = [_nearest(p, onset_tau_s) for p in self._peaks]
@@ -187,7 +170,9 @@ def check_slot(learned: list[SourceIdentity | None], index: int, reach_s: float,
     half the margin to the search reach ``reach_s`` [s] (SpacingError: the spacing is
     wrong), or within ``same_within_s`` [s] of a source identified in another slot
     (ScheduleError: the same source played in both, the slots do not fit the recording's,
-    or two sources stand in one direction, which the tracker cannot tell apart)."""
+    or two sources stand in one direction, which the tracker cannot tell apart), or
+    ``EMPTY_SLOT_DB`` quieter than another slot or louder (ScheduleError: the quieter holds no
+    source)."""
     me = learned[index]
     assert me is not None
     limit = max_tau_s + 0.5 * (reach_s - max_tau_s)
@@ -197,8 +182,19 @@ def check_slot(learned: list[SourceIdentity | None], index: int, reach_s: float,
             f"d / c = {max_tau_s * 1e6:.1f} us: the microphones are farther apart than "
             "microphones.spacing_m (or --spacing) says"
         )
+    power = sum(me.band_power)
     for j, other in enumerate(learned):
-        if j == index or other is None or abs(other.tau_s - me.tau_s) >= same_within_s:
+        if j == index or other is None:
+            continue
+        ratio = power / max(sum(other.band_power), 1e-300)
+        if max(ratio, 1.0 / max(ratio, 1e-300)) > 10 ** (EMPTY_SLOT_DB / 10):
+            empty, full = (index, j) if ratio < 1.0 else (j, index)
+            quieter_db = 10 * math.log10(max(ratio, 1.0 / ratio))
+            raise ScheduleError(
+                f"identification slot {empty + 1} holds no source ({quieter_db:.0f} dB quieter "
+                f"than slot {full + 1}): the schedule does not fit the audio"
+            )
+        if abs(other.tau_s - me.tau_s) >= same_within_s:
             continue
         raise ScheduleError(
             f"identification slots {j + 1} and {index + 1} heard the same source (tau "

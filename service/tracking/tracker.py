@@ -44,7 +44,6 @@ from service.tracking.hop import (
     warm_up,
 )
 from service.tracking.identification import (
-    NOISE_WANDER_SAMPLES,
     SAME_SOURCE_SAMPLES,
     IdentificationAccumulator,
     Identity,
@@ -164,9 +163,7 @@ class TdoaTracker:
         self._identifying, self._accumulator = None, None
         self._gccs[0].reset()
         self._blind_until = self._ring.total_written + self.config.gcc.frame_length
-        tcfg = self.config.tracker
-        learned = acc.finish(index, onset_tau_s, tcfg.onset_match_s, tcfg.reacquire_height,
-                             NOISE_WANDER_SAMPLES / self.sample_rate)
+        learned = acc.finish(index, onset_tau_s, self.config.tracker.onset_match_s)
         self._learned[index] = learned
         same = SAME_SOURCE_SAMPLES / self.sample_rate
         try:
