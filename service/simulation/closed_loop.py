@@ -76,8 +76,8 @@ class TaughtHome:
 @dataclass(frozen=True)
 class LoopRun:
     """Per hop: times (T,) [s] since the end of identification, true mic poses (T, 3),
-    measured tau (T, n) [s], true near-field tau (T, n) [s], twists (T, 3), states (T,) and
-    the supervisor's reasons (T,)."""
+    measured tau (T, n) [s], their confidences (T, n), true near-field tau (T, n) [s], twists
+    (T, 3), states (T,) and the supervisor's reasons (T,)."""
 
     times: FloatArray
     poses: FloatArray
@@ -92,6 +92,7 @@ class LoopRun:
     failure: str = ""
     distance_estimates: FloatArray | None = None
     reasons: tuple[str, ...] = ()
+    confidences: FloatArray | None = None
 
 
 def _room(config: SimSourceConfig, start: Pose2D, hop: int) -> SimRoomSource:
@@ -180,8 +181,8 @@ def run_closed_loop(
 
 def _loop(source, pipeline, base, taught, positions, mics, cfg, estimator) -> LoopRun:
     id_end = source.schedule.identification_end_s
-    rows: dict[str, list] = {k: [] for k in ("t", "pose", "tau", "true", "twist", "state", "reason",
-                                                "ell")}
+    rows: dict[str, list] = {k: [] for k in ("t", "pose", "tau", "conf", "true", "twist", "state",
+                                                "reason", "ell")}
     converged_at, failure = None, ""
     while True:
         block = source.read()
@@ -197,6 +198,7 @@ def _loop(source, pipeline, base, taught, positions, mics, cfg, estimator) -> Lo
             rows["t"].append(t)
             rows["pose"].append(mic.as_array())
             rows["tau"].append(hop.tracks.taus())
+            rows["conf"].append(hop.tracks.confidences())
             rows["true"].append(ideal_tau(mic, positions, mics, FieldModel.NEAR))
             rows["twist"].append(hop.twist.as_array())
             rows["state"].append(hop.servo.decision.state.value)
@@ -233,4 +235,5 @@ def _loop(source, pipeline, base, taught, positions, mics, cfg, estimator) -> Lo
         failure=failure,
         distance_estimates=np.array(rows["ell"]) if rows["ell"] else None,
         reasons=tuple(rows["reason"]),
+        confidences=np.array(rows["conf"]),
     )
