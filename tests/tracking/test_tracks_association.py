@@ -16,6 +16,7 @@ from service.tracking.tracks import (
     COASTING,
     LOST,
     N_COLUMNS,
+    N_MESSAGE,
     STATE,
     TAU,
     message,
@@ -48,7 +49,7 @@ def test_constant_rate_is_learned_and_coasting_follows_it() -> None:
         predict(row, dt, 0.0, False, par)
         update(row, rate * k * dt + rng.normal(0, 3e-6), 0.3, 0.0, 0.0, 1.0, 10e-6, par)
     assert row[BIAS] == pytest.approx(rate, abs=15e-6)
-    out_before, out_after = np.zeros(4), np.zeros(4)
+    out_before, out_after = np.zeros(N_MESSAGE), np.zeros(N_MESSAGE)
     message(row, 1.0, par, out_before)
     for _ in range(10):  # no measurements: coast on the learned rate, variance grows
         predict(row, dt, 0.0, False, par)
@@ -90,9 +91,10 @@ def test_lost_message_has_zero_confidence_and_no_nan() -> None:
     par = _par(reach=6e-4)
     row = np.full(N_COLUMNS, np.nan)
     row[STATE] = LOST
-    out = np.zeros(4)
+    out = np.zeros(N_MESSAGE)
     message(row, 0.7, par, out)
-    assert out[2] == 0.0 and np.isfinite(out[0]) and np.isfinite(out[1])
+    assert out[2] == 0.0 and np.isfinite(out).all()
+    assert out[4] == -1.0 and out[5] == -1.0  # no update, no NIS nor mismatch
 
 
 def _assign(y: np.ndarray, s: np.ndarray, gate: np.ndarray, extra: np.ndarray | None = None,
