@@ -10,7 +10,7 @@ next hop, whatever the blocks: ``push`` cuts them at the hop ends.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -158,21 +158,25 @@ class ServicePipeline:
             out = self.servo.identifying(tracks.time_s)
         else:
             self._update_distances(tracks)
-            out = self._checked_servo(tracks)
+            tracks, out = self._checked_servo(tracks)
             self._tau_rate = out.tau_rate
             self._last_u = out.command.u if out.decision.may_move and out.command else np.zeros(3)
         servo_s = time.perf_counter() - started
         return HopResult(tracks, out, tracker_s, servo_s, self._identifying, arrival_s)
 
-    def _checked_servo(self, tracks: TdoaTracks) -> ServoOutput:
+    def _checked_servo(self, tracks: TdoaTracks) -> tuple[TdoaTracks, ServoOutput]:
         """The servo stage's output, or HOLD ``integrity`` naming the sources while any fails
         the integrity monitor, given the tau rates and the velocity commanded since the last
-        hop."""
+        hop; the tracks as reported, the failing sources' confidence 0 (a track that fails
+        its tests is not one to trust, whatever its peak's height)."""
         if self._integrity is not None:
             verdict = self._integrity.check(tracks, self._tau_rate, self._last_u)
             if not verdict.ok:
-                return self.servo.hold(tracks.time_s, HoldReason.INTEGRITY, verdict.detail())
-        return self.servo.process(tracks)
+                sources = tuple(replace(s, confidence=0.0) if i in verdict.failed else s
+                                for i, s in enumerate(tracks.sources))
+                held = self.servo.hold(tracks.time_s, HoldReason.INTEGRITY, verdict.detail())
+                return replace(tracks, sources=sources), held
+        return tracks, self.servo.process(tracks)
 
     def _update_distances(self, tracks: TdoaTracks) -> None:
         if self._estimator is None:

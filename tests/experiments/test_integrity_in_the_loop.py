@@ -1,7 +1,9 @@
 """The integrity monitor in the reverberant acoustic closed loop (RT60 300 ms, the room
 scenes' identification with a lead-in gap): in this run a lost track is re-acquired ~850 us
 from its source (the far end-fire); the robot holds with reason 'integrity' instead of
-servoing on it, and ends nearer home than it started."""
+servoing on it, and ends nearer home than it started. The failing source's confidence is
+reported 0, and the confidences reported are calibrated at the top: of the tracks reported
+with confidence >= 0.9, at least 95 % are within one sample of their source."""
 
 from __future__ import annotations
 
@@ -40,6 +42,12 @@ def test_a_wrong_track_holds_with_reason_integrity_and_the_robot_does_not_drive_
     assert wrong.sum() > 50  # the wrong track is there: what the monitor must catch
     assert not np.any(wrong & servoing)  # never a command from a track on another peak
     assert "integrity" in run.reasons
+    assert run.confidences is not None
+    held = np.array([r == "integrity" for r in run.reasons])
+    assert np.all(np.min(run.confidences[held], axis=1) == 0.0)
+    sure = run.confidences >= 0.9
+    right = np.abs(run.taus - run.true_taus) <= 1 / 16000
+    assert sure.sum() > 50 and right[sure].mean() >= 0.95
     distance = np.hypot(run.poses[:, 0] - FIG3_HOME.x, run.poses[:, 1] - FIG3_HOME.y)
     start_distance = math.hypot(start.x - FIG3_HOME.x, start.y - FIG3_HOME.y)
     assert distance[-1] < start_distance and distance.max() <= start_distance + 0.01
