@@ -206,6 +206,7 @@ def summarise(key: tuple[int, str, bool], g: Group) -> dict:
         if np.isfinite(g.rt60_measured_s).any() else float("nan"),
         "scenes": len(g.tracker),
         "hops": int(sum(h.t.size for h in g.tracker)),
+        "source_hops": int(sum(np.count_nonzero(h.audible) for h in g.tracker)),
         "tracker_pct": _shares(g.tracker),
         "plain_pct": _shares(g.plain),
         "losses": int(rec.size),
