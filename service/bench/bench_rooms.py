@@ -49,8 +49,9 @@ BoolArray = npt.NDArray[np.bool_]
 SEGMENTS = ("static", "moving", "after")  # after identification / while moving / after motion
 BINS = np.linspace(0.0, 1.0, 11)  # reported-confidence bins, the last one closed
 RECOVERY_S = 1.0
+BOTH_ROOMS = "both rooms"  # the rows pooling a set's rooms
 QUICK = {"layouts": 1, "rt60s": (0, 150), "t_id": 1.5, "static_s": (1.5, 2.0), "moving_s": 3.0}
-FULL = {"layouts": 3, "rt60s": RT60_MS, "t_id": 2.0, "static_s": (2.0, 3.0), "moving_s": 4.0}
+FULL = {"layouts": 5, "rt60s": RT60_MS, "t_id": 2.0, "static_s": (2.0, 3.0), "moving_s": 4.0}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -255,13 +256,16 @@ def run_set(set_name: str, plan: dict, cfg: TdoaConfig, cache: Path, fs: int) ->
         plain = run_plain(scene, x, cfg, fs)
         for prior in (True, False):
             hops = run_tracker(scene, x, cfg, prior, fs)
-            g = groups.setdefault((scene.rt60_ms, scene.room.name, prior), Group())
-            g.tracker.append(hops)
-            g.plain.append(plain)
-            g.recovery_s.extend(recoveries(scene, hops))
-            g.rt60_measured_s.append(rt60)
+            lost = recoveries(scene, hops)
+            for room in (scene.room.name, BOTH_ROOMS):
+                g = groups.setdefault((scene.rt60_ms, room, prior), Group())
+                g.tracker.append(hops)
+                g.plain.append(plain)
+                g.recovery_s.extend(lost)
+                g.rt60_measured_s.append(rt60)
             pooled[prior].append(hops)
-    rows = [summarise(k, g) for k, g in groups.items()]
+    order = sorted(groups, key=lambda k: (k[1] == BOTH_ROOMS, k[0]))  # the pooled rows last
+    rows = [summarise(k, groups[k]) for k in order]
     tables = {prior: reliability(h) for prior, h in pooled.items()}
     print_table(set_name, rows, tables)
     return {"set": set_name, "rows": rows,
@@ -298,7 +302,7 @@ def register(benches: argparse._SubParsersAction) -> None:
     parser.add_argument("--quick", action="store_true",
                         help="RT60 0 and 150 ms, one layout per room, shorter scenes")
     parser.add_argument("--layouts", type=positive_int, default=0,
-                        help="layouts per room and RT60 (default: 1 with --quick, else 3)")
+                        help="layouts per room and RT60 (default: 1 with --quick, else 5)")
     parser.add_argument("--config", default="", help="a service configuration (its [tdoa] "
                         "section) or a TOML file with [gcc] / [tracker] tables, as for tdoa")
     parser.add_argument("--cache", default="", help="scene cache directory (default: "

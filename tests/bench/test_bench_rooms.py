@@ -14,7 +14,7 @@ import pytest
 
 from service.bench import room_renderers as rr
 from service.bench import room_scenes as rs
-from service.bench.bench_rooms import Hops, recoveries
+from service.bench.bench_rooms import BOTH_ROOMS, Hops, recoveries
 from service.bench.tdoa_scenes import FS, TOLERANCE_S, mic_xyz, true_taus
 
 CENTRE = np.array([2.1, 1.7, 0.4])
@@ -99,7 +99,7 @@ def test_quick_bench_scores_perfect_rooms_high_and_counts_every_hop(tmp_path: Pa
     rows = result["rows"]
     assert {(r["rt60_ms"], r["prior"]) for r in rows} == {(0, True), (0, False), (150, True),
                                                           (150, False)}
-    assert len({r["room"] for r in rows}) == 2
+    assert len({r["room"] for r in rows}) == 3  # two rooms, and both pooled
     for r in rows:
         assert r["hops"] > 100 and r["losses"] >= r["scenes"]  # the mute is a loss
         for method in ("tracker_pct", "plain_pct"):
@@ -109,6 +109,6 @@ def test_quick_bench_scores_perfect_rooms_high_and_counts_every_hop(tmp_path: Pa
             assert r["tracker_pct"]["static"] >= 90.0, r
     for key, prior in (("prior", True), ("no_prior", False)):
         table = result["reliability"][key]
-        assert sum(b["count"] for b in table) == sum(r["source_hops"] for r in rows
-                                                    if r["prior"] is prior)
+        assert sum(b["count"] for b in table) == sum(
+            r["source_hops"] for r in rows if r["prior"] is prior and r["room"] == BOTH_ROOMS)
     assert "set tuning" in run.stdout and "reliability" in run.stdout
