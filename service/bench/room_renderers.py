@@ -11,9 +11,9 @@ Every surface of a room has one absorption, calibrated for the RT60 (``wall_abso
 
 A moving array is rendered by time-varying impulse responses: the early part (direct path and
 reflections up to ``EARLY_ORDER``, the first ``EARLY_SAMPLES``) is recomputed every
-``RENDER_HOP`` samples at the current pose, and each block's output crossfades linearly from
-the previous pose's early response to the current one's; the later part is that of the start
-pose (diffuse enough not to carry a direction).
+``RENDER_HOP`` samples, and each block's output crossfades linearly from the early response at
+the pose of the block's first sample to that of the pose after its last; the later part is
+that of the start pose (diffuse enough not to carry a direction).
 """
 
 from __future__ import annotations
@@ -284,9 +284,9 @@ def render(room: RoomShape, rt60_s: float, sources: FloatArray, signals: FloatAr
             wet[m] += fftconvolve(signals[s], late)[:n]
     prev, prev_at = early0, moving[0]
     for start in range(0, n, RENDER_HOP):
-        at = min(max(start, moving[0]), moving[1])
-        cur = prev if at == prev_at else rirs(room, rt60_s, mics_at(at), sources, fs, early=True)
         stop = min(n, start + RENDER_HOP)
+        at = min(max(stop, moving[0]), moving[1])  # crossfading to the pose at the block end
+        cur = prev if at == prev_at else rirs(room, rt60_s, mics_at(at), sources, fs, early=True)
         w = np.linspace(0.0, 1.0, stop - start, endpoint=False)
         for m in range(2):
             for s in range(n_src):

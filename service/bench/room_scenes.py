@@ -36,7 +36,7 @@ from service.bench.tdoa_scenes import FS, TOLERANCE_S, finish, mic_xyz, true_tau
 from service.errors import ConfigError
 
 FloatArray = npt.NDArray[np.float64]
-CORPUS_VERSION = 1  # part of every cache key: bump when rendering changes
+CORPUS_VERSION = 2  # part of every cache key: bump when rendering changes
 RT60_MS = (0, 150, 300, 450)
 N_SOURCES = 3
 
