@@ -15,7 +15,9 @@ import pytest
 from service.bench import room_renderers as rr
 from service.bench import room_scenes as rs
 from service.bench.bench_rooms import BOTH_ROOMS, Hops, recoveries
-from service.bench.tdoa_scenes import FS, TOLERANCE_S, mic_xyz, true_taus
+from service.bench.tdoa_scenes import FS, TOLERANCE_S, C, D, mic_xyz, true_taus
+from service.dsp.config import GccPhatConfig
+from service.dsp.gcc_phat import GccPhat
 
 CENTRE = np.array([2.1, 1.7, 0.4])
 THETA = 0.7
@@ -49,6 +51,24 @@ def test_a_still_array_rendered_block_by_block_is_plain_convolution() -> None:
     still, _ = rr.render(room, 0.15, SOURCE, sig, lambda k: mics, (0, 0), FS)
     blocks, _ = rr.render(room, 0.15, SOURCE, sig, lambda k: mics, (2000, 12000), FS)
     assert np.max(np.abs(blocks - still)) < 1e-9 * np.max(np.abs(still))
+
+
+def test_a_turning_array_is_heard_where_the_geometry_puts_it() -> None:
+    room = rs.TUNING_ROOMS[0]
+    rng = np.random.default_rng(5)
+    n, omega = 3 * FS, 0.5  # 3 s turning at 0.5 rad/s: tau changes by up to ~4.7 samples/s
+    sig = rng.standard_normal((1, n))
+
+    def mics(k: float) -> np.ndarray:
+        return mic_xyz(CENTRE, THETA + omega * min(k, n) / FS)
+
+    wet, _ = rr.render(room, 0.0, SOURCE, sig, mics, (0, n), FS)
+    gcc = GccPhat(GccPhatConfig(forgetting=0.0, min_forgetting=0.0), FS, D / C)  # one frame
+    for end in range(4096, n, 4096):
+        got = gcc.process(wet[:, end - 2048 : end].T.astype(np.float32)).taus[0]
+        truth = true_taus(mics(end - 1024), SOURCE)[0]
+        # a twentieth of a sample: a crossfade one render hop late is 0.3 sample off here
+        assert abs(got - truth) < 0.05 / FS, (end, (got - truth) * FS)
 
 
 def test_scenes_keep_their_sources_apart_and_turn_no_faster_than_the_issue_allows() -> None:
