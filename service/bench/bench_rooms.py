@@ -34,6 +34,7 @@ from service.bench.room_scenes import (
     cached_recording,
     corpus,
     default_cache_dir,
+    open_cache,
 )
 from service.bench.tdoa_scenes import FS, TOLERANCE_S, C, D
 from service.cli.cmd_tdoa import load_config
@@ -280,7 +281,7 @@ def main(args: argparse.Namespace) -> int:
     plan = dict(QUICK if args.quick else FULL)
     if args.layouts:
         plan["layouts"] = args.layouts
-    cache = Path(args.cache) if args.cache else default_cache_dir()
+    cache = open_cache(Path(args.cache) if args.cache else default_cache_dir())
     sets = list(SETS) if args.set == "both" else [args.set]
     print(f"rooms bench: d = {D} m, fs = {FS} Hz, frame {cfg.gcc.frame_length} / hop "
           f"{cfg.gcc.hop}, 20 dB SNR, {plan['layouts']} layout(s) per room and RT60, "

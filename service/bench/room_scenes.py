@@ -255,15 +255,25 @@ def default_cache_dir() -> Path:
     return Path(base) / "aural-servo" / "rooms"
 
 
+def open_cache(cache: Path) -> Path:
+    """The cache directory, created if missing; ConfigError when it cannot be."""
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"cannot create the scene cache {cache}: {exc.strerror}") from None
+    if not os.access(cache, os.W_OK):
+        raise ConfigError(f"cannot write the scene cache {cache}")
+    return cache
+
+
 def cached_recording(scene: Scene, cache: Path, fs: int = FS) -> tuple[FloatArray, float]:
-    """``Scene.recording``, rendered once and kept in ``cache``."""
+    """``Scene.recording``, rendered once and kept in ``cache`` (``open_cache``)."""
     path = cache / f"{scene.set_name}-{scene.rt60_ms}-{scene.key()}-{fs}.npz"
     if path.is_file():
         with np.load(path) as data:
             return data["x"], float(data["rt60"])
     x, rt60 = scene.recording(fs)
     try:
-        cache.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(".tmp.npz")
         np.savez(tmp, x=x, rt60=rt60)
         tmp.replace(path)
