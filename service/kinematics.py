@@ -1,6 +1,6 @@
-"""Planar kinematics: the mounting of the mic frame on the robot base, the transform of a
-mic-frame command into a base-frame twist (REP 103), and exact integrators for holonomic and
-unicycle bases.
+"""Planar kinematics: the mounting of the mic frame on the robot base, the map G from a base
+command to the mic frame's velocity and its inverse, the base-frame twist of a mic-frame
+command (REP 103), and exact integrators for holonomic and unicycle bases.
 
 Base frame F_B (REP 103): x forward, y left, z up. The mic frame F_M is fixed on the base at
 ``offset`` (x, y) [m] in F_B, its x_M axis at ``yaw`` [rad] from x_B. On most robots the two
@@ -15,7 +15,9 @@ import enum
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
+import numpy.typing as npt
 
 from service.errors import GeometryError
 from service.messages import FloatArray, Pose2D, Twist2D
@@ -26,6 +28,18 @@ class DriveModel(enum.Enum):
 
     HOLONOMIC = "holonomic"  # (vx, vy, wz)
     UNICYCLE = "unicycle"  # (v, wz): differential drive, no sideways motion
+
+
+@numba.njit(cache=True, nogil=True)
+def base_twist(
+    vx: float, vy: float, w: float, cos_yaw: float, sin_yaw: float, offset_x: float,
+    offset_y: float,
+) -> tuple[float, float, float]:
+    """The base-frame twist (linear_x, linear_y [m/s], angular_z [rad/s]) that moves the mic
+    frame with u = (vx, vy [m/s], w [rad/s]) in F_M, for a mounting at yaw and offset (x, y)
+    [m]: R(yaw) (vx, vy) minus the lever arm's w x offset. The control law's (compiled)."""
+    return (cos_yaw * vx - sin_yaw * vy + w * offset_y,
+            sin_yaw * vx + cos_yaw * vy - w * offset_x, w)
 
 
 def _rot(angle: float) -> FloatArray:
@@ -70,13 +84,12 @@ class Mounting:
         g[2, 2] = 1.0
         return g if model is DriveModel.HOLONOMIC else g[:, [0, 2]]
 
-    def mic_to_base(self, u: FloatArray, stamp: float = 0.0) -> Twist2D:
-        """Base-frame twist that moves the mic frame with u = (vx, vy, wz) given in F_M."""
-        vx, vy, w = np.asarray(u, dtype=float).reshape(3).tolist()
-        c, s = math.cos(self.yaw), math.sin(self.yaw)
-        # R(yaw) (vx, vy), minus the lever arm's w x offset; plain floats: numpy costs more here
-        return Twist2D(c * vx - s * vy + w * self.offset_y, s * vx + c * vy - w * self.offset_x,
-                       w, stamp)
+    def mic_to_base(self, u: npt.ArrayLike, stamp: float = 0.0) -> Twist2D:
+        """Base-frame twist that moves the mic frame with u = (vx, vy, wz) (3,) given in F_M."""
+        vx, vy, w = np.asarray(u, dtype=np.float64).reshape(3).tolist()
+        twist = base_twist(vx, vy, w, math.cos(self.yaw), math.sin(self.yaw),
+                           float(self.offset_x), float(self.offset_y))
+        return Twist2D(*twist, stamp)
 
     def base_to_mic(self, twist: Twist2D) -> FloatArray:
         """u = (vx, vy, wz) (3,) of the mic frame in F_M for a base-frame twist."""

@@ -1,14 +1,17 @@
-"""The control law's arithmetic for one hop, compiled with numba.
+"""The control law's per-hop maths, compiled with numba: its one implementation.
 
-A task has a few rows (one per source) and two or three columns (the DOF): numpy's SVD and the
-handful of array operations around it cost ~20 us per hop to dispatch, for a computation of a
-few hundred flops. One compiled call does the rest of the law once J_hat is known: scaling,
-weights, the SVD (``small_svd``: one-sided Jacobi, not LAPACK) and the inversion, the gain,
-the saturation and the DOF mapping. J^+ is assembled from the SVD with loops; after it the
-operations are numpy's, one for one and in the same order (elementwise IEEE arithmetic, BLAS
-products). The checked Python path and the compiled servo step both call these kernels, so
-they compute the same command to the bit.
-``warm_up()`` compiles them (or loads them from the cache) before a real-time loop starts.
+measured tau -> features (clamped to [-A, A], inputs checked) -> J_hat of the interaction
+strategy -> the weighted task's pseudo-inverse with its report (``small_svd``) -> the gain ->
+saturation keeping direction -> the DOF map G and the base-frame twist -> the motion prior
+tau_dot = J_tau u. ``control_step`` does all of it in one call, for the servo stage, replay,
+the simulations and the experiments alike; the Python objects (``TdoaFeatures``,
+``InteractionModel``, ``ServoLaw``) call it or its pieces and only check shapes and types.
+
+Passing arguments to a compiled function costs ~0.2 us per array and returning an array more:
+a task's constants travel as one float64 vector (``pack_task``), a hop's inputs as another,
+and the outputs go into a buffer that the caller allocates (``output_size``). Every array
+argument is a writable C-contiguous float64 array: one type, one specialisation to compile.
+Scalar loops rather than numpy calls: numba compiles them several times faster.
 """
 
 from __future__ import annotations
@@ -19,162 +22,213 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from service.control.small_svd import jacobi_svd
+from service.control.small_svd import svd_pseudo_inverse
+from service.kinematics import base_twist
 
 FloatArray = npt.NDArray[np.float64]
 
-MAX_CONDITION_NUMBER = 1e16  # reported instead of inf so that the status stays finite
-OK, ZERO_TASK, NON_FINITE = 0, 1, 2  # status of ``weighted_command``
-CONSTANT, ADAPTIVE = 0, 1  # gain kinds of ``weighted_command``
+# status of a step: OK, or why there is no command (the law raises with its own message)
+(OK, TAU_NOT_FINITE, TAU_BEYOND_END_FIRE, BAD_WEIGHTS, NO_WEIGHT, BAD_DISTANCE, ZERO_TASK,
+ NON_FINITE) = range(8)
+CURRENT, DESIRED_DISTANCE, DESIRED, MEAN = range(4)  # InteractionStrategy, in its order
+CONSTANT, ADAPTIVE = 0, 1  # gain kinds
+# the task vector's header, by index; after it: tau* (n) [s], ell* (n) [m], L(s*, ell*)
+# (n x 3, row-major), the limits of q (m), the DOF map G (3 x m, row-major)
+HEADER_FIELDS = ("max_tau", "tau_limit", "rank_tolerance", "damping", "gain_kind", "gain_value",
+                 "gain_at_infinity", "gain_slope", "strategy", "unicycle", "cos_yaw", "sin_yaw",
+                 "offset_x", "offset_y", "n_dof")
+(MAX_TAU, TAU_LIMIT, RANK_TOLERANCE, DAMPING, GAIN_KIND, GAIN_VALUE, GAIN_AT_INFINITY,
+ GAIN_SLOPE, STRATEGY, UNICYCLE, COS_YAW, SIN_YAW, OFFSET_X, OFFSET_Y, N_DOF) = range(15)
+HEADER = len(HEADER_FIELDS)
+
+
+def pack_task(
+    tau_star: FloatArray, ell_star: FloatArray, desired: FloatArray, limits: FloatArray,
+    dof: FloatArray, **header: float,
+) -> FloatArray:
+    """The task vector of ``control_step``: tau* and ell* (n,), L(s*, ell*) (n, 3), the
+    limits (m,) of q, G (3, m), and every field of HEADER_FIELDS by name (codes as floats)."""
+    if sorted(header) != sorted(HEADER_FIELDS):
+        raise ValueError(f"a task needs {HEADER_FIELDS}, got {tuple(header)}")
+    parts = ([header[name] for name in HEADER_FIELDS], tau_star, ell_star, desired, limits, dof)
+    return np.concatenate([np.ravel(np.asarray(p, dtype=np.float64)) for p in parts])
+
+
+def output_size(n: int) -> int:
+    """Length of ``control_step``'s output: u (3,), e (n,), tau_rate (n,), the twist (3,),
+    the singular values (up to 3)."""
+    return 9 + 2 * n
 
 
 @numba.njit(cache=True, nogil=True)
-def svd_pseudo_inverse(
-    task: FloatArray, rank_tolerance: float, damping: float
-) -> tuple[FloatArray, FloatArray, int, bool]:
-    """(J^+ (m, k), singular values (r,) descending, r = min(k, m), rank, damped) of a finite
-    task J (k, m), through its SVD (``small_svd.jacobi_svd``).
-
-    Singular values below rank_tolerance x the largest count as zero; when the smallest is
-    below ``damping``, every one is inverted as s / (s^2 + damping^2) (damped least squares).
-    Raises ``LinAlgError`` on a non-finite task, as ``np.linalg.svd`` does.
-    """
-    if not np.isfinite(task).all():
-        raise np.linalg.LinAlgError("Array must not contain infs or NaNs.")
-    k, m = task.shape
-    tall = k >= m
-    left, s, right = jacobi_svd(task if tall else task.T.copy())
-    r = s.size
-    inverse = np.zeros(r)
-    rank, damped = 0, False
-    if r > 0:
-        threshold = rank_tolerance * s[0]
-        damped = s[r - 1] < damping
-        for i in range(r):
-            if s[i] > threshold:
-                rank += 1
-            if damped:
-                inverse[i] = s[i] / (s[i] * s[i] + damping * damping)
-            else:
-                inverse[i] = 1.0 / s[i] if s[i] > threshold else 0.0
-    # J = Q S W^T when tall, W S Q^T otherwise: J^+ = W S^+ Q^T, or Q S^+ W^T
-    rows, cols = (right, left) if tall else (left, right)
-    out = np.zeros((m, k))
-    for i in range(m):
-        for j in range(k):
-            for t in range(r):
-                out[i, j] += rows[i, t] * inverse[t] * cols[j, t]
-    return out, s, rank, damped
+def clamp_taus(
+    taus: FloatArray, weights: FloatArray, max_tau: float, limit: float, out: FloatArray
+) -> int:
+    """Measured tau (n,) [s] clamped to [-A, A] into ``out``; a track of weight 0 (untrusted:
+    it only feeds its own motion prior) first, so that it is never refused. TAU_NOT_FINITE if
+    any other is NaN or Inf, else TAU_BEYOND_END_FIRE if one is beyond limit = A (1 +
+    tolerance), else OK."""
+    status = OK
+    for i in range(taus.size):
+        v = taus[i]
+        if math.isnan(v):
+            return TAU_NOT_FINITE
+        if weights[i] == 0.0:
+            v = min(max(v, -max_tau), max_tau)
+        if math.isinf(v):
+            return TAU_NOT_FINITE
+        if abs(v) > limit:
+            status = TAU_BEYOND_END_FIRE
+        out[i] = min(max(v, -max_tau), max_tau)
+    return status
 
 
 @numba.njit(cache=True, nogil=True)
-def condition_number(s: FloatArray) -> float:
-    """largest / smallest of singular values (r,) descending (largest > 0), capped."""
-    smallest = s[s.size - 1]
-    if smallest > 0:
-        return min(s[0] / smallest, MAX_CONDITION_NUMBER)
-    return MAX_CONDITION_NUMBER
-
-
-@numba.njit(cache=True, nogil=True)
-def tau_rows(t: FloatArray, dist: FloatArray, max_tau: float, max_tau_sq: float) -> FloatArray:
-    """J_tau (n, 3) (eq. 16) for tau (n,) [s] in [-A, A], distances (n,) [m], A and A^2."""
-    out = np.empty((t.size, 3))
-    for i in range(t.size):
-        root = max_tau_sq - t[i] * t[i]
-        if root < 0.0:
-            root = 0.0
-        root = np.sqrt(root)
-        scale = max_tau * dist[i]
+def tau_rows(tau: FloatArray, ell: FloatArray, max_tau: float) -> FloatArray:
+    """J_tau (n, 3) (eq. 16) for tau (n,) [s] in [-A, A] and distances ell (n,) [m]:
+    rows [-(A^2 - tau^2) / (A l), tau sqrt(A^2 - tau^2) / (A l), sqrt(A^2 - tau^2)]."""
+    out = np.empty((tau.size, 3))
+    for i in range(tau.size):
+        root = math.sqrt(max(max_tau * max_tau - tau[i] * tau[i], 0.0))
+        scale = max_tau * ell[i]
         out[i, 0] = -(root * root) / scale
-        out[i, 1] = t[i] * root / scale
+        out[i, 1] = tau[i] * root / scale
         out[i, 2] = root
     return out
 
 
 @numba.njit(cache=True, nogil=True)
+def interaction_matrix(
+    strategy: int, tau: FloatArray, ell: FloatArray, ell_star: FloatArray, desired: FloatArray,
+    max_tau: float,
+) -> tuple[FloatArray, FloatArray]:
+    """(J_hat (n, 3) of the strategy, J_tau (n, 3) at tau and ell, the motion prior's) for
+    tau (n,) [s] in [-A, A], distances ell and ell* (n,) [m] and L(s*, ell*) (n, 3)."""
+    current = tau_rows(tau, ell, max_tau)
+    if strategy == CURRENT:
+        return current, current
+    if strategy == DESIRED_DISTANCE:
+        return tau_rows(tau, ell_star, max_tau), current
+    if strategy == DESIRED:
+        return desired.copy(), current
+    return 0.5 * (current + desired), current
+
+
+@numba.njit(cache=True, nogil=True)
 def adaptive_gain(x: float, at_zero: float, at_infinity: float, slope_at_zero: float) -> float:
-    """lambda(x) = (l0 - linf) exp(-l0' x / (l0 - linf)) + linf [1/s] (``gain.AdaptiveGain``)."""
+    """lambda(x) = (l0 - linf) exp(-l0' x / (l0 - linf)) + linf [1/s]: l0 at x = 0, linf as
+    x -> inf, slope -l0' at 0; x = ||e|| / A, so that the gains suit any mic spacing."""
     span = at_zero - at_infinity
     return span * math.exp(-slope_at_zero * x / span) + at_infinity
 
 
 @numba.njit(cache=True, nogil=True)
-def saturated(q: FloatArray, limits: FloatArray) -> tuple[FloatArray, bool]:
-    """q scaled as a whole so that every |q_i| <= limits_i (``law.saturate``)."""
+def saturate(q: FloatArray, limits: FloatArray) -> bool:
+    """Scale q (m,) as a whole, in place, so that every |q_i| <= limits_i: the direction is
+    kept. Returns whether it scaled."""
     ratio = 0.0
     for i in range(q.size):
-        r = abs(q[i]) / limits[i]
-        if i == 0 or r > ratio:
-            ratio = r
-    if ratio <= 1.0:
-        return q, False
-    return q / ratio, True
+        ratio = max(ratio, abs(q[i]) / limits[i])
+    if not ratio > 1.0:
+        return False
+    for i in range(q.size):
+        q[i] /= ratio
+    return True
 
 
 @numba.njit(cache=True, nogil=True)
-def weighted_command(
-    jhat: FloatArray,
-    error: FloatArray,
-    scale: float,
-    dof: FloatArray,
-    all_dof: bool,
-    weights: FloatArray,
-    drop_unweighted: bool,
-    rank_tolerance: float,
-    damping: float,
-    gain: tuple[int, float, float, float],
-    limits: FloatArray,
-) -> tuple[FloatArray, FloatArray, int, bool, float, bool, float, float, int]:
-    """u = -lambda (W^1/2 J_hat G / A)^+ W^1/2 e / A, saturated, for J_hat (n, 3) [s per unit
-    of u], e (n,) [s], scale = 1 / A [1/s], the DOF map G (3, m) (identity when ``all_dof``),
-    weights (n,) in [0, 1] (rows of weight 0 dropped when ``drop_unweighted``), the gain as
-    (kind, value or at_zero, at_infinity, slope_at_zero) and the limits (m,) of q.
+def _checked_inputs(weights: FloatArray, ell: FloatArray) -> int:
+    """BAD_WEIGHTS unless every weight is in [0, 1], NO_WEIGHT unless one is > 0,
+    BAD_DISTANCE unless every distance is in (0, inf); else OK (NaN fails every test)."""
+    weighted = False
+    for i in range(weights.size):
+        if not 0.0 <= weights[i] <= 1.0:
+            return BAD_WEIGHTS
+        weighted = weighted or weights[i] > 0.0
+    if not weighted:
+        return NO_WEIGHT
+    for i in range(ell.size):
+        if not 0.0 < ell[i] < math.inf:
+            return BAD_DISTANCE
+    return OK
 
-    Returns (u (3,), singular values, rank, damped, condition number, saturated, gain [1/s],
-    ||e|| [s], status): ``ZERO_TASK`` when the task is zero, ``NON_FINITE`` when u is not finite.
+
+@numba.njit(cache=True, nogil=True)
+def control_step(
+    hop: FloatArray, task: FloatArray, out: FloatArray
+) -> tuple[int, int, int, bool, float, bool, float, float]:
+    """One hop of the law: hop = (tau (n) [s], weights (n) in [0, 1], ell (n) [m]), the task
+    from ``pack_task``; u = G q, q = -lambda (W^1/2 J_hat G / A)^+ W^1/2 e / A saturated, e =
+    tau - tau*, where a row of weight 0 is no part of the task (it would only add a zero
+    singular value, and its error must not set the gain).
+
+    Writes u (3,) (mic frame), e (n,) [s], tau_rate = J_tau u (n,) [s/s], the twist (3,) and
+    the singular values into ``out`` (``output_size``); returns (status, rank, number of
+    singular values, damped, condition number, saturated, gain [1/s], ||e|| [s]).
     """
-    task = jhat * scale
-    if not all_dof:
-        task = task @ dof
-    root_w = np.sqrt(weights)
-    scaled_error = error * scale
-    weighted = root_w * error * scale
-    for i in range(task.shape[0]):
-        for j in range(task.shape[1]):
-            task[i, j] = root_w[i] * task[i, j]
-    if drop_unweighted and root_w.min() == 0.0:
-        used = root_w > 0.0
-        task, scaled_error, weighted = task[used], scaled_error[used], weighted[used]
-    inverse, s, rank, damped = svd_pseudo_inverse(task, rank_tolerance, damping)
-    if s.size == 0 or s[0] <= 0.0:
-        return np.zeros(3), s, rank, damped, 0.0, False, 0.0, 0.0, ZERO_TASK
-    normalised_error = math.sqrt(np.dot(scaled_error, scaled_error))
-    kind, value, at_infinity, slope = gain
-    lam = value if kind == CONSTANT else adaptive_gain(normalised_error, value, at_infinity, slope)
-    q, clipped = saturated(-lam * inverse @ weighted, limits)
-    u = q if all_dof else dof @ q
-    status = OK if np.isfinite(u).all() else NON_FINITE
-    error_norm = math.sqrt(np.dot(error, error))
-    return u, s, rank, damped, condition_number(s), clipped, lam, error_norm, status
-
-
-def warm_up() -> None:
-    """Compile (or load from the cache) the kernels, for the types a hop gives them."""
-    for columns in (3, 2):
-        svd_pseudo_inverse(np.eye(3)[:, :columns].copy(), 1e-6, 0.0)
-    t, dist = np.array([1e-4, -2e-4, 3e-4]), np.ones(3)
-    frozen = t.copy()
-    frozen.setflags(write=False)  # a TdoaFeatures' tau is read-only
-    kept_dist = dist.copy()
-    kept_dist.setflags(write=False)
-    for tau in (t, frozen):
-        for ell in (dist, kept_dist):
-            tau_rows(tau, ell, 6e-4, 3.6e-7)
-    jhat = tau_rows(t, dist, 6e-4, 3.6e-7)
-    kept = jhat.copy()
-    kept.setflags(write=False)  # J_hat as the features keep it
-    for matrix in (jhat, kept):
-        for dof in (np.eye(3), np.eye(3)[:, :2].copy()):
-            weighted_command(matrix, t, 1.0 / 6e-4, dof, dof.shape[1] == 3, np.ones(3), True,
-                             1e-6, 0.02, (ADAPTIVE, 2.0, 0.4, 4.0), np.ones(dof.shape[1]))
+    n = hop.size // 3
+    weights, ell = hop[n:2 * n], hop[2 * n:]
+    max_tau, scale = task[MAX_TAU], 1.0 / task[MAX_TAU]
+    tau = np.empty(n)
+    status = clamp_taus(hop[:n], weights, max_tau, task[TAU_LIMIT], tau)
+    if status == OK:
+        status = _checked_inputs(weights, ell)
+    if status != OK:
+        return status, 0, 0, False, 0.0, False, 0.0, 0.0
+    m = int(task[N_DOF])
+    start = HEADER + 5 * n
+    tau_star, ell_star = task[HEADER:HEADER + n], task[HEADER + n:HEADER + 2 * n]
+    desired = task[HEADER + 2 * n:start].reshape(n, 3)
+    limits, dof = task[start:start + m], task[start + m:start + 4 * m].reshape(3, m)
+    jhat, current = interaction_matrix(int(task[STRATEGY]), tau, ell, ell_star, desired, max_tau)
+    k = 0
+    for i in range(n):
+        if weights[i] > 0.0:
+            k += 1
+    rows = np.empty((k, m))  # W^1/2 J_hat G / A, the rows of weight > 0 only
+    weighted_error = np.empty(k)  # W^1/2 e / A
+    k, error_sq, used_sq = 0, 0.0, 0.0
+    for i in range(n):
+        e = tau[i] - tau_star[i]
+        out[3 + i] = e
+        error_sq += e * e
+        if weights[i] > 0.0:
+            root_w = math.sqrt(weights[i])
+            for j in range(m):
+                total = 0.0
+                for c in range(3):
+                    total += jhat[i, c] * dof[c, j]
+                rows[k, j] = root_w * total * scale
+            weighted_error[k] = root_w * e * scale
+            used_sq += (e * scale) ** 2
+            k += 1
+    inverse, s, rank, damped, condition = svd_pseudo_inverse(rows, task[RANK_TOLERANCE],
+                                                             task[DAMPING])
+    error_norm = math.sqrt(error_sq)
+    if s[0] <= 0.0:
+        return ZERO_TASK, rank, 0, damped, condition, False, 0.0, error_norm
+    gain = task[GAIN_VALUE]
+    if task[GAIN_KIND] == ADAPTIVE:
+        gain = adaptive_gain(math.sqrt(used_sq), gain, task[GAIN_AT_INFINITY], task[GAIN_SLOPE])
+    q = np.zeros(m)
+    for j in range(m):
+        for i in range(k):
+            q[j] -= gain * inverse[j, i] * weighted_error[i]
+    saturated = saturate(q, limits)
+    u = np.zeros(3)
+    for c in range(3):
+        for j in range(m):
+            u[c] += dof[c, j] * q[j]
+    linear_x, linear_y, angular_z = base_twist(u[0], u[1], u[2], task[COS_YAW], task[SIN_YAW],
+                                               task[OFFSET_X], task[OFFSET_Y])
+    twist = (linear_x, 0.0 if task[UNICYCLE] else linear_y, angular_z)
+    finite = True
+    for i in range(3):
+        out[i] = u[i]
+        out[3 + 2 * n + i] = twist[i]
+        finite = finite and math.isfinite(u[i]) and math.isfinite(twist[i])
+    out[6 + 2 * n:6 + 2 * n + s.size] = s
+    for i in range(n):  # the motion prior that the tracker takes at the next hop
+        out[3 + n + i] = current[i, 0] * u[0] + current[i, 1] * u[1] + current[i, 2] * u[2]
+    status = OK if finite else NON_FINITE
+    return status, rank, s.size, damped, condition, saturated, gain, error_norm

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from service.control.gain import AdaptiveGain, ConstantGain, Gain
+from service.control.compiled import ADAPTIVE, CONSTANT
 from service.control.interaction import InteractionStrategy
 
 
@@ -59,8 +59,13 @@ class ControlConfig(BaseModel):
         "[1]",
     )
 
-    def make_gain(self) -> Gain:
-        if self.adaptive_gain is None:
-            return ConstantGain(self.gain)
+    @property
+    def gain_parameters(self) -> tuple[int, float, float, float]:
+        """The gain as ``compiled`` takes it: (CONSTANT, lambda, 0, 0), or (ADAPTIVE, l0, linf,
+        l0') for lambda(x) = (l0 - linf) exp(-l0' x / (l0 - linf)) + linf [1/s] at x = ||e|| / A
+        (ViSP's vpAdaptiveGain: large near the goal, small far from it; ``compiled.adaptive_gain``).
+        """
         g = self.adaptive_gain
-        return AdaptiveGain(g.at_zero, g.at_infinity, g.slope_at_zero)
+        if g is None:
+            return CONSTANT, self.gain, 0.0, 0.0
+        return ADAPTIVE, g.at_zero, g.at_infinity, g.slope_at_zero

@@ -18,7 +18,7 @@ import numpy as np
 from service.control.distance import DistanceEstimator
 from service.control.features import TdoaFeatures
 from service.messages import AudioBlock, TdoaTracks, TrackState, Twist2D
-from service.pipeline.servo import ServoOutput, ServoStage, untrusted_clamped
+from service.pipeline.servo import ServoOutput, ServoStage
 from service.tracking import TdoaTracker
 from service.tracking.phases import HopSegments, IdentificationPhases
 from service.values import quick_init
@@ -159,8 +159,7 @@ class ServicePipeline:
         trusted = [s.state is TrackState.TRACKING for s in tracks.sources]
         max_tau = self.servo.law.max_tau
         try:
-            features = TdoaFeatures.measured(untrusted_clamped(tracks.taus(), trusted, max_tau),
-                                             max_tau)
+            features = TdoaFeatures.measured(tracks.taus(), max_tau, trusted=trusted)
         except ValueError:  # a tracked tau beyond end-fire: nothing to learn from this hop
             self._estimator.interrupt()
             return

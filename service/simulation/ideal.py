@@ -95,7 +95,8 @@ def run_ideal_homing(
     for step in range(n_steps + 1):
         mic = cfg.mounting.mic_pose(base)
         _, ell = directions_and_distances(mic, sources)
-        command = law.compute(ideal_tau(mic, sources, mics, cfg.field_model), ell)
+        hop = law.step(ideal_tau(mic, sources, mics, cfg.field_model), ell)
+        command = hop.command
         times.append(step * cfg.dt)
         poses.append(mic.as_array())
         errors.append(command.error)
@@ -104,8 +105,7 @@ def run_ideal_homing(
         if position_error <= cfg.position_tolerance and heading_error <= cfg.heading_tolerance_deg:
             converged = True
             break
-        twist = cfg.mounting.mic_to_base(command.u)
-        base = integrate_base(base, twist, cfg.dt, cfg.base_model)
+        base = integrate_base(base, hop.twist, cfg.dt, cfg.base_model)
     return IdealRun(
         strategy=control.strategy,
         times=np.array(times),

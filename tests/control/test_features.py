@@ -7,14 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from service.control.features import (
-    TdoaFeatures,
-    alpha_to_tau,
-    clamp_tau,
-    jacobian_alpha,
-    jacobian_tau,
-    tau_to_alpha,
-)
+from service.control.features import TdoaFeatures, alpha_to_tau, clamp_tau, jacobian_alpha
 from service.errors import AuralServoError, GeometryError
 from service.geometry import FieldModel, MicPair, directions_and_distances, ideal_tau
 from service.kinematics import integrate_body_twist
@@ -22,6 +15,11 @@ from service.messages import Pose2D
 
 MICS = MicPair(0.2)
 A = MICS.max_tau
+
+
+def jacobian_tau(tau, ell, max_tau: float) -> np.ndarray:
+    """J_tau (n, 3) of features measured at tau (n,) [s] for distances ell [m]."""
+    return TdoaFeatures.measured(tau, max_tau, 0.0).interaction(ell)
 
 
 def random_layout(rng: np.random.Generator, n: int) -> tuple[Pose2D, np.ndarray]:
@@ -83,7 +81,8 @@ def test_sign_convention_source_nearer_mic_one_gives_positive_tau() -> None:
 
 def test_tau_alpha_round_trip_and_end_fire_guard() -> None:
     alpha = np.radians([0.0, 30.0, 90.0, 150.0, 180.0])
-    np.testing.assert_allclose(tau_to_alpha(alpha_to_tau(alpha, A), A), alpha, atol=1e-7)
+    np.testing.assert_allclose(TdoaFeatures.measured(alpha_to_tau(alpha, A), A).alpha, alpha,
+                               atol=1e-7)
     clamped, degenerate = clamp_tau([1.02 * A, -A, 0.5 * A], A, tolerance=0.05)
     np.testing.assert_array_equal(clamped, [A, -A, 0.5 * A])
     np.testing.assert_array_equal(degenerate, [True, True, False])
@@ -109,13 +108,9 @@ def test_bad_spacing_raises_project_error(spacing: float) -> None:
         MicPair(spacing)
 
 
-def test_interaction_is_the_jacobian_kept_read_only_per_distances() -> None:
+def test_one_distance_stands_for_all_and_a_bad_one_is_refused() -> None:
     features = TdoaFeatures.measured([-2e-4, 1e-4, 5e-4], A)
-    near, far = features.interaction([1.0, 2.0, 3.0]), features.interaction(4.0)
-    np.testing.assert_array_equal(near, jacobian_tau(features.tau, [1.0, 2.0, 3.0], A))
-    np.testing.assert_array_equal(far, jacobian_tau(features.tau, 4.0, A))
-    assert features.interaction(np.array([1.0, 2.0, 3.0])) is near  # the same distances: kept
-    assert not near.flags.writeable  # so that no caller can change the kept one
+    np.testing.assert_array_equal(features.interaction(4.0), features.interaction([4.0] * 3))
     with pytest.raises(GeometryError):
         features.interaction([1.0, -2.0, 3.0])
 

@@ -9,10 +9,10 @@ import math
 import numpy as np
 import pytest
 
+from service.control.compiled import adaptive_gain, saturate
 from service.control.config import AdaptiveGainConfig, ControlConfig
-from service.control.gain import AdaptiveGain
 from service.control.interaction import InteractionStrategy
-from service.control.law import DofSelection, ServoLaw, pseudo_inverse, saturate
+from service.control.law import DofSelection, ServoLaw, pseudo_inverse
 from service.errors import AuralServoError, ControlError
 from service.geometry import MicPair, directions_and_distances, ideal_tau
 from service.kinematics import DriveModel
@@ -74,13 +74,14 @@ def test_unicycle_reaches_a_home_straight_ahead() -> None:
 def test_saturation_keeps_direction_and_limits_every_axis() -> None:
     q = np.array([0.9, -0.3, 2.0])
     limits = np.array([0.25, 0.25, 0.6])
-    scaled, saturated = saturate(q, limits)
-    assert saturated
+    scaled = q.copy()
+    assert saturate(scaled, limits)
     assert np.all(np.abs(scaled) <= limits + 1e-15)
+    assert np.max(np.abs(scaled) / limits) == pytest.approx(1.0)  # scaled no more than needed
     np.testing.assert_allclose(np.cross(scaled, q), 0.0, atol=1e-15)
     assert scaled @ q > 0
-    same, saturated = saturate(np.array([0.1, 0.0, 0.1]), limits)
-    assert not saturated and np.array_equal(same, [0.1, 0.0, 0.1])
+    same = np.array([0.1, 0.0, 0.1])
+    assert not saturate(same, limits) and np.array_equal(same, [0.1, 0.0, 0.1])
 
 
 def test_law_output_respects_limits_far_from_home() -> None:
@@ -180,10 +181,11 @@ def test_pseudo_inverse_of_a_rank_deficient_task_drops_the_null_direction() -> N
 
 
 def test_adaptive_gain_is_large_near_goal_and_small_far() -> None:
-    gain = AdaptiveGain(2.0, 0.4, 4.0)
-    assert gain(0.0) == pytest.approx(2.0)
-    assert gain(100.0) == pytest.approx(0.4)
-    values = [gain(x) for x in np.linspace(0, 5, 20)]
+    assert adaptive_gain(0.0, 2.0, 0.4, 4.0) == pytest.approx(2.0)
+    assert adaptive_gain(100.0, 2.0, 0.4, 4.0) == pytest.approx(0.4)
+    h = 1e-7  # slope -l0' at 0
+    assert (adaptive_gain(h, 2.0, 0.4, 4.0) - 2.0) / h == pytest.approx(-4.0, rel=1e-5)
+    values = [adaptive_gain(x, 2.0, 0.4, 4.0) for x in np.linspace(0, 5, 20)]
     assert all(a > b for a, b in itertools.pairwise(values))
     run = run_ideal_homing(ControlConfig(adaptive_gain=AdaptiveGainConfig()))
     assert run.converged

@@ -5,8 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from service.control.compiled import svd_pseudo_inverse, tau_rows
-from service.control.small_svd import jacobi_svd, orthogonalise
+from service.control.compiled import tau_rows
+from service.control.law import pseudo_inverse
+from service.control.small_svd import jacobi_svd, orthogonalise, svd_pseudo_inverse
+from service.errors import ControlError
 
 EPS = np.finfo(np.float64).eps
 
@@ -57,8 +59,9 @@ def test_singular_values_and_factors_match_lapack_to_a_few_ulps() -> None:
 
 def test_pseudo_inverse_matches_numpy_pinv_and_the_penrose_condition() -> None:
     for task in _random_tasks(3000, seed=6):
-        inverse, s, rank, damped = svd_pseudo_inverse(task, 1e-6, 0.0)
+        inverse, s, rank, damped, condition = svd_pseudo_inverse(task, 1e-6, 0.0)
         reference = np.linalg.pinv(task, rcond=1e-6)
+        assert condition == pytest.approx(min(s[0] / s[-1], 1e16) if s[-1] > 0 else 1e16)
         condition = s[0] / s[rank - 1]
         size = np.abs(reference).max()
         np.testing.assert_allclose(inverse, reference, rtol=0, atol=64 * EPS * condition * size)
@@ -85,14 +88,14 @@ def test_exactly_rank_deficient_and_degenerate_tasks(task: np.ndarray) -> None:
     u, s, vt = _svd_of_any_shape(task)
     np.testing.assert_allclose(s, np.linalg.svd(task, compute_uv=False), atol=1e-15)
     np.testing.assert_allclose(u * s @ vt, task, atol=1e-15)
-    inverse, _, rank, _ = svd_pseudo_inverse(task.copy(), 1e-6, 0.0)
+    inverse, _, rank, _, _ = svd_pseudo_inverse(task.copy(), 1e-6, 0.0)
     np.testing.assert_allclose(inverse, np.linalg.pinv(task, rcond=1e-6), atol=1e-14)
     assert rank == np.linalg.matrix_rank(task)
 
 
 def test_damped_inverse_uses_every_singular_value() -> None:
     task = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 1.0, 1e-4]])
-    inverse, _, rank, damped = svd_pseudo_inverse(task, 1e-6, 0.02)
+    inverse, _, rank, damped, _ = svd_pseudo_inverse(task, 1e-6, 0.02)
     u, reference, vt = np.linalg.svd(task)
     expected = vt.T @ np.diag(reference / (reference**2 + 0.02**2)) @ u.T
     assert damped and rank == 3
@@ -100,11 +103,11 @@ def test_damped_inverse_uses_every_singular_value() -> None:
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
-def test_a_non_finite_task_is_refused_as_numpy_refuses_it(bad: float) -> None:
+def test_a_non_finite_task_is_refused_with_a_project_error(bad: float) -> None:
     task = np.eye(3)
     task[1, 2] = bad
-    with pytest.raises(np.linalg.LinAlgError, match="infs or NaNs"):
-        svd_pseudo_inverse(task, 1e-6, 0.0)
+    with pytest.raises(ControlError, match="finite"):
+        pseudo_inverse(task)
 
 
 def test_a_zero_or_repeated_row_converges_in_a_few_sweeps() -> None:
@@ -119,7 +122,7 @@ def test_a_zero_or_repeated_row_converges_in_a_few_sweeps() -> None:
             tau[0] = max_tau
         else:
             tau[1] = tau[0]
-        task = tau_rows(tau, rng.uniform(0.5, 3.0, size=n), max_tau, max_tau**2) / max_tau
+        task = tau_rows(tau, rng.uniform(0.5, 3.0, size=n), max_tau) / max_tau
         q = task.copy()
         assert orthogonalise(q, np.eye(3)) <= 8
         _, s, _ = jacobi_svd(task)
@@ -139,7 +142,7 @@ def test_any_finite_scale_gives_the_singular_values_of_numpy(scale: float) -> No
 
 def test_damped_inverse_keeps_the_values_under_the_rank_threshold() -> None:
     task = np.diag([1.0, 0.5, 1e-8])  # the last below 1e-6 x the largest: rank 2
-    inverse, _, rank, damped = svd_pseudo_inverse(task, 1e-6, 0.02)
+    inverse, _, rank, damped, _ = svd_pseudo_inverse(task, 1e-6, 0.02)
     assert damped and rank == 2
     expected = np.diag(np.diag(task) / (np.diag(task) ** 2 + 0.02**2))
     np.testing.assert_allclose(inverse, expected, rtol=1e-14, atol=0)
