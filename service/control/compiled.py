@@ -3,7 +3,7 @@
 measured tau -> features (clamped to [-A, A], inputs checked) -> J_hat of the interaction
 strategy -> the weighted task's pseudo-inverse with its report (``small_svd``) -> the gain ->
 saturation keeping direction -> the DOF map G and the base-frame twist -> the motion prior
-tau_dot = J_tau u. ``control_step`` does all of it in one call, for the servo stage, replay,
+tau_dot = J_tau u. ``law_hop`` does all of it in one call, for the servo stage, replay,
 the simulations and the experiments alike; the Python objects (``TdoaFeatures``,
 ``InteractionModel``, ``ServoLaw``) call it or its pieces and only check shapes and types.
 
@@ -46,7 +46,7 @@ def pack_task(
     tau_star: FloatArray, ell_star: FloatArray, desired: FloatArray, limits: FloatArray,
     dof: FloatArray, **header: float,
 ) -> FloatArray:
-    """The task vector of ``control_step``: tau* and ell* (n,), L(s*, ell*) (n, 3), the
+    """The task vector of ``law_hop``: tau* and ell* (n,), L(s*, ell*) (n, 3), the
     limits (m,) of q, G (3, m), and every field of HEADER_FIELDS by name (codes as floats)."""
     if sorted(header) != sorted(HEADER_FIELDS):
         raise ValueError(f"a task needs {HEADER_FIELDS}, got {tuple(header)}")
@@ -55,7 +55,7 @@ def pack_task(
 
 
 def output_size(n: int) -> int:
-    """Length of ``control_step``'s output: u (3,), e (n,), tau_rate (n,), the twist (3,),
+    """Length of ``law_hop``'s output: u (3,), e (n,), tau_rate (n,), the twist (3,),
     the singular values (up to 3)."""
     return 9 + 2 * n
 
@@ -154,7 +154,7 @@ def _checked_inputs(weights: FloatArray, ell: FloatArray) -> int:
 
 
 @numba.njit(cache=True, nogil=True)
-def control_step(
+def law_hop(
     hop: FloatArray, task: FloatArray, out: FloatArray
 ) -> tuple[int, int, int, bool, float, bool, float, float]:
     """One hop of the law: hop = (tau (n) [s], weights (n) in [0, 1], ell (n) [m]), the task

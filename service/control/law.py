@@ -3,7 +3,7 @@
 The SVD is taken on the normalised task J_hat / A and e / A (differences of cosines), so that
 singular values, condition numbers and the damping threshold do not depend on the microphone
 spacing; the command is the same as with J_hat and e in seconds. The arithmetic of a hop is
-one call of ``compiled.control_step``; this module packs a task's constants for it, checks a
+one call of ``compiled.law_hop``; this module packs a task's constants for it, checks a
 hop's shapes and turns a refusal into an error that says what is wrong.
 """
 
@@ -110,7 +110,7 @@ class ServoLaw:
         )
         # a hop at home: compiled (or loaded) here, not at the first hop of a real-time loop
         hop = np.concatenate((desired.tau, np.ones(self.n), interaction.desired_distance))
-        compiled.control_step(hop, self._task, np.empty(compiled.output_size(self.n)))
+        compiled.law_hop(hop, self._task, np.empty(compiled.output_size(self.n)))
 
     @classmethod
     def for_home(cls, config: ControlConfig, tau_star: npt.ArrayLike, max_tau: float,
@@ -142,7 +142,7 @@ class ServoLaw:
         hop = self._hop(tau, distance, weights)
         out = np.empty(compiled.output_size(n))
         status, rank, n_singular, damped, condition, saturated, gain, error_norm = (
-            compiled.control_step(hop, self._task, out)
+            compiled.law_hop(hop, self._task, out)
         )
         if status != compiled.OK:
             raise self._refusal(status, hop)
@@ -157,7 +157,7 @@ class ServoLaw:
     def _hop(
         self, tau: npt.ArrayLike, distance: npt.ArrayLike | None, weights: npt.ArrayLike | None
     ) -> FloatArray:
-        """(tau, weights, ell) (3n,) as ``compiled.control_step`` takes them."""
+        """(tau, weights, ell) (3n,) as ``compiled.law_hop`` takes them."""
         n = self.n
         if distance is None:
             strategy = self.interaction.strategy
@@ -179,7 +179,7 @@ class ServoLaw:
         return hop
 
     def _refusal(self, status: int, hop: FloatArray) -> AuralServoError:
-        """The error for a hop that ``compiled.control_step`` refused with ``status``."""
+        """The error for a hop that ``compiled.law_hop`` refused with ``status``."""
         n = self.n
         if status in (compiled.TAU_NOT_FINITE, compiled.TAU_BEYOND_END_FIRE):
             return tau_refusal(status, hop[:n], self.max_tau)

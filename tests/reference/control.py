@@ -1,5 +1,5 @@
 """A plain numpy reference of the control law's hop, written from the paper and the docs, to
-hold the compiled one (``service.control.compiled.control_step``) against.
+hold the compiled one (``service.control.compiled.law_hop``) against.
 
 It shares no code with the product: LAPACK's SVD (``np.linalg.svd``) instead of the compiled
 Jacobi one, numpy's broadcasting instead of loops, the mounting's G matrix inverted instead of
