@@ -10,7 +10,8 @@ import pytest
 from service.control.analysis import circumscribed_circle
 from service.control.config import ControlConfig
 from service.control.interaction import InteractionStrategy
-from service.control.law import ServoLaw
+from service.control.law import DofSelection, ServoLaw
+from service.errors import ControlError
 from service.geometry import MicPair, directions_and_distances, ideal_tau
 from service.kinematics import DriveModel, Mounting
 from service.messages import Pose2D, SourceTdoa, TdoaTracks, TrackState
@@ -219,10 +220,19 @@ def test_a_converged_robot_stays_converged_with_two_features_lost_or_no_partial_
             assert np.array_equal(out.twist.as_array(), np.zeros(3))
 
 
+def test_a_stage_refuses_a_law_for_another_drive_or_mounting() -> None:
+    law = make_stage().law  # holonomic, default mounting
+    with pytest.raises(ControlError, match="drives a holonomic base"):
+        ServoStage(law, Supervisor(SupervisorConfig()), Mounting(), DriveModel.UNICYCLE)
+    with pytest.raises(ControlError, match="mounted at"):
+        ServoStage(law, Supervisor(SupervisorConfig()), Mounting(offset_x=0.1))
+
+
 def test_one_feature_never_drives_a_unicycle() -> None:
     """Three sources, a unicycle (2 DOF): two lost leave one feature, not a task."""
     _, ell_star = directions_and_distances(HOME, SOURCES)
-    law = ServoLaw.for_home(ControlConfig(), ideal_tau(HOME, SOURCES, MICS), MICS.max_tau, ell_star)
+    law = ServoLaw.for_home(ControlConfig(), ideal_tau(HOME, SOURCES, MICS), MICS.max_tau, ell_star,
+                            DofSelection.for_base(DriveModel.UNICYCLE))
     stage = ServoStage(law, Supervisor(SupervisorConfig(partial_after_s=0.0)), Mounting(),
                        DriveModel.UNICYCLE)
     states = [TrackState.TRACKING, TrackState.LOST, TrackState.LOST]
