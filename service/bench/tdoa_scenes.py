@@ -10,7 +10,7 @@ carry a direction).
 
 Anechoic rooms are rendered with ``ANECHOIC_FRAC_DELAY_TAPS`` = 1281-tap fractional delays
 instead of pyroomacoustics' 81: the short windowed sinc bends the cross-spectrum's phase in
-the top 5 % of the band by 0.05-0.2 rad (docs/tdoa.md, "Precision"), an error of the
+the top 5 % of the band by 0.05-0.2 rad (docs/tracking.md, "Precision"), an error of the
 simulator that a real pair of microphones does not have, and it was the floor of the
 1-source precision (RMSE 0.64 us with 81 taps, 0.20 with 321, 0.15 with 641, 0.11 with 1281
 against a per-frame CRB of 0.108 us). Reverberant rooms keep 81 taps: the cost grows with

@@ -115,7 +115,7 @@ class GccPhatConfig(BaseModel):
         0-2.5 us). The lag grid stays a quarter sample: a half-sample grid halves the lag
         curve's cost and kept the bench's figures, but its one Newton step leaves up to ~0.7 us
         of the peak's shape in the refined lag, and at the weakly conditioned Fig. 4 home that
-        moved the converged pose by centimetres (docs/tdoa.md, "Fifth pass").
+        moved the converged pose by centimetres.
         """
         values: dict[str, object] = {
             "frame_length": round(2048 * sample_rate / 16000),

@@ -199,7 +199,7 @@ def run_rooms(opts: ExperimentOptions) -> ExperimentResult:
              "home's forward axis (behind and ahead, offsets "
              f"{', '.join(f'{o:g}' for o in offsets)} m) "
              "with the home heading: the only homes a differential drive can reach with this "
-             f"law (README, Brockett's condition). {opts.law_text()}. Identification: each "
+             f"law (Brockett's condition). {opts.law_text()}. Identification: each "
              f"source's {ROOM_IDENTIFICATION_S:g} s slot starts with "
              f"{ROOM_IDENTIFICATION_GAP_S:g} s of silence, so that its onset's TDOA picks its "
              "direct path (the runs' time limit starts after it).")

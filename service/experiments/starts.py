@@ -9,8 +9,8 @@ keeps every source at least ``axis_margin_deg`` off the mic axis; theta is then 
 uniformly in that feasible interval.
 
 Unicycle protocol: a differential-drive base can only reach a home that lies on its forward
-axis with its heading (README, Brockett), so its starts lie on the home's forward line, behind
-or ahead of the home, with the home heading.
+axis with its heading (Brockett's condition, docs/control.md), so its starts lie on the home's
+forward line, behind or ahead of the home, with the home heading.
 """
 
 from __future__ import annotations
