@@ -59,7 +59,9 @@ def test_subscribe_twist_prints_n_twists(router: str, twists: Twist2D, tmp_path:
     done = _run([str(script), router, "3", "10"], tmp_path, timeout=60)
     assert done.returncode == 0, done.stderr
     lines = done.stdout.splitlines()
-    assert lines == ["vx +0.200 m/s  vy +0.000 m/s  wz +0.500 rad/s"] * 3
+    expected = (f"vx {twists.linear_x:+.3f} m/s  vy {twists.linear_y:+.3f} m/s  "
+                f"wz {twists.angular_z:+.3f} rad/s")
+    assert lines == [expected] * 3
 
 
 @pytest.mark.zenoh
@@ -75,8 +77,9 @@ def test_own_base_adapter_turns_twists_into_wheel_speeds(router: str, twists: Tw
     done = _run([str(EXAMPLES / "own_base_adapter.py"), "--connect", router, "--duration", "3"],
                 tmp_path, timeout=60)
     assert done.returncode == 0, done.stderr
-    # v = 0.2 m/s, wz = 0.5 rad/s, track 0.3 m, wheel radius 0.05 m: (v -+ wz 0.15) / 0.05
-    assert "wheels: left  +2.50 rad/s  right  +5.50 rad/s" in done.stdout
+    # track 0.3 m, wheel radius 0.05 m: wheel speeds (v -+ wz 0.15) / 0.05
+    left, right = ((twists.linear_x + k * twists.angular_z * 0.15) / 0.05 for k in (-1, 1))
+    assert f"wheels: left {left:+6.2f} rad/s  right {right:+6.2f} rad/s" in done.stdout
     x = float(re.search(r"odometry: x (\S+) m", done.stdout).group(1))
     assert 0.1 < x < 0.6  # about 2.5 s at 0.2 m/s along a 0.4 m-radius arc
 
