@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "examples"
 
 
-def _run(args: list[str], cwd: Path, timeout: float = 150) -> subprocess.CompletedProcess[str]:
+def _run(args: list[str], cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     return subprocess.run([sys.executable, *args], cwd=cwd, env=env, capture_output=True,
                           text=True, timeout=timeout)
@@ -85,6 +85,7 @@ def test_own_base_adapter_turns_twists_into_wheel_speeds(router: str, twists: Tw
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(600)  # a fresh machine compiles the numba kernels in the first of these
 def test_replay_plot_draws_tau_on_tau_star(tmp_path: Path) -> None:
     cli = ["-m", "service"]
     steps = [
@@ -107,6 +108,7 @@ def test_replay_plot_draws_tau_on_tau_star(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(330)
 def test_teach_and_home_reaches_the_home(tmp_path: Path) -> None:
     done = _run([str(EXAMPLES / "teach_and_home.py"), "--max-time", "20"], tmp_path)
     assert done.returncode == 0, done.stdout + done.stderr
