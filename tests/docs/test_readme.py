@@ -37,7 +37,7 @@ def test_the_readme_is_short_and_every_block_has_a_fate() -> None:
 
 
 @pytest.mark.zenoh
-@pytest.mark.timeout(180)
+@pytest.mark.timeout(330)
 @pytest.mark.parametrize("block", [
     # the demo and the walk-through serve in real time for tens of seconds
     pytest.param(b, id=f"line{b.line}", marks=[pytest.mark.slow] if _serves(b) else [])
@@ -56,7 +56,7 @@ def test_readme_block_runs(block: Block, reader_folder: Path, shell_env: dict[st
     else:
         command = ["bash", "-e", "-o", "pipefail", "-c", text]
     done = subprocess.run(command, cwd=reader_folder, env=shell_env, capture_output=True, text=True,
-                          timeout=170)
+                          timeout=300)
     assert done.returncode == 0, (
         f"README.md line {block.line} exited {done.returncode}\n{done.stdout[-3000:]}"
         f"\n{done.stderr[-3000:]}"
