@@ -21,6 +21,7 @@ from service.bus.cli_args import add_bus_arguments, bus_config_from_args
 from service.bus.config import BusConfig
 from service.bus.keys import key_layout
 from service.bus.session import open_session, resolved_endpoints
+from service.cli.common import bounded_by_duration, positive_float
 from service.errors import ConfigError
 from service.messages import Pose2D
 from service.scene import DEFAULT_SCENE
@@ -57,7 +58,11 @@ def register(commands: argparse._SubParsersAction) -> None:
         help="start pose of the base [m, m, deg]; default: scene start of the mics",
     )
     p.add_argument("--print-every", type=float, default=1.0, help="[s], 0 for silence")
-    p.add_argument("--duration", type=float, help="stop after this long [s]")
+    p.add_argument(
+        "--duration",
+        type=positive_float,
+        help="stop after this long [s], the wait for a router included",
+    )
     add_bus_arguments(p)
     p.set_defaults(handler=_handle)
 
@@ -119,32 +124,35 @@ def _printer(every: float) -> Callable[[AdapterRunner], None]:
 
 
 def main(run: BaseRun) -> int:
-    """Run the simulated base in real time until a signal or ``duration_s``."""
+    """Run the simulated base in real time until a signal or ``duration_s`` [s] (from the
+    start: the wait for a router is part of it)."""
     now = time.monotonic()
+    bus = bounded_by_duration(run.bus, run.duration_s)
     if run.start is None:
         base = SimBase.at_mic_pose(DEFAULT_SCENE.start.to_pose(), run.sim, start_time=now)
     else:
         base = SimBase(run.sim, start=run.start, start_time=now)
-    keys = key_layout(run.bus)
+    keys = key_layout(bus)
     stop = threading.Event()
-    mode, listen, connect = resolved_endpoints(run.bus)
-    timer = threading.Timer(run.duration_s or 0.0, stop.set)
+    mode, listen, connect = resolved_endpoints(bus)
     print(
         f"sim base ({run.sim.model.value}): {mode.value}, listen {list(listen)}, "
         f"connect {list(connect)}",
         flush=True,
     )
     with (
-        open_session(run.bus) as session,  # Ctrl-C while waiting for the router: exit 130
+        open_session(bus) as session,  # Ctrl-C while waiting for the router: exit 130
         stop_on_signals(stop),
-        AdapterRunner(session, run.bus, base, run.runner) as runner,
+        AdapterRunner(session, bus, base, run.runner) as runner,
     ):
         print(
             f"sim base up: {keys.cmd_vel} -> {keys.odom}, {keys.pose}, {keys.base_state}; "
             f"alive {keys.adapter_alive(run.runner.name)}",
             flush=True,
         )
-        if run.duration_s is not None:
+        left_s = None if run.duration_s is None else now + run.duration_s - time.monotonic()
+        timer = threading.Timer(max(left_s or 0.0, 0.0), stop.set)
+        if left_s is not None:
             timer.start()
         try:
             runner.run(stop, _printer(run.print_every_s))

@@ -18,6 +18,7 @@ from service.errors import ConfigError
 from service.logs import setup_logging
 
 if TYPE_CHECKING:
+    from service.bus.config import BusConfig
     from service.config import ServiceConfig
 
 
@@ -47,6 +48,16 @@ def config_from_args(args: argparse.Namespace) -> ServiceConfig:
     from service.config import load_config
 
     return load_config(args.config)
+
+
+def bounded_by_duration(bus: BusConfig, duration_s: float | None) -> BusConfig:
+    """``bus`` whose session gives up waiting for its router within ``duration_s`` [s] (a
+    command's ``--duration`` bounds the whole run, the wait included); unchanged for None or
+    for a shorter ``connect_timeout_s`` of its own. A Zenoh file's ``connect.timeout_ms`` is
+    overridden, as the field is."""
+    if duration_s is None or (bus.connect_timeout_s or math.inf) <= duration_s:
+        return bus
+    return bus.model_copy(update={"connect_timeout_s": duration_s})
 
 
 def stop_on_signals() -> threading.Event:

@@ -139,7 +139,7 @@ def test_listen_describes_each_type_by_its_key() -> None:
     odom = codec.encode_odometry(Pose2D(1.0, 2.0, 0.5), Twist2D(0.1, 0.0, 0.0))
     assert describe(rmw.cmd_vel, twist) == "Twist vx=+0.1000 vy=+0.0000 wz=+0.2000"
     assert describe("robot/cmd_vel", stamped).endswith("wz=+0.2000 stamp=7")
-    assert describe(rmw.odom, odom).startswith("Odometry x=+1.0000 y=+2.0000 theta=+0.5000")
+    assert describe(rmw.odom, odom).startswith("Odometry x=+1.0000 y=+2.0000 theta=+28.65deg")
     assert describe("robot/pose", codec.encode_pose_stamped(Pose2D(0, 0, 0))).startswith("Pose")
     assert describe("robot/cmd_vel", b"junk").startswith("malformed")
     assert describe("robot/other", b"\x01\x02") == "2 bytes 0102"
