@@ -5,6 +5,9 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -18,11 +21,16 @@ from service.cli.common import (
 from service.errors import AuralServoError, ConfigError, HomeFileError
 
 if TYPE_CHECKING:
+    import zenoh
+
+    from service.bus import BusConfig
     from service.config import ServiceConfig
     from service.home import HomeFile
     from service.sources import SourceConfig
 
 log = logging.getLogger("aural_servo.cli")
+
+NO_BASE_GRACE_S = 3.0  # a base on the bus matches the twist key within this [s] of the start
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -106,6 +114,35 @@ def check_home(config: ServiceConfig, home: HomeFile, origin: str) -> None:
         raise HomeFileError(f"{origin}: {exc}") from exc
 
 
+@contextmanager
+def warn_without_base(session: zenoh.Session, bus: BusConfig) -> Iterator[None]:
+    """While inside, log one warning if nothing subscribes to the twist key NO_BASE_GRACE_S [s]
+    after entering: no base adapter (``aural-servo base``, a ROS bridge) is alive, so the
+    twists go nowhere. The daemon keeps serving; a base may come later. Whether a subscriber
+    exists is Zenoh's matching status of a publisher on the key (declared, never put to)."""
+    from service.bus import key_layout
+
+    key = key_layout(bus).cmd_vel
+    probe = session.declare_publisher(key)
+    done = threading.Event()
+
+    def check() -> None:
+        if not done.wait(NO_BASE_GRACE_S) and not probe.matching_status.matching:
+            log.warning(
+                "no base is alive on the bus: nothing subscribes to %s, so the twists go "
+                "nowhere (start one, e.g. 'aural-servo base --sim', or the ROS bridge)", key
+            )
+
+    watcher = threading.Thread(target=check, name="base-watch", daemon=True)
+    watcher.start()
+    try:
+        yield
+    finally:
+        done.set()
+        watcher.join()
+        probe.undeclare()
+
+
 def handle(args: argparse.Namespace) -> int:
     from service.bus import open_session
     from service.daemon import run_daemon
@@ -124,7 +161,7 @@ def handle(args: argparse.Namespace) -> int:
     # the handlers go in once the session is open: while a client waits for its router,
     # Ctrl-C (exit 130) and SIGTERM must end the process at once (nothing was published yet),
     # and the daemon's handlers only set an event that the wait does not look at
-    with open_session(config.bus) as session:
+    with open_session(config.bus) as session, warn_without_base(session, config.bus):
         stop = stop_on_signals()
         counters = run_daemon(config, home, stop, session)
     log.info(
