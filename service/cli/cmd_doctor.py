@@ -1,18 +1,84 @@
-"""``aural-servo doctor``: is this machine ready? Config, tracker, PortAudio, the configured
-source (audio file or capture device, found as ``run`` finds it), Zenoh, home."""
+"""``aural-servo doctor``: is this machine ready? The environment overrides, config, tracker,
+PortAudio and every capture device, the configured source (audio file or capture device, found
+as ``run`` finds it), Zenoh (and what to start when no router answers), home."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import re
+import types
+from collections.abc import Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Union, get_args, get_origin
+
+from pydantic import BaseModel
 
 from service.cli.common import add_config_argument
 from service.errors import AuralServoError
 
 if TYPE_CHECKING:
     from service.config import ServiceConfig
+
+# a name a user may have meant as an override: any spelling of "aural servo" first
+_LOOK_ALIKE = re.compile(r"^AURAL[_-]?SERVO", re.IGNORECASE)
+
+
+def _models_in(annotation: Any) -> list[type[BaseModel]]:
+    """The pydantic models an annotation may hold (``X | None``, a discriminated union ...)."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return [annotation]
+    if get_origin(annotation) in (Union, types.UnionType) or hasattr(annotation, "__metadata__"):
+        return [m for arg in get_args(annotation) for m in _models_in(arg)]
+    return []
+
+
+def _unknown_part(parts: list[str]) -> str | None:
+    """The first of ``parts`` (a variable's name after the prefix, split at ``__``) that names
+    no field of the ServiceConfig models along the way, None when every part does (a union
+    accepts the fields of any of its members)."""
+    from service.config import ServiceConfig
+
+    models: list[type[BaseModel]] = [ServiceConfig]
+    for depth, part in enumerate(parts):
+        fields = [m.model_fields[part] for m in models if part in m.model_fields]
+        if not fields:
+            return ".".join(parts[: depth + 1])
+        models = [m for f in fields for m in _models_in(f.annotation)]
+        if not models:  # a value: what follows cannot be a key
+            return ".".join(parts[: depth + 2]) if depth + 1 < len(parts) else None
+    return None
+
+
+def check_environment(environ: Mapping[str, str]) -> tuple[bool, str]:
+    """The ``AURAL_SERVO__SECTION__KEY`` overrides in effect, each with the key it sets, and
+    the look-alikes: a name pydantic-settings ignores silently (one underscore after the
+    prefix, ``AURALSERVO_...``), a key no section has, a name not in upper case (read, as the
+    match ignores case, but unlike the documented spelling). Not ok when a variable is
+    ignored or names an unknown key."""
+    from service.config import ENV_PREFIX
+
+    in_effect: list[str] = []
+    mistakes: list[str] = []  # variables that set nothing
+    notes: list[str] = []
+    for name in sorted(n for n in environ if _LOOK_ALIKE.match(n)):
+        if not name.upper().startswith(ENV_PREFIX):
+            mistakes.append(f"{name} is ignored (overrides start with {ENV_PREFIX}, two "
+                            "underscores, e.g. AURAL_SERVO__SOURCE__TYPE)")
+            continue
+        parts = name[len(ENV_PREFIX):].lower().split("__")
+        unknown = _unknown_part(parts)
+        if unknown is not None:
+            mistakes.append(f"{name}: the configuration has no key {unknown}")
+            continue
+        if name != name.upper():
+            notes.append(f"{name} is read, but spell it {name.upper()}")
+        in_effect.append(f"{name}={environ[name]!r} sets {'.'.join(parts)}")
+    head = f"{len(in_effect)} {ENV_PREFIX}* override(s) in effect" + (
+        f", {len(mistakes)} variable(s) that set nothing" if mistakes else ""
+    )
+    return not mistakes, "\n".join([head, *in_effect, *mistakes, *notes])
 
 
 def _check_portaudio() -> tuple[bool, str]:
@@ -22,8 +88,12 @@ def _check_portaudio() -> tuple[bool, str]:
         devices = list_input_devices()
     except AuralServoError as exc:
         return False, str(exc)
-    names = ", ".join(f"[{d['index']}] {d['name']}" for d in devices) or "none"
-    return True, f"PortAudio loaded; {len(devices)} capture device(s): {names}"
+    lines = [
+        f"[{d['index']}] {d['name']} ({d['hostapi']}, {d['max_input_channels']} ch, "
+        f"{d['default_samplerate']:.0f} Hz)"
+        for d in devices
+    ]
+    return True, "\n".join([f"PortAudio loaded; {len(devices)} capture device(s)", *lines])
 
 
 def _check_source(config: ServiceConfig, origin: str | None) -> tuple[bool, str]:
@@ -54,15 +124,23 @@ def _check_zenoh(config: ServiceConfig) -> tuple[bool, str]:
             routers = list(session.info.routers_zid())
             peers = list(session.info.peers_zid())
     except AuralServoError as exc:  # it names the mode and endpoints
-        return False, str(exc)
+        return False, f"{exc}\n{_what_to_start(connect)}"
     reached = len(routers) + len(peers)
     ok = reached > 0 or not connect
     file = probe.zenoh_config_file
     origin = f" (Zenoh file {file})" if file is not None else ""
+    hint = "" if ok else f"\n{_what_to_start(connect)}"
     return ok, (
         f"{mode.value} session{origin}, listen {list(listen)}, connect {list(connect)}: "
-        f"{len(routers)} router(s), {len(peers)} peer(s) reachable"
+        f"{len(routers)} router(s), {len(peers)} peer(s) reachable{hint}"
     )
+
+
+def _what_to_start(connect: tuple[str, ...]) -> str:
+    """What to start when nothing answers at ``connect``: the router this package has."""
+    where = " ".join(f"--listen {e}" for e in connect) if connect else ""
+    return (f"nothing answers there: start a router, 'aural-servo router {where}'".rstrip()
+            + " (or zenohd, or the ROS bridge in router mode)")
 
 
 def _check_home(path: Path, config: ServiceConfig | None) -> tuple[bool, str]:
@@ -107,7 +185,7 @@ def handle(args: argparse.Namespace) -> int:
     """Run every check (a failed one does not stop the others); exit 1 if any failed."""
     from service.config import load_config
 
-    checks: dict[str, tuple[bool, str]] = {}
+    checks: dict[str, tuple[bool, str]] = {"environment": check_environment(os.environ)}
     config: ServiceConfig | None = None
     try:
         config = load_config(args.config)
@@ -130,5 +208,8 @@ def handle(args: argparse.Namespace) -> int:
         print(json.dumps(report))
     else:
         for name, (ok, detail) in checks.items():
-            print(f"{'ok  ' if ok else 'FAIL'} {name}: {detail}")
+            first, *more = detail.split("\n")
+            print(f"{'ok  ' if ok else 'FAIL'} {name}: {first}")
+            for line in more:
+                print(f"       {line}")
     return 0 if all(ok for ok, _ in checks.values()) else 1

@@ -107,8 +107,13 @@ def results(tmp_path_factory: pytest.TempPathFactory) -> dict[str, CliResult]:
 
 
 def _lines(result: CliResult) -> dict[str, str]:
-    """doctor's report: check name -> its line."""
-    return {line.split(":")[0].split()[-1]: line for line in result.stdout.splitlines()}
+    """doctor's report: check name -> its first line (the indented lines that follow are
+    details: the capture devices, the environment overrides)."""
+    return {
+        line.split(":")[0].split()[-1]: line
+        for line in result.stdout.splitlines()
+        if not line.startswith(" ")
+    }
 
 
 def test_doctor_fails_a_capture_device_that_run_would_not_find(
@@ -122,7 +127,9 @@ def test_doctor_fails_a_capture_device_that_run_would_not_find(
         "(input devices: 'mics_raw', 'mics')"
     ), result.stdout
     # every check still reported
-    assert set(lines) == {"config", "tracker", "portaudio", "source", "zenoh", "home"}
+    assert set(lines) == {
+        "environment", "config", "tracker", "portaudio", "source", "zenoh", "home"
+    }
     assert lines["zenoh"].startswith("ok   zenoh: peer session, listen [], connect []")
 
 
