@@ -138,9 +138,9 @@ def _check_zenoh(config: ServiceConfig) -> tuple[bool, str]:
 
 def _what_to_start(connect: tuple[str, ...]) -> str:
     """What to start when nothing answers at ``connect``: the router this package has."""
-    where = " ".join(f"--listen {e}" for e in connect) if connect else ""
-    return (f"nothing answers there: start a router, 'aural-servo router {where}'".rstrip()
-            + " (or zenohd, or the ROS bridge in router mode)")
+    command = " ".join(["aural-servo router", *(f"--listen {e}" for e in connect)])
+    return (f"nothing answers there: start a router, '{command}' (or zenohd, or the ROS "
+            "bridge in router mode)")
 
 
 def _check_home(path: Path, config: ServiceConfig | None) -> tuple[bool, str]:
