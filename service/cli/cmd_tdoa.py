@@ -5,7 +5,7 @@ alone, ..., then all together; with ``--gap-seconds G`` each source's S seconds 
 of silence (its onset's TDOA then picks its direct path among the reflections).
 Channel 0 is microphone 1. Each hop prints ``t`` [s], ``tau_s``
 (one per source in identification order, null when lost), ``std_s``, ``confidence``, ``state``
-and ``phase`` (``identify:<i>`` or ``track``).
+and ``phase`` (``identify:S<k>``, k from 1, or ``track``).
 """
 
 from __future__ import annotations
@@ -110,7 +110,8 @@ def main(run: TdoaRun) -> int:
     for i in range(run.n_sources if n_id > 0 else 0):
         tracker.begin_identification(i)
         onset = _onset_tau(tracker, samples[pos : pos + n_id], pos, rate, run.gap_seconds)
-        pos = _stream(tracker, samples, pos, pos + n_id, rate, f"identify:{i}", run.as_json, out)
+        phase = f"identify:S{i + 1}"  # sources are numbered from 1, as everywhere
+        pos = _stream(tracker, samples, pos, pos + n_id, rate, phase, run.as_json, out)
         tracker.end_identification(onset)
     _stream(tracker, samples, pos, samples.shape[0], rate, "track", run.as_json, out)
     return 0

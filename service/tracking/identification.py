@@ -130,7 +130,9 @@ class IdentificationAccumulator:
         detector only gives a coherent onset at the expected time). Raises
         IdentificationError without valid hops."""
         if not self._peaks:
-            raise IdentificationError(f"source {index}: no usable hop during its identification")
+            raise IdentificationError(  # numbered from 1, as users see sources
+                f"source S{index + 1}: no usable hop during its identification"
+            )
         chosen = [float(p[0]) for p in self._peaks]
         if onset_tau_s is not None:
             near = [_nearest(p, onset_tau_s) for p in self._peaks]

@@ -133,7 +133,7 @@ def test_silence_from_the_start_ends_the_daemon_run_with_a_reason(home, tmp_path
         timer.cancel()
     assert not stop.is_set(), "the runner did not end by itself"
     assert counters.end_reason == "pipeline_failed"
-    assert counters.errors == ["source 0: no usable hop during its identification"]
+    assert counters.errors == ["source S1: no usable hop during its identification"]
     assert twists and not any(np.any(t.as_array()) for t in twists)
     last = statuses[-1]
     assert (last["state"], last["reason"]) == ("fault", "pipeline_failed")

@@ -103,5 +103,6 @@ def test_run_on_silence_stops_with_the_reason(results: dict[str, CliResult]) -> 
     assert result.returncode == 1 and "Traceback" not in result.stderr, result.stderr
     last = result.stderr.strip().splitlines()[-1]
     assert last == (
-        "aural-servo run: error: pipeline_failed: source 0: no usable hop during its identification"
+        "aural-servo run: error: pipeline_failed: source S1: no usable hop during its "
+        "identification"
     ), last

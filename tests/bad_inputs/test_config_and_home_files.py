@@ -178,7 +178,7 @@ def test_replay_of_silence_cannot_identify(folder: Path, home: Path) -> None:
         "--out",
         str(folder / "silent.jsonl"),
     )
-    assert_one_line_error(result, "replay", "source 0: no usable hop during its identification")
+    assert_one_line_error(result, "replay", "source S1: no usable hop during its identification")
 
 
 HOME_CASES = {

@@ -31,7 +31,7 @@ def test_json_lines_give_every_source_in_identification_order(tmp_path, mix, cap
     write_protocol(wav, mix)
     hops = run_json(capsys, ["tdoa", str(wav), "--sources", "3", "--spacing", "0.2",
                              "--identify-seconds", "1", "--json"])
-    assert [h["phase"] for h in hops[:1]] == ["identify:0"] and hops[-1]["phase"] == "track"
+    assert [h["phase"] for h in hops[:1]] == ["identify:S1"] and hops[-1]["phase"] == "track"
     assert all(b["t"] > a["t"] for a, b in itertools.pairwise(hops))
     last = hops[-1]
     assert np.all(np.abs(np.array(last["tau_s"]) - TAUS) < 10e-6)
