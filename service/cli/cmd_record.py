@@ -16,6 +16,7 @@ import numpy as np
 import soundfile as sf
 from pydantic import ValidationError
 
+from service.cli.common import DefaultsHelpFormatter
 from service.errors import ConfigError
 from service.scene import PoseConfig
 from service.sources import (
@@ -118,8 +119,12 @@ def _handler(args: argparse.Namespace) -> int:
 
 
 def register(commands: argparse._SubParsersAction) -> None:
-    p = commands.add_parser("record", help="record a frame source (sim, alsa, wav) to a file")
-    p.add_argument("--source", choices=["sim", "alsa", "wav"], required=True)
+    p = commands.add_parser(
+        "record",
+        help="record a frame source (sim, alsa, wav) to a file",
+        formatter_class=DefaultsHelpFormatter,
+    )
+    p.add_argument("--source", choices=["sim", "alsa", "wav"], required=True, help="what to read")
     p.add_argument("--seconds", type=float, required=True, help="length to record [s]")
     p.add_argument("--out", type=Path, required=True, help="output audio file (.wav, .flac)")
     p.add_argument("--subtype", choices=SUBTYPES, default="PCM_16", help="output sample format")
@@ -154,14 +159,20 @@ def _add_sim_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--rt60",
         type=float,
-        help="sim: reverberation time [s] (75/150/300 ms calibrated for the default room)",
+        help="sim: reverberation time [s] (75/150/300 ms calibrated for the default room; "
+        "default: anechoic, unless --absorption)",
     )
     p.add_argument(
         "--absorption",
         type=float,
-        help="sim: wall energy absorption (the paper's gamma: 1 anechoic, 0.9, 0.8, 0.7)",
+        help="sim: wall energy absorption (the paper's gamma: 1 anechoic, 0.9, 0.8, 0.7; "
+        "default: anechoic, unless --rt60)",
     )
-    p.add_argument("--max-order", type=int, help="sim: image-source order")
+    p.add_argument(
+        "--max-order",
+        type=int,
+        help="sim: image-source order (default: where reflections reach -60 dB)",
+    )
     p.add_argument("--snr", default="20", help="sim: sensor SNR [dB], or 'none'")
     p.add_argument(
         "--identification",

@@ -55,6 +55,9 @@ def handle(args: argparse.Namespace) -> int:
         except OSError as exc:
             raise ConfigError(f"{args.out}: cannot write ({exc.strerror})") from None
         summary = replay_to(config, home, out)
+    if summary.hops == 0:  # else nothing at all on stdout, and a summary of zeros
+        print(f"aural-servo replay: warning: {too_short(config)}", file=sys.stderr)
+        return 0
     print(
         f"replayed {summary.audio_s:.1f} s of audio, {summary.hops} hops, in "
         f"{summary.wall_s:.2f} s ({summary.speed:.0f}x real time), after {summary.setup_s:.2f} s "
@@ -62,6 +65,19 @@ def handle(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     return 0
+
+
+def too_short(config: ServiceConfig) -> str:
+    """Why a replay of ``config``'s file gave no hop: it is shorter than one analysis window."""
+    import soundfile as sf
+
+    window = config.tdoa.gcc.frame_length
+    rate = config.source.sample_rate
+    lasts_s = sf.info(str(config.source.path)).duration
+    return (
+        f"{config.source.path} lasts {lasts_s:.3f} s, shorter than one analysis window "
+        f"({window} samples = {window / rate:.3f} s at {rate} Hz): no hop, nothing to print"
+    )
 
 
 def _configured_count(config: ServiceConfig, home_count: int) -> int:

@@ -11,6 +11,10 @@ from service.errors import ConfigError
 from service.kinematics import DriveModel
 from service.simulation.ideal import IdealLoopSettings, run_ideal_homing
 
+# the daemon's defaults ([control] of the configuration), so that both run the same law
+DEFAULT_STRATEGY: InteractionStrategy = ControlConfig.model_fields["strategy"].default
+DEFAULT_GAIN: float = ControlConfig.model_fields["gain"].default
+
 
 def register(commands: argparse._SubParsersAction) -> None:
     parser = commands.add_parser(
@@ -24,10 +28,13 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--strategy",
         choices=[s.value for s in InteractionStrategy],
-        default=InteractionStrategy.CURRENT.value,
-        help="interaction-matrix approximation (default: current, with the true distances)",
+        default=DEFAULT_STRATEGY.value,
+        help="interaction-matrix approximation (default: %(default)s, as the daemon's "
+        "control.strategy; current uses the true distances)",
     )
-    parser.add_argument("--gain", type=float, default=0.8, help="lambda [1/s] (default 0.8)")
+    parser.add_argument(
+        "--gain", type=float, default=DEFAULT_GAIN, help="lambda [1/s] (default: %(default)s)"
+    )
     parser.add_argument(
         "--model", choices=[m.value for m in DriveModel], default=DriveModel.HOLONOMIC.value
     )

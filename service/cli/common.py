@@ -22,6 +22,25 @@ if TYPE_CHECKING:
     from service.config import ServiceConfig
 
 
+class DefaultsHelpFormatter(argparse.HelpFormatter):
+    """Help that ends each option's line with its default, when it has one worth showing (not
+    None, not the False of a switch)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        default = action.default
+        if (
+            "%(default)" in text
+            or default is None
+            or default is False
+            or default is argparse.SUPPRESS
+            or not action.option_strings
+        ):
+            return action.help
+        shown = " ".join(map(str, default)) if isinstance(default, list | tuple) else "%(default)s"
+        return f"{text} (default: {shown})".lstrip()
+
+
 def add_config_argument(parser: argparse.ArgumentParser, required: bool = False) -> None:
     parser.add_argument(
         "--config",
