@@ -135,10 +135,12 @@ def run_demo(settings: DemoSettings, progress: Callable[[str], None] = print) ->
         base_thread = threading.Thread(target=adapter.run, args=(stop,), daemon=True)
         base_thread.start()
         watcher = _Watcher(settings, base, home, stop, progress, result)
-        with open_session(config.bus) as service_session:
-            counters = run_daemon(config, result.home, stop, service_session, watcher.tick)
-        stop.set()
-        base_thread.join(timeout=2.0)
+        try:
+            with open_session(config.bus) as service_session:
+                counters = run_daemon(config, result.home, stop, service_session, watcher.tick)
+        finally:  # the base stops before its publishers are undeclared, on Ctrl-C too
+            stop.set()
+            base_thread.join(timeout=2.0)
     result.zero_twists, result.twists = counters.zero_twists, counters.twists_published
     result.final_position_error_m, result.final_heading_error_deg = pose_errors(base.mic_pose, home)
     result.converged = watcher.converged_at is not None

@@ -54,18 +54,27 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script; returns the process exit code."""
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except KeyboardInterrupt:  # while the commands are imported (seconds on a busy machine)
+        return _interrupted("aural-servo")
+    command = " ".join(filter(None, ("aural-servo", args.command, getattr(args, "bench", None))))
     try:
         return int(args.handler(args) or 0)
     except AuralServoError as exc:
-        command = " ".join(filter(None, (args.command, getattr(args, "bench", None))))
-        print(f"aural-servo {command}: error: {exc}", file=sys.stderr)
+        print(f"{command}: error: {exc}", file=sys.stderr)
         return EXIT_USER_ERROR
     except KeyboardInterrupt:
-        return EXIT_INTERRUPTED
+        return _interrupted(command)
     except BrokenPipeError:  # the reader went away (``replay ... | head``): stop quietly
         _silence_stdout()
         return EXIT_BROKEN_PIPE
+
+
+def _interrupted(command: str) -> int:
+    """Ctrl-C: one line, no traceback, the shell's exit code for SIGINT."""
+    print(f"{command}: interrupted", file=sys.stderr, flush=True)
+    return EXIT_INTERRUPTED
 
 
 def _silence_stdout() -> None:
