@@ -4,6 +4,7 @@ starting the router, base and daemon, or homing. A real ``python -m service demo
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -25,6 +26,7 @@ def test_ctrl_c_during_demo_is_one_line_and_exit_130(moment: float | str, tmp_pa
     proc = subprocess.Popen(
         [sys.executable, "-m", "service", "demo", "--max-time", "60", "--out", str(tmp_path)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},  # its progress lines as they come
     )
     try:
         assert proc.stdout is not None
