@@ -181,11 +181,30 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=handle)
 
 
+class _Report(dict[str, tuple[bool, str]]):
+    """The checks' results by name; in text mode each is printed as it comes (the tracker's
+    and Zenoh's checks take seconds), its detail's further lines indented below it."""
+
+    def __init__(self, as_text: bool) -> None:
+        super().__init__()
+        self._as_text = as_text
+
+    def __setitem__(self, name: str, result: tuple[bool, str]) -> None:
+        super().__setitem__(name, result)
+        if self._as_text:
+            ok, detail = result
+            first, *more = detail.split("\n")
+            print(f"{'ok  ' if ok else 'FAIL'} {name}: {first}", flush=True)
+            for line in more:
+                print(f"       {line}", flush=True)
+
+
 def handle(args: argparse.Namespace) -> int:
     """Run every check (a failed one does not stop the others); exit 1 if any failed."""
     from service.config import load_config
 
-    checks: dict[str, tuple[bool, str]] = {"environment": check_environment(os.environ)}
+    checks = _Report(as_text=not args.json)
+    checks["environment"] = check_environment(os.environ)
     config: ServiceConfig | None = None
     try:
         config = load_config(args.config)
@@ -203,13 +222,6 @@ def handle(args: argparse.Namespace) -> int:
         checks["zenoh"] = _check_zenoh(config)
     if args.home is not None:
         checks["home"] = _check_home(args.home, config)
-    report: dict[str, Any] = {k: {"ok": ok, "detail": d} for k, (ok, d) in checks.items()}
     if args.json:
-        print(json.dumps(report))
-    else:
-        for name, (ok, detail) in checks.items():
-            first, *more = detail.split("\n")
-            print(f"{'ok  ' if ok else 'FAIL'} {name}: {first}")
-            for line in more:
-                print(f"       {line}")
+        print(json.dumps({k: {"ok": ok, "detail": d} for k, (ok, d) in checks.items()}))
     return 0 if all(ok for ok, _ in checks.values()) else 1
