@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
-import threading
-from collections.abc import Iterator
-from contextlib import contextmanager
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -30,7 +29,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("aural_servo.cli")
 
-NO_BASE_GRACE_S = 3.0  # a base on the bus matches the twist key within this [s] of the start
+NO_BASE_GRACE_S = 3.0  # a base on the bus matches the twist key within this [s] of serving
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -114,33 +113,37 @@ def check_home(config: ServiceConfig, home: HomeFile, origin: str) -> None:
         raise HomeFileError(f"{origin}: {exc}") from exc
 
 
-@contextmanager
-def warn_without_base(session: zenoh.Session, bus: BusConfig) -> Iterator[None]:
-    """While inside, log one warning if nothing subscribes to the twist key NO_BASE_GRACE_S [s]
-    after entering: no base adapter (``aural-servo base``, a ROS bridge) is alive, so the
-    twists go nowhere. The daemon keeps serving; a base may come later. Whether a subscriber
-    exists is Zenoh's matching status of a publisher on the key (declared, never put to)."""
-    from service.bus import key_layout
+class BaseWatch:
+    """The daemon's tick callback that logs one warning if nothing subscribes to the twist key
+    NO_BASE_GRACE_S [s] after serving starts: no base adapter (``aural-servo base``, a ROS
+    bridge) is alive, so the twists go nowhere. The daemon keeps serving; a base may come
+    later. Whether a subscriber exists is Zenoh's matching status of a publisher on the key
+    (declared, never put to); ``close()`` undeclares it."""
 
-    key = key_layout(bus).cmd_vel
-    probe = session.declare_publisher(key)
-    done = threading.Event()
+    def __init__(self, session: zenoh.Session, bus: BusConfig) -> None:
+        from service.bus import key_layout
 
-    def check() -> None:
-        if not done.wait(NO_BASE_GRACE_S) and not probe.matching_status.matching:
+        self.key = key_layout(bus).cmd_vel
+        self._probe = session.declare_publisher(self.key)
+        self._check_at: float | None = None  # monotonic time [s]; inf once checked
+
+    def tick(self, _result: object) -> None:
+        """Called by the daemon at each publishing tick (its hop result is not needed)."""
+        now = time.monotonic()
+        if self._check_at is None:
+            self._check_at = now + NO_BASE_GRACE_S
+        if now < self._check_at:
+            return
+        self._check_at = math.inf
+        if not self._probe.matching_status.matching:
             log.warning(
                 "no base is alive on the bus: nothing subscribes to %s, so the twists go "
-                "nowhere (start one, e.g. 'aural-servo base --sim', or the ROS bridge)", key
+                "nowhere (start one, e.g. 'aural-servo base --sim', or the ROS bridge)",
+                self.key,
             )
 
-    watcher = threading.Thread(target=check, name="base-watch", daemon=True)
-    watcher.start()
-    try:
-        yield
-    finally:
-        done.set()
-        watcher.join()
-        probe.undeclare()
+    def close(self) -> None:
+        self._probe.undeclare()
 
 
 def handle(args: argparse.Namespace) -> int:
@@ -161,9 +164,13 @@ def handle(args: argparse.Namespace) -> int:
     # the handlers go in once the session is open: while a client waits for its router,
     # Ctrl-C (exit 130) and SIGTERM must end the process at once (nothing was published yet),
     # and the daemon's handlers only set an event that the wait does not look at
-    with open_session(config.bus) as session, warn_without_base(session, config.bus):
+    with open_session(config.bus) as session:
         stop = stop_on_signals()
-        counters = run_daemon(config, home, stop, session)
+        watch = BaseWatch(session, config.bus)
+        try:
+            counters = run_daemon(config, home, stop, session, watch.tick)
+        finally:
+            watch.close()
     log.info(
         "summary",
         extra={
