@@ -21,7 +21,7 @@ from service.bus.cli_args import add_bus_arguments, bus_config_from_args
 from service.bus.config import BusConfig
 from service.bus.keys import key_layout
 from service.bus.session import open_session, resolved_endpoints
-from service.cli.common import bounded_by_duration, positive_float
+from service.cli.common import DefaultsHelpFormatter, bounded_by_duration, positive_float
 from service.errors import ConfigError
 from service.messages import Pose2D
 from service.scene import DEFAULT_SCENE
@@ -40,9 +40,15 @@ class BaseRun:
 
 
 def register(commands: argparse._SubParsersAction) -> None:
-    p = commands.add_parser("base", help="run a base adapter on the bus (--sim: simulated base)")
+    p = commands.add_parser(
+        "base",
+        help="run a base adapter on the bus (--sim: simulated base)",
+        formatter_class=DefaultsHelpFormatter,
+    )
     p.add_argument("--sim", action="store_true", help="the simulated kinematic base (required)")
-    p.add_argument("--model", choices=["holonomic", "unicycle"], default="holonomic")
+    p.add_argument(
+        "--model", choices=["holonomic", "unicycle"], default="holonomic", help="drive kinematics"
+    )
     p.add_argument("--name", default="sim_base", help="adapter name (liveliness key)")
     p.add_argument("--rate", type=float, default=50.0, help="apply/publish rate [Hz]")
     p.add_argument("--timeout", type=float, default=0.5, help="command timeout [s]")
@@ -57,7 +63,9 @@ def register(commands: argparse._SubParsersAction) -> None:
         metavar=("X", "Y", "THETA_DEG"),
         help="start pose of the base [m, m, deg]; default: scene start of the mics",
     )
-    p.add_argument("--print-every", type=float, default=1.0, help="[s], 0 for silence")
+    p.add_argument(
+        "--print-every", type=float, default=1.0, help="print the pose this often [s], 0: never"
+    )
     p.add_argument(
         "--duration",
         type=positive_float,

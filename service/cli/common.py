@@ -24,13 +24,14 @@ if TYPE_CHECKING:
 
 class DefaultsHelpFormatter(argparse.HelpFormatter):
     """Help that ends each option's line with its default, when it has one worth showing (not
-    None, not the False of a switch)."""
+    None, not the False of a switch) and the text does not already say it."""
 
     def _get_help_string(self, action: argparse.Action) -> str | None:
         text = action.help or ""
         default = action.default
         if (
             "%(default)" in text
+            or "default" in text.lower()
             or default is None
             or default is False
             or default is argparse.SUPPRESS
@@ -38,7 +39,7 @@ class DefaultsHelpFormatter(argparse.HelpFormatter):
         ):
             return action.help
         shown = " ".join(map(str, default)) if isinstance(default, list | tuple) else "%(default)s"
-        return f"{text} (default: {shown})".lstrip()
+        return f"{text} (default: {shown})"
 
 
 def add_config_argument(parser: argparse.ArgumentParser, required: bool = False) -> None:
