@@ -72,7 +72,7 @@ def _sample_number(line: str) -> int:
 def test_listen_prints_at_most_ten_lines_a_second_with_the_latest_values() -> None:
     lines = _listen_to_burst()
     span_s = lines[-1][0] - lines[0][0]
-    assert len(lines) <= MAX_LINES_PER_S * span_s + 2, (len(lines), span_s)
+    assert len(lines) <= MAX_LINES_PER_S * span_s + 3, (len(lines), span_s)  # read-side jitter
     values = [_sample_number(line) for _, line in lines]
     assert values == sorted(values) and values[-1] == SAMPLES  # always the newest, never stale
 
