@@ -26,7 +26,7 @@ REPLAY_BLOCK = 8192
 
 @dataclass
 class ReplaySummary:
-    """What a replay took: ``setup_s`` [s] to build the pipeline (compiled kernels loaded from
+    """What a replay took: ``setup_s`` [s] to build the pipeline (compiled functions loaded from
     numba's cache, FFT planned) and open the file, then ``wall_s`` [s] to process ``audio_s``
     [s] of audio in ``hops`` hops."""
 

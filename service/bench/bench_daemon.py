@@ -181,8 +181,8 @@ def measure_replay(
     seconds: float, folder: Path, home: HomeFile, runs: int = 1
 ) -> list[ReplaySummary]:
     """``runs`` replays of one rendered recording, one after the other (in this process, whose
-    kernels are loaded). One replay of 60 s takes ~0.2 s, short enough for another tenant of
-    the host to slow it by 10-30 %: the median of several says what the code does."""
+    compiled functions are loaded). One replay of 60 s takes ~0.2 s, short enough for another
+    tenant of the host to slow it by 10-30 %: the median of several says what the code does."""
     config = _config(_free_port(), realtime=False)
     path = render_recording(config, folder / "replay.wav", seconds)
     settings = replay_config(config, path, home, IDENTIFY_S)

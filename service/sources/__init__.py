@@ -5,7 +5,7 @@ neither PortAudio nor pyroomacoustics; those load when an ALSA or simulated sour
 """
 
 from service.sources.alsa import DeviceLostError
-from service.sources.base import FrameSource, SourceStats, make_source
+from service.sources.base import FrameSource, SourceStats
 from service.sources.config import (
     AlsaSourceConfig,
     RenderMethod,
@@ -17,6 +17,7 @@ from service.sources.config import (
     WavSourceConfig,
     parse_source_config,
 )
+from service.sources.factory import make_source
 from service.sources.schedule import Phase, SourceSchedule
 
 __all__ = [

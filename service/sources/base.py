@@ -11,15 +11,12 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from types import TracebackType
-from typing import TYPE_CHECKING, Protocol, Self, runtime_checkable
+from typing import Protocol, Self, runtime_checkable
 
 import numpy as np
 import numpy.typing as npt
 
 from service.messages import AudioBlock
-
-if TYPE_CHECKING:
-    from service.sources.config import SourceConfig
 
 
 @dataclass(frozen=True)
@@ -122,20 +119,3 @@ class SourceBase:
         self._blocks += 1
         return block
 
-
-def make_source(config: SourceConfig) -> FrameSource:
-    """Open the source that ``config.type`` names ("alsa", "wav" or "sim").
-
-    Heavy dependencies (PortAudio, pyroomacoustics) are imported here, only for the kind asked.
-    """
-    if config.type == "wav":
-        from service.sources.wav import WavSource
-
-        return WavSource(config)
-    if config.type == "alsa":
-        from service.sources.alsa import AlsaSource
-
-        return AlsaSource(config)
-    from service.sources.sim_room import SimRoomSource
-
-    return SimRoomSource(config)

@@ -1,7 +1,7 @@
 """Configuration of the frame sources: one pydantic model per kind, selected by ``type``.
 
 ``SourceConfig`` is the discriminated union the settings object holds; ``make_source(config)``
-(``service.sources.base``) turns it into a running source. Importing this module needs neither
+(``service.sources.factory``) turns it into a running source. Importing this module needs neither
 PortAudio nor pyroomacoustics.
 """
 

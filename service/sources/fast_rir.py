@@ -5,9 +5,9 @@ asks pyroomacoustics for the images (positions and damping) once per source, dro
 faintest ones (``prune_energy``: fraction of the reflected energy, judged at the room centre),
 and then per receiver pose only recomputes distances, delays and gains, vectorised.
 
-Each image contributes ``damping / dist`` times a fractional-delay kernel at
-``dist / c * fs + 40`` samples, the kernel of pyroomacoustics: an 81-tap Hann-windowed sinc
-(40 samples of latency included, as pyroomacoustics does). The kernel's dependence on the
+Each image contributes ``damping / dist`` times a fractional-delay filter at
+``dist / c * fs + 40`` samples, the filter of pyroomacoustics: an 81-tap Hann-windowed sinc
+(40 samples of latency included, as pyroomacoustics does). The filter's dependence on the
 fractional delay f is a polynomial in (f - 1/2) (a Farrow structure, degree ``FARROW_DEGREE``,
 fitted once): the RIR is then the sum over powers p of (impulse train weighted by
 (f - 1/2)^p) convolved with coefficient filter p, done with one batch of FFTs. A 10 Hz
@@ -71,23 +71,23 @@ def pra_materials(absorption: Absorption) -> object:
             "ceiling": pra.Material(absorption.ceiling)}
 
 
-FDL = 81  # taps of the fractional-delay kernel (pyroomacoustics' frac_delay_length)
+FDL = 81  # taps of the fractional-delay filter (pyroomacoustics' frac_delay_length)
 FDL2 = FDL // 2
 FARROW_DEGREE = 5  # max tap error 1.1e-4 (pyroomacoustics' own sinc table: ~4e-4)
 
 
-def _kernel(frac: FloatArray) -> FloatArray:
-    """Kernel taps (len(frac), FDL) for fractional delays ``frac`` in [0, 1)."""
+def _delay_taps(frac: FloatArray) -> FloatArray:
+    """Fractional-delay filter taps (len(frac), FDL) for fractional delays ``frac`` in [0, 1)."""
     k = np.arange(FDL)
     hann = 0.5 - 0.5 * np.cos(2 * np.pi * k / (FDL - 1))
     return hann * np.sinc(k[None, :] - FDL2 - np.asarray(frac)[:, None])
 
 
 def _farrow_coefficients(degree: int = FARROW_DEGREE) -> FloatArray:
-    """C (degree + 1, FDL) with kernel(f) ~= sum_p C[p] (f - 1/2)^p, least squares on [0, 1]."""
+    """C (degree + 1, FDL) with taps(f) ~= sum_p C[p] (f - 1/2)^p, least squares on [0, 1]."""
     f = np.linspace(0.0, 1.0, 401)
     basis = np.vander(f - 0.5, degree + 1, increasing=True)
-    coef, *_ = np.linalg.lstsq(basis, _kernel(f), rcond=None)
+    coef, *_ = np.linalg.lstsq(basis, _delay_taps(f), rcond=None)
     return coef
 
 

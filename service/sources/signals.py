@@ -161,7 +161,7 @@ class _LoopedFile:
     """A file channel resampled once, then played in a loop."""
 
     def __init__(self, cfg: FileSignal, fs: int) -> None:
-        from service.sources.wav import read_channels  # soundfile + soxr, only when needed
+        from service.sources.audio_file import read_channels  # soundfile + soxr, when needed
 
         data = read_channels(cfg.path, (cfg.channel,), fs)[:, 0].astype(float)
         if data.size == 0 or not np.any(data):

@@ -11,7 +11,7 @@ Sources play per ``SourceSchedule`` (identification: each alone in order, then a
 Sensor noise: independent white Gaussian noise at each mic, its power fixed at start-up so
 that (all sources together at mic 1, start pose) / noise = ``snr_db``. Everything random
 follows ``seed``. Rendered signals carry the 40-sample (2.5 ms at 16 kHz) latency of
-pyroomacoustics' fractional-delay kernel.
+pyroomacoustics' fractional-delay filter.
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ from service.bench import tdoa_scenes as scenes
 
 CENTRE = np.array([2.0, 1.5, 1.2])
 SOURCE = np.array([[3.1, 0.7, 1.2]])
-THETA = 1.3  # fractional delays 0.23 and 0.97 sample at 16 kHz: the kernel errors differ
+THETA = 1.3  # fractional delays 0.23 and 0.97 sample at 16 kHz: the filter errors differ
 
 
 def _top_band_phase_error(rirs: list, tau: float, fs: int) -> float:
@@ -32,7 +32,7 @@ def test_anechoic_rooms_render_the_exact_delay_up_to_the_band_edge() -> None:
     room = pra.ShoeBox(list(scenes.ROOM), fs=scenes.FS, materials=pra.Material(1.0), max_order=0)
     room.add_source(SOURCE[0])
     room.add_microphone_array(mics)
-    room.compute_rir()  # pyroomacoustics' own 81-tap kernel
+    room.compute_rir()  # pyroomacoustics' own 81-tap filter
     short = _top_band_phase_error(room.rir, tau, scenes.FS)
     assert exact < 0.01, exact
     assert short > 0.03, short  # why the bench does not use it: the 1-source precision floor
