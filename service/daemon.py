@@ -21,9 +21,8 @@ from service.config import ServiceConfig
 from service.errors import AuralServoError
 from service.home import HomeFile
 from service.logs import PeriodTimer
-from service.pipeline.build import build_pipeline
+from service.pipeline.build import open_pipeline
 from service.pipeline.runner import PipelineRunner, RunnerCounters
-from service.sources import make_source
 from service.sources.sim_room import SimRoomSource
 
 log = logging.getLogger("aural_servo.daemon")
@@ -127,10 +126,9 @@ def run_daemon(
     with (
         TwistPublisher(session, config.bus) as twists,
         StatusPublisher(session, config.bus) as status,
-        make_source(config.source) as source,
+        open_pipeline(config, home) as (source, pipeline),
     ):
         token = declare_liveliness(session, key_layout(config.bus).service_alive)
-        pipeline = build_pipeline(config, home)
         runner = PipelineRunner(source, pipeline, twists.publish, status.publish, config.supervisor)
         run_log = RunLog(runner, metrics_period_s)
 

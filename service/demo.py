@@ -26,6 +26,7 @@ from service.config import IdentificationConfig, MicrophonesConfig, ServiceConfi
 from service.daemon import run_daemon
 from service.home import HomeFile
 from service.kinematics import DriveModel
+from service.lab import INSTALL_LAB, missing_lab
 from service.messages import Pose2D
 from service.pipeline.build import teach
 from service.pipeline.supervisor import ServoState
@@ -144,10 +145,20 @@ def run_demo(settings: DemoSettings, progress: Callable[[str], None] = print) ->
     result.converged = watcher.converged_at is not None
     result.duration_s = watcher.elapsed()
     if settings.out_dir is not None:
-        from service.plots import plot_demo_trajectory
-
-        result.plot = plot_demo_trajectory(result, settings, start, settings.out_dir)
+        result.plot = _plot(result, settings, start, settings.out_dir, progress)
     return result
+
+
+def _plot(result: DemoResult, settings: DemoSettings, start: Pose2D, out_dir: Path,
+          progress: Callable[[str], None]) -> Path | None:
+    """The trajectory PNG in ``out_dir``; None, said in one line, without matplotlib (a
+    robot's install, without the laboratory extra)."""
+    if "matplotlib" in missing_lab():
+        progress(f"no trajectory plot: matplotlib is not installed ({INSTALL_LAB})")
+        return None
+    from service.plots import plot_demo_trajectory
+
+    return plot_demo_trajectory(result, settings, start, out_dir)
 
 
 class _Watcher:

@@ -14,10 +14,9 @@ from pydantic import ValidationError
 from service.config import IdentificationConfig, ServiceConfig, gcc_at_source_rate
 from service.errors import ConfigError
 from service.home import HomeFile
-from service.pipeline.build import build_pipeline
+from service.pipeline.build import open_pipeline
 from service.pipeline.pipeline import HopResult, ServicePipeline
-from service.sources import WavSourceConfig, make_source
-from service.sources.base import FrameSource
+from service.sources import FrameSource, WavSourceConfig
 
 # Frames per block read: the pipeline cuts blocks at its hop ends, so the hops are the same for
 # any size (tests/pipeline/test_block_invariance.py); larger blocks only read the file less often.
@@ -82,8 +81,7 @@ def hop_record(hop: HopResult) -> dict[str, Any]:
 
 def replay(config: ServiceConfig, home: HomeFile) -> Iterator[HopResult]:
     """Every hop of the recording, in order."""
-    pipeline = build_pipeline(config, home)
-    with make_source(config.source) as source:
+    with open_pipeline(config, home) as (source, pipeline):
         yield from _hops(pipeline, source)
 
 
@@ -97,8 +95,7 @@ def replay_to(config: ServiceConfig, home: HomeFile, out: TextIO | None) -> Repl
     from the processing."""
     summary = ReplaySummary()
     started = time.perf_counter()
-    pipeline = build_pipeline(config, home)
-    with make_source(config.source) as source:
+    with open_pipeline(config, home) as (source, pipeline):
         summary.setup_s = time.perf_counter() - started
         started = time.perf_counter()
         for hop in _hops(pipeline, source):

@@ -9,11 +9,7 @@ import sys
 
 import pytest
 
-
-def aural(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "service", *args], capture_output=True, text=True, timeout=120
-    )
+from tests.helpers.cli import aural
 
 
 def test_simulate_ideal_json_summary() -> None:

@@ -1,8 +1,11 @@
-"""The repository keeps its promises: CI runs the README's test command verbatim."""
+"""The repository keeps its promises: CI runs the README's test command verbatim, and vulture
+finds no dead code."""
 
 from __future__ import annotations
 
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -23,3 +26,11 @@ def test_ci_runs_the_readme_test_command_verbatim() -> None:
 def test_readme_main_job_command_exists() -> None:
     blocks = readme_bash_blocks()
     assert any("aural-servo" in b and "pytest" not in b for b in blocks)
+
+
+def test_vulture_finds_no_dead_code() -> None:
+    """At 80 % confidence over service/ and adapters/ (pyproject's [tool.vulture]: paths, and
+    the parameter names that callers fix)."""
+    out = subprocess.run([sys.executable, "-m", "vulture"], cwd=ROOT, capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout == "", out.stdout + out.stderr

@@ -12,6 +12,7 @@ window and hop keep their durations (128 ms / 32 ms) and the band goes to Nyquis
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from dataclasses import dataclass
 
@@ -19,6 +20,7 @@ import numpy as np
 
 from service.errors import ConfigError
 from service.geometry import MicPair, ideal_tau
+from service.lab import lab_refusal
 from service.messages import FloatArray, Pose2D
 
 
@@ -85,6 +87,9 @@ def _check(args: argparse.Namespace) -> None:
 
 
 def _handler(args: argparse.Namespace) -> int:
+    if (refusal := lab_refusal("bench bias")) is not None:
+        print(refusal, file=sys.stderr)
+        return 1
     from service.experiments.campaign import execute
 
     _check(args)

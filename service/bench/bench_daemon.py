@@ -35,7 +35,7 @@ from service.config import IdentificationConfig, ServiceConfig
 from service.errors import ConfigError
 from service.home import HomeFile
 from service.messages import Twist2D
-from service.pipeline.build import build_pipeline
+from service.pipeline.build import build_pipeline, open_pipeline
 from service.pipeline.runner import PipelineRunner, RunnerCounters
 from service.replay import ReplaySummary, replay_config, replay_to
 from service.scene import DEFAULT_SCENE
@@ -150,9 +150,9 @@ def measure_latency(
         ticks.append((*hop, started[-1]))
 
     with _twist_link(config.bus, port) as (publish, received, started), \
-            make_source(config.source) as source:
-        runner = PipelineRunner(source, build_pipeline(config, home), publish,
-                                None, config.supervisor, on_sent=on_sent)
+            open_pipeline(config, home) as (source, pipeline):
+        runner = PipelineRunner(source, pipeline, publish, None, config.supervisor,
+                                on_sent=on_sent)
         stop = threading.Event()
         timer = threading.Timer(3 * IDENTIFY_S + seconds, stop.set)
         timer.start()

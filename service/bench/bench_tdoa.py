@@ -40,11 +40,11 @@ from service.bench.tdoa_scenes import (
 )
 from service.cli.common import check_output_file, positive_float, positive_int
 from service.dsp.config import GccPhatConfig
-from service.dsp.gcc_phat import GccPhat
 from service.errors import ConfigError
+from service.geometry import MicPair
 from service.messages import AudioBlock
+from service.pipeline.build import build_front_end, build_tdoa_tracker
 from service.tracking.config import TdoaConfig
-from service.tracking.tracker import TdoaTracker
 
 CASES = {"single", "static", "four", "moving"}
 
@@ -116,7 +116,7 @@ def run_layout(x: np.ndarray, n_src: int, t_id: float, cfg: TdoaConfig, truth_at
 
     rate_at : t [s] -> tau_rate (n_src,) [s/s] given to the tracker, or None (motion unknown).
     """
-    tracker = TdoaTracker(cfg, n_src, D, fs)
+    tracker = build_tdoa_tracker(cfg, n_src, MicPair(D, C), fs)
     n_id, hop, frame_len = int(t_id * fs), cfg.gcc.hop, cfg.gcc.frame_length
     for i in range(n_src):
         tracker.begin_identification(i)
@@ -142,7 +142,7 @@ def run_layout(x: np.ndarray, n_src: int, t_id: float, cfg: TdoaConfig, truth_at
     # the baseline is plain GCC-PHAT: the n largest local maxima of one frame, no CLEAN
     plain_cfg = GccPhatConfig.for_sample_rate(fs, forgetting=0.0, min_forgetting=0.0,
                                               max_peaks=n_src, clean_sidelobes=False)
-    plain = GccPhat(plain_cfg, fs, D / C)
+    plain = build_front_end(plain_cfg, fs, MicPair(D, C))
     _frames(plain.process, lambda r: r.taus, x, scored, frame_len, mix0, truth_at, 1,
             recs["plain"], fs)
     if srp_every > 0:

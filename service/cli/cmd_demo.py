@@ -64,9 +64,9 @@ def handle(args: argparse.Namespace) -> int:
         print(json.dumps(result.summary()))
     else:
         verdict = "home reached" if ok else "home NOT reached"
+        plot = f"; trajectory plot: {result.plot}" if result.plot is not None else ""
         print(
             f"{verdict}: final error {result.final_position_error_m * 100:.1f} cm, "
-            f"{result.final_heading_error_deg:.2f} deg after {result.duration_s:.1f} s; "
-            f"trajectory plot: {result.plot}"
+            f"{result.final_heading_error_deg:.2f} deg after {result.duration_s:.1f} s{plot}"
         )
     return 0 if ok else 1

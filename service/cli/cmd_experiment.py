@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from pathlib import Path
 
 from service.cli.common import check_output_folder
+from service.lab import lab_refusal
 
 NAMES = ("fig3", "fig4", "fig5", "rooms", "distance")  # = service.experiments.EXPERIMENTS
 # = service.control.interaction.InteractionStrategy values; literal: --help loads no numpy
@@ -46,6 +48,9 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
+    if (refusal := lab_refusal(f"experiment {args.name}")) is not None:
+        print(refusal, file=sys.stderr)
+        return 1
     from service.control.interaction import InteractionStrategy
     from service.experiments import EXPERIMENTS, ExperimentOptions
     from service.experiments.options import DEFAULT_SAMPLE_RATE

@@ -23,6 +23,7 @@ from pydantic import ValidationError
 
 from service.config import ServiceConfig, gcc_at_rate, read_toml
 from service.errors import ConfigError, SourceError
+from service.geometry import MicPair
 from service.messages import AudioBlock, TdoaTracks, TrackState
 from service.tracking import TdoaConfig, TdoaTracker
 from service.tracking.onset import onset_detector
@@ -96,9 +97,11 @@ def format_hop(tracks: TdoaTracks, phase: str, as_json: bool) -> str:
 
 def main(run: TdoaRun) -> int:
     """Identify each source in turn (if asked), then track; print every hop."""
+    from service.pipeline.build import build_tdoa_tracker
+
     samples, rate = read_stereo(run.path)
     config = run.config.model_copy(update={"gcc": gcc_at_rate(run.config.gcc, rate)})
-    tracker = TdoaTracker(config, run.n_sources, run.spacing, rate)
+    tracker = build_tdoa_tracker(config, run.n_sources, MicPair(run.spacing), rate)
     n_id = round(run.identify_seconds * rate)
     if n_id * run.n_sources >= samples.shape[0]:
         raise ConfigError(

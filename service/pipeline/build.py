@@ -1,4 +1,10 @@
-"""Build the service's stages from one ServiceConfig, and teach the home.
+"""The one place the service's chain is wired: source -> front-end -> tracker -> servo stage.
+
+``build_pipeline`` builds the stages for a ServiceConfig and a taught home (daemon, replay, the
+closed-loop simulation, experiments and benches all build theirs here), ``open_pipeline`` opens
+the configured source beside it, and ``build_tracker`` (``build_tdoa_tracker`` without a
+service configuration) and ``build_front_end`` build the first stages alone (teaching, the
+``tdoa`` command, the TDOA bench).
 
 Teaching: with the robot at the home, the sources play in succession (identification) and
 then together; tau* of each source is the median of its tracked TDOA over ``seconds`` and its
@@ -11,6 +17,7 @@ and tau* is the median over the hops where each source was tracked.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import logging
 from collections.abc import Callable, Iterator
@@ -18,17 +25,22 @@ from typing import Any
 
 import numpy as np
 
+from service.compiling import compile_notice
 from service.config import ServiceConfig
+from service.control.distance import DistanceEstimator
 from service.control.law import DofSelection, ServoLaw, pseudo_inverse
+from service.dsp.config import GccPhatConfig
+from service.dsp.gcc_phat import GccPhat
 from service.errors import ConfigError
+from service.geometry import MicPair
 from service.home import HomeFile
 from service.kinematics import DriveModel
 from service.messages import AudioBlock, FloatArray, TrackState
 from service.pipeline.pipeline import ServicePipeline
 from service.pipeline.servo import ServoStage
 from service.pipeline.supervisor import Supervisor
-from service.sources.base import FrameSource
-from service.tracking import TdoaTracker
+from service.sources import FrameSource, make_source
+from service.tracking import TdoaConfig, TdoaTracker
 from service.tracking.config import AssociationMode
 from service.tracking.identification import taught_tau_star_of
 from service.tracking.phases import HopSegments, IdentificationPhases
@@ -40,15 +52,24 @@ log = logging.getLogger("aural_servo.build")
 TRACKED_FRACTION = 0.8
 
 
+def build_front_end(gcc: GccPhatConfig, sample_rate: int, mics: MicPair) -> GccPhat:
+    """The GCC-PHAT front-end alone, frame by frame (the tracker builds its own inside)."""
+    with compile_notice():
+        return GccPhat(gcc, sample_rate, mics.max_tau)
+
+
+def build_tdoa_tracker(tdoa: TdoaConfig, n_sources: int, mics: MicPair, sample_rate: int
+                       ) -> TdoaTracker:
+    """Front-end and tracker of ``n_sources`` sources heard by ``mics`` at ``sample_rate`` [Hz]
+    (for the tools that have no service configuration)."""
+    with compile_notice():
+        return TdoaTracker(tdoa, n_sources, mics.spacing, sample_rate, mics.speed_of_sound)
+
+
 def build_tracker(config: ServiceConfig) -> TdoaTracker:
-    mics = config.microphones
-    return TdoaTracker(
-        config.tdoa,
-        config.source_count(),
-        mics.spacing_m,
-        config.source.sample_rate,
-        mics.speed_of_sound,
-    )
+    """Front-end and tracker of the service's configuration."""
+    return build_tdoa_tracker(config.tdoa, config.source_count(),
+                              config.microphones.mic_pair(), config.source.sample_rate)
 
 
 def band_coded(config: ServiceConfig) -> bool:
@@ -65,8 +86,16 @@ def build_pipeline(
     config: ServiceConfig,
     home: HomeFile,
     distance: Callable[[], FloatArray] | None = None,
+    estimator: DistanceEstimator | None = None,
 ) -> ServicePipeline:
-    """Tracker + servo stage for a taught home, checked against the configuration."""
+    """Tracker + servo stage for a taught home, checked against the configuration.
+
+    The law's distances ell (n,) [m] come from ``distance`` when given, from ``estimator``
+    (learnt online from the motion; the law then falls back to ell* on a hop where they make
+    the task ill-conditioned) when given, else they are ell* of the home (its
+    ``desired_distance_m``, else ``control.desired_distance_m``)."""
+    if distance is not None and estimator is not None:
+        raise ValueError("the law's distances come from a provider or an estimator, not both")
     mics = config.microphones
     home.check_matches(mics.spacing_m, config.source.sample_rate, config.source_count(),
                        speed_of_sound=mics.speed_of_sound)
@@ -85,12 +114,33 @@ def build_pipeline(
                     config.identification.gap_s)
     dof = DofSelection.for_base(mics.base_model, mics.mounting())
     desired = home.desired_distance_m or config.control.desired_distance_m
-    law = ServoLaw.for_home(config.control, home.tau_star(), mics.mic_pair().max_tau, desired, dof)
-    servo = ServoStage(
-        law, Supervisor(config.supervisor), mics.mounting(), mics.base_model, distance
-    )
-    return ServicePipeline(tracker, servo, identify_seconds,
+    if estimator is not None:
+
+        def distance() -> FloatArray:  # the estimate as it stands at each hop
+            return estimator.distances
+
+    with compile_notice():
+        law = ServoLaw.for_home(config.control, home.tau_star(), mics.mic_pair().max_tau,
+                                desired, dof)
+        servo = ServoStage(law, Supervisor(config.supervisor), mics.mounting(), mics.base_model,
+                           distance, fall_back_to_desired=estimator is not None)
+    return ServicePipeline(tracker, servo, identify_seconds, estimator,
                            identify_gap_s=config.identification.gap_s)
+
+
+@contextlib.contextmanager
+def open_pipeline(
+    config: ServiceConfig,
+    home: HomeFile,
+    distance: Callable[[], FloatArray] | None = None,
+    estimator: DistanceEstimator | None = None,
+) -> Iterator[tuple[FrameSource, ServicePipeline]]:
+    """(the configured source, open in the block and closed after it; ``build_pipeline``'s
+    pipeline that its blocks go through). The pipeline is built first: its compiled code is
+    loaded before a live source starts capturing."""
+    pipeline = build_pipeline(config, home, distance, estimator)
+    with make_source(config.source) as source:
+        yield source, pipeline
 
 
 def home_condition_number(config: ServiceConfig, tau_star: FloatArray) -> float:

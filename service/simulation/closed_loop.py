@@ -12,6 +12,7 @@ identified alone).
 
 from __future__ import annotations
 
+import datetime as dt
 import enum
 import math
 from dataclasses import dataclass, field
@@ -20,21 +21,22 @@ import numpy as np
 
 from adapters.config import SimBaseConfig
 from adapters.sim_base import SimBase
+from service.config import IdentificationConfig, MicrophonesConfig, ServiceConfig
 from service.control.config import ControlConfig
 from service.control.distance import DistanceEstimator, DistanceEstimatorConfig
-from service.control.law import DofSelection, ServoLaw
 from service.errors import GeometryError
-from service.geometry import FieldModel, MicPair, directions_and_distances, ideal_tau
+from service.geometry import FieldModel, directions_and_distances, ideal_tau
+from service.home import HomeFile
 from service.kinematics import Mounting
 from service.messages import FloatArray, Pose2D
-from service.pipeline.pipeline import ServicePipeline
-from service.pipeline.servo import ServoStage
-from service.pipeline.supervisor import ServoState, Supervisor, SupervisorConfig
+from service.pipeline.build import build_tracker, home_condition_number, open_pipeline
+from service.pipeline.supervisor import ServoState, SupervisorConfig
 from service.scene import PoseConfig
 from service.simulation.ideal import pose_errors
+from service.sources import make_source
 from service.sources.config import SimSourceConfig
 from service.sources.sim_room import SimRoomSource
-from service.tracking import Identity, TdoaConfig, TdoaTracker
+from service.tracking import TdoaConfig
 from service.tracking.identification import taught_tau_star_of
 from service.tracking.phases import IdentificationPhases
 
@@ -64,13 +66,26 @@ class LoopSettings:
 
 @dataclass(frozen=True)
 class TaughtHome:
-    """tau* (n,) [s] measured in the room at ``pose``, and the true ell* (n,) [m] there."""
+    """The home taught in the room at mic-frame pose ``pose``: the service's home file, whose
+    ell* (``desired_distance_m``) is the true distance of each source there."""
 
     pose: Pose2D
-    tau_star: FloatArray
-    tau_spread: FloatArray
-    distance: FloatArray
-    identity: Identity
+    home: HomeFile
+
+    @property
+    def tau_star(self) -> FloatArray:
+        """tau* (n,) [s]."""
+        return self.home.tau_star()
+
+    @property
+    def tau_spread(self) -> FloatArray:
+        """Spread of tau over teaching (n,) [s]."""
+        return np.array(self.home.tau_spread_s)
+
+    @property
+    def distance(self) -> FloatArray:
+        """True ell* (n,) [m]."""
+        return np.array(self.home.desired_distance_m)
 
 
 @dataclass(frozen=True)
@@ -92,57 +107,64 @@ class LoopRun:
     distance_estimates: FloatArray | None = None
 
 
-def _room(config: SimSourceConfig, start: Pose2D, hop: int) -> SimRoomSource:
+def loop_config(
+    room: SimSourceConfig,
+    tdoa: TdoaConfig,
+    control: ControlConfig,
+    settings: LoopSettings,
+    start: Pose2D,
+) -> ServiceConfig:
+    """The service's settings for one run: the room as source, one hop per block, the mic
+    frame at ``start``; the loop's supervisor, base and mounting."""
+    mounting = settings.mounting
     start_cfg = PoseConfig(x=start.x, y=start.y, theta_deg=math.degrees(start.theta))
-    return SimRoomSource(config.model_copy(update={"start_pose": start_cfg, "block_size": hop}))
-
-
-def _tracker(config: SimSourceConfig, tdoa: TdoaConfig) -> TdoaTracker:
-    return TdoaTracker(tdoa, len(config.sources), config.mic_spacing, config.sample_rate)
+    return ServiceConfig(
+        source=room.model_copy(update={"start_pose": start_cfg, "block_size": tdoa.gcc.hop}),
+        identification=IdentificationConfig(
+            seconds_per_source=room.identification_s, gap_s=room.identification_gap_s
+        ),
+        tdoa=tdoa,
+        microphones=MicrophonesConfig(
+            spacing_m=room.mic_spacing,
+            offset_x_m=mounting.offset_x,
+            offset_y_m=mounting.offset_y,
+            yaw_deg=math.degrees(mounting.yaw),
+            base_model=settings.base.model,
+        ),
+        control=control,
+        supervisor=settings.supervisor,
+    )
 
 
 def teach_home(room: SimSourceConfig, tdoa: TdoaConfig, home: Pose2D, teach_s: float) -> TaughtHome:
     """Identify the sources and measure tau* with the microphones held at ``home``."""
-    source = _room(room, home, tdoa.gcc.hop)
-    tracker = _tracker(room, tdoa)
+    config = loop_config(room, tdoa, ControlConfig(), LoopSettings(), home)
+    tracker = build_tracker(config)
     end = room.identification_s * len(room.sources) + teach_s
     phases = IdentificationPhases(tracker, room.identification_s, room.identification_gap_s)
     samples: list[FloatArray] = []
-    while (block := source.read()) is not None and block.start_time < end:
-        identifying = phases.advance(block)
-        for tracks in tracker.push(block):
-            if identifying is None:
-                samples.append(tracks.taus())
+    with make_source(config.source) as source:
+        while (block := source.read()) is not None and block.start_time < end:
+            identifying = phases.advance(block)
+            for tracks in tracker.push(block):
+                if identifying is None:
+                    samples.append(tracks.taus())
     identity = tracker.identity_or_raise()
     median, spread, _ = taught_tau_star_of(samples, identity, tdoa.tracker.teach_max_jump_samples)
     _, ell = directions_and_distances(home, np.array([s.position for s in room.sources]))
-    return TaughtHome(home, median, spread, ell, identity)
-
-
-def _servo_stage(
-    control: ControlConfig,
-    taught: TaughtHome,
-    mics: MicPair,
-    settings: LoopSettings,
-    true_distance,
-    estimator: DistanceEstimator | None,
-) -> ServoStage:
-    model = settings.base.model
-    law = ServoLaw.for_home(
-        control,
-        taught.tau_star,
-        mics.max_tau,
-        taught.distance,
-        DofSelection.for_base(model, settings.mounting),
+    mics = config.microphones
+    taught = HomeFile(
+        created_utc=dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        spacing_m=mics.spacing_m,
+        speed_of_sound=mics.speed_of_sound,
+        sample_rate=config.source.sample_rate,
+        tau_star_s=tuple(float(v) for v in median),
+        tau_spread_s=tuple(float(v) for v in spread),
+        desired_distance_m=tuple(float(v) for v in ell),
+        condition_number=home_condition_number(config, median),
+        identity=identity.to_dict(),
     )
-    provider = {
-        DistanceMode.TRUE: true_distance,
-        DistanceMode.DESIRED: None,
-        DistanceMode.ESTIMATED: (lambda: estimator.distances) if estimator else None,
-    }[settings.distance_mode]
-    supervisor = Supervisor(settings.supervisor)
-    estimated = settings.distance_mode is DistanceMode.ESTIMATED
-    return ServoStage(law, supervisor, settings.mounting, model, provider, estimated)
+    return TaughtHome(home, taught)
 
 
 def run_closed_loop(
@@ -155,25 +177,21 @@ def run_closed_loop(
 ) -> LoopRun:
     """Home from mic-frame pose ``start`` to ``taught.pose`` through the acoustic loop."""
     cfg = settings or LoopSettings()
-    mics = MicPair(room.mic_spacing)
+    config = loop_config(room, tdoa, control, cfg, start)
+    mics = config.microphones.mic_pair()
     positions = np.array([s.position for s in room.sources])
     base = SimBase.at_mic_pose(start, cfg.base, mounting=cfg.mounting)
-    estimator = None
+    estimator, distance = None, None
     if cfg.distance_mode is DistanceMode.ESTIMATED:
         prior = DistanceEstimatorConfig(prior_m=float(np.mean(taught.distance)))
         estimator = DistanceEstimator(len(positions), prior)
-    servo = _servo_stage(
-        control,
-        taught,
-        mics,
-        cfg,
-        lambda: directions_and_distances(base.mic_pose, positions)[1],
-        estimator,
-    )
-    pipeline = ServicePipeline(_tracker(room, tdoa), servo, room.identification_s, estimator,
-                               room.identification_gap_s)
-    source = _room(room, start, tdoa.gcc.hop)
-    return _loop(source, pipeline, base, taught, positions, mics, cfg, estimator)
+    elif cfg.distance_mode is DistanceMode.TRUE:
+        def distance() -> FloatArray:
+            return directions_and_distances(base.mic_pose, positions)[1]
+
+    with open_pipeline(config, taught.home, distance, estimator) as (source, pipeline):
+        assert isinstance(source, SimRoomSource)  # loop_config's source is the room
+        return _loop(source, pipeline, base, taught, positions, mics, cfg, estimator)
 
 
 def _loop(source, pipeline, base, taught, positions, mics, cfg, estimator) -> LoopRun:

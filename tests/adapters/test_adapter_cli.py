@@ -7,7 +7,9 @@ import signal
 import subprocess
 
 import pytest
-from adapter_helpers import free_port, spawn_base, stop_process
+from adapter_helpers import spawn_base, stop_process
+
+from tests.helpers.net import free_port
 
 pytestmark = pytest.mark.zenoh
 

@@ -19,15 +19,7 @@ from dataclasses import dataclass
 
 import pytest
 import zenoh
-from adapter_helpers import (
-    AliveWatcher,
-    State,
-    StateWatcher,
-    endpoint,
-    free_port,
-    spawn_base,
-    stop_process,
-)
+from adapter_helpers import AliveWatcher, State, StateWatcher, spawn_base, stop_process
 
 from service.bus import (
     BusConfig,
@@ -40,6 +32,7 @@ from service.bus import (
 )
 from service.kinematics import DriveModel, integrate_base
 from service.messages import Pose2D, Twist2D
+from tests.helpers.net import endpoint, free_port
 
 pytestmark = pytest.mark.zenoh
 

@@ -8,7 +8,7 @@ import threading
 
 import pytest
 import zenoh
-from adapter_helpers import AliveWatcher, StateWatcher, endpoint, free_port
+from adapter_helpers import AliveWatcher, StateWatcher
 from rosbags.typesys import Stores, get_typestore
 
 from adapters.config import ClockMode, GovernorConfig, LimitsConfig, RunnerConfig, SimBaseConfig
@@ -18,6 +18,7 @@ from service.bus import BusConfig, SessionMode, TwistPublisher, codec, key_layou
 from service.bus.keys import ODOMETRY, POSE_STAMPED
 from service.errors import ConfigError
 from service.messages import Pose2D, Twist2D
+from tests.helpers.net import endpoint, free_port
 
 pytestmark = pytest.mark.zenoh
 JAZZY = get_typestore(Stores.ROS2_JAZZY)

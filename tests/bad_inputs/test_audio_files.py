@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import soundfile as sf
-from bad_input_helpers import (
+
+from tests.helpers.bad_inputs import (
     RATE,
     SAMPLE_RATE_OFFSET,
     assert_one_line_error,

@@ -8,17 +8,12 @@ stages as the daemon (``service.replay.replay``, one HopResult per hop).
 
 from __future__ import annotations
 
-import sys
 import threading
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
-from bad_input_helpers import RATE, write_home
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "pipeline"))
-from daemon_recordings import render, room_config, write_wav
 
 from service.config import ServiceConfig
 from service.home import load_home
@@ -27,6 +22,8 @@ from service.pipeline.runner import PipelineRunner
 from service.replay import replay, replay_config
 from service.scene import DEFAULT_SCENE
 from service.sources import make_source
+from tests.helpers.bad_inputs import RATE, write_home
+from tests.helpers.recordings import render, room_config, write_wav
 
 BAD_FROM, BAD_TO = 5.0, 6.5  # damaged stretch [s]
 HOP_S = 512 / RATE

@@ -10,7 +10,8 @@ from __future__ import annotations
 import socket
 
 import pytest
-from bad_input_helpers import CliResult, assert_one_line_error, run_all
+
+from tests.helpers.bad_inputs import CliResult, assert_one_line_error, run_all
 
 pytestmark = pytest.mark.timeout(300)  # the fixture runs every process: seconds each
 

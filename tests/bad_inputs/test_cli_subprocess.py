@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from bad_input_helpers import (
+
+from tests.helpers.bad_inputs import (
     CliResult,
     assert_one_line_error,
     cli_subprocess,

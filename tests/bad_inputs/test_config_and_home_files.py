@@ -7,7 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from bad_input_helpers import (
+
+from tests.helpers.bad_inputs import (
     assert_one_line_error,
     cli_inprocess,
     noise,

@@ -6,18 +6,18 @@ the capture device and the home file's identities before it waits for its router
 user mistakes are one line and exit 2 at once, not a wait for a router that is not up.
 
 Real CLI subprocesses, started together; the capture device is a real ALSA one (the ``file``
-PCM plugin under a temporary HOME, as tests/sources/alsa_harness.py does), no hardware.
+PCM plugin under a temporary HOME, as tests/helpers/alsa.py does), no hardware.
 """
 
 from __future__ import annotations
 
 import ctypes.util
 import re
-import socket
 from pathlib import Path
 
 import pytest
-from bad_input_helpers import (
+
+from tests.helpers.bad_inputs import (
     CliResult,
     assert_one_line_error,
     cli_subprocess,
@@ -27,6 +27,7 @@ from bad_input_helpers import (
     write_home,
     write_pcm16,
 )
+from tests.helpers.net import free_port
 
 pytestmark = [
     pytest.mark.alsa,
@@ -39,12 +40,6 @@ pytestmark = [
 FINISH_S = 90.0  # [s]
 # a peer that needs nobody: doctor's Zenoh check passes at once and is not what is tested
 PEER_BUS = '[bus]\nmode = "peer"\nlisten = []\nconnect = []\n'
-
-
-def _unused_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return int(probe.getsockname()[1])
 
 
 def _alsa_home(home: Path) -> Path:
@@ -79,7 +74,7 @@ def results(tmp_path_factory: pytest.TempPathFactory) -> dict[str, CliResult]:
     # a client whose router is not up: the old run logged that it waited for it, and ended
     # (exit 2, another message) only after connect_timeout_s
     no_router = (
-        f'[bus]\nmode = "client"\nconnect = ["tcp/127.0.0.1:{_unused_port()}"]\n'
+        f'[bus]\nmode = "client"\nconnect = ["tcp/127.0.0.1:{free_port()}"]\n'
         "connect_timeout_s = 20.0\n"
     )
     missing_wav = _config(folder / "missing_wav.toml",

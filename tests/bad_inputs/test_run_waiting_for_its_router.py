@@ -5,27 +5,22 @@ event, are installed once the session is open)."""
 from __future__ import annotations
 
 import signal
-import socket
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
-from bad_input_helpers import noise, write_home, write_pcm16
+
+from tests.helpers.bad_inputs import noise, write_home, write_pcm16
+from tests.helpers.net import free_port
 
 pytestmark = pytest.mark.zenoh
-
-
-def _unused_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return int(probe.getsockname()[1])
 
 
 def _bus_section(tmp_path: Path, via_zenoh_file: bool) -> str:
     """A client connecting where nothing listens: in the TOML, or in a Zenoh file that lets it
     wait 60 s (a single blocking zenoh.open would ignore the signal for that long)."""
-    endpoint = f"tcp/127.0.0.1:{_unused_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     if not via_zenoh_file:
         return f'[bus]\nmode = "client"\nconnect = ["{endpoint}"]\n'
     zenoh_file = tmp_path / "client.json5"

@@ -7,17 +7,12 @@ must move: the twists before the fault show the test can fail), paced at real ti
 from __future__ import annotations
 
 import dataclasses
-import sys
 import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from bad_input_helpers import RATE, write_home
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "pipeline"))
-from daemon_recordings import render, room_config, write_wav
 
 from service.config import IdentificationConfig, ServiceConfig
 from service.home import load_home
@@ -28,6 +23,8 @@ from service.pipeline.supervisor import SupervisorConfig
 from service.scene import DEFAULT_SCENE
 from service.sources import WavSourceConfig, make_source
 from service.sources.alsa import DeviceLostError
+from tests.helpers.bad_inputs import RATE, write_home
+from tests.helpers.recordings import render, room_config, write_wav
 
 FAULT_AT_S = 4.5  # stream time of the fault: 3 s of identification, then servoing [s]
 SECONDS = 6.5

@@ -5,7 +5,6 @@ next valid command."""
 from __future__ import annotations
 
 import math
-import socket
 import struct
 import threading
 import time
@@ -27,6 +26,7 @@ from service.bus import (
 )
 from service.bus.config import TwistType
 from service.messages import Pose2D, Twist2D
+from tests.helpers.net import free_port
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(60)]
 
@@ -50,12 +50,6 @@ NON_FINITE = {
     "-Inf angular z": HEADER + struct.pack("<6d", 0, 0, 0, 0, 0, -math.inf),
 }
 UNUSED_AXIS_NAN = HEADER + struct.pack("<6d", 0.2, 0, math.nan, 0, 0, 0)  # linear.z = NaN
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class Ticks:

@@ -2,23 +2,12 @@
 
 from __future__ import annotations
 
-import socket
 import threading
 
 import zenoh
 
 from service.bus import BusConfig, SessionMode
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that nobody listens on right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def endpoint(port: int) -> str:
-    return f"tcp/127.0.0.1:{port}"
+from tests.helpers.net import endpoint
 
 
 def peer_pair(port: int, **fields: object) -> tuple[BusConfig, BusConfig]:

@@ -7,7 +7,6 @@ import subprocess
 import sys
 
 import pytest
-from bus_helpers import endpoint, free_port
 
 from service.bus import (
     BusConfig,
@@ -20,6 +19,7 @@ from service.bus import (
     open_session,
 )
 from service.messages import Twist2D
+from tests.helpers.net import endpoint, free_port
 
 pytestmark = pytest.mark.zenoh
 

@@ -10,7 +10,7 @@ import time
 
 import pytest
 import zenoh
-from bus_helpers import SampleSink, endpoint, free_port, peer_pair
+from bus_helpers import SampleSink, peer_pair
 from rosbags.typesys import Stores, get_typestore
 
 from service.bus import (
@@ -26,6 +26,7 @@ from service.bus import (
 from service.bus.keys import TWIST
 from service.errors import BusError
 from service.messages import Twist2D
+from tests.helpers.net import endpoint, free_port
 
 pytestmark = pytest.mark.zenoh
 JAZZY = get_typestore(Stores.ROS2_JAZZY)

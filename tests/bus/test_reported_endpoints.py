@@ -10,11 +10,11 @@ import sys
 from pathlib import Path
 
 import pytest
-from bus_helpers import endpoint, free_port
 
 from service.bus import BusConfig, SessionMode, open_session
 from service.bus.session import resolved_endpoints
 from service.errors import BusError
+from tests.helpers.net import endpoint, free_port
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(60)]
 

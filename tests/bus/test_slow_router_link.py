@@ -19,7 +19,7 @@ import zenoh
 
 from service.bus import BusConfig, SessionMode, open_session
 from service.bus.session import RETRY_S
-from service.demo import free_port
+from tests.helpers.net import free_port
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(60)]
 

@@ -3,7 +3,6 @@ daemon as a subprocess, and recorders that wait on conditions (never on sleeps).
 
 from __future__ import annotations
 
-import socket
 import subprocess
 import sys
 import threading
@@ -13,28 +12,21 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from alsa_harness import FifoWriter
-from bad_input_helpers import write_home
-from daemon_recordings import IDENTIFY_S, render, room_config, write_wav
 
 from service.scene import DEFAULT_SCENE
+from tests.helpers.alsa import FifoWriter
+from tests.helpers.bad_inputs import write_home
+from tests.helpers.recordings import IDENTIFY_S, render, room_config, write_wav
 
 __all__ = [
     "IDENTIFY_S",
     "Recorder",
     "ResumingWriter",
-    "free_port",
     "render_start",
     "spawn_daemon",
     "write_home",
     "write_wav",
 ]
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def render_start(seconds: float) -> np.ndarray:

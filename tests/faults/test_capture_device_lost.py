@@ -13,7 +13,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from alsa_harness import HAVE_PORTAUDIO, NO_PORTAUDIO_REASON, Devices, write_asoundrc
 from fault_helpers import IDENTIFY_S, Recorder, ResumingWriter, render_start, to_int16, write_home
 
 from service.config import IdentificationConfig, ServiceConfig
@@ -25,6 +24,7 @@ from service.pipeline.runner import PipelineRunner
 from service.sources import AlsaSourceConfig, make_source
 from service.sources.alsa import DeviceLostError
 from service.sources.base import SourceStats
+from tests.helpers.alsa import HAVE_PORTAUDIO, NO_PORTAUDIO_REASON, Devices, write_asoundrc
 
 pytestmark = [
     pytest.mark.alsa,
@@ -56,13 +56,6 @@ class ObservedSource:
     @property
     def stats(self) -> SourceStats:
         return self.source.stats
-
-
-@pytest.fixture
-def devices(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Devices]:
-    env = Devices(tmp_path, monkeypatch)
-    yield env
-    env.stop()
 
 
 class Warnings(logging.Handler):

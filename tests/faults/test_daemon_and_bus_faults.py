@@ -15,11 +15,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from bad_input_helpers import noise
 from fault_helpers import (
     IDENTIFY_S,
     Recorder,
-    free_port,
     render_start,
     spawn_daemon,
     stop_daemon,
@@ -32,16 +30,14 @@ from adapters.sim_base import SimBase
 from service.bus import BusConfig, SessionMode, key_layout, open_session
 from service.bus.subscriber import TwistSubscriber
 from service.scene import DEFAULT_SCENE
+from tests.helpers.bad_inputs import noise
+from tests.helpers.net import endpoint, free_port
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(90)]
 
 COMMAND_TIMEOUT_S = 0.5  # the simulated base's default (diff_drive_controller's too)
 BASE_PERIOD_S = 1 / 50
 RESUME_LIMIT_S = 2.0
-
-
-def endpoint(port: int) -> str:
-    return f"tcp/127.0.0.1:{port}"
 
 
 def router_config(port: int) -> BusConfig:

@@ -4,30 +4,23 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from daemon_recordings import render, write_wav
 
 from service.config import load_config
 from service.geometry import FieldModel, MicPair, ideal_tau
 from service.home import load_home
 from service.messages import Pose2D
 from service.scene import DEFAULT_SCENE
+from tests.helpers.cli import aural
+from tests.helpers.recordings import render, write_wav
 
 SOURCES = DEFAULT_SCENE.source_array()
 HOME = DEFAULT_SCENE.home.to_pose()
 MICS = MicPair(0.2)
 BANDS = ((300.0, 2400.0), (2800.0, 4800.0), (5300.0, 7600.0))  # one per source [Hz]
-
-
-def aural(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "service", *args], capture_output=True, text=True, timeout=300
-    )
 
 
 def band_config(path: Path, pose: Pose2D, silent: int | None = None, extra: str = "") -> Path:

@@ -12,7 +12,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import soundfile as sf
-from daemon_recordings import IDENTIFY_S, SCENE_HOME, render, room_config, write_wav
 
 from service.config import IdentificationConfig, ServiceConfig
 from service.errors import ConfigError
@@ -23,6 +22,7 @@ from service.pipeline.supervisor import ServoState
 from service.scene import DEFAULT_SCENE
 from service.sources import WavSourceConfig, make_source
 from service.tracking.phases import HopSegments
+from tests.helpers.recordings import IDENTIFY_S, SCENE_HOME, render, room_config, write_wav
 
 FS = 16000
 

@@ -10,7 +10,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from daemon_recordings import SCENE_HOME, render, room_config, write_wav
 
 from service.config import ServiceConfig
 from service.messages import Twist2D
@@ -18,6 +17,7 @@ from service.pipeline.build import build_pipeline
 from service.pipeline.runner import PipelineRunner
 from service.scene import DEFAULT_SCENE
 from service.sources import WavSourceConfig, make_source
+from tests.helpers.recordings import SCENE_HOME, render, room_config, write_wav
 
 pytestmark = pytest.mark.zenoh
 

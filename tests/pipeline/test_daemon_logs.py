@@ -13,17 +13,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 import soundfile as sf
-from daemon_recordings import SCENE_HOME
 
 from service.bus import BusConfig, SessionMode, open_session
 from service.config import IdentificationConfig, ServiceConfig
 from service.daemon import RunLog, run_daemon
-from service.demo import free_port
 from service.messages import AudioBlock
 from service.pipeline.build import build_pipeline
 from service.pipeline.runner import PipelineRunner
 from service.sources import WavSourceConfig, make_source
 from service.sources.alsa import DeviceLostError
+from tests.helpers.net import free_port
+from tests.helpers.recordings import SCENE_HOME
 
 RATE = 16000
 LOST_ERROR = "capture device 'mics': cannot open (unplugged)"

@@ -4,30 +4,23 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 import soundfile as sf
-from daemon_recordings import IDENTIFY_S, render, room_config, write_wav
 
 from service.geometry import FieldModel, MicPair, ideal_tau
 from service.home import load_home
 from service.messages import Pose2D
 from service.scene import DEFAULT_SCENE
+from tests.helpers.cli import aural
+from tests.helpers.recordings import IDENTIFY_S, render, room_config, write_wav
 
 SOURCES = DEFAULT_SCENE.source_array()
 HOME = DEFAULT_SCENE.home.to_pose()
 MICS = MicPair(0.2)
-
-
-def aural(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "service", *args], capture_output=True, text=True, timeout=300
-    )
 
 
 def write_config(path: Path, pose: Pose2D, extra: str = "") -> Path:

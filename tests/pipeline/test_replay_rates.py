@@ -15,18 +15,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import soundfile as sf
-from daemon_recordings import SCENE_HOME
 
 from service.config import ServiceConfig
 from service.home import save_home
 from service.replay import replay_config
+from tests.helpers.cli import aural
+from tests.helpers.recordings import SCENE_HOME
 
 HOME_48K = SCENE_HOME.model_copy(update={"sample_rate": 48000})
-
-
-def aural(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "service", *args], capture_output=True,
-                          text=True, timeout=120)
 
 
 def noise_wav(path: Path, rate: int, seconds: float) -> Path:

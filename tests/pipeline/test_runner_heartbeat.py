@@ -6,14 +6,12 @@ ticks, skipping one when a hop's twist had just gone out: gaps of up to ~2 perio
 from __future__ import annotations
 
 import itertools
-import sys
 import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from daemon_recordings import render, room_config, write_wav
 
 from service.config import IdentificationConfig, ServiceConfig
 from service.home import load_home
@@ -22,9 +20,8 @@ from service.pipeline.build import build_pipeline
 from service.pipeline.runner import PipelineRunner
 from service.scene import DEFAULT_SCENE
 from service.sources import WavSourceConfig, make_source
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bad_inputs"))
-from bad_input_helpers import write_home
+from tests.helpers.bad_inputs import write_home
+from tests.helpers.recordings import render, room_config, write_wav
 
 WAKE_UP_S = 0.02  # a thread's wake-up on this shared host, with margin [s]
 

@@ -9,7 +9,6 @@ import time
 from pathlib import Path
 
 import pytest
-from daemon_recordings import IDENTIFY_S, SCENE_HOME, render, room_config, write_wav
 
 from service.config import IdentificationConfig, ServiceConfig
 from service.messages import Twist2D
@@ -17,6 +16,7 @@ from service.pipeline.build import build_pipeline
 from service.pipeline.runner import PipelineRunner
 from service.scene import DEFAULT_SCENE
 from service.sources import WavSourceConfig, make_source
+from tests.helpers.recordings import IDENTIFY_S, SCENE_HOME, render, room_config, write_wav
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,6 @@ import time
 from pathlib import Path
 
 import pytest
-from daemon_recordings import IDENTIFY_S, SCENE_HOME, render, room_config, write_wav
 
 from service.config import IdentificationConfig, ServiceConfig
 from service.pipeline.build import build_pipeline
@@ -15,6 +14,7 @@ from service.pipeline.runner import MAX_WARM_OVERRUNS, PipelineRunner
 from service.pipeline.supervisor import ServoState
 from service.scene import DEFAULT_SCENE
 from service.sources import WavSourceConfig, make_source
+from tests.helpers.recordings import IDENTIFY_S, SCENE_HOME, render, room_config, write_wav
 
 HOME = SCENE_HOME
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 import datetime
 import ipaddress
 import json
-import socket
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -118,13 +117,6 @@ def make_identity(directory: Path, stem: str, common_name: str, ca: Authority) -
     cert_path.write_bytes(certificate.public_bytes(serialization.Encoding.PEM))
     _write_key(key_path, key)
     return Identity(common_name=common_name, cert=cert_path, key=key_path)
-
-
-def free_port() -> int:
-    """A TCP port that was free on 127.0.0.1 a moment ago (bind to 0, read it, close)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
 
 
 def load_shipped(name: str, overrides: dict[str, object]) -> zenoh.Config:

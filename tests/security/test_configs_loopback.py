@@ -15,7 +15,9 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from security_helpers import DEPLOY, ZENOH_DIR, free_port, load_shipped, tls_overrides
+from security_helpers import DEPLOY, ZENOH_DIR, load_shipped, tls_overrides
+
+from tests.helpers.net import free_port
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(60)]
 

@@ -8,15 +8,9 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from security_helpers import (
-    DEPLOY,
-    Identity,
-    Inbox,
-    client_config,
-    free_port,
-    router_config,
-    wait_matching,
-)
+from security_helpers import DEPLOY, Identity, Inbox, client_config, router_config, wait_matching
+
+from tests.helpers.net import free_port
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(60)]
 

@@ -3,15 +3,13 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
-from pathlib import Path
 
 import numpy as np
 import pytest
-from alsa_harness import HAVE_PORTAUDIO, NO_PORTAUDIO_REASON, Devices, FifoWriter
 
 from service.errors import SourceError
 from service.sources import AlsaSourceConfig, make_source
+from tests.helpers.alsa import HAVE_PORTAUDIO, NO_PORTAUDIO_REASON, Devices, FifoWriter
 
 pytestmark = [
     pytest.mark.alsa,
@@ -22,13 +20,6 @@ pytestmark = [
 
 def _noise(seed: int, frames: int) -> np.ndarray:
     return np.random.default_rng(seed).integers(-20000, 20000, (frames, 2)).astype("<i2")
-
-
-@pytest.fixture
-def devices(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Devices]:
-    env = Devices(tmp_path, monkeypatch)
-    yield env
-    env.stop()
 
 
 def _read_frames(source, frames: int) -> tuple[np.ndarray, list[int]]:

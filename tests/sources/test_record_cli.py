@@ -4,22 +4,14 @@ from __future__ import annotations
 
 import subprocess
 import sys
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 import soundfile as sf
-from alsa_harness import HAVE_PORTAUDIO, NO_PORTAUDIO_REASON, Devices, FifoWriter
 
 from service.cli import main
-
-
-@pytest.fixture
-def devices(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Devices]:
-    env = Devices(tmp_path, monkeypatch)
-    yield env
-    env.stop()
+from tests.helpers.alsa import HAVE_PORTAUDIO, NO_PORTAUDIO_REASON, Devices, FifoWriter
 
 
 def test_record_sim_writes_the_requested_length(tmp_path: Path, capsys) -> None:

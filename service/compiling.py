@@ -1,0 +1,61 @@
+"""The one line a command says when numba compiles the per-hop code (a machine's first run).
+
+The front-end, the tracker and the control law compile their loops with numba when they are
+built (``cache=True``): on the first run on a machine that takes tens of seconds, later runs
+load the machine code from the cache. ``compile_notice`` wraps a build: at the first compile
+that numba starts inside it (numba's ``"numba:compile"`` event, which a cache hit does not
+raise), one warning line says what is being compiled and where it is kept. Once per process,
+and only in the main one (the workers of an experiment load what their parent compiled).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import multiprocessing
+import threading
+from collections.abc import Iterator
+from typing import Any
+
+from numba.core import event
+
+log = logging.getLogger("aural_servo.compile")
+
+_said = threading.Event()
+
+
+def cache_place() -> str:
+    """Where numba keeps the machine code: ``NUMBA_CACHE_DIR``, else beside the modules."""
+    import numba
+
+    folder = numba.config.CACHE_DIR
+    return folder or "__pycache__ beside the installed modules (NUMBA_CACHE_DIR moves it)"
+
+
+def notice_line() -> str:
+    """The notice: what is being compiled, and where it is kept. One line for the whole
+    chain: a first run goes on to compile what the builds after this one need."""
+    return ("compiling the front-end, tracker and control law with numba for this machine "
+            f"(first run only; cached in {cache_place()})")
+
+
+class _FirstCompile(event.Listener):
+    """Logs ``notice_line()`` when the first compile starts."""
+
+    def on_start(self, event: Any) -> None:
+        if not _said.is_set():
+            _said.set()
+            log.warning(notice_line())
+
+    def on_end(self, event: Any) -> None:
+        """Nothing to say when a compile ends."""
+
+
+@contextlib.contextmanager
+def compile_notice() -> Iterator[None]:
+    """Run the block; log ``notice_line()`` (once per process) if numba compiles in it."""
+    if _said.is_set() or multiprocessing.parent_process() is not None:
+        yield
+        return
+    with event.install_listener("numba:compile", _FirstCompile()):
+        yield
