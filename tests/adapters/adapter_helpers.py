@@ -1,4 +1,4 @@
-"""Helpers of the adapter tests: free ports, the base as a subprocess, a base-state watcher."""
+"""Helpers of the adapter tests: the base as a subprocess, a base-state watcher."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Helpers of the bus tests: free loopback ports and loopback-only bus configurations."""
+"""Helpers of the bus tests: loopback-only bus configurations and a sample sink."""
 
 from __future__ import annotations
 

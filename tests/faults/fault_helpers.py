@@ -1,4 +1,4 @@
-"""Helpers of the fault tests: rendered audio, a home, the ALSA harness of tests/sources, the
+"""Helpers of the fault tests: rendered audio, a home, the ALSA harness (tests.helpers.alsa), the
 daemon as a subprocess, and recorders that wait on conditions (never on sleeps)."""
 
 from __future__ import annotations

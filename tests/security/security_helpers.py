@@ -1,4 +1,4 @@
-"""Helpers of the security tests: a throw-away PKI, free loopback ports, the shipped Zenoh configs.
+"""Helpers of the security tests: a throw-away PKI, Zenoh configurations and the shipped configs.
 
 Certificates are made here with ``cryptography`` (ECDSA P-256, valid for one day): a CA, leaf
 certificates signed by it with subjectAltName ``localhost`` / ``127.0.0.1`` and the usages
