@@ -26,8 +26,8 @@ from service.dsp.compiled import lag_curve, phat_average, refine_peaks, warm_up
 from service.dsp.config import GccPhatConfig, LagCurveMethod, Weighting
 from service.dsp.fft import FftBackend, FftLagCurve, StereoSpectra, fft_curve_refusal
 from service.dsp.joint import JointRefiner, JointTables
-from service.dsp.kernel import band_starts, kernel_tables, lag_basis
-from service.dsp.peaks import PeakTables, SubGridKernel, pick_clean, pick_maxima
+from service.dsp.lobe import band_starts, lag_basis, lobe_tables
+from service.dsp.peaks import PeakTables, SubGridLobe, pick_clean, pick_maxima
 from service.dsp.ring_buffer import RingBuffer
 from service.dsp.ring_check import ABSURD_VARIANCE, CheckLimits, check_and_window
 from service.errors import ConfigError
@@ -75,7 +75,7 @@ class GccResult:
     lag_s : age of the estimate relative to the last sample (window centre plus averaging
         memory) [s]; a tau moving at rate r is seen as tau - r lag_s.
     check : why the frame gave no estimate (k = 0), or OK.
-    cleaned : the peaks were picked with each higher peak's kernel removed (no sidelobes).
+    cleaned : the peaks were picked with each higher peak's lobe removed (no sidelobes).
     """
 
     taus: FloatArray
@@ -134,7 +134,7 @@ class GccPhat:
             self._cos = np.ascontiguousarray(basis[:, 0::2])
             self._msin = np.ascontiguousarray(basis[:, 1::2])
         self._reach = reach
-        kx, kv, kd = kernel_tables(self._omega, reach)
+        kx, kv, kd = lobe_tables(self._omega, reach)
         k2 = -float(np.mean(self._omega**2))  # K''(0)
         self._joint = JointRefiner(kx, kv, kd, k2, reach, self.sample_rate)
         self._alpha = 10.0 / (max_tau * sample_rate)
@@ -142,9 +142,9 @@ class GccPhat:
         self._block_reach = int(np.ceil(self._min_sep)) - 1
         self._clean = config.clean_sidelobes and config.weighting is Weighting.PHAT
         offsets = np.arange(-(self.lags.size - 1), self.lags.size) * (self.lags[1] - self.lags[0])
-        self._grid_kernel = np.interp(offsets, kx, kv)  # K(m step), m = -(L-1)..L-1
+        self._grid_lobe = np.interp(offsets, kx, kv)  # K(m step), m = -(L-1)..L-1
         self._step = float(self.lags[1] - self.lags[0])
-        self._subgrid = SubGridKernel(kx, kv, self._step, config.clean_subgrid_height)
+        self._subgrid = SubGridLobe(kx, kv, self._step, config.clean_subgrid_height)
         warm_up()  # compiled (or loaded) here, not at the first hop of a real-time loop
         self._gv = np.empty(2 * sel.size, dtype=np.float32)
         self._avg: npt.NDArray[np.complex64] | None = None
@@ -244,9 +244,8 @@ class GccPhat:
         measure_power : also fill ``band_power`` (needed while identifying a source).
         with_bands : also fill ``band_coherence`` (zeros otherwise; the signatures need it).
         """
-        lam = self.forgetting_for(tau_rate)
-        avg, auto, first = self.averages()
-        self.age_by(lam, first)
+        lam, first = self.advance(tau_rate)
+        avg, auto = self.averages
         # PHAT on averaged spectra: <X2 X1*> / <|X1||X2|>, linear in the sources' contributions;
         # the weighted cross-spectrum as interleaved (Re, Im) floats for the lag-basis product
         gv = self._gv  # rewritten every hop: nothing keeps it past the hop
@@ -263,28 +262,26 @@ class GccPhat:
             taus, heights, bands, band_power, self.lag_s(), FrameCheck.OK, self._clean
         )
 
-    def averages(self) -> tuple[npt.NDArray[np.complex64], npt.NDArray[np.float32], bool]:
-        """The averaged <X2 X1*> (n,) complex64 and <|X1||X2|> (n,) float32 over the band's n
-        bins, and whether they hold nothing yet (this hop sets them, ``compiled.phat_average``'s
-        ``first``): allocated, at age 0, after ``reset``."""
-        if self._avg is None or self._auto is None:
+    def advance(self, tau_rate: float | None) -> tuple[float, bool]:
+        """One hop's averaging step: the forgetting factor for the expected |tau_dot| [s/s]
+        (``forgetting_for``) and whether the averages start anew (``first``: at the first hop
+        and after ``reset``, when ``compiled.phat_average`` sets them to this hop's); the
+        estimate ages by the hop (not the first hop's, which starts it, ``lag_s``)."""
+        lam = self.forgetting_for(tau_rate)
+        if self._avg is None:
             self._avg = np.empty(self._omega.size, dtype=np.complex64)
             self._auto = np.empty(self._omega.size, dtype=np.float32)
             self._age = 0.0
-            return self._avg, self._auto, True
-        return self._avg, self._auto, False
+            return lam, True
+        self._age = lam * (self._age + self.config.hop)
+        return lam, False
 
     @property
-    def age(self) -> float:
-        """The averaged estimate's age beyond half a frame [samples] (``lag_s``'s)."""
-        return self._age
-
-    def age_by(self, lam: float, first: bool) -> float:
-        """One hop's averaging at forgetting factor ``lam`` ages the estimate (not the first
-        hop's, which starts it); the new ``lag_s`` [s]."""
-        if not first:
-            self._age = lam * (self._age + self.config.hop)
-        return self.lag_s()
+    def averages(self) -> tuple[npt.NDArray[np.complex64], npt.NDArray[np.float32]]:
+        """The averaged <X2 X1*> (n,) complex64 and <|X1||X2|> (n,) float32 over the band's n
+        bins, that ``phat_average`` updates (allocated by the first ``advance``)."""
+        assert self._avg is not None and self._auto is not None, "averages before advance"
+        return self._avg, self._auto
 
     def warm(self) -> GccResult | None:
         """The last hop's peaks again, from the weighted cross-spectrum that hop left, changing
@@ -311,18 +308,18 @@ class GccPhat:
         if not self._clean:
             return None
         cfg, sub = self.config, self._subgrid
-        return PeakTables(self._grid_kernel, cfg.max_peaks, float(cfg.min_relative_height),
+        return PeakTables(self._grid_lobe, cfg.max_peaks, float(cfg.min_relative_height),
                           max(self._block_reach, 1), sub.kx, sub.kv, sub.step_s,
                           float(sub.min_height), self._half_basis, self._omega, self._edges,
                           self._band_scale, self.lags, float(self._reach))
 
-    def joint_tables(self) -> JointTables | None:
-        """``deflate``'s kernel arguments for compiled callers; None unless PHAT (no deflation)."""
-        return self._joint.tables() if self.config.weighting is Weighting.PHAT else None
+    def joint_tables(self) -> JointTables:
+        """``deflate``'s tables for compiled callers (its lobe model holds for PHAT only)."""
+        return self._joint.tables()
 
     def deflate(self, taus: FloatArray, heights: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Joint refinement of the peaks known to be sources (``service.dsp.joint``): remove
-        the bias that each one's kernel puts on the others. PHAT only; other weightings are
+        the bias that each one's lobe puts on the others. PHAT only; other weightings are
         returned unchanged. taus (k,) [s], heights (k,) -> refined taus (k,) [s], amplitudes.
         """
         if self.config.weighting is not Weighting.PHAT:
@@ -368,7 +365,7 @@ class GccPhat:
         """Indices of local maxima, highest first, min separation and relative height applied."""
         cfg = self.config
         if self._clean:
-            return pick_clean(curve, self._grid_kernel, cfg.max_peaks, cfg.min_relative_height,
+            return pick_clean(curve, self._grid_lobe, cfg.max_peaks, cfg.min_relative_height,
                               max(self._block_reach, 1), self._subgrid)
         return pick_maxima(curve, cfg.max_peaks, cfg.min_relative_height, self._min_sep,
                            self._block_reach)
