@@ -35,7 +35,7 @@ from service.config import IdentificationConfig, ServiceConfig
 from service.errors import ConfigError
 from service.home import HomeFile
 from service.messages import Twist2D
-from service.pipeline.build import build_pipeline
+from service.pipeline.build import build_pipeline, open_pipeline
 from service.pipeline.runner import PipelineRunner, RunnerCounters
 from service.replay import ReplaySummary, replay_config, replay_to
 from service.scene import DEFAULT_SCENE
@@ -150,9 +150,9 @@ def measure_latency(
         ticks.append((*hop, started[-1]))
 
     with _twist_link(config.bus, port) as (publish, received, started), \
-            make_source(config.source) as source:
-        runner = PipelineRunner(source, build_pipeline(config, home), publish,
-                                None, config.supervisor, on_sent=on_sent)
+            open_pipeline(config, home) as (source, pipeline):
+        runner = PipelineRunner(source, pipeline, publish, None, config.supervisor,
+                                on_sent=on_sent)
         stop = threading.Event()
         timer = threading.Timer(3 * IDENTIFY_S + seconds, stop.set)
         timer.start()
@@ -181,8 +181,8 @@ def measure_replay(
     seconds: float, folder: Path, home: HomeFile, runs: int = 1
 ) -> list[ReplaySummary]:
     """``runs`` replays of one rendered recording, one after the other (in this process, whose
-    kernels are loaded). One replay of 60 s takes ~0.2 s, short enough for another tenant of
-    the host to slow it by 10-30 %: the median of several says what the code does."""
+    compiled functions are loaded). One replay of 60 s takes ~0.2 s, short enough for another
+    tenant of the host to slow it by 10-30 %: the median of several says what the code does."""
     config = _config(_free_port(), realtime=False)
     path = render_recording(config, folder / "replay.wav", seconds)
     settings = replay_config(config, path, home, IDENTIFY_S)

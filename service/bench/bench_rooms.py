@@ -20,6 +20,7 @@ import argparse
 import dataclasses
 import itertools
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -41,9 +42,11 @@ from service.cli.cmd_tdoa import load_config
 from service.cli.common import check_output_file, positive_int
 from service.config import gcc_at_rate
 from service.dsp.config import GccPhatConfig
-from service.dsp.gcc_phat import GccPhat
+from service.geometry import MicPair
+from service.lab import lab_refusal
 from service.messages import AudioBlock, TrackState
-from service.tracking import IdentificationError, TdoaConfig, TdoaTracker
+from service.pipeline.build import build_front_end, build_tdoa_tracker
+from service.tracking import IdentificationError, TdoaConfig
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -91,7 +94,7 @@ def scored(end: int, scene: Scene, frame: int, fs: int) -> bool:
 def run_tracker(scene: Scene, x: FloatArray, cfg: TdoaConfig, prior: bool, fs: int) -> Hops:
     """Identification slot by slot, then tracking hop by hop (``tau_rate`` the true rate with
     ``prior``, else none); an identification that fails scores every hop wrong."""
-    tracker = TdoaTracker(cfg, N_SOURCES, D, fs)
+    tracker = build_tdoa_tracker(cfg, N_SOURCES, MicPair(D, C), fs)
     n_id, hop, frame = round(scene.t_id * fs), cfg.gcc.hop, cfg.gcc.frame_length
     identified = True
     for i in range(N_SOURCES):
@@ -130,7 +133,7 @@ def run_plain(scene: Scene, x: FloatArray, cfg: TdoaConfig, fs: int) -> Hops:
     frame, hop = cfg.gcc.frame_length, cfg.gcc.hop
     plain_cfg = GccPhatConfig.for_sample_rate(fs, forgetting=0.0, min_forgetting=0.0,
                                               max_peaks=N_SOURCES, clean_sidelobes=False)
-    gcc = GccPhat(plain_cfg, fs, D / C)
+    gcc = build_front_end(plain_cfg, fs, MicPair(D, C))
     mix0 = round(scene.mix_start_s * fs)
     ends = [e for e in range(mix0 + hop, x.shape[0] + 1, hop) if scored(e, scene, frame, fs)]
     t, segment, audible = _hop_context(scene, ends, frame, fs)
@@ -274,6 +277,9 @@ def run_set(set_name: str, plan: dict, cfg: TdoaConfig, cache: Path, fs: int) ->
 
 
 def main(args: argparse.Namespace) -> int:
+    if (refusal := lab_refusal("bench rooms")) is not None:
+        print(refusal, file=sys.stderr)
+        return 1
     if args.json:  # written after the whole bench: a typo must not cost the bench
         check_output_file(Path(args.json), "--json")
     config = load_config(Path(args.config) if args.config else None)
