@@ -10,9 +10,9 @@ import socket
 from pathlib import Path
 
 import pytest
-from bad_input_helpers import cli_subprocess, finish
 
 from service.cli.cmd_doctor import check_environment
+from tests.helpers.bad_inputs import cli_subprocess, finish
 
 DEVICES = [f"mic{i:02d}" for i in range(1, 13)]  # more than any summary would show
 

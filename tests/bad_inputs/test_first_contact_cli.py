@@ -6,9 +6,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from bad_input_helpers import cli_inprocess, noise, write_home, write_pcm16
-
 from service.config import ServiceConfig
+from tests.helpers.bad_inputs import cli_inprocess, noise, write_home, write_pcm16
 
 
 def test_record_help_shows_the_defaults() -> None:

@@ -10,9 +10,9 @@ import sys
 from pathlib import Path
 
 import pytest
-from bad_input_helpers import noise, write_home, write_pcm16
 
 from service.bus import BusConfig, SessionMode, TwistSubscriber, open_session
+from tests.helpers.bad_inputs import noise, write_home, write_pcm16
 
 pytestmark = pytest.mark.zenoh
 

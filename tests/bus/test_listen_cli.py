@@ -10,11 +10,11 @@ import threading
 import time
 
 import pytest
-from bus_helpers import endpoint, free_port
 
 from service.bus import BusConfig, SessionMode, TwistPublisher, open_session
 from service.cli.cmd_listen import MAX_LINES_PER_S
 from service.messages import Twist2D
+from tests.helpers.net import endpoint, free_port
 
 pytestmark = pytest.mark.zenoh
 

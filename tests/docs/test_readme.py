@@ -7,10 +7,10 @@ import sys
 from pathlib import Path
 
 import pytest
-from tests.sources.alsa_harness import HAVE_PORTAUDIO, NO_PORTAUDIO_REASON
 
 from tests.docs.conftest import ROOT
 from tests.docs.readme_blocks import Block, after_install, blocks
+from tests.helpers.alsa import HAVE_PORTAUDIO, NO_PORTAUDIO_REASON
 
 README_BLOCKS = blocks(ROOT / "README.md")
 

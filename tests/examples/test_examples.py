@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 from service.bus import BusConfig, SessionMode, TwistPublisher, open_session
-from service.demo import free_port
 from service.messages import Twist2D
+from tests.helpers.net import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "examples"
