@@ -44,4 +44,4 @@ def test_an_experiment_without_the_extra_names_it_in_one_line() -> None:
     assert out.stdout == ""
     lines = out.stderr.splitlines()
     assert len(lines) == 1 and INSTALL_LAB in lines[0], out.stderr
-    assert "matplotlib, tqdm are not installed" in lines[0]
+    assert "matplotlib, tqdm, rir_generator are not installed" in lines[0]
