@@ -18,7 +18,28 @@ from service.errors import ConfigError
 from service.logs import setup_logging
 
 if TYPE_CHECKING:
+    from service.bus.config import BusConfig
     from service.config import ServiceConfig
+
+
+class DefaultsHelpFormatter(argparse.HelpFormatter):
+    """Help that ends each option's line with its default, when it has one worth showing (not
+    None, not the False of a switch) and the text does not already say it."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        default = action.default
+        if (
+            "%(default)" in text
+            or "default" in text.lower()
+            or default is None
+            or default is False
+            or default is argparse.SUPPRESS
+            or not action.option_strings
+        ):
+            return action.help
+        shown = " ".join(map(str, default)) if isinstance(default, list | tuple) else "%(default)s"
+        return f"{text} (default: {shown})"
 
 
 def add_config_argument(parser: argparse.ArgumentParser, required: bool = False) -> None:
@@ -47,6 +68,16 @@ def config_from_args(args: argparse.Namespace) -> ServiceConfig:
     from service.config import load_config
 
     return load_config(args.config)
+
+
+def bounded_by_duration(bus: BusConfig, duration_s: float | None) -> BusConfig:
+    """``bus`` whose session gives up waiting for its router within ``duration_s`` [s] (a
+    command's ``--duration`` bounds the whole run, the wait included); unchanged for None or
+    for a shorter ``connect_timeout_s`` of its own. A Zenoh file's ``connect.timeout_ms`` is
+    overridden, as the field is."""
+    if duration_s is None or (bus.connect_timeout_s or math.inf) <= duration_s:
+        return bus
+    return bus.model_copy(update={"connect_timeout_s": duration_s})
 
 
 def stop_on_signals() -> threading.Event:

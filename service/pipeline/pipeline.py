@@ -19,7 +19,7 @@ from service.control.distance import DistanceEstimator
 from service.control.features import TdoaFeatures
 from service.messages import AudioBlock, TdoaTracks, TrackState, Twist2D
 from service.pipeline.integrity import IntegrityMonitor
-from service.pipeline.servo import ServoOutput, ServoStage, untrusted_clamped
+from service.pipeline.servo import ServoOutput, ServoStage
 from service.pipeline.supervisor import HoldReason
 from service.tracking import Identity, TdoaTracker
 from service.tracking.identification import check_same_sources
@@ -186,8 +186,7 @@ class ServicePipeline:
         trusted = [s.state is TrackState.TRACKING for s in tracks.sources]
         max_tau = self.servo.law.max_tau
         try:
-            features = TdoaFeatures.measured(untrusted_clamped(tracks.taus(), trusted, max_tau),
-                                             max_tau)
+            features = TdoaFeatures.measured(tracks.taus(), max_tau, trusted=trusted)
         except ValueError:  # a tracked tau beyond end-fire: nothing to learn from this hop
             self._estimator.interrupt()
             return

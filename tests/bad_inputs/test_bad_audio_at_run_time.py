@@ -8,17 +8,12 @@ stages as the daemon (``service.replay.replay``, one HopResult per hop).
 
 from __future__ import annotations
 
-import sys
 import threading
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
-from bad_input_helpers import RATE, write_home
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "pipeline"))
-from daemon_recordings import render, room_config, write_wav
 
 from service.config import ServiceConfig
 from service.home import load_home
@@ -27,6 +22,8 @@ from service.pipeline.runner import PipelineRunner
 from service.replay import replay, replay_config
 from service.scene import DEFAULT_SCENE
 from service.sources import make_source
+from tests.helpers.bad_inputs import RATE, write_home
+from tests.helpers.recordings import render, room_config, write_wav
 
 BAD_FROM, BAD_TO = 5.0, 6.5  # damaged stretch [s]
 HOP_S = 512 / RATE
@@ -133,7 +130,7 @@ def test_silence_from_the_start_ends_the_daemon_run_with_a_reason(home, tmp_path
         timer.cancel()
     assert not stop.is_set(), "the runner did not end by itself"
     assert counters.end_reason == "pipeline_failed"
-    assert counters.errors == ["source 0: no usable hop during its identification"]
+    assert counters.errors == ["source S1: no usable hop during its identification"]
     assert twists and not any(np.any(t.as_array()) for t in twists)
     last = statuses[-1]
     assert (last["state"], last["reason"]) == ("fault", "pipeline_failed")

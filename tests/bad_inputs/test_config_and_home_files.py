@@ -7,7 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from bad_input_helpers import (
+
+from tests.helpers.bad_inputs import (
     assert_one_line_error,
     cli_inprocess,
     noise,
@@ -178,7 +179,7 @@ def test_replay_of_silence_cannot_identify(folder: Path, home: Path) -> None:
         "--out",
         str(folder / "silent.jsonl"),
     )
-    assert_one_line_error(result, "replay", "source 0: no usable hop during its identification")
+    assert_one_line_error(result, "replay", "source S1: no usable hop during its identification")
 
 
 HOME_CASES = {
