@@ -15,7 +15,7 @@ from service.home import save_home
 from service.scene import DEFAULT_SCENE
 from service.tracking import Identity, SourceIdentity
 from service.tracking.identification import SignatureError, check_same_sources
-from tests.pipeline.daemon_recordings import SCENE_HOME, render, room_config, write_wav
+from tests.helpers.recordings import SCENE_HOME, render, room_config, write_wav
 from tests.tracking.conftest import far_field_mix
 
 FS = 16000
