@@ -23,7 +23,8 @@ from service.home import HomeFile
 from service.logs import PeriodTimer
 from service.pipeline.build import build_pipeline
 from service.pipeline.runner import PipelineRunner, RunnerCounters
-from service.sources import make_source
+from service.sources import SimSourceConfig, make_source
+from service.sources.level import LevelMeter
 from service.sources.sim_room import SimRoomSource
 
 log = logging.getLogger("aural_servo.daemon")
@@ -114,6 +115,21 @@ class RunLog:
                 self._counts[key] = count
 
 
+def known_scene(config: ServiceConfig, home: HomeFile) -> dict[str, Any]:
+    """What every status carries besides the hop: tau* and its spread per source [s] and, for a
+    simulated room, the room's size and the sources' positions (world frame [m])."""
+    known: dict[str, Any] = {
+        "tau_star_s": list(home.tau_star_s),
+        "tau_spread_s": list(home.tau_spread_s),
+    }
+    if isinstance(config.source, SimSourceConfig):
+        known["scene"] = {
+            "room_size_m": list(config.source.room.size[:2]),
+            "sources": [list(s.position) for s in config.source.sources],
+        }
+    return known
+
+
 def run_daemon(
     config: ServiceConfig,
     home: HomeFile,
@@ -121,9 +137,15 @@ def run_daemon(
     session: zenoh.Session,
     on_tick: Callable[[Any | None], None] | None = None,
     metrics_period_s: float = 5.0,
+    scene: dict[str, Any] | None = None,
 ) -> RunnerCounters:
     """Serve until ``stop`` is set or the source ends; the last twist sent is zero. The run's
-    log lines (see RunLog) come every ``metrics_period_s`` [s]."""
+    log lines (see RunLog) come every ``metrics_period_s`` [s]. A status goes out at every
+    publication tick (``supervisor.publish_rate_hz``) with the input level per channel, tau*
+    and ``known_scene``; ``scene`` adds to the latter (e.g. the home pose of a simulation)."""
+    known = known_scene(config, home)
+    if scene:
+        known["scene"] = {**known.get("scene", {}), **scene}
     with (
         TwistPublisher(session, config.bus) as twists,
         StatusPublisher(session, config.bus) as status,
@@ -131,7 +153,13 @@ def run_daemon(
     ):
         token = declare_liveliness(session, key_layout(config.bus).service_alive)
         pipeline = build_pipeline(config, home)
-        runner = PipelineRunner(source, pipeline, twists.publish, status.publish, config.supervisor)
+        meter = LevelMeter(source)
+
+        def publish_status(body: dict[str, Any]) -> None:
+            status.publish({**body, "input": meter.levels(), **known})
+
+        runner = PipelineRunner(meter, pipeline, twists.publish, publish_status,
+                                config.supervisor, status_every=1)
         run_log = RunLog(runner, metrics_period_s)
 
         def tick(result: Any | None) -> None:

@@ -47,6 +47,7 @@ class DemoSettings:
     scene: SceneConfig = DEFAULT_SCENE
     out_dir: Path | None = None
     settle_s: float = 1.0
+    router_port: int | None = None  # the router's port on 127.0.0.1; None: a free one
 
 
 @dataclass
@@ -118,7 +119,7 @@ def teach_in_room(config: ServiceConfig, home: Pose2D) -> HomeFile:
 
 
 def run_demo(settings: DemoSettings, progress: Callable[[str], None] = print) -> DemoResult:
-    port = free_port()
+    port = settings.router_port or free_port()
     config = demo_config(settings, port)
     home = settings.scene.home.to_pose()
     result = DemoResult(home=teach_in_room(config, home))
@@ -136,7 +137,9 @@ def run_demo(settings: DemoSettings, progress: Callable[[str], None] = print) ->
         base_thread.start()
         watcher = _Watcher(settings, base, home, stop, progress, result)
         with open_session(config.bus) as service_session:
-            counters = run_daemon(config, result.home, stop, service_session, watcher.tick)
+            scene = {"home": {"x": home.x, "y": home.y, "theta": home.theta}}
+            counters = run_daemon(config, result.home, stop, service_session, watcher.tick,
+                                  scene=scene)
         stop.set()
         base_thread.join(timeout=2.0)
     result.zero_twists, result.twists = counters.zero_twists, counters.twists_published

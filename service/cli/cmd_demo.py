@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
@@ -36,6 +37,13 @@ def register(commands: argparse._SubParsersAction) -> None:
         "--out", type=Path, default=Path("aural-servo-demo"), help="folder of the trajectory PNG"
     )
     parser.add_argument("--json", action="store_true", help="print a JSON summary at the end")
+    parser.add_argument(
+        "--dashboard",
+        nargs="?",
+        const="127.0.0.1:8080",
+        metavar="HOST:PORT",
+        help="serve the live dashboard beside the demo (default 127.0.0.1:8080) and print its URL",
+    )
     add_logging_arguments(parser)
     parser.set_defaults(handler=handle, log_level="warning")
 
@@ -54,7 +62,20 @@ def handle(args: argparse.Namespace) -> int:
         max_time_s=args.max_time,
         out_dir=args.out,
     )
-    result = run_demo(settings, progress=(lambda line: None) if args.json else print)
+    progress = (lambda line: None) if args.json else print
+    if args.dashboard is None:
+        result = run_demo(settings, progress=progress)
+    else:
+        from service.dashboard.app import parse_http
+        from service.dashboard.child import dashboard_process
+        from service.demo import free_port
+
+        parse_http(args.dashboard)  # a typo is one line before anything starts
+        settings = dataclasses.replace(settings, router_port=free_port())
+        connect = f"tcp/127.0.0.1:{settings.router_port}"
+        with dashboard_process(args.dashboard, connect) as url:
+            print(f"dashboard: {url}", flush=True)
+            result = run_demo(settings, progress=progress)
     ok = (
         result.converged
         and result.final_position_error_m <= SUCCESS_POSITION_M
