@@ -9,6 +9,7 @@ const MAX_TRACK = 5000;        // trajectory points kept
 const RATE_WINDOW_MS = 3000;   // rates measured in the page over this window [ms]
 const COLORS = ["#2563eb", "#dc2626", "#059669", "#d97706", "#7c3aed", "#0891b2"];
 const MAX_TWIST = { linear: 0.5, angular: 1.5 };  // full scale of the arrow [m/s], dial [rad/s]
+const TAU_MAX_US = 600;        // the τ axis before any value: |τ| ≤ d/c = 583 µs for d = 0.2 m
 
 // what a test (or a curious person in the console) can read
 const D = window.auralDashboard = {
@@ -135,6 +136,20 @@ function marksPlugin(i) {
 
 const xScale = { time: true, range: (u, min, max) => [max - WINDOW_S, max] };
 
+// the τ axis spans τ and τ* only (a wide band, e.g. a track not yet identified, is clipped)
+function tauRange(i) {
+  return () => {
+    const s = store.src[i];
+    let lo = Infinity, hi = -Infinity;
+    for (const arr of s ? [s.tau, s.star] : []) {
+      for (const v of arr) if (v !== null) { lo = Math.min(lo, v); hi = Math.max(hi, v); }
+    }
+    if (!isFinite(lo)) return [-TAU_MAX_US, TAU_MAX_US];
+    const pad = Math.max(10, 0.1 * (hi - lo));
+    return [lo - pad, hi + pad];
+  };
+}
+
 function chartWidth(el) { return Math.max(300, el.clientWidth - 4); }
 
 function makeSourceChart(i) {
@@ -153,7 +168,7 @@ function makeSourceChart(i) {
   const opts = {
     width: chartWidth(el), height: 150,
     legend: { show: false }, cursor: { show: false },
-    scales: { x: xScale, us: { auto: true }, conf: { range: [0, 1.05] } },
+    scales: { x: xScale, us: { range: tauRange(i) }, conf: { range: [0, 1.05] } },
     axes: [
       { stroke: "#6b7280" },
       { scale: "us", stroke: "#6b7280", size: 55, label: "µs" },
@@ -320,8 +335,8 @@ function drawTopView() {
     return;
   }
   const pad = 0.3;
-  const x0 = Math.min(...xs) - pad, x1 = Math.max(...xs) + pad;
-  const y0 = Math.min(...ys) - pad, y1 = Math.max(...ys) + pad;
+  const x0 = xs.reduce((a, b) => Math.min(a, b)) - pad, x1 = xs.reduce((a, b) => Math.max(a, b)) + pad;
+  const y0 = ys.reduce((a, b) => Math.min(a, b)) - pad, y1 = ys.reduce((a, b) => Math.max(a, b)) + pad;
   const s = Math.min(w / (x1 - x0), h / (y1 - y0));
   const X = (x) => (x - x0) * s + (w - (x1 - x0) * s) / 2;
   const Y = (y) => h - ((y - y0) * s + (h - (y1 - y0) * s) / 2);
@@ -434,11 +449,13 @@ function connect() {
     store.lastStatusRx = performance.now();
     noteState(st);
     addStatus(st);
+    changed.status = true;
   }));
   source.addEventListener("past", guarded((st) => {
     D.pastStatuses += 1;
     if (store.t.length && st.t <= store.t[store.t.length - 1]) return;  // already drawn
     addStatus(st);
+    changed.status = true;
   }));
   source.addEventListener("pose", guarded((p) => {
     D.poses += 1;
@@ -447,22 +464,32 @@ function connect() {
     const last = store.track[store.track.length - 1];
     if (!last || last[0] < p.t) store.track.push([p.t, p.mic_pose.x, p.mic_pose.y]);
     if (store.track.length > MAX_TRACK) store.track.splice(0, store.track.length - MAX_TRACK);
+    changed.pose = true;
   }));
   source.addEventListener("track", guarded((pts) => {
     const last = store.track[store.track.length - 1];
     const older = last ? pts.filter((p) => p[0] < store.track[0][0]) : pts;
     store.track = older.concat(store.track).slice(-MAX_TRACK);
+    changed.pose = true;
   }));
   source.addEventListener("health", guarded((h) => { D.health = h; }));
 }
 
+// the canvases and readouts are redrawn only when what they show changed
+const changed = { status: false, pose: false, live: null };
+
 function frame() {
   drawCharts();
   showLiveness();
-  if (D.live) showStatus();
-  drawTwist();
-  drawDial();
-  drawTopView();
+  const liveFlip = changed.live !== D.live;
+  changed.live = D.live;
+  if (changed.status || liveFlip) {
+    if (D.live) showStatus();
+    drawTwist();
+    drawDial();
+  }
+  if (changed.status || changed.pose || liveFlip) drawTopView();
+  changed.status = changed.pose = false;
   requestAnimationFrame(frame);
 }
 
