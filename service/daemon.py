@@ -130,6 +130,21 @@ def known_scene(config: ServiceConfig, home: HomeFile) -> dict[str, Any]:
     return known
 
 
+def status_sender(
+    publish: Callable[[dict[str, Any]], None],
+    meter: LevelMeter,
+    config: ServiceConfig,
+    home: HomeFile,
+    scene: dict[str, Any] | None = None,
+) -> Callable[[dict[str, Any]], None]:
+    """The runner's status callback: its body, with the input level per channel (``meter``),
+    tau* and ``known_scene`` (``scene`` added to the latter), handed to ``publish``."""
+    known = known_scene(config, home)
+    if scene:
+        known["scene"] = {**known.get("scene", {}), **scene}
+    return lambda body: publish({**body, "input": meter.levels(), **known})
+
+
 def run_daemon(
     config: ServiceConfig,
     home: HomeFile,
@@ -143,9 +158,6 @@ def run_daemon(
     log lines (see RunLog) come every ``metrics_period_s`` [s]. A status goes out at every
     publication tick (``supervisor.publish_rate_hz``) with the input level per channel, tau*
     and ``known_scene``; ``scene`` adds to the latter (e.g. the home pose of a simulation)."""
-    known = known_scene(config, home)
-    if scene:
-        known["scene"] = {**known.get("scene", {}), **scene}
     with (
         TwistPublisher(session, config.bus) as twists,
         StatusPublisher(session, config.bus) as status,
@@ -154,10 +166,7 @@ def run_daemon(
         token = declare_liveliness(session, key_layout(config.bus).service_alive)
         pipeline = build_pipeline(config, home)
         meter = LevelMeter(source)
-
-        def publish_status(body: dict[str, Any]) -> None:
-            status.publish({**body, "input": meter.levels(), **known})
-
+        publish_status = status_sender(status.publish, meter, config, home, scene)
         runner = PipelineRunner(meter, pipeline, twists.publish, publish_status,
                                 config.supervisor, status_every=1)
         run_log = RunLog(runner, metrics_period_s)

@@ -16,6 +16,7 @@ side by side.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import statistics
 import tempfile
 import threading
@@ -28,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import soundfile as sf
 
-from service.bus import BusConfig, SessionMode, TwistPublisher, open_session
+from service.bus import BusConfig, SessionMode, StatusPublisher, TwistPublisher, open_session
 from service.bus.keys import key_layout
 from service.cli.common import positive_float, seconds_at_least
 from service.config import IdentificationConfig, ServiceConfig
@@ -40,6 +41,7 @@ from service.pipeline.runner import PipelineRunner, RunnerCounters
 from service.replay import ReplaySummary, replay_config, replay_to
 from service.scene import DEFAULT_SCENE
 from service.sources import RoomConfig, SimSourceConfig, WavSourceConfig, make_source
+from service.sources.level import LevelMeter
 
 IDENTIFY_S = 1.0
 
@@ -136,12 +138,19 @@ def _twist_link(bus: BusConfig, port: int) -> Iterator[tuple[Callable[[Twist2D],
 
 
 def measure_latency(
-    seconds: float, folder: Path, home: HomeFile, warm_lead_s: float | None = None
+    seconds: float,
+    folder: Path,
+    home: HomeFile,
+    warm_lead_s: float | None = None,
+    port: int | None = None,
+    status: bool = False,
 ) -> tuple[Latencies, RunnerCounters]:
     """The latencies of the first publication of every hop after identification, and the
     runner's counters. The audio is a recording paced at real time (a capture device's blocks
-    cost nothing to produce; the room is rendered beforehand)."""
-    port = _free_port()
+    cost nothing to produce; the room is rendered beforehand). The router listens on ``port``
+    (None: a free one); with ``status`` the runner also publishes the daemon's status at every
+    tick, from a session of its own (what ``aural-servo dashboard`` shows)."""
+    port = _free_port() if port is None else port
     config = _paced_recording(seconds, folder, port, warm_lead_s)
     ticks: list[tuple[int, float, float]] = []  # (hop, arrival of its last block, put start)
 
@@ -150,9 +159,16 @@ def measure_latency(
         ticks.append((*hop, started[-1]))
 
     with _twist_link(config.bus, port) as (publish, received, started), \
-            make_source(config.source) as source:
-        runner = PipelineRunner(source, build_pipeline(config, home), publish,
-                                None, config.supervisor, on_sent=on_sent)
+            make_source(config.source) as source, contextlib.ExitStack() as stack:
+        publish_status, meter = None, LevelMeter(source)
+        if status:
+            from service.daemon import status_sender  # the room simulation: not at CLI start
+
+            session = stack.enter_context(open_session(config.bus))
+            publisher = stack.enter_context(StatusPublisher(session, config.bus))
+            publish_status = status_sender(publisher.publish, meter, config, home)
+        runner = PipelineRunner(meter, build_pipeline(config, home), publish, publish_status,
+                                config.supervisor, status_every=1, on_sent=on_sent)
         stop = threading.Event()
         timer = threading.Timer(3 * IDENTIFY_S + seconds, stop.set)
         timer.start()

@@ -29,10 +29,11 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 def _handle(args: argparse.Namespace) -> int:
     from service.dashboard.app import DashboardConfig, parse_http, run_dashboard
+    from service.dashboard.child import READY_PREFIX
 
     host, port = parse_http(args.http)
     config = DashboardConfig(host=host, port=port, bus=bus_config_from_args(args))
     # SIGTERM as Ctrl-C: it also ends the wait for a router that is not up yet
     signal.signal(signal.SIGTERM, signal.default_int_handler)
-    run_dashboard(config, threading.Event(), lambda url: print(f"dashboard: {url}", flush=True))
+    run_dashboard(config, threading.Event(), lambda url: print(f"{READY_PREFIX}{url}", flush=True))
     return 0

@@ -67,14 +67,14 @@ def handle(args: argparse.Namespace) -> int:
         result = run_demo(settings, progress=progress)
     else:
         from service.dashboard.app import parse_http
-        from service.dashboard.child import dashboard_process
+        from service.dashboard.child import READY_PREFIX, dashboard_process
         from service.demo import free_port
 
         parse_http(args.dashboard)  # a typo is one line before anything starts
         settings = dataclasses.replace(settings, router_port=free_port())
         connect = f"tcp/127.0.0.1:{settings.router_port}"
-        with dashboard_process(args.dashboard, connect) as url:
-            print(f"dashboard: {url}", flush=True)
+        with dashboard_process(args.dashboard, connect) as dashboard:
+            print(f"{READY_PREFIX}{dashboard.url}", flush=True)
             result = run_demo(settings, progress=progress)
     ok = (
         result.converged

@@ -8,16 +8,25 @@ import signal
 import subprocess
 import sys
 from collections.abc import Iterator
+from dataclasses import dataclass
 
 from service.errors import ConfigError
 
 READY_PREFIX = "dashboard: "
 
 
+@dataclass(frozen=True)
+class RunningDashboard:
+    """url: the page's address; pid: the child process (ours) serving it."""
+
+    url: str
+    pid: int
+
+
 @contextlib.contextmanager
-def dashboard_process(http: str, connect: str) -> Iterator[str]:
+def dashboard_process(http: str, connect: str) -> Iterator[RunningDashboard]:
     """``aural-servo dashboard --http HTTP -e CONNECT`` running while the block runs; yields
-    the page's URL once it is served. Ended with SIGINT (then killed after 5 s)."""
+    it once its page is served. Ended with SIGINT (then killed after 5 s)."""
     child = subprocess.Popen(
         [sys.executable, "-m", "service", "dashboard", "--http", http, "-e", connect],
         stdout=subprocess.PIPE,
@@ -31,7 +40,7 @@ def dashboard_process(http: str, connect: str) -> Iterator[str]:
             child.wait(timeout=5)
             reason = (child.stderr.read().strip().splitlines() or ["it exited"])[-1]
             raise ConfigError(f"the dashboard did not start: {reason}")
-        yield line.removeprefix(READY_PREFIX).strip()
+        yield RunningDashboard(line.removeprefix(READY_PREFIX).strip(), child.pid)
     finally:
         if child.poll() is None:
             child.send_signal(signal.SIGINT)

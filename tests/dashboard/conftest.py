@@ -1,11 +1,10 @@
 """A real browser for the dashboard's tests: headless Chromium (Debian ``chromium`` and
-``chromium-driver``) driven with selenium; the tests skip, saying why, only when Chromium is
-absent. The helpers of the fault tests (a daemon process, a home file, recordings) are put on
-the import path."""
+``chromium-driver``) driven with selenium (service.dashboard.browser); the tests skip, saying
+why, only when Chromium is absent. The helpers of the fault tests (a daemon process, a home
+file, recordings) are put on the import path."""
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 import sys
 import time
@@ -15,39 +14,21 @@ from typing import Any
 
 import pytest
 
+from service.dashboard.browser import chromium_missing, headless_chromium
+from service.dashboard.child import READY_PREFIX
+
 TESTS = Path(__file__).resolve().parents[1]
 for folder in ("faults", "sources", "pipeline", "bad_inputs"):
     if str(TESTS / folder) not in sys.path:
         sys.path.insert(0, str(TESTS / folder))
 
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
-READY_PREFIX = "dashboard: "
-
-
-def _chromium_missing() -> str | None:
-    for path in (CHROMIUM, CHROMEDRIVER):
-        if not Path(path).is_file():
-            return f"{path} not installed (apt-get install chromium chromium-driver)"
-    return None
-
-
 @pytest.fixture(scope="module")
 def browser() -> Iterator[Any]:
-    """A headless Chromium window of 1400 x 1000 px, its console log kept (goog:loggingPrefs)."""
-    missing = _chromium_missing()
+    """A headless Chromium window of 1400 x 1000 px, its console log kept."""
+    missing = chromium_missing()
     if missing:
         pytest.skip(missing)
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
-
-    options = webdriver.ChromeOptions()
-    options.binary_location = CHROMIUM
-    for flag in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
-                 "--window-size=1400,1000", "--enable-precise-memory-info"):
-        options.add_argument(flag)
-    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-    driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
+    driver = headless_chromium()
     try:
         yield driver
     finally:

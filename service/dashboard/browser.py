@@ -1,0 +1,47 @@
+"""A headless Chromium driven with selenium, to open the dashboard as a person would: the
+browser tests and ``aural-servo bench dashboard``. Debian ``chromium`` and
+``chromium-driver``; selenium from PyPI (the ``test`` extra), imported when used. Nothing is
+downloaded: the driver is the installed one."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+from typing import Any
+
+from service.errors import ConfigError
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
+FLAGS = ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+         "--enable-precise-memory-info")
+
+
+def chromium_missing() -> str | None:
+    """Why a headless Chromium cannot start here (None: it can)."""
+    for path in (CHROMIUM, CHROMEDRIVER):
+        if not Path(path).is_file():
+            return f"{path} is not installed (apt-get install chromium chromium-driver)"
+    try:
+        import selenium  # noqa: F401
+    except ImportError:
+        return "selenium is not installed (pip install selenium)"
+    return None
+
+
+def headless_chromium(width: int = 1400, height: int = 1000) -> Any:
+    """A selenium WebDriver of a headless Chromium window of ``width`` x ``height`` px [px],
+    its console kept (``driver.get_log("browser")``) and ``performance.memory`` precise.
+    ConfigError when Chromium, its driver or selenium is missing; ``quit()`` it when done."""
+    missing = chromium_missing()
+    if missing:
+        raise ConfigError(missing)
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    options = webdriver.ChromeOptions()
+    options.binary_location = CHROMIUM
+    for flag in (*FLAGS, f"--window-size={width},{height}"):
+        options.add_argument(flag)
+    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    return webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
