@@ -7,6 +7,8 @@ const WINDOW_S = 30;           // τ and task history shown [s]
 const SILENCE_S = 1.0;         // "no data" after this long without a status [s]
 const MAX_TRACK = 5000;        // trajectory points kept
 const RATE_WINDOW_MS = 3000;   // rates measured in the page over this window [ms]
+const FRAME_MS = 40;           // τ charts' redraw period (when changed): 25 Hz > the status rate [ms]
+const SLOW_MS = 100;           // the other panels' at most this often: 10 Hz [ms]
 const COLORS = ["#2563eb", "#dc2626", "#059669", "#d97706", "#7c3aed", "#0891b2"];
 const MAX_TWIST = { linear: 0.5, angular: 1.5 };  // full scale of the arrow [m/s], dial [rad/s]
 const TAU_MAX_US = 600;        // the τ axis before any value: |τ| ≤ d/c = 583 µs for d = 0.2 m
@@ -21,14 +23,16 @@ const D = window.auralDashboard = {
   lastPageError: "",
   reconnects: 0,
   tauDraws: [],           // performance.now() of each redraw of the τ charts with new data
+  statusTimes: [],        // performance.now() of each live status received
   live: false,
   health: null,
   tauRateHz() { return rate(this.tauDraws); },
+  statusRateHz() { return rate(this.statusTimes); },
 };
 
 function rate(times) {
   const now = performance.now();
-  while (times.length && times[0] < now - RATE_WINDOW_MS) times.shift();
+  while (times.length && times[0] < now - RATE_WINDOW_MS) times.shift();  // also bounds them
   return times.length / (RATE_WINDOW_MS / 1000);
 }
 
@@ -216,8 +220,8 @@ function drawCharts() {
   store.src.forEach((s, i) => {
     charts.sources[i].u.setData([store.t, s.lo, s.hi, s.tau, s.star, s.conf]);
   });
-  charts.task.setData([store.t, store.err, store.cond]);
   if (store.src.length) D.tauDraws.push(performance.now());
+  if (D.tauDraws.length > 1000) D.tauDraws.splice(0, 500);
 }
 
 // ---------------------------------------------------------------- readouts
@@ -225,39 +229,44 @@ function showStatus() {
   const st = store.lastStatus;
   if (!st) return;
   const stateEl = $("state");
-  stateEl.textContent = st.state;
-  stateEl.className = `badge state live-value ${st.state}`;
-  $("reason").textContent = st.reason && st.reason !== "none" ? st.reason : "";
-  $("detail").textContent = st.detail || "";
-  $("detail").title = st.detail || "";
+  setText(stateEl, st.state);
+  setClass(stateEl, `badge state live-value ${st.state}`);
+  setText($("reason"), st.reason && st.reason !== "none" ? st.reason : "");
+  setText($("detail"), st.detail || "");
+  if ($("detail").title !== (st.detail || "")) $("detail").title = st.detail || "";
   st.sources.forEach((v, i) => {
     const c = charts.sources[i];
     if (!c) return;
     const head = c.box;
     const track = head.querySelector(".track");
-    track.textContent = v.state;
-    track.className = `track live-value ${v.state}`;
-    head.querySelector(".conf").textContent = fmt(v.confidence, 2);
-    head.querySelector(".tau").textContent = fmt(v.tau_us, 1, " µs");
-    head.querySelector(".std").textContent = fmt(v.std_us, 2, " µs");
-    head.querySelector(".star").textContent = fmt(st.tau_star_us[i], 1, " µs");
-    head.querySelector(".ident").textContent = st.identifying === i ? "being identified (plays alone)" : "";
+    setText(track, v.state);
+    setClass(track, `track live-value ${v.state}`);
+    setText(head.querySelector(".conf"), fmt(v.confidence, 2));
+    setText(head.querySelector(".tau"), fmt(v.tau_us, 1, " µs"));
+    setText(head.querySelector(".std"), fmt(v.std_us, 2, " µs"));
+    setText(head.querySelector(".star"), fmt(st.tau_star_us[i], 1, " µs"));
+    setText(head.querySelector(".ident"), st.identifying === i ? "being identified (plays alone)" : "");
     head.classList.toggle("identifying-now", st.identifying === i);
   });
 }
+
+// a text node is written only when its text changes: each write costs a layout and a paint
+function setText(el, text) { if (el.textContent !== text) el.textContent = text; }
+function setClass(el, name) { if (el.className !== name) el.className = name; }
+const htmlWritten = new WeakMap();
+function setHtml(el, html) { if (htmlWritten.get(el) !== html) { htmlWritten.set(el, html); el.innerHTML = html; } }
 
 function showLiveness() {
   const now = performance.now();
   const silentS = (now - store.lastStatusRx) / 1000;
   const live = silentS <= SILENCE_S;
+  const flipped = live !== D.live;
   D.live = live;
-  document.body.classList.toggle("nodata", !live);
-  $("nodata").textContent = isFinite(silentS)
-    ? `no data for ${silentS.toFixed(1)} s` : "no data";
+  if (flipped) document.body.classList.toggle("nodata", !live);
+  setText($("nodata"), isFinite(silentS) ? `no data for ${silentS.toFixed(0)} s` : "no data");
   const st = store.lastStatus;
-  $("in-state").textContent = live && st
-    ? `for ${(st.in_state_s + silentS).toFixed(1)} s` : "";
-  if (!live) {
+  setText($("in-state"), live && st ? `for ${(st.in_state_s + silentS).toFixed(1)} s` : "");
+  if (!live && flipped) {
     for (const el of document.querySelectorAll(".live-value")) {
       if (!el.classList.contains("state")) el.textContent = "—";
     }
@@ -265,8 +274,8 @@ function showLiveness() {
     $("twist-values").textContent = "—";
   }
   const poseAge = (now - store.poseRx) / 1000;
-  $("pose-age").textContent = store.pose ? (poseAge > SILENCE_S ? "no pose for " +
-    poseAge.toFixed(1) + " s" : "mic frame, world [m]") : "no pose published";
+  setText($("pose-age"), store.pose ? (poseAge > SILENCE_S ? "no pose for " +
+    poseAge.toFixed(0) + " s" : "mic frame, world [m]") : "no pose published");
 }
 
 // ---------------------------------------------------------------- twist arrow and dial
@@ -313,8 +322,8 @@ function drawDial() {
   const a = -Math.PI / 2 - f * Math.PI / 2;   // CCW positive to the left, like the rotation
   ctx.strokeStyle = "#dc2626"; ctx.lineWidth = 3;
   ctx.beginPath(); ctx.moveTo(cx, cy); ctx.lineTo(cx + r * Math.cos(a), cy + r * Math.sin(a)); ctx.stroke();
-  $("twist-values").textContent =
-    `vx ${fmt(tw.linear_x, 3)}  vy ${fmt(tw.linear_y, 3)} m/s   ωz ${fmt(tw.angular_z, 3)} rad/s`;
+  setText($("twist-values"),
+    `vx ${fmt(tw.linear_x, 3)}  vy ${fmt(tw.linear_y, 3)} m/s   ωz ${fmt(tw.angular_z, 3)} rad/s`);
 }
 
 // ---------------------------------------------------------------- top view
@@ -389,14 +398,14 @@ function showHealth() {
   const hl = D.health, st = D.live ? store.lastStatus : null;
   const lv = $("levels");
   if (st && st.rms_dbfs.length) {
-    lv.innerHTML = st.rms_dbfs.map((rms, i) => {
+    setHtml(lv, st.rms_dbfs.map((rms, i) => {
       const peak = st.peak_dbfs[i];
       const pct = (db) => Math.max(0, Math.min(100, (db + 80) / 80 * 100));
       return `<div class="level"><span>mic ${i + 1}</span><div class="bar"><div class="rms" style="width:${pct(rms)}%"></div>` +
         `<div class="peak" style="left:${pct(peak)}%"></div></div><span class="num">RMS ${fmt(rms, 1)} / peak ${fmt(peak, 1)} dBFS</span></div>`;
-    }).join("");
+    }).join(""));
   } else {
-    lv.innerHTML = `<div class="muted">input level: —</div>`;
+    setHtml(lv, `<div class="muted">input level: —</div>`);
   }
   let html = "";
   const c = st ? st.counters : {};
@@ -419,10 +428,11 @@ function showHealth() {
     }
     html += row("pages connected / events dropped", `${hl.clients} / ${hl.dropped_events}`, hl.dropped_events ? "warn" : "");
   }
-  html += row("page: τ redraws/s, reconnects", `${D.tauRateHz().toFixed(1)}, ${D.reconnects}`);
+  html += row("page: statuses/s, τ redraws/s, reconnects",
+    `${D.statusRateHz().toFixed(1)}, ${D.tauRateHz().toFixed(1)}, ${D.reconnects}`);
   html += row("page: events it could not use", D.pageErrors ? `${D.pageErrors} (last: ${esc(D.lastPageError)})` : "0",
     D.pageErrors ? "bad" : "");
-  $("health-table").innerHTML = html;
+  setHtml($("health-table"), html);
 }
 
 // ---------------------------------------------------------------- events
@@ -447,6 +457,8 @@ function connect() {
   source.addEventListener("status", guarded((st) => {
     D.statuses += 1;
     store.lastStatusRx = performance.now();
+    D.statusTimes.push(store.lastStatusRx);
+    if (D.statusTimes.length > 1000) D.statusTimes.splice(0, 500);
     noteState(st);
     addStatus(st);
     changed.status = true;
@@ -475,22 +487,30 @@ function connect() {
   source.addEventListener("health", guarded((h) => { D.health = h; }));
 }
 
-// the canvases and readouts are redrawn only when what they show changed
-const changed = { status: false, pose: false, live: null };
+// the canvases and readouts are redrawn only when what they show changed: the τ charts at
+// every status, the rest (task chart, twist, top view, readouts) at most every SLOW_MS
+const changed = { status: false, pose: false, live: null, task: false };
+let lastSlow = -Infinity;
 
+// on a timer, not requestAnimationFrame: a busy host's compositor can hold frames back to a
+// few per second, and the charts must still follow the statuses
 function frame() {
+  if (store.dirty) changed.task = true;
   drawCharts();
   showLiveness();
+  const now = performance.now();
   const liveFlip = changed.live !== D.live;
+  if (!liveFlip && now - lastSlow < SLOW_MS) return;
+  lastSlow = now;
   changed.live = D.live;
+  if (changed.task) charts.task.setData([store.t, store.err, store.cond]);
   if (changed.status || liveFlip) {
     if (D.live) showStatus();
     drawTwist();
     drawDial();
   }
   if (changed.status || changed.pose || liveFlip) drawTopView();
-  changed.status = changed.pose = false;
-  requestAnimationFrame(frame);
+  changed.status = changed.pose = changed.task = false;
 }
 
 window.addEventListener("resize", () => {
@@ -501,4 +521,4 @@ window.addEventListener("resize", () => {
 makeTaskChart();
 connect();
 setInterval(showHealth, 250);
-requestAnimationFrame(frame);
+setInterval(frame, FRAME_MS);
