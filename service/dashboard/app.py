@@ -44,6 +44,7 @@ def parse_http(text: str) -> tuple[str, int]:
 
 
 def is_loopback(host: str) -> bool:
+    """True for a name or address that only this machine reaches (localhost, 127.0.0.0/8, ::1)."""
     if host == "localhost":
         return True
     try:

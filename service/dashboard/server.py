@@ -45,7 +45,7 @@ class _Handler(http.server.BaseHTTPRequestHandler):
     server: DashboardServer
     protocol_version = "HTTP/1.1"
 
-    def log_message(self, format: str, *args: Any) -> None:
+    def log_message(self, *args: Any) -> None:
         pass  # one line per request on stderr would drown the service's logs
 
     def do_HEAD(self) -> None:

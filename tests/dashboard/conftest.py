@@ -40,7 +40,8 @@ def page(driver: Any) -> dict[str, Any]:
     return driver.execute_script(
         "const D = window.auralDashboard, banner = document.getElementById('nodata');"
         " return {statuses: D.statuses, live: D.live, states: D.states.map((s) => s.state),"
-        " tau_hz: D.tauRateHz(), status_hz: D.statusRateHz(), page_errors: D.pageErrors, reconnects: D.reconnects,"
+        " tau_hz: D.tauRateHz(), status_hz: D.statusRateHz(), page_errors: D.pageErrors,"
+        " reconnects: D.reconnects,"
         " bus: D.health && D.health.bus, banner: banner.textContent,"
         " banner_shown: getComputedStyle(banner).display !== 'none'}"
     )

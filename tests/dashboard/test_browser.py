@@ -53,8 +53,9 @@ def test_homing_watched_live_in_the_browser(browser: Any, tmp_path: Path) -> Non
     finally:
         stop(demo)  # once converged: the demo's plot is not what is tested here
     print(f"page: servoing after {servoing_at - started:.1f} s, converged after "
-          f"{converged_at - started:.1f} s; while servoing: tau charts {servoing['tau_hz']:.1f} Hz, "
-          f"statuses {servoing['status_hz']:.1f} Hz; states {seen['states']}")
+          f"{converged_at - started:.1f} s; while servoing: tau charts "
+          f"{servoing['tau_hz']:.1f} Hz, statuses {servoing['status_hz']:.1f} Hz; "
+          f"states {seen['states']}")
     assert first_in_order(seen["states"], ["identifying", "servoing", "converged"]), seen
     assert servoing["tau_hz"] >= MIN_TAU_HZ, servoing
     assert servoing["live"] and not servoing["banner_shown"], servoing

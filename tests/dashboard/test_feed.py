@@ -175,8 +175,9 @@ def test_a_bad_http_address_is_a_config_error(text: str) -> None:
         parse_http(text)
 
 
-def test_a_bad_http_address_is_one_line_and_exit_2() -> None:
-    result = subprocess.run([sys.executable, "-m", "service", "dashboard", "--http", "nowhere"],
+@pytest.mark.parametrize("command", [["dashboard", "--http"], ["demo", "--dashboard"]])
+def test_a_bad_http_address_is_one_line_and_exit_2(command: list[str]) -> None:
+    result = subprocess.run([sys.executable, "-m", "service", *command, "nowhere"],
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 2
     assert result.stderr.strip().count("\n") == 0 and "HOST:PORT" in result.stderr

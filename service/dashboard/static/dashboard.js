@@ -387,7 +387,9 @@ function drawPose(ctx, X, Y, s, pose, color, label, dashed) {
   ctx.stroke();
   ctx.setLineDash([]);
   ctx.font = "11px sans-serif";
-  ctx.fillText(label, X(pose.x) + 8, Y(pose.y) + 14);
+  ctx.textAlign = dashed ? "right" : "left";  // the home's label left of it, the mics' right
+  ctx.fillText(label, X(pose.x) + (dashed ? -10 : 10), Y(pose.y) + (dashed ? -8 : 14));
+  ctx.textAlign = "left";
 }
 
 // ---------------------------------------------------------------- health
