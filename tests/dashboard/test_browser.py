@@ -46,7 +46,7 @@ def test_homing_watched_live_in_the_browser(browser: Any, tmp_path: Path) -> Non
         servoing_at = time.monotonic()
         time.sleep(3.0)  # the page's rate window: 3 s of servoing
         servoing = page(browser)
-        seen = wait_page(browser, lambda p: "converged" in p["states"], 30)
+        seen = wait_page(browser, lambda p: p["states"][-1:] == ["converged"], 30)
         converged_at = time.monotonic()
         browser.save_screenshot(os.environ.get(SCREENSHOT_ENV, str(tmp_path / "dashboard.png")))
         errors = console_errors(browser)

@@ -7,7 +7,7 @@ const WINDOW_S = 30;           // τ and task history shown [s]
 const SILENCE_S = 1.0;         // "no data" after this long without a status [s]
 const MAX_TRACK = 5000;        // trajectory points kept
 const RATE_WINDOW_MS = 3000;   // rates measured in the page over this window [ms]
-const FRAME_MS = 40;           // τ charts' redraw period (when changed): 25 Hz > the status rate [ms]
+const FRAME_MS = 40;           // the timer's period: 'past' statuses, liveness [ms]
 const SLOW_MS = 100;           // the other panels' at most this often: 10 Hz [ms]
 const COLORS = ["#2563eb", "#dc2626", "#059669", "#d97706", "#7c3aed", "#0891b2"];
 const MAX_TWIST = { linear: 0.5, angular: 1.5 };  // full scale of the arrow [m/s], dial [rad/s]
@@ -213,6 +213,8 @@ function makeTaskChart() {
   charts.task = new uPlot(opts, [[], [], []], el);
 }
 
+let chartDrawQueued = false;
+
 function drawCharts() {
   if (!store.dirty) return;
   store.dirty = false;
@@ -220,6 +222,7 @@ function drawCharts() {
   store.src.forEach((s, i) => {
     charts.sources[i].u.setData([store.t, s.lo, s.hi, s.tau, s.star, s.conf]);
   });
+  changed.task = true;  // the task chart follows at the slower rate
   if (store.src.length) D.tauDraws.push(performance.now());
   if (D.tauDraws.length > 1000) D.tauDraws.splice(0, 500);
 }
@@ -464,6 +467,12 @@ function connect() {
     noteState(st);
     addStatus(st);
     changed.status = true;
+    // drawn right after the event (statuses that came together, once): on a busy host the
+    // renderer runs network events before timers, and the τ charts must follow the statuses
+    if (!chartDrawQueued) {
+      chartDrawQueued = true;
+      queueMicrotask(() => { chartDrawQueued = false; drawCharts(); });
+    }
   }));
   source.addEventListener("past", guarded((st) => {
     D.pastStatuses += 1;
@@ -495,9 +504,8 @@ const changed = { status: false, pose: false, live: null, task: false };
 let lastSlow = -Infinity;
 
 // on a timer, not requestAnimationFrame: a busy host's compositor can hold frames back to a
-// few per second, and the charts must still follow the statuses
+// few per second
 function frame() {
-  if (store.dirty) changed.task = true;
   drawCharts();
   showLiveness();
   const now = performance.now();
