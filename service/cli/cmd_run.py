@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -18,11 +20,16 @@ from service.cli.common import (
 from service.errors import AuralServoError, ConfigError, HomeFileError
 
 if TYPE_CHECKING:
+    import zenoh
+
+    from service.bus import BusConfig
     from service.config import ServiceConfig
     from service.home import HomeFile
     from service.sources import SourceConfig
 
 log = logging.getLogger("aural_servo.cli")
+
+NO_BASE_GRACE_S = 3.0  # a base on the bus matches the twist key within this [s] of serving
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -106,6 +113,39 @@ def check_home(config: ServiceConfig, home: HomeFile, origin: str) -> None:
         raise HomeFileError(f"{origin}: {exc}") from exc
 
 
+class BaseWatch:
+    """The daemon's tick callback that logs one warning if nothing subscribes to the twist key
+    NO_BASE_GRACE_S [s] after serving starts: no base adapter (``aural-servo base``, a ROS
+    bridge) is alive, so the twists go nowhere. The daemon keeps serving; a base may come
+    later. Whether a subscriber exists is Zenoh's matching status of a publisher on the key
+    (declared, never put to); ``close()`` undeclares it."""
+
+    def __init__(self, session: zenoh.Session, bus: BusConfig) -> None:
+        from service.bus import key_layout
+
+        self.key = key_layout(bus).cmd_vel
+        self._probe = session.declare_publisher(self.key)
+        self._check_at: float | None = None  # monotonic time [s]; inf once checked
+
+    def tick(self, _result: object) -> None:
+        """Called by the daemon at each publishing tick (its hop result is not needed)."""
+        now = time.monotonic()
+        if self._check_at is None:
+            self._check_at = now + NO_BASE_GRACE_S
+        if now < self._check_at:
+            return
+        self._check_at = math.inf
+        if not self._probe.matching_status.matching:
+            log.warning(
+                "no base is alive on the bus: nothing subscribes to %s, so the twists go "
+                "nowhere (start one, e.g. 'aural-servo base --sim', or the ROS bridge)",
+                self.key,
+            )
+
+    def close(self) -> None:
+        self._probe.undeclare()
+
+
 def handle(args: argparse.Namespace) -> int:
     from service.bus import open_session
     from service.daemon import run_daemon
@@ -126,7 +166,11 @@ def handle(args: argparse.Namespace) -> int:
     # and the daemon's handlers only set an event that the wait does not look at
     with open_session(config.bus) as session:
         stop = stop_on_signals()
-        counters = run_daemon(config, home, stop, session)
+        watch = BaseWatch(session, config.bus)
+        try:
+            counters = run_daemon(config, home, stop, session, watch.tick)
+        finally:
+            watch.close()
     log.info(
         "summary",
         extra={
