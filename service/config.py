@@ -22,6 +22,7 @@ from pydantic_settings import (
     SettingsError,
 )
 
+from service.beacons.config import BeaconsConfig
 from service.bus.config import BusConfig
 from service.config_paths import dotted, written_path
 from service.control.config import ControlConfig
@@ -241,6 +242,9 @@ class ServiceConfig(_Sections):
     control: ControlConfig = Field(default_factory=ControlConfig)
     supervisor: SupervisorConfig = Field(default_factory=SupervisorConfig)
     bus: BusConfig = Field(default_factory=BusConfig)
+    beacons: BeaconsConfig = Field(
+        default_factory=BeaconsConfig, description="known coded signals instead of unknown ones"
+    )
 
     def source_count(self) -> int:
         """Number of sources: ``n_sources`` or the simulated room's; ConfigError otherwise."""

@@ -1,0 +1,161 @@
+"""First arrivals in matched-filter outputs, compiled with numba (one call per hop).
+
+Input: for each code and microphone, the analytic impulse-response estimate ``h`` (complex,
+one code period long, circular), as the front-end's inverse FFT leaves it. Per microphone the
+direct path is found as ultra-wideband receivers find their first path: the strongest arrival,
+then, searching forward from ``search_back`` samples before it, the first sample whose power
+is above both a noise-relative and a peak-relative threshold, climbed to its local maximum.
+The noise floor is the median power over a window just before the search, divided by ln 2 (the
+median of an exponential law is ln 2 times its mean).
+
+Per code the two microphones' arrivals must be within ``max_lag`` samples of each other (the
+pair's largest delay plus a tolerance); if not, the later microphone's arrival is looked for
+again within ``max_lag`` of the earlier one (its direct path below the thresholds, a
+reflection above them). The TDOA then comes from the two peaks' carrier phases: the kernel is
+symmetric about its centroid frequency ``f_c`` (in cycles per sample), so near its peak the
+analytic response's phase is 2 pi f_c (t - t0); the difference of the two phases gives the
+delay modulo 1 / f_c, the envelopes' parabolic peaks pick the period.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+ComplexArray = npt.NDArray[np.complex64]
+
+NOT_HEARD = 0  # the strongest arrival is below the detection threshold
+HEARD = 1  # both microphones' direct paths found and consistent
+INCONSISTENT = 2  # heard, but the two microphones' first arrivals are not one path
+
+
+@numba.njit(cache=True, nogil=True)
+def _power(h: ComplexArray, out: FloatArray) -> None:
+    for i in range(h.size):
+        out[i] = h[i].real * h[i].real + h[i].imag * h[i].imag
+
+
+@numba.njit(cache=True, nogil=True)
+def _noise_floor(e: FloatArray, end: int, length: int, scratch: FloatArray) -> float:
+    """Mean power of the ``length`` samples before circular index ``end`` (median / ln 2)."""
+    n = e.size
+    for i in range(length):
+        scratch[i] = e[(end - length + i) % n]
+    return float(np.median(scratch[:length])) / math.log(2.0)
+
+
+@numba.njit(cache=True, nogil=True)
+def _climb(e: FloatArray, j: int) -> int:
+    n = e.size
+    while e[(j + 1) % n] > e[j]:
+        j = (j + 1) % n
+    return j
+
+
+@numba.njit(cache=True, nogil=True)
+def _parabola(e: FloatArray, j: int) -> float:
+    """Sub-sample offset of the peak at j from the amplitudes at j - 1, j, j + 1."""
+    n = e.size
+    a, b, c = math.sqrt(e[(j - 1) % n]), math.sqrt(e[j]), math.sqrt(e[(j + 1) % n])
+    denom = a - 2.0 * b + c
+    if denom >= 0.0:
+        return 0.0
+    return min(max(0.5 * (a - c) / denom, -0.5), 0.5)
+
+
+@numba.njit(cache=True, nogil=True)
+def _wrap(x: float, period: float) -> float:
+    """x in [-period / 2, period / 2)."""
+    return x - period * math.floor(x / period + 0.5)
+
+
+@numba.njit(cache=True, nogil=True)
+def _first_arrival(e: FloatArray, search_back: int, noise_len: int, first_snr: float,
+                   relative: float, detect_snr: float, scratch: FloatArray) -> tuple[int, float]:
+    """(index, noise power) of the direct path in power ``e``; index -1 when not heard."""
+    n = e.size
+    strongest = int(np.argmax(e))
+    noise = _noise_floor(e, strongest - search_back, noise_len, scratch)
+    peak = e[strongest]
+    if not noise > 0.0 or peak < detect_snr * noise:
+        return -1, noise
+    threshold = max(first_snr * noise, relative * peak)
+    j = strongest
+    for k in range(search_back, -1, -1):
+        i = (strongest - k) % n
+        if e[i] >= threshold:
+            j = i
+            break
+    return _climb(e, j), noise
+
+
+@numba.njit(cache=True, nogil=True)
+def _near_peak(e: FloatArray, centre: int, max_lag: int, floor: float) -> int:
+    """Highest local maximum of ``e`` within ``max_lag`` of ``centre`` above ``floor``, or -1."""
+    n = e.size
+    best, top = -1, floor
+    for k in range(-max_lag, max_lag + 1):
+        i = (centre + k) % n
+        v = e[i]
+        if v > top and v >= e[(i - 1) % n] and v >= e[(i + 1) % n]:
+            best, top = i, v
+    return best
+
+
+@numba.njit(cache=True, nogil=True)
+def pair_arrivals(h: ComplexArray, search_back: int, noise_len: int, first_snr: float,
+                  relative: float, detect_snr: float, max_lag: int, f_c: float,
+                  power: FloatArray, tau: FloatArray, snr: FloatArray,
+                  status: npt.NDArray[np.int64]) -> None:
+    """For each code k, the TDOA of its direct path between the two microphones.
+
+    h : (2, n_codes, period) complex64 analytic impulse responses, microphone-major.
+    search_back, noise_len, max_lag : [samples]; first_snr, relative, detect_snr : power
+        ratios; f_c : the kernel's centroid frequency [cycles per sample].
+    power : (2, period) float64 scratch.
+    Outputs (n_codes,): tau [samples], t2 - t1 (positive when the source is nearer
+    microphone 1); snr, the weaker microphone's first-path power over its noise floor [1];
+    status, NOT_HEARD | HEARD | INCONSISTENT.
+    """
+    n_codes, n = h.shape[1], h.shape[2]
+    scratch = np.empty(noise_len)
+    carrier = 1.0 / f_c  # [samples] per carrier cycle
+    for k in range(n_codes):
+        e1, e2 = power[0], power[1]
+        _power(h[0, k], e1)
+        _power(h[1, k], e2)
+        j1, noise1 = _first_arrival(e1, search_back, noise_len, first_snr, relative,
+                                    detect_snr, scratch)
+        j2, noise2 = _first_arrival(e2, search_back, noise_len, first_snr, relative,
+                                    detect_snr, scratch)
+        tau[k], snr[k], status[k] = 0.0, 0.0, NOT_HEARD
+        if j1 < 0 or j2 < 0:
+            continue
+        if abs(_wrap(float(j2 - j1), float(n))) > max_lag:
+            if _wrap(float(j2 - j1), float(n)) > 0:  # microphone 1's arrival is the earlier
+                j2 = _near_peak(e2, j1, max_lag, first_snr * noise2)
+            else:
+                j1 = _near_peak(e1, j2, max_lag, first_snr * noise1)
+            if j1 < 0 or j2 < 0 or abs(_wrap(float(j2 - j1), float(n))) > max_lag:
+                status[k] = INCONSISTENT
+                continue
+        coarse = _wrap(j2 + _parabola(e2, j2) - j1 - _parabola(e1, j1), float(n))
+        a, b = h[0, k, j1], h[1, k, j2]
+        dphi = math.atan2(b.imag * a.real - b.real * a.imag, b.real * a.real + b.imag * a.imag)
+        fine = _wrap(float(j2 - j1), float(n)) - dphi * carrier / (2.0 * math.pi)
+        fine += carrier * math.floor((coarse - fine) / carrier + 0.5)
+        tau[k] = fine
+        snr[k] = min(e1[j1] / noise1, e2[j2] / noise2)
+        status[k] = HEARD if abs(fine) <= max_lag else INCONSISTENT
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) ``pair_arrivals`` for the front-end's types."""
+    h = np.zeros((2, 1, 64), dtype=np.complex64)
+    h[:, 0, 10] = 1.0
+    pair_arrivals(h, 8, 8, 2.0, 0.1, 3.0, 4, 0.25, np.zeros((2, 64)), np.zeros(1),
+                  np.zeros(1), np.zeros(1, dtype=np.int64))

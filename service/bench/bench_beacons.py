@@ -1,0 +1,147 @@
+"""Beacon front-end on rir-generator scenes (``service.beacons.scenes``).
+
+``python -m service.bench.bench_beacons [--rt60 0 0.15 0.3 0.45] [--seeds 0-5] [--held-out]``
+prints, per RT60, the share of hops with every beacon right (TRACKING, within one sample of
+its direct-path TDOA at the middle of the hop's window; the identity is the code's), the TDOA
+RMSE of the right estimates [us], the share of right estimates among those reported with
+confidence >= 0.9, and the per-hop compute time median [ms] (one thread). Tuning seeds are
+0-99, held-out seeds 1000 and up (other rooms, layouts, players and motions).
+
+``--codes`` prints the code families' correlation figures instead (``code_figures``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from service.beacons.codes import beacon_code
+from service.beacons.config import BeaconsConfig, CodeFamily
+from service.beacons.frontend import BeaconFrontEnd, receiver_weights
+from service.beacons.scenes import SPACING_M, BeaconRecording, random_scene, render
+from service.messages import AudioBlock, TrackState
+
+FS = 16000
+HOP = 512
+BLOCK = 1024
+HELD_OUT_SEED = 1000
+
+
+@dataclass(frozen=True)
+class SceneScore:
+    """One scene's hops: how many, how many with every beacon right, the right estimates'
+    errors [s], per-hop compute times [s], and (confidence, right) of every estimate."""
+
+    hops: int
+    all_right: int
+    errors: list[float]
+    hop_s: list[float]
+    calibration: list[tuple[float, bool]]
+
+
+def score(recording: BeaconRecording, config: BeaconsConfig) -> SceneScore:
+    """Run the front-end over ``recording`` in blocks of ``BLOCK`` and score every hop."""
+    n_beacons = len(recording.scene.beacons_m)
+    front = BeaconFrontEnd(config, n_beacons, SPACING_M, recording.sample_rate, HOP)
+    audio, fs = recording.audio, recording.sample_rate
+    hops, all_right, errors, hop_s, calibration = 0, 0, [], [], []
+    for start in range(0, audio.shape[0] - BLOCK + 1, BLOCK):
+        block = AudioBlock(audio[start:start + BLOCK], start, fs, 0.0)
+        began = time.perf_counter()
+        out = front.push(block)
+        if out:
+            hop_s.append((time.perf_counter() - began) / len(out))
+        for tracks in out:
+            middle = (tracks.sample_index + 1 - config.period_samples / 2) / fs
+            truth = recording.tau_at(middle)[0]
+            hops += 1
+            right = []
+            for source, true_tau in zip(tracks.sources, truth, strict=True):
+                error = source.tau_s - true_tau
+                ok = source.state is TrackState.TRACKING and abs(error) <= 1 / fs
+                right.append(ok)
+                calibration.append((source.confidence, ok))
+                if ok:
+                    errors.append(error)
+            all_right += all(right)
+    return SceneScore(hops, all_right, errors, hop_s, calibration)
+
+
+def summary(scores: list[SceneScore]) -> dict[str, float]:
+    hops = sum(s.hops for s in scores)
+    errors = np.concatenate([s.errors for s in scores]) if scores else np.zeros(0)
+    pairs = [p for s in scores for p in s.calibration]
+    confident = [ok for c, ok in pairs if c >= 0.9]
+    return {
+        "hops": hops,
+        "all_right_pct": 100.0 * sum(s.all_right for s in scores) / max(hops, 1),
+        "rmse_us": float(np.sqrt(np.mean(errors**2)) * 1e6) if errors.size else math.nan,
+        "confident_right_pct": 100.0 * float(np.mean(confident)) if confident else math.nan,
+        "confident_share_pct": 100.0 * len(confident) / max(len(pairs), 1),
+        "hop_ms_median": float(np.median([t for s in scores for t in s.hop_s]) * 1e3),
+    }
+
+
+def code_figures(family: CodeFamily, period: int, n_codes: int = 4) -> dict[str, float]:
+    """Band-limited correlation figures of ``n_codes`` codes, as the front-end sees them
+    (analytic matched-filter output with its Hann weight): the highest autocorrelation
+    sidelobe beyond the main lobe (5 samples) and the highest cross-correlation, both relative
+    to the autocorrelation peak [dB], and the codes' crest factor [dB]."""
+    config = BeaconsConfig(family=family, period_samples=period)
+    weights = receiver_weights(config, FS)
+    spectra = [np.fft.rfft(beacon_code(k, config, FS)) for k in range(n_codes)]
+
+    def envelope(a: int, b: int) -> np.ndarray:
+        one_sided = np.zeros(period, dtype=complex)
+        one_sided[: period // 2 + 1] = spectra[a] * np.conj(spectra[b]) * weights
+        return np.abs(np.fft.ifft(one_sided))
+
+    peak = envelope(0, 0).max()
+    auto = max(np.max(np.r_[envelope(k, k)[5:-4]]) for k in range(n_codes)) / peak
+    cross = max(envelope(a, b).max() for a in range(n_codes) for b in range(n_codes) if a != b)
+    crest = max(np.max(np.abs(beacon_code(k, config, FS))) for k in range(n_codes))
+    return {"autocorrelation_sidelobe_db": 20 * math.log10(auto),
+            "cross_correlation_db": 20 * math.log10(cross / peak),
+            "crest_factor_db": 20 * math.log10(crest)}
+
+
+def _seeds(text: str) -> list[int]:
+    first, _, last = text.partition("-")
+    return list(range(int(first), int(last or first) + 1))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="bench_beacons", description=__doc__)
+    parser.add_argument("--rt60", type=float, nargs="+", default=[0.0, 0.15, 0.3, 0.45])
+    parser.add_argument("--seeds", default="0-5", help="tuning seeds, e.g. 0-5")
+    parser.add_argument("--held-out", action="store_true",
+                        help=f"the held-out seeds instead ({HELD_OUT_SEED} + the --seeds)")
+    parser.add_argument("--family", default=CodeFamily.ZADOFF_CHU.value,
+                        choices=[f.value for f in CodeFamily])
+    parser.add_argument("--period", type=int, default=2048)
+    parser.add_argument("--codes", action="store_true", help="print the codes' figures")
+    args = parser.parse_args(argv)
+    if args.codes:
+        for family, period in ((CodeFamily.ZADOFF_CHU, 2048), (CodeFamily.GOLD, 2047),
+                               (CodeFamily.KASAMI, 1023), (CodeFamily.KASAMI, 4095)):
+            print(json.dumps({"family": family.value, "period": period,
+                              **{k: round(v, 1) for k, v in code_figures(family, period).items()}}))
+        return 0
+    config = BeaconsConfig(family=CodeFamily(args.family), period_samples=args.period)
+    offset = HELD_OUT_SEED if args.held_out else 0
+    for rt60 in args.rt60:
+        scores = [score(render(random_scene(offset + seed, rt60), config, FS), config)
+                  for seed in _seeds(args.seeds)]
+        figures = {k: round(v, 3) for k, v in summary(scores).items()}
+        print(json.dumps({"rt60_s": rt60, "held_out": args.held_out,
+                          "family": args.family, **figures}), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
