@@ -7,6 +7,7 @@ its field description; ``deploy/config/*.toml`` shows them commented.
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import re
@@ -33,6 +34,8 @@ from service.kinematics import DriveModel, Mounting
 from service.pipeline.supervisor import SupervisorConfig
 from service.sources.config import SimSourceConfig, SourceConfig
 from service.tracking.config import AssociationMode, TdoaConfig
+
+log = logging.getLogger("aural_servo.config")
 
 ENV_PREFIX = "AURAL_SERVO__"
 
@@ -280,8 +283,23 @@ def load_config(path: Path | None = None, **overrides: Any) -> ServiceConfig:
     except ValidationError as exc:
         raise ConfigError(_format_error(origin, exc, given)) from None
     config = gcc_at_source_rate(config)
+    if config.beacons.enabled:
+        config = beacons_in_room(config)
+        if "identification" in given:
+            log.warning("%s: [identification] is ignored in beacon mode (every beacon plays "
+                        "from the start; its code is its identity)", origin)
     _check_consistency(config, origin)
     return config
+
+
+def beacons_in_room(config: ServiceConfig) -> ServiceConfig:
+    """``config`` with its simulated room, if any, looping the ``[beacons]`` codes from the
+    start (no identification slots); any other source as it is."""
+    if not isinstance(config.source, SimSourceConfig):
+        return config
+    room = config.source.model_copy(update={"beacons": config.beacons, "identification_s": 0.0,
+                                            "identification_gap_s": 0.0})
+    return config.model_copy(update={"source": room})
 
 
 def gcc_at_source_rate(config: ServiceConfig) -> ServiceConfig:
@@ -316,7 +334,10 @@ def gcc_at_rate(gcc: GccPhatConfig, rate: int) -> GccPhatConfig:
 
 def _check_sim_identification(config: ServiceConfig, source: SimSourceConfig, origin: str) -> None:
     """The simulated sources play alone for as long as the service identifies each one; with
-    band-coded sources the service identifies nothing, so they must all play from the start."""
+    band-coded sources or beacons the service identifies nothing, so they must all play from
+    the start (``beacons_in_room`` makes a room's beacons do so)."""
+    if config.beacons.enabled:
+        return
     if config.tdoa.tracker.mode is AssociationMode.BAND_CODED:
         if source.identification_s != 0:
             raise ConfigError(

@@ -21,8 +21,14 @@ import numpy as np
 from adapters.config import SimBaseConfig
 from adapters.runner import AdapterRunner
 from adapters.sim_base import SimBase
+from service.beacons.config import BeaconsConfig
 from service.bus import BusConfig, SessionMode, open_session
-from service.config import IdentificationConfig, MicrophonesConfig, ServiceConfig
+from service.config import (
+    IdentificationConfig,
+    MicrophonesConfig,
+    ServiceConfig,
+    beacons_in_room,
+)
 from service.daemon import run_daemon
 from service.home import HomeFile
 from service.kinematics import DriveModel
@@ -39,9 +45,13 @@ TEACH_SECONDS = 3.0
 
 @dataclass(frozen=True)
 class DemoSettings:
-    """gamma: wall energy absorption (the paper's reverberation); max_time_s after start [s]."""
+    """absorption: wall energy absorption (the paper's reverberation), or ``rt60_s`` [s]
+    instead; ``beacons``: the sources loop beacon codes and the service matched-filters them
+    (no identification phase); max_time_s after start [s]."""
 
     absorption: float = 0.9
+    rt60_s: float | None = None
+    beacons: bool = False
     model: DriveModel = DriveModel.HOLONOMIC
     max_time_s: float = 60.0
     scene: SceneConfig = DEFAULT_SCENE
@@ -94,19 +104,23 @@ def straight_ahead_start(scene: SceneConfig, distance_m: float = 0.8) -> PoseCon
 def demo_config(settings: DemoSettings, port: int) -> ServiceConfig:
     scene = settings.scene
     start = scene.start if settings.model is DriveModel.HOLONOMIC else straight_ahead_start(scene)
+    reverb = ({"absorption": settings.absorption} if settings.rt60_s is None
+              else {"rt60_s": settings.rt60_s})
     room = SimSourceConfig(
-        room=RoomConfig(size=scene.room_size, absorption=settings.absorption),
+        room=RoomConfig(size=scene.room_size, **reverb),
         start_pose=start,
         identification_s=IDENTIFY_SECONDS,
         realtime=True,
         block_size=512,
     )
-    return ServiceConfig(
+    config = ServiceConfig(
         source=room,
         identification=IdentificationConfig(seconds_per_source=IDENTIFY_SECONDS),
         microphones=MicrophonesConfig(base_model=settings.model),
         bus=BusConfig(mode=SessionMode.CLIENT, connect=(f"tcp/127.0.0.1:{port}",)),
+        beacons=BeaconsConfig(enabled=settings.beacons),
     )
+    return beacons_in_room(config) if settings.beacons else config
 
 
 def teach_in_room(config: ServiceConfig, home: Pose2D) -> HomeFile:

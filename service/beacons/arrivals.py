@@ -153,9 +153,46 @@ def pair_arrivals(h: ComplexArray, search_back: int, noise_len: int, first_snr: 
         status[k] = HEARD if abs(fine) <= max_lag else INCONSISTENT
 
 
+@numba.njit(cache=True, nogil=True)
+def strong_taps(h: ComplexArray, above: float, within: float, out: ComplexArray) -> None:
+    """``out`` = ``h`` (2, n_codes, period) where a tap's power is over ``above`` times its
+    response's mean power and ``within`` times its peak, 0 elsewhere: the arrivals whose cross
+    talk is worth cancelling (the mean is the floor's upper bound: it counts the peaks)."""
+    n = h.shape[2]
+    for m in range(h.shape[0]):
+        for k in range(h.shape[1]):
+            total, peak = 0.0, 0.0
+            for i in range(n):
+                p = h[m, k, i].real ** 2 + h[m, k, i].imag ** 2
+                total += p
+                peak = max(peak, p)
+            threshold = max(above * total / n, within * peak)
+            for i in range(n):
+                p = h[m, k, i].real ** 2 + h[m, k, i].imag ** 2
+                out[m, k, i] = h[m, k, i] if p > threshold else 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def subtract_cross_talk(spectra: ComplexArray, taps: ComplexArray, cross: ComplexArray,
+                        out: ComplexArray) -> None:
+    """out[m, k] = spectra[m, k] - sum_j taps[m, j] cross[j, k], per band bin: (2, n_codes,
+    n_band) matched-filter spectra, strong taps' spectra, (n_codes, n_codes, n_band) maps."""
+    n_mics, n_codes, n_band = spectra.shape
+    for m in range(n_mics):
+        for k in range(n_codes):
+            for b in range(n_band):
+                acc = spectra[m, k, b]
+                for j in range(n_codes):
+                    acc -= taps[m, j, b] * cross[j, k, b]
+                out[m, k, b] = acc
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) ``pair_arrivals`` for the front-end's types."""
     h = np.zeros((2, 1, 64), dtype=np.complex64)
     h[:, 0, 10] = 1.0
     pair_arrivals(h, 8, 8, 2.0, 0.1, 3.0, 4, 0.25, np.zeros((2, 64)), np.zeros(1),
                   np.zeros(1), np.zeros(1, dtype=np.int64))
+    strong_taps(h, 10.0, 0.01, np.empty_like(h))
+    band = np.zeros((2, 1, 8), dtype=np.complex64)
+    subtract_cross_talk(band, band, np.zeros((1, 1, 8), dtype=np.complex64), band.copy())

@@ -152,3 +152,49 @@ def scaled_code(index: int, config: BeaconsConfig, sample_rate: int) -> FloatArr
             f"(crest factor {crest_db:.1f} dB): lower it below {-crest_db:.1f} dBFS"
         )
     return code
+
+
+UPSAMPLE = 32  # the looped code's interpolation table: 32 points per sample
+
+
+class LoopedCode:
+    """A player looping ``code`` (one period, (period,) [full scale]) from ``phase`` [periods,
+    0-1], its clock ``clock_ppm`` [ppm] fast: ``at(positions)`` and ``generate(n)`` give the
+    played signal (n,) float64, ``generate`` block by block (concatenated blocks equal one
+    call). Fractional positions come from the periodic code upsampled ``UPSAMPLE`` times
+    (band-limited interpolation), linearly interpolated between table points (errors ~75 dB
+    below the code)."""
+
+    def __init__(self, code: FloatArray, phase: float = 0.0, clock_ppm: float = 0.0) -> None:
+        self.period = int(code.size)
+        self._table = np.fft.irfft(np.fft.rfft(code), self.period * UPSAMPLE) * UPSAMPLE
+        self._offset = float(phase) * self.period
+        self._rate = 1.0 + float(clock_ppm) * 1e-6
+        self._next = 0
+        self.rms = float(np.sqrt(np.mean(code**2)))
+
+    def at(self, times: FloatArray) -> FloatArray:
+        """The played signal at ``times`` [samples of the listener's clock from the start]."""
+        x = np.mod((self._rate * times + self._offset) * UPSAMPLE, self._table.size)
+        i = np.floor(x).astype(np.int64)
+        frac = x - i
+        return self._table[i] * (1 - frac) + self._table[(i + 1) % self._table.size] * frac
+
+    def generate(self, n: int) -> FloatArray:
+        """The next ``n`` samples (n,) float64."""
+        out = self.at(self._next + np.arange(n, dtype=np.float64))
+        self._next += n
+        return out
+
+
+MAX_CLOCK_PPM = 100.0  # players' clock error drawn by ``beacon_players`` [ppm]
+
+
+def beacon_players(config: BeaconsConfig, n_sources: int, sample_rate: int,
+                   seed: int) -> list[LoopedCode]:
+    """Unsynchronised players of codes 0 .. n_sources - 1 at ``level_dbfs``: each from a
+    random phase, its clock up to ``MAX_CLOCK_PPM`` off, both drawn from ``seed``."""
+    rng = np.random.default_rng([seed, 0xBEAC])
+    return [LoopedCode(scaled_code(k, config, sample_rate), rng.uniform(0, 1),
+                       rng.uniform(-MAX_CLOCK_PPM, MAX_CLOCK_PPM)) for k in range(n_sources)]
+

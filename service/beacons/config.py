@@ -72,6 +72,17 @@ class BeaconsConfig(BaseModel):
         -18.0, lt=0,
         description="... and at least this far relative to the strongest arrival [dB power]",
     )
+    cancel_above_db: float | None = Field(
+        10.0, gt=0,
+        description="each code's arrivals this far above its matched filter's mean power are "
+        "taken out of the other codes' outputs before detection (their cross talk) [dB "
+        "power]; None = no cancellation",
+    )
+    cancel_within_db: float = Field(
+        20.0, gt=0,
+        description="... if also within this of that code's strongest arrival [dB power] (a "
+        "weaker tap may be another code's leak)",
+    )
     search_back_s: float = Field(
         0.012, gt=0, le=0.05,
         description="the direct path is searched this far before the strongest arrival [s] "
@@ -88,7 +99,7 @@ class BeaconsConfig(BaseModel):
         "d / c plus this [s]; more means they are not the same path",
     )
     full_confidence_snr_db: float = Field(
-        30.0, gt=0,
+        18.0, gt=0,
         description="first-path SNR giving confidence 1 (confidence 0 at first_path_snr_db) "
         "[dB power]",
     )
@@ -137,7 +148,8 @@ class BeaconsConfig(BaseModel):
             )
         period_s = self.period_samples / sample_rate
         if self.search_back_s + self.noise_window_s >= period_s / 2:
+            windows = self.search_back_s + self.noise_window_s
             raise ConfigError(
-                f"beacons: search_back_s + noise_window_s ({self.search_back_s + self.noise_window_s:g}"
-                f" s) must be less than half the code period ({period_s:g} s at {sample_rate} Hz)"
+                f"beacons: search_back_s + noise_window_s ({windows:g} s) must be less than "
+                f"half the code period ({period_s:g} s at {sample_rate} Hz)"
             )

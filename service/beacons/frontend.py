@@ -36,7 +36,13 @@ import numpy as np
 import numpy.typing as npt
 import scipy.fft
 
-from service.beacons.arrivals import HEARD, pair_arrivals, warm_up
+from service.beacons.arrivals import (
+    HEARD,
+    pair_arrivals,
+    strong_taps,
+    subtract_cross_talk,
+    warm_up,
+)
 from service.beacons.codes import code_spectrum
 from service.beacons.config import BeaconsConfig
 from service.config import ServiceConfig
@@ -44,6 +50,7 @@ from service.dsp.ring_buffer import RingBuffer
 from service.errors import ConfigError
 from service.geometry import SPEED_OF_SOUND, MicPair
 from service.messages import AudioBlock, SourceTdoa, TdoaTracks, TrackState
+from service.tracking.config import TdoaConfig
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -58,55 +65,80 @@ def receiver_weights(config: BeaconsConfig, sample_rate: int) -> FloatArray:
 
 
 class BeaconFrontEnd:
-    """Matched filters for ``n_sources`` beacon codes, microphones ``spacing`` [m] apart, audio
-    at ``sample_rate`` [Hz], one output every ``hop`` samples once a period is buffered.
-    Outputs are in source order (source k plays code k)."""
+    """Matched filters for ``n_sources`` beacon codes (``beacons``), microphones ``spacing``
+    [m] apart, audio at ``sample_rate`` [Hz]. It reports on the TDOA tracker's hop grid
+    (``tdoa.gcc``: a hop ends at first + frame_length + k hop), from the first hop end with a
+    whole code period buffered; ``config`` is that TDOA section, as the tracker's is, so that
+    ``HopSegments.of`` cuts blocks on it. Outputs are in source order (source k plays code k).
+    """
 
-    def __init__(self, config: BeaconsConfig, n_sources: int, spacing: float,
-                 sample_rate: int, hop: int, speed_of_sound: float = SPEED_OF_SOUND) -> None:
+    def __init__(self, beacons: BeaconsConfig, tdoa: TdoaConfig, n_sources: int,
+                 spacing: float, sample_rate: int,
+                 speed_of_sound: float = SPEED_OF_SOUND) -> None:
         if n_sources < 1:
             raise ConfigError(f"n_sources must be >= 1, got {n_sources}")
-        if hop < 1:
-            raise ConfigError(f"hop must be >= 1 sample, got {hop}")
-        config.check_rate(sample_rate)
-        self.config = config
+        beacons.check_rate(sample_rate)
+        self.config = tdoa
+        self.beacons = beacons
         self.n_sources = int(n_sources)
         self.sample_rate = int(sample_rate)
-        self.hop = int(hop)
-        self.frame_length = config.period_samples  # the analysis window [samples]
+        self.hop = int(tdoa.gcc.hop)
+        self.frame_length = beacons.period_samples  # the analysis window [samples]
         self.mics = MicPair(float(spacing), float(speed_of_sound))
         period = self.frame_length
-        weights = receiver_weights(config, sample_rate)
+        weights = receiver_weights(beacons, sample_rate)
         band = np.flatnonzero(weights > 0)
         self._band = slice(int(band[0]), int(band[-1]) + 1)
-        filters = np.array([np.conj(code_spectrum(k, config, sample_rate))[self._band]
+        filters = np.array([np.conj(code_spectrum(k, beacons, sample_rate))[self._band]
                             for k in range(self.n_sources)]) * weights[self._band]
-        kernel = np.abs(filters[0] * code_spectrum(0, config, sample_rate)[self._band])
+        kernel = np.abs(filters[0] * code_spectrum(0, beacons, sample_rate)[self._band])
         self._f_c = float(np.sum(kernel * band) / np.sum(kernel)) / period  # cycles / sample
         self._filters = (filters / np.sqrt(np.sum(kernel))).astype(np.complex64)
         self._spectra = np.zeros((2, self.n_sources, period), dtype=np.complex64)
+        self._cross = self._cross_spectra(beacons, sample_rate)
+        self._cancel_ratio = 10 ** ((beacons.cancel_above_db or 0.0) / 10)
+        self._cancel_within = 10 ** (-beacons.cancel_within_db / 10)
+        self._taps = np.zeros_like(self._spectra)
+        self._cleaned = np.zeros((2, self.n_sources, band.size), dtype=np.complex64)
         self._power = np.zeros((2, period))
         self._tau = np.zeros(self.n_sources)
         self._snr = np.zeros(self.n_sources)
         self._status = np.zeros(self.n_sources, dtype=np.int64)
-        self._search_back = round(config.search_back_s * sample_rate)
-        self._noise_len = round(config.noise_window_s * sample_rate)
-        self._max_lag = (self.mics.max_tau + config.arrival_tolerance_s) * sample_rate
+        self._search_back = round(beacons.search_back_s * sample_rate)
+        self._noise_len = round(beacons.noise_window_s * sample_rate)
+        self._max_lag = (self.mics.max_tau + beacons.arrival_tolerance_s) * sample_rate
         self._ring = RingBuffer(period + self.hop)
         self._stream_start: int | None = None
-        self._next_end = period
+        grid = tdoa.gcc.frame_length  # the first hop end of the grid, then every hop
+        self._next_end = grid + max(0, math.ceil((period - grid) / self.hop)) * self.hop
         self._last_tau = np.zeros(self.n_sources)  # [s]
         self._last_heard = np.full(self.n_sources, -np.inf)  # [s] stream time
         self._ever_heard = np.zeros(self.n_sources, dtype=bool)
         self._last_time: float | None = None
         warm_up()
 
+    def _cross_spectra(self, beacons: BeaconsConfig,
+                       sample_rate: int) -> npt.NDArray[np.complex64] | None:
+        """(n_codes, n_codes, n_band) C_j conj(C_k) / |C_j|^2 off the diagonal, 0 on it and
+        where code j has no energy: code j's matched-filter output, times this, is its cross
+        talk in code k's; None when cancellation is off or there is one code."""
+        if beacons.cancel_above_db is None or self.n_sources < 2:
+            return None
+        codes = np.array([code_spectrum(k, beacons, sample_rate)[self._band]
+                          for k in range(self.n_sources)])
+        energy = np.abs(codes) ** 2
+        live = energy > 1e-9 * energy.max()
+        own = np.where(live, codes / np.where(live, energy, 1.0), 0.0)
+        cross = own[:, None, :] * np.conj(codes)[None, :, :]
+        cross[np.arange(self.n_sources), np.arange(self.n_sources)] = 0.0
+        return cross.astype(np.complex64)
+
     @classmethod
     def from_service_config(cls, config: ServiceConfig) -> BeaconFrontEnd:
         """The front-end for a service configuration's sources, microphones and hop."""
         mics = config.microphones
-        return cls(config.beacons, config.source_count(), mics.spacing_m,
-                   config.source.sample_rate, config.tdoa.gcc.hop, mics.speed_of_sound)
+        return cls(config.beacons, config.tdoa, config.source_count(), mics.spacing_m,
+                   config.source.sample_rate, mics.speed_of_sound)
 
     # ----------------------------------------------------------------- streaming
     def push(self, block: AudioBlock, tau_rate: npt.ArrayLike | None = None) -> list[TdoaTracks]:
@@ -170,7 +202,9 @@ class BeaconFrontEnd:
         spectra = scipy.fft.rfft(window, axis=0, workers=1)[self._band].T  # (2, n_band)
         self._spectra[:, :, self._band] = spectra[:, None, :] * self._filters[None, :, :]
         responses = scipy.fft.ifft(self._spectra, axis=-1, workers=1, overwrite_x=False)
-        cfg = self.config
+        cfg = self.beacons
+        if self._cross is not None:
+            responses = self._cancelled(responses)
         pair_arrivals(
             responses, self._search_back, self._noise_len,
             10 ** (cfg.first_path_snr_db / 10), 10 ** (cfg.first_path_relative_db / 10),
@@ -178,12 +212,27 @@ class BeaconFrontEnd:
             self._power, self._tau, self._snr, self._status,
         )
 
+    def _cancelled(self, responses: npt.NDArray[np.complex64]) -> npt.NDArray[np.complex64]:
+        """The responses (2, n_codes, period) with the other codes' strong arrivals' cross
+        talk taken out of the matched filters' spectra (``self._spectra``, changed): each
+        code's taps ``cancel_above_db`` over its mean power and within ``cancel_within_db`` of
+        its peak (``strong_taps``), mapped into every other code's matched filter by the
+        codes' cross-spectra (``subtract_cross_talk``)."""
+        assert self._cross is not None
+        band = self._band
+        strong_taps(responses, self._cancel_ratio, self._cancel_within, self._taps)
+        taps = scipy.fft.fft(self._taps, axis=-1, workers=1)[:, :, band]
+        matched = np.ascontiguousarray(self._spectra[:, :, band])
+        subtract_cross_talk(matched, np.ascontiguousarray(taps), self._cross, self._cleaned)
+        self._spectra[:, :, band] = self._cleaned
+        return scipy.fft.ifft(self._spectra, axis=-1, workers=1)
+
     def _hop(self, sample_index: int, rate: FloatArray) -> TdoaTracks:
         time_s = sample_index / self.sample_rate
         dt = 0.0 if self._last_time is None else time_s - self._last_time
         self._last_time = time_s
         self._analyse()
-        cfg = self.config
+        cfg = self.beacons
         fs = self.sample_rate
         limit = self.mics.max_tau
         span = cfg.full_confidence_snr_db - cfg.first_path_snr_db

@@ -31,7 +31,7 @@ import numpy as np
 import numpy.typing as npt
 import scipy.signal
 
-from service.beacons.codes import beacon_code
+from service.beacons.codes import LoopedCode, beacon_code
 from service.beacons.config import BeaconsConfig
 from service.geometry import SPEED_OF_SOUND
 from service.sources.signals import SpeechLikeNoise, make_signal
@@ -42,7 +42,6 @@ MIC_HEIGHT_M = 0.35
 SPACING_M = 0.2
 EARLY_ORDER = 3  # image orders rendered per pose
 POSE_STEP_S = 0.1
-UPSAMPLE = 32
 
 
 @dataclass(frozen=True)
@@ -147,28 +146,26 @@ def _rir(scene: BeaconScene, fs: int, source: tuple[float, float, float], mics: 
     ))
 
 
-def _periodic_table(code: FloatArray) -> FloatArray:
-    """The periodic code upsampled ``UPSAMPLE`` times (band-limited interpolation)."""
-    period = code.size
-    spectrum = np.fft.rfft(code)
-    return np.fft.irfft(spectrum, period * UPSAMPLE) * UPSAMPLE
+def unknown_signal(index: int, config: BeaconsConfig, fs: int, duration_s: float) -> FloatArray:
+    """(n,) white noise in ``config``'s band, RMS 1, longer than ``duration_s`` [s]: looped
+    it never repeats within a scene, an unknown signal in the codes' place."""
+    n = 1 << math.ceil(math.log2(duration_s * fs + 1))
+    spectrum = np.fft.rfft(np.random.default_rng([index, 0x0ACE]).standard_normal(n))
+    freqs = np.fft.rfftfreq(n, 1 / fs)
+    spectrum[(freqs < config.band_hz[0]) | (freqs > config.band_hz[1])] = 0
+    signal = np.fft.irfft(spectrum, n)
+    return signal / np.sqrt(np.mean(signal**2))
 
 
-def _played(table: FloatArray, positions: FloatArray) -> FloatArray:
-    """The looped code at fractional code-sample ``positions`` (linear in the table)."""
-    x = np.mod(positions * UPSAMPLE, table.size)
-    i = np.floor(x).astype(np.int64)
-    frac = x - i
-    return table[i] * (1 - frac) + table[(i + 1) % table.size] * frac
-
-
-def render(scene: BeaconScene, config: BeaconsConfig, fs: int) -> BeaconRecording:
-    """The two microphones' signals for ``scene`` with ``config``'s codes at ``fs`` [Hz]."""
+def render(scene: BeaconScene, config: BeaconsConfig, fs: int,
+           unknown: bool = False) -> BeaconRecording:
+    """The two microphones' signals for ``scene`` with ``config``'s codes at ``fs`` [Hz]; with
+    ``unknown``, each loudspeaker plays band-limited noise that never repeats instead
+    (``unknown_signal``), the paper's setting, for comparison."""
     n = round(scene.duration_s * fs)
     t = np.arange(n) / fs
     m1, m2 = scene.mics_at(t)
     mics_t = (m1, m2)
-    period = config.period_samples
     reverberant = scene.rt60_s > 0
     late_len = max(round(scene.rt60_s * fs), 1)
     early_len = round(0.08 * fs)
@@ -177,14 +174,14 @@ def render(scene: BeaconScene, config: BeaconsConfig, fs: int) -> BeaconRecordin
     out = np.zeros((n, 2))
     for k, source in enumerate(scene.beacons_m):
         gain = 10 ** (scene.levels_db[k] / 20)
-        table = _periodic_table(beacon_code(k, config, fs))
-        drift = 1 + scene.clocks_ppm[k] * 1e-6
-        offset = scene.phases[k] * period
-        played = gain * _played(table, drift * np.arange(n) + offset)  # at the loudspeaker
+        signal = (unknown_signal(k, config, fs, scene.duration_s) if unknown
+                  else beacon_code(k, config, fs))
+        player = LoopedCode(signal, scene.phases[k], scene.clocks_ppm[k])
+        played = gain * player.generate(n)  # at the loudspeaker
         for m in range(2):
             r = np.linalg.norm(mics_t[m] - source, axis=1)
             emitted = (t - r / SPEED_OF_SOUND) * fs
-            out[:, m] += gain * _played(table, drift * emitted + offset) / (4 * np.pi * r)
+            out[:, m] += gain * player.at(emitted) / (4 * np.pi * r)
         if not reverberant:
             continue
         start = np.stack([p1[0], p2[0]])

@@ -1,13 +1,15 @@
 """Beacon front-end on rir-generator scenes (``service.beacons.scenes``).
 
-``python -m service.bench.bench_beacons [--rt60 0 0.15 0.3 0.45] [--seeds 0-5] [--held-out]``
-prints, per RT60, the share of hops with every beacon right (TRACKING, within one sample of
-its direct-path TDOA at the middle of the hop's window; the identity is the code's), the TDOA
-RMSE of the right estimates [us], the share of right estimates among those reported with
-confidence >= 0.9, and the per-hop compute time median [ms] (one thread). Tuning seeds are
-0-99, held-out seeds 1000 and up (other rooms, layouts, players and motions).
+``aural-servo bench beacons [--rt60 0 0.3 0.45] [--seeds 0-5] [--held-out]`` prints, per RT60,
+the share of hops with every beacon right (TRACKING, within one sample of its direct-path TDOA
+at the middle of the hop's window; the identity is the code's), the TDOA RMSE of the right
+estimates [us], the share of right estimates among those reported with confidence >= 0.9, the
+per-hop compute time median [ms] (one thread), and the same share and RMSE for unknown signals
+in the same scenes (``unknown_score``). Tuning seeds are 0-99, held-out seeds 1000 and up
+(other rooms, layouts, players and motions).
 
-``--codes`` prints the code families' correlation figures instead (``code_figures``).
+``--codes`` prints the code families' correlation figures instead (``code_figures``). Scenes:
+``service.beacons.scenes`` (needs rir-generator, the ``lab`` extra).
 """
 
 from __future__ import annotations
@@ -19,12 +21,19 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from pydantic import ValidationError
+from scipy.optimize import linear_sum_assignment
 
 from service.beacons.codes import beacon_code
 from service.beacons.config import BeaconsConfig, CodeFamily
 from service.beacons.frontend import BeaconFrontEnd, receiver_weights
 from service.beacons.scenes import SPACING_M, BeaconRecording, random_scene, render
+from service.dsp.config import GccPhatConfig
+from service.dsp.gcc_phat import GccPhat
+from service.errors import ConfigError
+from service.geometry import SPEED_OF_SOUND
 from service.messages import AudioBlock, TrackState
+from service.tracking.config import TdoaConfig
 
 FS = 16000
 HOP = 512
@@ -47,7 +56,8 @@ class SceneScore:
 def score(recording: BeaconRecording, config: BeaconsConfig) -> SceneScore:
     """Run the front-end over ``recording`` in blocks of ``BLOCK`` and score every hop."""
     n_beacons = len(recording.scene.beacons_m)
-    front = BeaconFrontEnd(config, n_beacons, SPACING_M, recording.sample_rate, HOP)
+    tdoa = TdoaConfig(gcc=GccPhatConfig(hop=HOP))
+    front = BeaconFrontEnd(config, tdoa, n_beacons, SPACING_M, recording.sample_rate)
     audio, fs = recording.audio, recording.sample_rate
     hops, all_right, errors, hop_s, calibration = 0, 0, [], [], []
     for start in range(0, audio.shape[0] - BLOCK + 1, BLOCK):
@@ -110,38 +120,71 @@ def code_figures(family: CodeFamily, period: int, n_codes: int = 4) -> dict[str,
             "crest_factor_db": 20 * math.log10(crest)}
 
 
+def unknown_score(recording: BeaconRecording, config: BeaconsConfig) -> SceneScore:
+    """The paper's front-end on the same scene with unknown signals (``render(unknown=True)``):
+    plain GCC-PHAT, the n largest peaks of each window, matched to the truths by an oracle
+    (the best assignment, which no tracker can beat at identity), scored like ``score``."""
+    n = len(recording.scene.beacons_m)
+    gcc_cfg = GccPhatConfig.for_sample_rate(FS, forgetting=0.0, min_forgetting=0.0,
+                                            max_peaks=n, clean_sidelobes=False)
+    gcc = GccPhat(gcc_cfg, FS, SPACING_M / SPEED_OF_SOUND)
+    frame, audio = gcc_cfg.frame_length, recording.audio
+    hops, all_right, errors = 0, 0, []
+    for end in range(frame, audio.shape[0] + 1, HOP):
+        taus = np.asarray(gcc.process(audio[end - frame:end]).taus)
+        truth = recording.tau_at((end - frame / 2) / FS)[0]
+        err = np.full(n, np.inf)
+        if taus.size:
+            rows, cols = linear_sum_assignment(np.abs(taus[:, None] - truth[None, :]))
+            err[cols] = taus[rows] - truth[cols]
+        ok = np.abs(err) <= 1 / FS
+        hops += 1
+        all_right += bool(ok.all())
+        errors.extend(err[ok].tolist())
+    return SceneScore(hops, all_right, errors, [], [])
+
+
 def _seeds(text: str) -> list[int]:
     first, _, last = text.partition("-")
     return list(range(int(first), int(last or first) + 1))
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="bench_beacons", description=__doc__)
-    parser.add_argument("--rt60", type=float, nargs="+", default=[0.0, 0.15, 0.3, 0.45])
-    parser.add_argument("--seeds", default="0-5", help="tuning seeds, e.g. 0-5")
+def register(benches: argparse._SubParsersAction) -> None:
+    parser = benches.add_parser(
+        "beacons", help="beacon front-end on rir-generator scenes vs unknown signals; codes")
+    parser.add_argument("--rt60", type=float, nargs="+", default=[0.0, 0.3, 0.45],
+                        help="reverberation times [s] (default 0 0.3 0.45)")
+    parser.add_argument("--seeds", default="0-5", help="scene seeds, e.g. 0-5")
     parser.add_argument("--held-out", action="store_true",
                         help=f"the held-out seeds instead ({HELD_OUT_SEED} + the --seeds)")
     parser.add_argument("--family", default=CodeFamily.ZADOFF_CHU.value,
                         choices=[f.value for f in CodeFamily])
-    parser.add_argument("--period", type=int, default=2048)
-    parser.add_argument("--codes", action="store_true", help="print the codes' figures")
-    args = parser.parse_args(argv)
+    parser.add_argument("--period", type=int, default=2048, help="code period [samples]")
+    parser.add_argument("--codes", action="store_true",
+                        help="print the code families' correlation figures instead")
+    parser.set_defaults(handler=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    """Print one JSON line per code family (``--codes``) or per RT60."""
     if args.codes:
         for family, period in ((CodeFamily.ZADOFF_CHU, 2048), (CodeFamily.GOLD, 2047),
                                (CodeFamily.KASAMI, 1023), (CodeFamily.KASAMI, 4095)):
             print(json.dumps({"family": family.value, "period": period,
                               **{k: round(v, 1) for k, v in code_figures(family, period).items()}}))
         return 0
-    config = BeaconsConfig(family=CodeFamily(args.family), period_samples=args.period)
+    try:
+        config = BeaconsConfig(family=CodeFamily(args.family), period_samples=args.period)
+    except ValidationError as exc:
+        raise ConfigError(f"--family/--period: {exc.errors()[0]['msg']}") from None
     offset = HELD_OUT_SEED if args.held_out else 0
     for rt60 in args.rt60:
-        scores = [score(render(random_scene(offset + seed, rt60), config, FS), config)
-                  for seed in _seeds(args.seeds)]
-        figures = {k: round(v, 3) for k, v in summary(scores).items()}
-        print(json.dumps({"rt60_s": rt60, "held_out": args.held_out,
-                          "family": args.family, **figures}), flush=True)
+        scenes = [random_scene(offset + seed, rt60) for seed in _seeds(args.seeds)]
+        beacon = summary([score(render(scene, config, FS), config) for scene in scenes])
+        unknown = summary([unknown_score(render(scene, config, FS, unknown=True), config)
+                           for scene in scenes])
+        print(json.dumps({"rt60_s": rt60, "held_out": args.held_out, "family": args.family,
+                          **{k: round(v, 3) for k, v in beacon.items()},
+                          "unknown_all_right_pct": round(unknown["all_right_pct"], 3),
+                          "unknown_rmse_us": round(unknown["rmse_us"], 3)}), flush=True)
     return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -26,6 +26,14 @@ def register(commands: argparse._SubParsersAction) -> None:
         help="wall energy absorption, the paper's reverberation (1 = anechoic; default 0.9)",
     )
     parser.add_argument(
+        "--rt60", type=float, default=None,
+        help="reverberation time [s] instead of --gamma (0.075-0.3 calibrated in this room)",
+    )
+    parser.add_argument(
+        "--beacons", action="store_true",
+        help="beacon mode: the sources loop their codes, the service matched-filters them",
+    )
+    parser.add_argument(
         "--model",
         choices=[m.value for m in DriveModel],
         default=DriveModel.HOLONOMIC.value,
@@ -45,11 +53,15 @@ def handle(args: argparse.Namespace) -> int:
     setup_from_args(args)
     if not 0 < args.gamma <= 1:
         raise ConfigError(f"--gamma must be in (0, 1], got {args.gamma}")
+    if args.rt60 is not None and not 0 < args.rt60 <= 3:
+        raise ConfigError(f"--rt60 must be in (0, 3] s, got {args.rt60}")
     if not args.max_time > 0:
         raise ConfigError(f"--max-time must be positive, got {args.max_time}")
     check_output_folder(args.out, "--out")  # the plot is written after the whole run
     settings = DemoSettings(
         absorption=args.gamma,
+        rt60_s=args.rt60,
+        beacons=args.beacons,
         model=DriveModel(args.model),
         max_time_s=args.max_time,
         out_dir=args.out,

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from service.beacons.frontend import BeaconFrontEnd
 from service.config import ServiceConfig
 from service.control.law import DofSelection, ServoLaw, pseudo_inverse
 from service.errors import ConfigError
@@ -40,7 +41,10 @@ log = logging.getLogger("aural_servo.build")
 TRACKED_FRACTION = 0.8
 
 
-def build_tracker(config: ServiceConfig) -> TdoaTracker:
+def build_tracker(config: ServiceConfig) -> TdoaTracker | BeaconFrontEnd:
+    """The per-hop TDOA stage: matched filters in beacon mode, else the GCC-PHAT tracker."""
+    if config.beacons.enabled:
+        return BeaconFrontEnd.from_service_config(config)
     mics = config.microphones
     return TdoaTracker(
         config.tdoa,
@@ -52,8 +56,9 @@ def build_tracker(config: ServiceConfig) -> TdoaTracker:
 
 
 def band_coded(config: ServiceConfig) -> bool:
-    """Whether each source owns a band (identity by construction, no identification phase)."""
-    return config.tdoa.tracker.mode is AssociationMode.BAND_CODED
+    """Whether each source owns a band or a beacon code (identity by construction, no
+    identification phase)."""
+    return config.tdoa.tracker.mode is AssociationMode.BAND_CODED or config.beacons.enabled
 
 
 def required_dof(config: ServiceConfig) -> int:

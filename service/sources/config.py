@@ -23,6 +23,7 @@ from pydantic import (
     model_validator,
 )
 
+from service.beacons.config import BeaconsConfig
 from service.scene import DEFAULT_SCENE, PoseConfig
 from service.sources.signals import SignalConfig, WhiteNoise
 
@@ -242,6 +243,11 @@ class SimSourceConfig(_StreamConfig):
         None, gt=0, description="end of stream after this much audio [s]; None = endless"
     )
     seed: int = Field(0, ge=0, description="seed of every random signal and of the sensor noise")
+    beacons: BeaconsConfig | None = Field(
+        None,
+        description="source k loops beacon code k instead of its signal, from a random phase "
+        "with a clock up to 100 ppm off (drawn from seed); set from [beacons] when enabled",
+    )
 
     @field_validator("sources")
     @classmethod

@@ -7,7 +7,8 @@ commanded twist); it applies from the next block. While the pose changes, new RI
 computed at most every ``rir_update_s`` of audio (rounded down to whole blocks, at least one
 block) and the block that introduces them crossfades from the old to the new RIRs.
 
-Sources play per ``SourceSchedule`` (identification: each alone in order, then all).
+Sources play per ``SourceSchedule`` (identification: each alone in order, then all), their
+signals or, with ``beacons``, their codes (``beacon_players``).
 Sensor noise: independent white Gaussian noise at each mic, its power fixed at start-up so
 that (all sources together at mic 1, start pose) / noise = ``snr_db``. Everything random
 follows ``seed``. Rendered signals carry the 40-sample (2.5 ms at 16 kHz) latency of
@@ -20,6 +21,7 @@ import math
 
 import numpy as np
 
+from service.beacons.codes import beacon_players
 from service.errors import ConfigError, GeometryError
 from service.geometry import SPEED_OF_SOUND, MicPair, mic_positions
 from service.messages import AudioBlock, FloatArray, Pose2D
@@ -115,10 +117,12 @@ class SimRoomSource(SourceBase):
             config.fade_s,
             config.identification_gap_s,
         )
-        self._signals = [
-            make_signal(s.signal, config.sample_rate, config.seed, i)
-            for i, s in enumerate(config.sources)
-        ]
+        self._signals = (
+            [make_signal(s.signal, config.sample_rate, config.seed, i)
+             for i, s in enumerate(config.sources)]
+            if config.beacons is None else beacon_players(config.beacons, len(config.sources),
+                                                          config.sample_rate, config.seed)
+        )
         self._noise_rng = np.random.default_rng([config.seed, 0x5E5])
         start = config.start_pose.to_pose()
         self._check_pose(start)
