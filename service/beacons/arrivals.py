@@ -1,17 +1,15 @@
 """First arrivals in matched-filter outputs, compiled with numba (one call per hop).
 
 Input: for each code and microphone, the analytic impulse-response estimate ``h`` (complex,
-one code period long, circular), as the front-end's inverse FFT leaves it. Per microphone the
-direct path is found as ultra-wideband receivers find their first path: the strongest arrival,
-then, searching forward from ``search_back`` samples before it, the first sample whose power
-is above both a noise-relative and a peak-relative threshold, climbed to its local maximum.
-The noise floor is the median power over a window just before the search, divided by ln 2 (the
-median of an exponential law is ln 2 times its mean).
-
-Per code the two microphones' arrivals must be within ``max_lag`` samples of each other (the
-pair's largest delay plus a tolerance); if not, the later microphone's arrival is looked for
-again within ``max_lag`` of the earlier one (its direct path below the thresholds, a
-reflection above them). The TDOA then comes from the two peaks' carrier phases: the kernel is
+one code period long, circular), as the front-end's inverse FFT leaves it. The direct path is
+found as ultra-wideband receivers find their first path: the strongest arrival, then,
+searching forward from ``search_back`` samples before it, the first local maximum whose power
+is above both a noise-relative and a peak-relative threshold, here on both microphones at
+once: the first such arrival on one microphone with one on the other within ``max_lag``
+samples (the pair's largest delay plus a tolerance), so that a floor fluctuation on one
+microphone alone is no arrival. The noise floor is the median power over a window just before
+the search, divided by ln 2 (the median of an exponential law is ln 2 times its mean). The
+TDOA then comes from the two peaks' carrier phases: the kernel is
 symmetric about its centroid frequency ``f_c`` (in cycles per sample), so near its peak the
 analytic response's phase is 2 pi f_c (t - t0); the difference of the two phases gives the
 delay modulo 1 / f_c, the envelopes' parabolic peaks pick the period.
@@ -49,14 +47,6 @@ def _noise_floor(e: FloatArray, end: int, length: int, scratch: FloatArray) -> f
 
 
 @numba.njit(cache=True, nogil=True)
-def _climb(e: FloatArray, j: int) -> int:
-    n = e.size
-    while e[(j + 1) % n] > e[j]:
-        j = (j + 1) % n
-    return j
-
-
-@numba.njit(cache=True, nogil=True)
 def _parabola(e: FloatArray, j: int) -> float:
     """Sub-sample offset of the peak at j from the amplitudes at j - 1, j, j + 1."""
     n = e.size
@@ -74,36 +64,54 @@ def _wrap(x: float, period: float) -> float:
 
 
 @numba.njit(cache=True, nogil=True)
-def _first_arrival(e: FloatArray, search_back: int, noise_len: int, first_snr: float,
-                   relative: float, detect_snr: float, scratch: FloatArray) -> tuple[int, float]:
-    """(index, noise power) of the direct path in power ``e``; index -1 when not heard."""
+def _is_peak(e: FloatArray, i: int, threshold: float) -> bool:
     n = e.size
-    strongest = int(np.argmax(e))
-    noise = _noise_floor(e, strongest - search_back, noise_len, scratch)
-    peak = e[strongest]
-    if not noise > 0.0 or peak < detect_snr * noise:
-        return -1, noise
-    threshold = max(first_snr * noise, relative * peak)
-    j = strongest
-    for k in range(search_back, -1, -1):
-        i = (strongest - k) % n
-        if e[i] >= threshold:
-            j = i
-            break
-    return _climb(e, j), noise
+    return e[i] >= threshold and e[i] >= e[(i - 1) % n] and e[i] >= e[(i + 1) % n]
 
 
 @numba.njit(cache=True, nogil=True)
-def _near_peak(e: FloatArray, centre: int, max_lag: int, floor: float) -> int:
-    """Highest local maximum of ``e`` within ``max_lag`` of ``centre`` above ``floor``, or -1."""
+def _partner(e: FloatArray, centre: int, max_lag: int, threshold: float) -> int:
+    """Highest local maximum of ``e`` within ``max_lag`` of ``centre`` at or above
+    ``threshold``, or -1."""
     n = e.size
-    best, top = -1, floor
+    best, top = -1, threshold
     for k in range(-max_lag, max_lag + 1):
         i = (centre + k) % n
-        v = e[i]
-        if v > top and v >= e[(i - 1) % n] and v >= e[(i + 1) % n]:
-            best, top = i, v
+        if _is_peak(e, i, top):
+            best, top = i, e[i]
     return best
+
+
+@numba.njit(cache=True, nogil=True)
+def _first_pair(e1: FloatArray, e2: FloatArray, search_back: int, noise_len: int,
+                first_snr: float, relative: float, detect_snr: float, max_lag: int,
+                scratch: FloatArray) -> tuple[int, int, float, float]:
+    """(j1, j2, noise1, noise2): the earliest coincident arrival, a local maximum above its
+    microphone's threshold with one on the other microphone within ``max_lag``, searched from
+    ``search_back`` before the earlier strongest arrival; j1 = -1 when a microphone's
+    strongest arrival is below ``detect_snr`` times its floor (not heard), j2 = -1 when no
+    arrival pairs up (inconsistent)."""
+    n = e1.size
+    s1, s2 = int(np.argmax(e1)), int(np.argmax(e2))
+    start = s1 if _wrap(float(s2 - s1), float(n)) >= 0 else s2
+    noise1 = _noise_floor(e1, start - search_back, noise_len, scratch)
+    noise2 = _noise_floor(e2, start - search_back, noise_len, scratch)
+    if not (noise1 > 0.0 and noise2 > 0.0) or e1[s1] < detect_snr * noise1 or \
+            e2[s2] < detect_snr * noise2:
+        return -1, -1, noise1, noise2
+    th1 = max(first_snr * noise1, relative * e1[s1])
+    th2 = max(first_snr * noise2, relative * e2[s2])
+    for k in range(-search_back, search_back + max_lag + 1):
+        i = (start + k) % n
+        if _is_peak(e1, i, th1):
+            j2 = _partner(e2, i, max_lag, th2)
+            if j2 >= 0:
+                return i, j2, noise1, noise2
+        if _is_peak(e2, i, th2):
+            j1 = _partner(e1, i, max_lag, th1)
+            if j1 >= 0:
+                return j1, i, noise1, noise2
+    return 0, -1, noise1, noise2
 
 
 @numba.njit(cache=True, nogil=True)
@@ -128,21 +136,14 @@ def pair_arrivals(h: ComplexArray, search_back: int, noise_len: int, first_snr: 
         e1, e2 = power[0], power[1]
         _power(h[0, k], e1)
         _power(h[1, k], e2)
-        j1, noise1 = _first_arrival(e1, search_back, noise_len, first_snr, relative,
-                                    detect_snr, scratch)
-        j2, noise2 = _first_arrival(e2, search_back, noise_len, first_snr, relative,
-                                    detect_snr, scratch)
+        j1, j2, noise1, noise2 = _first_pair(e1, e2, search_back, noise_len, first_snr,
+                                             relative, detect_snr, max_lag, scratch)
         tau[k], snr[k], status[k] = 0.0, 0.0, NOT_HEARD
-        if j1 < 0 or j2 < 0:
+        if j1 < 0:
             continue
-        if abs(_wrap(float(j2 - j1), float(n))) > max_lag:
-            if _wrap(float(j2 - j1), float(n)) > 0:  # microphone 1's arrival is the earlier
-                j2 = _near_peak(e2, j1, max_lag, first_snr * noise2)
-            else:
-                j1 = _near_peak(e1, j2, max_lag, first_snr * noise1)
-            if j1 < 0 or j2 < 0 or abs(_wrap(float(j2 - j1), float(n))) > max_lag:
-                status[k] = INCONSISTENT
-                continue
+        if j2 < 0:
+            status[k] = INCONSISTENT
+            continue
         coarse = _wrap(j2 + _parabola(e2, j2) - j1 - _parabola(e1, j1), float(n))
         a, b = h[0, k, j1], h[1, k, j2]
         dphi = math.atan2(b.imag * a.real - b.real * a.imag, b.real * a.real + b.imag * a.imag)

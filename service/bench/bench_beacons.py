@@ -43,14 +43,18 @@ HELD_OUT_SEED = 1000
 
 @dataclass(frozen=True)
 class SceneScore:
-    """One scene's hops: how many, how many with every beacon right, the right estimates'
-    errors [s], per-hop compute times [s], and (confidence, right) of every estimate."""
+    """One scene's hops: how many, how many with every beacon right, how many estimates
+    (hops x beacons) were reported tracked but more than one sample off, the right
+    estimates' errors [s], per-hop compute times [s], and (confidence, right) of every
+    estimate."""
 
     hops: int
     all_right: int
+    wrong: int
     errors: list[float]
     hop_s: list[float]
     calibration: list[tuple[float, bool]]
+    beacons: int
 
 
 def score(recording: BeaconRecording, config: BeaconsConfig) -> SceneScore:
@@ -59,7 +63,7 @@ def score(recording: BeaconRecording, config: BeaconsConfig) -> SceneScore:
     tdoa = TdoaConfig(gcc=GccPhatConfig(hop=HOP))
     front = BeaconFrontEnd(config, tdoa, n_beacons, SPACING_M, recording.sample_rate)
     audio, fs = recording.audio, recording.sample_rate
-    hops, all_right, errors, hop_s, calibration = 0, 0, [], [], []
+    hops, all_right, wrong, errors, hop_s, calibration = 0, 0, 0, [], [], []
     for start in range(0, audio.shape[0] - BLOCK + 1, BLOCK):
         block = AudioBlock(audio[start:start + BLOCK], start, fs, 0.0)
         began = time.perf_counter()
@@ -73,27 +77,35 @@ def score(recording: BeaconRecording, config: BeaconsConfig) -> SceneScore:
             right = []
             for source, true_tau in zip(tracks.sources, truth, strict=True):
                 error = source.tau_s - true_tau
-                ok = source.state is TrackState.TRACKING and abs(error) <= 1 / fs
+                tracked = source.state is TrackState.TRACKING
+                ok = tracked and abs(error) <= 1 / fs
+                wrong += tracked and not ok
                 right.append(ok)
                 calibration.append((source.confidence, ok))
                 if ok:
                     errors.append(error)
             all_right += all(right)
-    return SceneScore(hops, all_right, errors, hop_s, calibration)
+    return SceneScore(hops, all_right, wrong, errors, hop_s, calibration, n_beacons)
 
 
 def summary(scores: list[SceneScore]) -> dict[str, float]:
+    """Figures over ``scores``: shares [%] of hops all right and of estimates right and wrong
+    (tracked, more than one sample off), RMSE of the right ones [us], calibration, compute."""
     hops = sum(s.hops for s in scores)
     errors = np.concatenate([s.errors for s in scores]) if scores else np.zeros(0)
     pairs = [p for s in scores for p in s.calibration]
+    estimates = sum(s.hops * s.beacons for s in scores)
+    times = [t for s in scores for t in s.hop_s]
     confident = [ok for c, ok in pairs if c >= 0.9]
     return {
         "hops": hops,
         "all_right_pct": 100.0 * sum(s.all_right for s in scores) / max(hops, 1),
+        "right_pct": 100.0 * errors.size / max(estimates, 1),
+        "wrong_pct": 100.0 * sum(s.wrong for s in scores) / max(estimates, 1),
         "rmse_us": float(np.sqrt(np.mean(errors**2)) * 1e6) if errors.size else math.nan,
         "confident_right_pct": 100.0 * float(np.mean(confident)) if confident else math.nan,
         "confident_share_pct": 100.0 * len(confident) / max(len(pairs), 1),
-        "hop_ms_median": float(np.median([t for s in scores for t in s.hop_s]) * 1e3),
+        "hop_ms_median": float(np.median(times) * 1e3) if times else math.nan,
     }
 
 
@@ -129,7 +141,7 @@ def unknown_score(recording: BeaconRecording, config: BeaconsConfig) -> SceneSco
                                             max_peaks=n, clean_sidelobes=False)
     gcc = GccPhat(gcc_cfg, FS, SPACING_M / SPEED_OF_SOUND)
     frame, audio = gcc_cfg.frame_length, recording.audio
-    hops, all_right, errors = 0, 0, []
+    hops, all_right, wrong, errors = 0, 0, 0, []
     for end in range(frame, audio.shape[0] + 1, HOP):
         taus = np.asarray(gcc.process(audio[end - frame:end]).taus)
         truth = recording.tau_at((end - frame / 2) / FS)[0]
@@ -140,8 +152,9 @@ def unknown_score(recording: BeaconRecording, config: BeaconsConfig) -> SceneSco
         ok = np.abs(err) <= 1 / FS
         hops += 1
         all_right += bool(ok.all())
+        wrong += int(np.count_nonzero(~ok))
         errors.extend(err[ok].tolist())
-    return SceneScore(hops, all_right, errors, [], [])
+    return SceneScore(hops, all_right, wrong, errors, [], [], n)
 
 
 def _seeds(text: str) -> list[int]:
@@ -186,5 +199,6 @@ def main(args: argparse.Namespace) -> int:
         print(json.dumps({"rt60_s": rt60, "held_out": args.held_out, "family": args.family,
                           **{k: round(v, 3) for k, v in beacon.items()},
                           "unknown_all_right_pct": round(unknown["all_right_pct"], 3),
+                          "unknown_right_pct": round(unknown["right_pct"], 3),
                           "unknown_rmse_us": round(unknown["rmse_us"], 3)}), flush=True)
     return 0

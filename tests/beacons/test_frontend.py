@@ -14,7 +14,6 @@ from service.geometry import SPEED_OF_SOUND
 from service.messages import AudioBlock, TrackState
 from service.tracking.config import TdoaConfig
 from service.tracking.phases import HopSegments
-from service.tracking.tracker import TdoaTracker
 
 FS = 16000
 D = 0.2
@@ -127,18 +126,20 @@ def test_ragged_blocks_give_the_same_hops_as_regular_ones() -> None:
 
 
 def test_hops_fall_on_the_tdoa_trackers_grid() -> None:
-    """Same hop ends as the GCC-PHAT tracker (and ``HopSegments.of`` reads the front-end),
-    here with a GCC window shorter than the code period."""
+    """Hops end where the GCC-PHAT tracker's do, first + frame_length + k hop (here a GCC
+    window shorter than the code period: from the first with a whole period buffered), and
+    ``HopSegments.of`` cuts blocks on that grid."""
     tdoa = TdoaConfig(gcc=GccPhatConfig(frame_length=1024, hop=256))
-    audio = heard(SOURCES, 1.0, 8)
+    first = 100
     front = BeaconFrontEnd(BEACONS, tdoa, 3, D, FS)
-    tracker = TdoaTracker(tdoa, 3, D, FS)
-    block = AudioBlock(audio, 100, FS, 0.0)
-    beacon_ends = [t.sample_index for t in front.push(block)]
-    tracker_ends = [t.sample_index for t in tracker.push(block)]
-    assert beacon_ends == tracker_ends[-len(beacon_ends):]
-    assert beacon_ends[0] - 100 + 1 >= BEACONS.period_samples
-    assert HopSegments.of(front).hop == 256
+    ends = [t.sample_index for t in front.push(AudioBlock(heard(SOURCES, 1.0, 8), first, FS,
+                                                           0.0))]
+    k0 = (BEACONS.period_samples - 1024) // 256
+    assert ends == [first + 1024 + k * 256 - 1 for k in range(k0, k0 + len(ends))]
+    segments = HopSegments.of(front)
+    pieces = segments.cut(AudioBlock(np.zeros((3000, 2), np.float32), first, FS, 0.0))
+    cuts = [p.first_sample + p.n_frames for p in pieces[:-1]]  # exclusive ends
+    assert cuts and all((cut - first - 1024) % 256 == 0 for cut in cuts)
 
 
 def test_coasting_moves_with_the_given_rate_until_lost() -> None:
