@@ -32,6 +32,20 @@ INCONSISTENT = 2  # heard, but the two microphones' first arrivals are not one p
 
 
 @numba.njit(cache=True, nogil=True)
+def average_power(h: ComplexArray, previous: FloatArray, shift: int, alpha: float,
+                  out: FloatArray) -> None:
+    """out = (1 - alpha) previous + alpha |h|^2, (2, n_codes, period), ``previous`` moved
+    ``shift`` samples earlier: a window ``shift`` samples later sees a periodic signal's
+    arrivals that much earlier in its circular response."""
+    n = h.shape[2]
+    for m in range(h.shape[0]):
+        for k in range(h.shape[1]):
+            for i in range(n):
+                p = h[m, k, i].real ** 2 + h[m, k, i].imag ** 2
+                out[m, k, i] = (1.0 - alpha) * previous[m, k, (i + shift) % n] + alpha * p
+
+
+@numba.njit(cache=True, nogil=True)
 def _power(h: ComplexArray, out: FloatArray) -> None:
     for i in range(h.size):
         out[i] = h[i].real * h[i].real + h[i].imag * h[i].imag
@@ -121,21 +135,23 @@ def pair_arrivals(h: ComplexArray, search_back: int, noise_len: int, first_snr: 
                   status: npt.NDArray[np.int64]) -> None:
     """For each code k, the TDOA of its direct path between the two microphones.
 
-    h : (2, n_codes, period) complex64 analytic impulse responses, microphone-major.
+    h : (2, n_codes, period) complex64 analytic impulse responses, microphone-major: their
+        phases at the arrivals give the TDOA's fraction of a sample;
+    power : (2, n_codes, period) float64, the power in which the arrivals are detected (|h|^2,
+        or its average over hops, ``average_power``); an arrival found in an average must be
+        first_snr over this hop's floor too.
     search_back, noise_len, max_lag : [samples]; first_snr, relative, detect_snr : power
         ratios; f_c : the kernel's centroid frequency [cycles per sample].
-    power : (2, period) float64 scratch.
     Outputs (n_codes,): tau [samples], t2 - t1 (positive when the source is nearer
     microphone 1); snr, the weaker microphone's first-path power over its noise floor [1];
     status, NOT_HEARD | HEARD | INCONSISTENT.
     """
     n_codes, n = h.shape[1], h.shape[2]
     scratch = np.empty(noise_len)
+    now1, now2 = np.empty(n), np.empty(n)
     carrier = 1.0 / f_c  # [samples] per carrier cycle
     for k in range(n_codes):
-        e1, e2 = power[0], power[1]
-        _power(h[0, k], e1)
-        _power(h[1, k], e2)
+        e1, e2 = power[0, k], power[1, k]
         j1, j2, noise1, noise2 = _first_pair(e1, e2, search_back, noise_len, first_snr,
                                              relative, detect_snr, max_lag, scratch)
         tau[k], snr[k], status[k] = 0.0, 0.0, NOT_HEARD
@@ -144,6 +160,13 @@ def pair_arrivals(h: ComplexArray, search_back: int, noise_len: int, first_snr: 
         if j2 < 0:
             status[k] = INCONSISTENT
             continue
+        _power(h[0, k], now1)
+        _power(h[1, k], now2)
+        floor1 = _noise_floor(now1, j1 - search_back, noise_len, scratch)
+        floor2 = _noise_floor(now2, j2 - search_back, noise_len, scratch)
+        if not (floor1 > 0.0 and floor2 > 0.0 and now1[j1] >= first_snr * floor1
+                and now2[j2] >= first_snr * floor2):
+            continue  # in the average only: this hop does not hear it (it stopped)
         coarse = _wrap(j2 + _parabola(e2, j2) - j1 - _parabola(e1, j1), float(n))
         a, b = h[0, k, j1], h[1, k, j2]
         dphi = math.atan2(b.imag * a.real - b.real * a.imag, b.real * a.real + b.imag * a.imag)
@@ -192,8 +215,10 @@ def warm_up() -> None:
     """Compile (or load from the cache) ``pair_arrivals`` for the front-end's types."""
     h = np.zeros((2, 1, 64), dtype=np.complex64)
     h[:, 0, 10] = 1.0
-    pair_arrivals(h, 8, 8, 2.0, 0.1, 3.0, 4, 0.25, np.zeros((2, 64)), np.zeros(1),
-                  np.zeros(1), np.zeros(1, dtype=np.int64))
+    power = np.zeros((2, 1, 64))
+    average_power(h, power.copy(), 4, 0.5, power)
+    pair_arrivals(h, 8, 8, 2.0, 0.1, 3.0, 4, 0.25, power, np.zeros(1), np.zeros(1),
+                  np.zeros(1, dtype=np.int64))
     strong_taps(h, 10.0, 0.01, np.empty_like(h))
     band = np.zeros((2, 1, 8), dtype=np.complex64)
     subtract_cross_talk(band, band, np.zeros((1, 1, 8), dtype=np.complex64), band.copy())

@@ -59,12 +59,12 @@ class BeaconsConfig(BaseModel):
         "full scale",
     )
     detection_snr_db: float = Field(
-        15.0, gt=0,
+        10.0, gt=0,
         description="a code counts as heard at a microphone when its strongest arrival is "
         "this far above the matched filter's noise floor [dB power]",
     )
     first_path_snr_db: float = Field(
-        12.0, gt=0,
+        9.0, gt=0,
         description="the direct path is the first arrival at least this far above the noise "
         "floor [dB power] ...",
     )
@@ -82,6 +82,11 @@ class BeaconsConfig(BaseModel):
         20.0, gt=0,
         description="... if also within this of that code's strongest arrival [dB power] (a "
         "weaker tap may be another code's leak)",
+    )
+    power_memory_s: float = Field(
+        0.1, ge=0, le=2,
+        description="arrivals are detected in the matched filters' power averaged over hops "
+        "with this time constant [s] (their phases stay this hop's); 0 = this hop's only",
     )
     search_back_s: float = Field(
         0.012, gt=0, le=0.05,

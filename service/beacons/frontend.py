@@ -38,6 +38,7 @@ import scipy.fft
 
 from service.beacons.arrivals import (
     HEARD,
+    average_power,
     pair_arrivals,
     strong_taps,
     subtract_cross_talk,
@@ -100,7 +101,11 @@ class BeaconFrontEnd:
         self._cancel_within = 10 ** (-beacons.cancel_within_db / 10)
         self._taps = np.zeros_like(self._spectra)
         self._cleaned = np.zeros((2, self.n_sources, band.size), dtype=np.complex64)
-        self._power = np.zeros((2, period))
+        self._power = np.zeros((2, self.n_sources, period))  # this hop's average
+        self._average = np.zeros_like(self._power)  # the last hop's
+        hop_s = self.hop / sample_rate
+        memory = beacons.power_memory_s
+        self._alpha = 1.0 if memory == 0 else 1.0 - math.exp(-hop_s / memory)
         self._tau = np.zeros(self.n_sources)
         self._snr = np.zeros(self.n_sources)
         self._status = np.zeros(self.n_sources, dtype=np.int64)
@@ -178,7 +183,7 @@ class BeaconFrontEnd:
         """The last hop's analysis again on the data it left, changing no tracked state: the
         next hop finds its code and data in the caches (``PipelineRunner``)."""
         if self._ring.total_written >= self.frame_length:
-            self._analyse()
+            self._analyse(commit=False)
 
     def _feed(self, samples: np.ndarray | None, n: int, rate: FloatArray,
               out: list[TdoaTracks]) -> None:
@@ -196,8 +201,9 @@ class BeaconFrontEnd:
                 out.append(self._hop(start + self._next_end - 1, rate))
                 self._next_end += self.hop
 
-    def _analyse(self) -> None:
-        """Taus [samples], SNRs and statuses of the ring's latest period, into the buffers."""
+    def _analyse(self, commit: bool = True) -> None:
+        """Taus [samples], SNRs and statuses of the ring's latest period, into the buffers;
+        the power average moves on to this hop when ``commit``."""
         window = self._ring.latest(self.frame_length)
         spectra = scipy.fft.rfft(window, axis=0, workers=1)[self._band].T  # (2, n_band)
         self._spectra[:, :, self._band] = spectra[:, None, :] * self._filters[None, :, :]
@@ -205,12 +211,15 @@ class BeaconFrontEnd:
         cfg = self.beacons
         if self._cross is not None:
             responses = self._cancelled(responses)
+        average_power(responses, self._average, self.hop, self._alpha, self._power)
         pair_arrivals(
             responses, self._search_back, self._noise_len,
             10 ** (cfg.first_path_snr_db / 10), 10 ** (cfg.first_path_relative_db / 10),
             10 ** (cfg.detection_snr_db / 10), math.floor(self._max_lag), self._f_c,
             self._power, self._tau, self._snr, self._status,
         )
+        if commit:
+            self._average, self._power = self._power, self._average
 
     def _cancelled(self, responses: npt.NDArray[np.complex64]) -> npt.NDArray[np.complex64]:
         """The responses (2, n_codes, period) with the other codes' strong arrivals' cross
