@@ -41,6 +41,9 @@ from service.sources import RoomConfig, SimSourceConfig, make_source
 
 IDENTIFY_SECONDS = 1.5
 TEACH_SECONDS = 3.0
+# beacons start with the simulation: their first second is a transient (reverberation
+# building up in the room and in the matched filters' average), diluted over a longer teach
+BEACON_TEACH_SECONDS = 6.0
 
 
 @dataclass(frozen=True)
@@ -128,7 +131,8 @@ def teach_in_room(config: ServiceConfig, home: Pose2D) -> HomeFile:
     at_home = PoseConfig(x=home.x, y=home.y, theta_deg=math.degrees(home.theta))
     room = config.source.model_copy(update={"start_pose": at_home, "realtime": False})
     with make_source(room) as source:
-        return teach(config, source, TEACH_SECONDS)
+        seconds = BEACON_TEACH_SECONDS if config.beacons.enabled else TEACH_SECONDS
+        return teach(config, source, seconds)
 
 
 def run_demo(settings: DemoSettings, progress: Callable[[str], None] = print) -> DemoResult:

@@ -69,7 +69,7 @@ class BeaconsConfig(BaseModel):
         "floor [dB power] ...",
     )
     first_path_relative_db: float = Field(
-        -18.0, lt=0,
+        -15.0, lt=0,
         description="... and at least this far relative to the strongest arrival [dB power]",
     )
     cancel_above_db: float | None = Field(
@@ -104,7 +104,7 @@ class BeaconsConfig(BaseModel):
         "d / c plus this [s]; more means they are not the same path",
     )
     full_confidence_snr_db: float = Field(
-        18.0, gt=0,
+        14.0, gt=0,
         description="first-path SNR giving confidence 1 (confidence 0 at first_path_snr_db) "
         "[dB power]",
     )
