@@ -108,6 +108,11 @@ class BeaconsConfig(BaseModel):
         description="first-path SNR giving confidence 1 (confidence 0 at first_path_snr_db) "
         "[dB power]",
     )
+    tau_smoothing: float = Field(
+        0.3, gt=0, le=1,
+        description="a hop's TDOA within a sample of the last hop's (moved by the expected "
+        "rate) moves it by this fraction of the difference [1]; 1 = no smoothing",
+    )
     lost_after_s: float = Field(
         1.0, gt=0,
         description="a source not detected for this long is lost; before, it coasts on its "

@@ -22,8 +22,10 @@ microphones, so the TDOA, a difference, keeps it out. Each hop's estimate refers
 middle of its window, T / 2 before ``TdoaTracks.sample_index``.
 
 A source is TRACKING in a hop where both microphones hear its code and their first arrivals
-are one path; otherwise it coasts on its last TDOA (moved by ``tau_rate`` when given) with
-confidence 0, and is LOST after ``lost_after_s``. Confidence rises from 0 at
+are one path; its TDOA moves from the last hop's (moved by ``tau_rate``) by ``tau_smoothing``
+of the difference when that is within a sample (the same path), else jumps to the new one.
+Otherwise it coasts on its last TDOA (moved by ``tau_rate`` when given) with confidence 0,
+and is LOST after ``lost_after_s``. Confidence rises from 0 at
 ``first_path_snr_db`` to 1 at ``full_confidence_snr_db`` of the weaker microphone's first-path
 SNR. A sound that is no code (a talker, a fan) only raises the noise floor.
 """
@@ -119,6 +121,7 @@ class BeaconFrontEnd:
         self._last_tau = np.zeros(self.n_sources)  # [s]
         self._last_heard = np.full(self.n_sources, -np.inf)  # [s] stream time
         self._ever_heard = np.zeros(self.n_sources, dtype=bool)
+        self._heard_last = np.zeros(self.n_sources, dtype=bool)  # in the last hop
         self._last_time: float | None = None
         warm_up()
 
@@ -252,13 +255,18 @@ class BeaconFrontEnd:
             if self._status[k] == HEARD:
                 snr = float(self._snr[k])
                 tau = min(max(float(self._tau[k]) / fs, -limit), limit)
+                predicted = self._last_tau[k] + float(rate[k]) * dt
+                if self._heard_last[k] and abs(tau - predicted) <= 1.0 / fs:  # the same path
+                    tau = predicted + cfg.tau_smoothing * (tau - predicted)
                 self._last_tau[k], self._last_heard[k] = tau, time_s
+                self._heard_last[k] = True
                 self._ever_heard[k] = True
                 snr_db = 10 * math.log10(snr)
                 confidence = min(1.0, max(0.0, (snr_db - cfg.first_path_snr_db) / span))
                 std = math.sqrt(2.0) / (2 * math.pi * carrier_hz * math.sqrt(2 * snr))
                 sources.append(SourceTdoa(tau, std, confidence, TrackState.TRACKING))
                 continue
+            self._heard_last[k] = False
             silent_s = time_s - self._last_heard[k]
             lost = not self._ever_heard[k] or silent_s > cfg.lost_after_s
             if not lost:
