@@ -29,7 +29,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-import scipy.signal
 
 from service.beacons.codes import LoopedCode, beacon_code
 from service.beacons.config import BeaconsConfig
@@ -162,6 +161,8 @@ def render(scene: BeaconScene, config: BeaconsConfig, fs: int,
     """The two microphones' signals for ``scene`` with ``config``'s codes at ``fs`` [Hz]; with
     ``unknown``, each loudspeaker plays band-limited noise that never repeats instead
     (``unknown_signal``), the paper's setting, for comparison."""
+    from scipy.signal import fftconvolve  # ~1 s of imports: not at every command's start
+
     n = round(scene.duration_s * fs)
     t = np.arange(n) / fs
     m1, m2 = scene.mics_at(t)
@@ -187,7 +188,7 @@ def render(scene: BeaconScene, config: BeaconsConfig, fs: int,
         start = np.stack([p1[0], p2[0]])
         late = _rir(scene, fs, source, start, -1, late_len) - \
             _rir(scene, fs, source, start, EARLY_ORDER, late_len)
-        out += scipy.signal.fftconvolve(played[:, None], late, axes=0)[:n]
+        out += fftconvolve(played[:, None], late, axes=0)[:n]
         out += _early_crossfaded(scene, fs, source, played, p1, p2, pose_times, early_len)
     beacon_power = float(np.mean(out**2))
     rng = np.random.default_rng([scene.seed, 7])
@@ -195,7 +196,7 @@ def render(scene: BeaconScene, config: BeaconsConfig, fs: int,
     talker_mics = np.stack([m1[0], m2[0]])
     h_talker = (_rir(scene, fs, scene.talker_m, talker_mics, -1, late_len) if reverberant
                 else _rir(scene, fs, scene.talker_m, talker_mics, 0, round(0.02 * fs)))
-    heard = scipy.signal.fftconvolve(talker[:, None], h_talker, axes=0)[:n]
+    heard = fftconvolve(talker[:, None], h_talker, axes=0)[:n]
     # the talker's level: 6 dB below the beacons' mean, each measured at the microphones
     heard *= math.sqrt(beacon_power / len(scene.beacons_m) / np.mean(heard**2)) * \
         10 ** (scene.talker_db / 20)
@@ -210,6 +211,7 @@ def _early_crossfaded(scene: BeaconScene, fs: int, source: tuple[float, float, f
                       pose_times: FloatArray, length: int) -> FloatArray:
     """(n, 2) early reflections (orders 1..EARLY_ORDER) of ``played``, the response at pose i
     weighted by a triangle peaking at ``pose_times[i]``."""
+    from scipy.signal import fftconvolve
     n = played.size
     out = np.zeros((n, 2))
     step = round(POSE_STEP_S * fs)
@@ -222,7 +224,7 @@ def _early_crossfaded(scene: BeaconScene, fs: int, source: tuple[float, float, f
         if lo >= hi:
             continue
         src_lo = max(lo - length, 0)
-        seg = scipy.signal.fftconvolve(played[src_lo:hi, None], h, axes=0)[lo - src_lo:hi - src_lo]
+        seg = fftconvolve(played[src_lo:hi, None], h, axes=0)[lo - src_lo:hi - src_lo]
         weight = 1 - np.abs(np.arange(lo, hi) - centre) / step
         out[lo:hi] += seg * weight[:, None]
     return out
