@@ -22,10 +22,11 @@ microphones, so the TDOA, a difference, keeps it out. Each hop's estimate refers
 middle of its window, T / 2 before ``TdoaTracks.sample_index``.
 
 A source is TRACKING in a hop where both microphones hear its code and their first arrivals
-are one path; its TDOA moves from the last hop's (moved by ``tau_rate``) by ``tau_smoothing``
-of the difference when that is within a sample (the same path), else jumps to the new one.
-Otherwise it coasts on its last TDOA (moved by ``tau_rate`` when given) with confidence 0,
-and is LOST after ``lost_after_s``. Confidence rises from 0 at
+are one path; its TDOA moves from the last hop's (moved at the rate ``tau_rate``, when given,
+else at the rate it estimates itself) by ``tau_smoothing`` of the difference when that is
+within a sample (the same path: an alpha-beta filter, critically damped), else jumps to the
+new one. Otherwise it coasts on its last TDOA at that rate with confidence 0, and is LOST
+after ``lost_after_s``. Confidence rises from 0 at
 ``first_path_snr_db`` to 1 at ``full_confidence_snr_db`` of the weaker microphone's first-path
 SNR. A sound that is no code (a talker, a fan) only raises the noise floor.
 """
@@ -122,6 +123,7 @@ class BeaconFrontEnd:
         self._last_heard = np.full(self.n_sources, -np.inf)  # [s] stream time
         self._ever_heard = np.zeros(self.n_sources, dtype=bool)
         self._heard_last = np.zeros(self.n_sources, dtype=bool)  # in the last hop
+        self._rate = np.zeros(self.n_sources)  # each TDOA's rate, estimated [s/s]
         self._last_time: float | None = None
         warm_up()
 
@@ -152,8 +154,9 @@ class BeaconFrontEnd:
     def push(self, block: AudioBlock, tau_rate: npt.ArrayLike | None = None) -> list[TdoaTracks]:
         """Feed one block; one TdoaTracks per hop completed inside it.
 
-        tau_rate : (n_sources,) predicted d tau/dt [s/s], or None: moves coasting sources'
-            TDOA (non-finite entries count as 0). Detection does not use it.
+        tau_rate : (n_sources,) predicted d tau/dt [s/s] (non-finite entries count as 0), or
+            None: the front-end's own rate estimates. It moves the TDOAs between hops;
+            detection does not use it.
         """
         samples = np.asarray(block.samples)
         if samples.ndim != 2 or samples.shape[1] != 2:
@@ -161,7 +164,7 @@ class BeaconFrontEnd:
         if int(block.sample_rate) != self.sample_rate:
             raise ConfigError(
                 f"block at {block.sample_rate} Hz, front-end at {self.sample_rate} Hz")
-        rate = np.zeros(self.n_sources)
+        rate = None
         if tau_rate is not None:
             rate = np.asarray(tau_rate, dtype=float).reshape(-1)
             if rate.size != self.n_sources:
@@ -188,7 +191,7 @@ class BeaconFrontEnd:
         if self._ring.total_written >= self.frame_length:
             self._analyse(commit=False)
 
-    def _feed(self, samples: np.ndarray | None, n: int, rate: FloatArray,
+    def _feed(self, samples: np.ndarray | None, n: int, rate: FloatArray | None,
               out: list[TdoaTracks]) -> None:
         pos = 0
         start = self._stream_start or 0
@@ -239,13 +242,16 @@ class BeaconFrontEnd:
         self._spectra[:, :, band] = self._cleaned
         return scipy.fft.ifft(self._spectra, axis=-1, workers=1)
 
-    def _hop(self, sample_index: int, rate: FloatArray) -> TdoaTracks:
+    def _hop(self, sample_index: int, given: FloatArray | None) -> TdoaTracks:
         time_s = sample_index / self.sample_rate
         dt = 0.0 if self._last_time is None else time_s - self._last_time
         self._last_time = time_s
         self._analyse()
         cfg = self.beacons
         fs = self.sample_rate
+        rate = self._rate if given is None else given  # [s/s]
+        gain = cfg.tau_smoothing
+        rate_gain = gain**2 / (2.0 - gain)  # alpha-beta filter, critically damped
         limit = self.mics.max_tau
         span = cfg.full_confidence_snr_db - cfg.first_path_snr_db
         # std of one microphone's arrival from its carrier phase [s]: 1 / (2 pi f sqrt(2 SNR))
@@ -256,8 +262,12 @@ class BeaconFrontEnd:
                 snr = float(self._snr[k])
                 tau = min(max(float(self._tau[k]) / fs, -limit), limit)
                 predicted = self._last_tau[k] + float(rate[k]) * dt
-                if self._heard_last[k] and abs(tau - predicted) <= 1.0 / fs:  # the same path
-                    tau = predicted + cfg.tau_smoothing * (tau - predicted)
+                residual = tau - predicted
+                if self._heard_last[k] and abs(residual) <= 1.0 / fs and dt > 0:  # same path
+                    tau = predicted + gain * residual
+                    self._rate[k] += rate_gain * residual / dt
+                else:
+                    self._rate[k] = 0.0
                 self._last_tau[k], self._last_heard[k] = tau, time_s
                 self._heard_last[k] = True
                 self._ever_heard[k] = True
