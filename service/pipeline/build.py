@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from service.beacons.frontend import BeaconFrontEnd
 from service.compiling import compile_notice
 from service.config import ServiceConfig
 from service.control.distance import DistanceEstimator
@@ -66,15 +67,20 @@ def build_tdoa_tracker(tdoa: TdoaConfig, n_sources: int, mics: MicPair, sample_r
         return TdoaTracker(tdoa, n_sources, mics.spacing, sample_rate, mics.speed_of_sound)
 
 
-def build_tracker(config: ServiceConfig) -> TdoaTracker:
-    """Front-end and tracker of the service's configuration."""
+def build_tracker(config: ServiceConfig) -> TdoaTracker | BeaconFrontEnd:
+    """The per-hop TDOA stage of the service's configuration: matched filters in beacon mode,
+    else the GCC-PHAT front-end and tracker."""
+    if config.beacons.enabled:
+        with compile_notice():
+            return BeaconFrontEnd.from_service_config(config)
     return build_tdoa_tracker(config.tdoa, config.source_count(),
                               config.microphones.mic_pair(), config.source.sample_rate)
 
 
 def band_coded(config: ServiceConfig) -> bool:
-    """Whether each source owns a band (identity by construction, no identification phase)."""
-    return config.tdoa.tracker.mode is AssociationMode.BAND_CODED
+    """Whether each source owns a band or a beacon code (identity by construction, no
+    identification phase)."""
+    return config.tdoa.tracker.mode is AssociationMode.BAND_CODED or config.beacons.enabled
 
 
 def required_dof(config: ServiceConfig) -> int:
