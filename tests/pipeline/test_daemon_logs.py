@@ -141,7 +141,12 @@ def test_device_loss_resume_and_drops_are_logged(tmp_path: Path, lines: Lines) -
     assert len(during) >= 3, during
     for fields in during:
         assert (fields["state"], fields["reason"]) == ("hold", "no_audio"), fields
-        assert fields["detail"] == LOST_ERROR and fields["runner"]["device_losses"] >= 1
+    # the capture thread logs the loss; a metrics line written before the processing thread
+    # has seen it holds on stale audio with no detail yet: the details are '' then the error
+    details = [f["detail"] for f in during]
+    assert set(details) <= {"", LOST_ERROR} and details[-1] == LOST_ERROR, details
+    assert details == sorted(details, key=lambda d: d == LOST_ERROR), details
+    assert during[-1]["runner"]["device_losses"] >= 1
     drops = lines.named("audio blocks dropped")
     last = lines.named("metrics")[-1][1]["runner"]["blocks_dropped"]
     assert drops and sum(f["new"] for _, f in drops) == drops[-1][1]["blocks_dropped"] == last

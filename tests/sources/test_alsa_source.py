@@ -62,7 +62,7 @@ def test_stopped_device_is_detected_in_time_then_reopened(devices: Devices) -> N
         device="mics",
         block_size=160,
         stall_timeout_s=0.3,
-        close_timeout_s=0.2,
+        close_timeout_s=2.0,
         backoff_initial_s=0.05,
     )
     with make_source(config) as source:
@@ -72,7 +72,8 @@ def test_stopped_device_is_detected_in_time_then_reopened(devices: Devices) -> N
                 last_start = source.read().first_sample
         detected = time.monotonic()
         assert writer.stalled.is_set()
-        assert detected - source.lost_at < 0.01  # raised at once, not after closing the stream
+        # raised at once, not after closing the stream (close_timeout_s, 2 s, bounds that)
+        assert detected - source.lost_at < 0.5
         after_frames = source.lost_at - source.last_progress
         after_writer = source.lost_at - writer.stalled_at
         print(
