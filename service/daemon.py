@@ -23,6 +23,8 @@ from service.home import HomeFile
 from service.logs import PeriodTimer
 from service.pipeline.build import open_pipeline
 from service.pipeline.runner import PipelineRunner, RunnerCounters
+from service.sources import SimSourceConfig
+from service.sources.level import LevelMeter
 from service.sources.sim_room import SimRoomSource
 
 log = logging.getLogger("aural_servo.daemon")
@@ -113,6 +115,36 @@ class RunLog:
                 self._counts[key] = count
 
 
+def known_scene(config: ServiceConfig, home: HomeFile) -> dict[str, Any]:
+    """What every status carries besides the hop: tau* and its spread per source [s] and, for a
+    simulated room, the room's size and the sources' positions (world frame [m])."""
+    known: dict[str, Any] = {
+        "tau_star_s": list(home.tau_star_s),
+        "tau_spread_s": list(home.tau_spread_s),
+    }
+    if isinstance(config.source, SimSourceConfig):
+        known["scene"] = {
+            "room_size_m": list(config.source.room.size[:2]),
+            "sources": [list(s.position) for s in config.source.sources],
+        }
+    return known
+
+
+def status_sender(
+    publish: Callable[[dict[str, Any]], None],
+    meter: LevelMeter,
+    config: ServiceConfig,
+    home: HomeFile,
+    scene: dict[str, Any] | None = None,
+) -> Callable[[dict[str, Any]], None]:
+    """The runner's status callback: its body, with the input level per channel (``meter``),
+    tau* and ``known_scene`` (``scene`` added to the latter), handed to ``publish``."""
+    known = known_scene(config, home)
+    if scene:
+        known["scene"] = {**known.get("scene", {}), **scene}
+    return lambda body: publish({**body, "input": meter.levels(), **known})
+
+
 def run_daemon(
     config: ServiceConfig,
     home: HomeFile,
@@ -120,16 +152,22 @@ def run_daemon(
     session: zenoh.Session,
     on_tick: Callable[[Any | None], None] | None = None,
     metrics_period_s: float = 5.0,
+    scene: dict[str, Any] | None = None,
 ) -> RunnerCounters:
     """Serve until ``stop`` is set or the source ends; the last twist sent is zero. The run's
-    log lines (see RunLog) come every ``metrics_period_s`` [s]."""
+    log lines (see RunLog) come every ``metrics_period_s`` [s]. A status goes out at every
+    publication tick (``supervisor.publish_rate_hz``) with the input level per channel, tau*
+    and ``known_scene``; ``scene`` adds to the latter (e.g. the home pose of a simulation)."""
     with (
         TwistPublisher(session, config.bus) as twists,
         StatusPublisher(session, config.bus) as status,
         open_pipeline(config, home) as (source, pipeline),
     ):
         token = declare_liveliness(session, key_layout(config.bus).service_alive)
-        runner = PipelineRunner(source, pipeline, twists.publish, status.publish, config.supervisor)
+        meter = LevelMeter(source)
+        publish_status = status_sender(status.publish, meter, config, home, scene)
+        runner = PipelineRunner(meter, pipeline, twists.publish, publish_status,
+                                config.supervisor, status_every=1)
         run_log = RunLog(runner, metrics_period_s)
 
         def tick(result: Any | None) -> None:

@@ -21,8 +21,14 @@ import numpy as np
 from adapters.config import SimBaseConfig
 from adapters.runner import AdapterRunner
 from adapters.sim_base import SimBase
+from service.beacons.config import BeaconsConfig
 from service.bus import BusConfig, SessionMode, open_session
-from service.config import IdentificationConfig, MicrophonesConfig, ServiceConfig
+from service.config import (
+    IdentificationConfig,
+    MicrophonesConfig,
+    ServiceConfig,
+    beacons_in_room,
+)
 from service.daemon import run_daemon
 from service.home import HomeFile
 from service.kinematics import DriveModel
@@ -36,18 +42,26 @@ from service.sources import RoomConfig, SimSourceConfig, make_source
 
 IDENTIFY_SECONDS = 1.5
 TEACH_SECONDS = 3.0
+# beacons start with the simulation: their first second is a transient (reverberation
+# building up in the room and in the matched filters' average), diluted over a longer teach
+BEACON_TEACH_SECONDS = 6.0
 
 
 @dataclass(frozen=True)
 class DemoSettings:
-    """gamma: wall energy absorption (the paper's reverberation); max_time_s after start [s]."""
+    """absorption: wall energy absorption (the paper's reverberation), or ``rt60_s`` [s]
+    instead; ``beacons``: the sources loop beacon codes and the service matched-filters them
+    (no identification phase); max_time_s after start [s]."""
 
     absorption: float = 0.9
+    rt60_s: float | None = None
+    beacons: bool = False
     model: DriveModel = DriveModel.HOLONOMIC
     max_time_s: float = 60.0
     scene: SceneConfig = DEFAULT_SCENE
     out_dir: Path | None = None
     settle_s: float = 1.0
+    router_port: int | None = None  # the router's port on 127.0.0.1; None: a free one
 
 
 @dataclass
@@ -95,19 +109,23 @@ def straight_ahead_start(scene: SceneConfig, distance_m: float = 0.8) -> PoseCon
 def demo_config(settings: DemoSettings, port: int) -> ServiceConfig:
     scene = settings.scene
     start = scene.start if settings.model is DriveModel.HOLONOMIC else straight_ahead_start(scene)
+    reverb = ({"absorption": settings.absorption} if settings.rt60_s is None
+              else {"rt60_s": settings.rt60_s})
     room = SimSourceConfig(
-        room=RoomConfig(size=scene.room_size, absorption=settings.absorption),
+        room=RoomConfig(size=scene.room_size, **reverb),
         start_pose=start,
         identification_s=IDENTIFY_SECONDS,
         realtime=True,
         block_size=512,
     )
-    return ServiceConfig(
+    config = ServiceConfig(
         source=room,
         identification=IdentificationConfig(seconds_per_source=IDENTIFY_SECONDS),
         microphones=MicrophonesConfig(base_model=settings.model),
         bus=BusConfig(mode=SessionMode.CLIENT, connect=(f"tcp/127.0.0.1:{port}",)),
+        beacons=BeaconsConfig(enabled=settings.beacons),
     )
+    return beacons_in_room(config) if settings.beacons else config
 
 
 def teach_in_room(config: ServiceConfig, home: Pose2D) -> HomeFile:
@@ -115,11 +133,12 @@ def teach_in_room(config: ServiceConfig, home: Pose2D) -> HomeFile:
     at_home = PoseConfig(x=home.x, y=home.y, theta_deg=math.degrees(home.theta))
     room = config.source.model_copy(update={"start_pose": at_home, "realtime": False})
     with make_source(room) as source:
-        return teach(config, source, TEACH_SECONDS)
+        seconds = BEACON_TEACH_SECONDS if config.beacons.enabled else TEACH_SECONDS
+        return teach(config, source, seconds)
 
 
 def run_demo(settings: DemoSettings, progress: Callable[[str], None] = print) -> DemoResult:
-    port = free_port()
+    port = settings.router_port or free_port()
     config = demo_config(settings, port)
     home = settings.scene.home.to_pose()
     result = DemoResult(home=teach_in_room(config, home))
@@ -138,7 +157,9 @@ def run_demo(settings: DemoSettings, progress: Callable[[str], None] = print) ->
         watcher = _Watcher(settings, base, home, stop, progress, result)
         try:
             with open_session(config.bus) as service_session:
-                counters = run_daemon(config, result.home, stop, service_session, watcher.tick)
+                scene = {"home": {"x": home.x, "y": home.y, "theta": home.theta}}
+                counters = run_daemon(config, result.home, stop, service_session, watcher.tick,
+                                      scene=scene)
         finally:  # the base stops before its publishers are undeclared, on Ctrl-C too
             stop.set()
             base_thread.join(timeout=2.0)
