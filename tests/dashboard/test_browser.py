@@ -12,11 +12,13 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from bad_input_helpers import noise
-from conftest import console_errors, page, read_url, spawn, stop, wait_page
-from fault_helpers import free_port, spawn_daemon, stop_daemon, write_home, write_wav
 
 from service.bus import BusConfig, SessionMode, open_session
+from tests.helpers.bad_inputs import noise, write_home
+from tests.helpers.browser import console_errors, page, read_url, spawn, stop, wait_page
+from tests.helpers.cli import spawn_daemon, stop_daemon
+from tests.helpers.net import free_port
+from tests.helpers.recordings import write_wav
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(90)]  # a hang guard: each takes 30-45 s
 

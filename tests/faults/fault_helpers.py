@@ -3,12 +3,9 @@ daemon as a subprocess, and recorders that wait on conditions (never on sleeps).
 
 from __future__ import annotations
 
-import subprocess
-import sys
 import threading
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -23,7 +20,6 @@ __all__ = [
     "Recorder",
     "ResumingWriter",
     "render_start",
-    "spawn_daemon",
     "write_home",
     "write_wav",
 ]
@@ -91,24 +87,3 @@ class Recorder:
     def snapshot(self) -> list[tuple[float, Any]]:
         with self._cond:
             return list(self.items)
-
-
-def spawn_daemon(config: Path, home: Path, log: Path) -> subprocess.Popen[bytes]:
-    """``python -m service run`` with its logs in ``log`` (a pipe nobody reads could fill)."""
-    with log.open("wb") as err:
-        return subprocess.Popen(
-            [sys.executable, "-m", "service", "run", "--config", str(config), "--home", str(home)],
-            stdout=subprocess.DEVNULL,
-            stderr=err,
-        )
-
-
-def stop_daemon(proc: subprocess.Popen[bytes], timeout: float = 20.0) -> None:
-    """SIGTERM (ours, by pid), then SIGKILL if it does not exit."""
-    if proc.poll() is None:
-        proc.terminate()
-    try:
-        proc.wait(timeout)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()

@@ -19,8 +19,6 @@ from fault_helpers import (
     IDENTIFY_S,
     Recorder,
     render_start,
-    spawn_daemon,
-    stop_daemon,
     write_home,
     write_wav,
 )
@@ -31,6 +29,7 @@ from service.bus import BusConfig, SessionMode, key_layout, open_session
 from service.bus.subscriber import TwistSubscriber
 from service.scene import DEFAULT_SCENE
 from tests.helpers.bad_inputs import noise
+from tests.helpers.cli import spawn_daemon, stop_daemon
 from tests.helpers.net import endpoint, free_port
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(90)]
