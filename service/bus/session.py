@@ -8,6 +8,7 @@ import logging
 import math
 import re
 import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any, cast
@@ -19,6 +20,7 @@ from service.errors import BusError, ConfigError
 
 DEFAULT_ROUTER_LISTEN = ("tcp/127.0.0.1:7447",)
 RETRY_S = 0.5  # while a client waits for its router, the caller's thread wakes this often [s]
+CLOSE_TIMEOUT_S = 2.0  # a session still closing after this is left to the process's exit [s]
 WAIT_NOTICE_S = 5.0  # a wait allowed to last longer than this is logged [s]
 
 ZENOH_DEFAULT_MODE = SessionMode.PEER  # what Zenoh runs when its configuration names no mode
@@ -129,7 +131,35 @@ def open_session(config: BusConfig) -> Iterator[zenoh.Session]:
     try:
         yield session
     finally:
-        session.close()
+        close_session(session)
+
+
+def close_session(session: zenoh.Session, timeout_s: float = CLOSE_TIMEOUT_S) -> bool:
+    """Close ``session`` within ``timeout_s`` [s]; whether it closed. Zenoh's own close waits
+    up to 10 s for a router that is going away (it holds the link open but no longer answers)
+    and then raises: here the close runs in a helper thread that the caller's thread joins in
+    short waits (signal handlers run between them), and a close that fails or is still going
+    at ``timeout_s`` is one WARNING line, never a traceback. The process then still exits at
+    once: see ``service.cli.run``, which does not wait for Zenoh's callback threads."""
+    failure: list[str] = []
+
+    def close_it() -> None:
+        try:
+            session.close()
+        except zenoh.ZError as exc:
+            failure.append(zenoh_message(exc))
+
+    closer = threading.Thread(target=close_it, name="zenoh-close", daemon=True)
+    closer.start()
+    deadline = time.monotonic() + timeout_s
+    while closer.is_alive() and (left := deadline - time.monotonic()) > 0:
+        closer.join(min(left, RETRY_S))
+    if closer.is_alive():
+        failure.append(f"still closing after {timeout_s:g} s")
+    if failure:
+        log.warning("the Zenoh session did not close cleanly (%s); its router is probably "
+                    "gone", failure[0])
+    return not failure
 
 
 def _open_error(config: BusConfig, exc: Exception) -> BusError:

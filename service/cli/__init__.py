@@ -9,12 +9,18 @@ Every user mistake ends as one line on stderr and a non-zero exit, never a trace
 from __future__ import annotations
 
 import argparse
+import contextlib
+import gc
 import importlib
+import logging
 import os
 import pkgutil
 import signal
 import sys
+import threading
+import time
 from collections.abc import Sequence
+from typing import NoReturn
 
 from service.blas import default_to_one_blas_thread
 
@@ -26,6 +32,7 @@ from service.errors import AuralServoError  # noqa: E402
 EXIT_USER_ERROR = 2
 EXIT_INTERRUPTED = 130
 EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE, what a shell reports for a writer killed by it
+EXIT_JOIN_S = 1.0  # at exit, threads still running get this long before the process goes [s]
 
 
 class OneLineArgumentParser(argparse.ArgumentParser):
@@ -90,4 +97,28 @@ def run() -> None:
     # nothing while the base waited for its router. Every command must stop on SIGINT, so the
     # handler is installed whatever was inherited.
     signal.signal(signal.SIGINT, signal.default_int_handler)
-    sys.exit(main())
+    _exit(main())
+
+
+def _exit(code: int) -> NoReturn:
+    """Exit with ``code``, promptly whatever was left running. The interpreter's own exit
+    waits for every non-daemon thread, and Zenoh's callback threads are such threads: after a
+    session that could not close (its router went away), it waited for ever, deaf to SIGINT
+    and SIGTERM. Those get ``EXIT_JOIN_S``, then the process ends without them. The
+    collection of the whole heap at exit (numba, scipy, the room: 2 s of a `run` that
+    stopped in 2.1 s on a loaded 2-core host) is skipped: the heap is frozen first."""
+    gc.freeze()
+    others = [t for t in threading.enumerate() if t is not threading.main_thread() and not t.daemon]
+    deadline = time.monotonic() + EXIT_JOIN_S
+    try:
+        for thread in others:
+            thread.join(max(0.0, deadline - time.monotonic()))
+    except KeyboardInterrupt:  # a second Ctrl-C: leave at once
+        pass
+    if any(thread.is_alive() for thread in others):
+        logging.shutdown()
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(OSError, ValueError):  # a closed pipe or stream
+                stream.flush()
+        os._exit(code)
+    sys.exit(code)

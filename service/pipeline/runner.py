@@ -36,6 +36,7 @@ from service.sources.alsa import DeviceLostError
 from service.sources.base import SourceStats
 
 FAILED_REASONS = (HoldReason.PIPELINE_FAILED.value, HoldReason.SOURCE_FAILED.value)
+JOIN_TIMEOUT_S = 2.0  # on stop, the capture and processing threads get this long together [s]
 MAX_WARM_OVERRUNS = 5  # warm-ups are turned off past this many overruns (and 10 % of them)
 log = logging.getLogger("aural_servo.runner")
 
@@ -309,8 +310,9 @@ class PipelineRunner:
             # the last twist of the run: the processing thread may still finish a hop after
             # this (it is joined below), and its twist must not follow the zero
             self._send(Twist2D.zero(time.monotonic()), None, final=True)
+            deadline = time.monotonic() + JOIN_TIMEOUT_S  # one bound for both threads
             for thread in threads:
-                thread.join(timeout=2.0)
+                thread.join(max(0.0, deadline - time.monotonic()))
             if not self.counters.end_reason:
                 self.counters.end_reason = HoldReason.STOPPED.value
             if self._publish_status is not None:
