@@ -1,8 +1,9 @@
 """SIGINT and SIGTERM stop every bus command promptly whatever its router did: ``run`` (a
 simulated room, a client of ``aural-servo router``), ``base --sim`` and ``listen`` are real
-processes on 127.0.0.1; the router is killed (SIGKILL, or SIGTERM) while they serve, and the
-signal comes at once or seconds later; or it comes while the client still waits for a router
-that never started. Each must exit within STOP_LIMIT_S with no traceback."""
+processes on 127.0.0.1; the router is killed (SIGKILL), stopped (SIGTERM) or frozen (SIGSTOP)
+while they serve, and the signal comes at once or seconds later; or it comes while the client
+still waits for a router that never started. Each must exit within STOP_LIMIT_S, without a
+traceback; ``demo`` (its router in the same process) too, while it homes."""
 
 from __future__ import annotations
 
@@ -34,7 +35,8 @@ def spawn(args: list[str], log: Path) -> subprocess.Popen[bytes]:
             [sys.executable, "-m", "service", *args],
             stdout=out,
             stderr=subprocess.STDOUT,
-            env={**os.environ, "PYTHONFAULTHANDLER": "1"},  # SIGABRT dumps its Python stacks
+            # SIGABRT dumps its Python stacks; progress lines come as they are printed
+            env={**os.environ, "PYTHONFAULTHANDLER": "1", "PYTHONUNBUFFERED": "1"},
         )
 
 
@@ -198,3 +200,14 @@ def test_the_cli_exits_although_a_session_could_not_close() -> None:
     assert done.returncode == 3, done.stderr
     assert "Traceback" not in done.stderr, done.stderr
     assert took < 20.0, f"{took:.1f} s"  # imports included, on a loaded host
+
+
+@pytest.mark.slow
+def test_demo_stops_on_sigint_while_it_homes(tmp_path: Path) -> None:
+    log = tmp_path / "demo.log"
+    args = ["demo", "--max-time", "120", "--out", str(tmp_path)]
+    with reaped(spawn(args, log)) as demo:
+        wait_for_text(demo, log, "t=", SERVE_LIMIT_S)  # a progress line: homing
+        took = stop_time(demo, signal.SIGINT)
+    print(f"demo: SIGINT -> exit in {took:.2f} s")
+    check_clean_exit(demo, log, took, (130,))
