@@ -211,3 +211,25 @@ def test_demo_stops_on_sigint_while_it_homes(tmp_path: Path) -> None:
         took = stop_time(demo, signal.SIGINT)
     print(f"demo: SIGINT -> exit in {took:.2f} s")
     check_clean_exit(demo, log, took, (130,))
+
+
+@pytest.mark.slow
+def test_base_stops_on_sigint_when_its_frozen_router_is_timed_out(tmp_path: Path, sim_run) -> None:
+    """The daemon drives the base, the router freezes; SIGINT comes to the base as its lease
+    of the router (10 s) runs out: Zenoh's close of its session waited 10 s here."""
+    port, args = sim_run
+    logs = {name: tmp_path / f"{name}.log" for name in ("router", "base", "run")}
+    base_args = ["base", "--sim", "--print-every", "0", "--connect", endpoint(port)]
+    with (
+        reaped(spawn(["router", "--listen", endpoint(port)], logs["router"])) as router,
+        reaped(spawn(base_args, logs["base"])) as base,
+        reaped(spawn(args, logs["run"])) as daemon,
+    ):
+        wait_for_text(daemon, logs["run"], "metrics", SERVE_LIMIT_S)  # it drives the base
+        router_goes(router, signal.SIGSTOP)
+        time.sleep(1.0)
+        check_clean_exit(daemon, logs["run"], stop_time(daemon, signal.SIGINT), (0,))
+        time.sleep(6.0)  # the moment under test: the lease runs out during the close
+        took = stop_time(base, signal.SIGINT)
+    print(f"base: SIGINT 7 s after its router froze -> exit in {took:.2f} s")
+    check_clean_exit(base, logs["base"], took, (0,))
