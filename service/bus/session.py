@@ -134,13 +134,13 @@ def open_session(config: BusConfig) -> Iterator[zenoh.Session]:
         close_session(session)
 
 
-def close_session(session: zenoh.Session, timeout_s: float = CLOSE_TIMEOUT_S) -> bool:
-    """Close ``session`` within ``timeout_s`` [s]; whether it closed. Zenoh's own close waits
-    up to 10 s for a router that is going away (it holds the link open but no longer answers)
-    and then raises: here the close runs in a helper thread that the caller's thread joins in
-    short waits (signal handlers run between them), and a close that fails or is still going
-    at ``timeout_s`` is one WARNING line, never a traceback. The process then still exits at
-    once: see ``service.cli.run``, which does not wait for Zenoh's callback threads."""
+def close_session(session: zenoh.Session, timeout_s: float = CLOSE_TIMEOUT_S) -> None:
+    """Close ``session``, waiting at most ``timeout_s`` [s]. Zenoh's own close can wait 10 s
+    for a router that is going away (one that holds the link but no longer answers) and then
+    raises: here it runs in a helper thread that the caller's thread joins in short waits
+    (signal handlers run between them), and a close that fails or is still going at
+    ``timeout_s`` is one WARNING line, never a traceback; the command line's exit
+    (``service.cli.exit_now``) does not wait for the callback threads such a session keeps."""
     failure: list[str] = []
 
     def close_it() -> None:
@@ -159,7 +159,6 @@ def close_session(session: zenoh.Session, timeout_s: float = CLOSE_TIMEOUT_S) ->
     if failure:
         log.warning("the Zenoh session did not close cleanly (%s); its router is probably "
                     "gone", failure[0])
-    return not failure
 
 
 def _open_error(config: BusConfig, exc: Exception) -> BusError:

@@ -97,16 +97,16 @@ def run() -> None:
     # nothing while the base waited for its router. Every command must stop on SIGINT, so the
     # handler is installed whatever was inherited.
     signal.signal(signal.SIGINT, signal.default_int_handler)
-    _exit(main())
+    exit_now(main())
 
 
-def _exit(code: int) -> NoReturn:
-    """Exit with ``code``, promptly whatever was left running. The interpreter's own exit
-    waits for every non-daemon thread, and Zenoh's callback threads are such threads: after a
-    session that could not close (its router went away), it waited for ever, deaf to SIGINT
-    and SIGTERM. Those get ``EXIT_JOIN_S``, then the process ends without them. The
-    collection of the whole heap at exit (numba, scipy, the room: 2 s of a `run` that
-    stopped in 2.1 s on a loaded 2-core host) is skipped: the heap is frozen first."""
+def exit_now(code: int) -> NoReturn:
+    """Exit with ``code`` within ``EXIT_JOIN_S`` whatever is still running. The interpreter's
+    own exit waits for every non-daemon thread, and Zenoh's callback threads are such threads:
+    those of a session that could not close (its router went away) would keep the process for
+    ever, deaf to SIGINT and SIGTERM. They get ``EXIT_JOIN_S``, then the process ends without
+    them. The heap is frozen first, so that the exit does not collect it (numba, scipy, the
+    room: 2 s of the 2.1 s from SIGINT to the end of a `run` on a loaded 2-core host)."""
     gc.freeze()
     others = [t for t in threading.enumerate() if t is not threading.main_thread() and not t.daemon]
     deadline = time.monotonic() + EXIT_JOIN_S

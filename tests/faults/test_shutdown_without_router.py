@@ -74,7 +74,10 @@ def stop_time(proc: subprocess.Popen[bytes], signum: int) -> float:
     return time.monotonic() - sent
 
 
-def check_clean_exit(proc: subprocess.Popen[bytes], log: Path, took_s: float, codes) -> None:
+def check_clean_exit(
+    proc: subprocess.Popen[bytes], log: Path, took_s: float, codes: tuple[int, ...]
+) -> None:
+    """``proc`` ended within STOP_LIMIT_S with one of ``codes`` and no traceback in ``log``."""
     text = log.read_text(errors="replace")
     assert took_s <= STOP_LIMIT_S, f"exit took {took_s:.1f} s:\n{text[-4000:]}"
     assert proc.returncode in codes, f"exit code {proc.returncode}:\n{text[-3000:]}"
@@ -82,7 +85,7 @@ def check_clean_exit(proc: subprocess.Popen[bytes], log: Path, took_s: float, co
 
 
 @pytest.fixture
-def sim_run(tmp_path: Path):
+def sim_run(tmp_path: Path) -> tuple[int, list[str]]:
     """(args of ``run`` on a simulated room, client of the router on PORT) for a free PORT."""
     port = free_port()
     config = tmp_path / "sim.toml"
@@ -182,10 +185,10 @@ UNCLOSED_SESSION = """
 import sys, zenoh
 from service.bus import BusConfig, SessionMode
 from service.bus.session import build_zenoh_config
-from service.cli import _exit
+from service.cli import exit_now
 session = zenoh.open(build_zenoh_config(BusConfig(mode=SessionMode.PEER, listen=(), connect=())))
 session.declare_subscriber("robot/**", lambda sample: None)  # a Zenoh callback thread
-_exit(3)
+exit_now(3)
 """
 
 
