@@ -331,7 +331,7 @@ def window_ring(data: npt.NDArray[np.float32], end: int, window: npt.NDArray[np.
     cap, n = data.shape[0], window.size
     start = (end - n) % cap
     first = min(n, cap - start)  # frames before the wrap: two loops, no test per frame
-    _window_rows(data[start : start + first], window, out, 0)
+    _window_rows(data[start : start + first], window, out, np.intp(0))  # not a literal 0
     _window_rows(data[: n - first], window, out, first)
 
 

@@ -86,7 +86,7 @@ def segment_stats(data: Float32Array, start: int, n: int,
     head = min(n, cap - start)  # rows before the wrap, then the rest from row 0
     if not _rows_stats(data, start, start + head, first0, first1, clip_level, acc):
         return False, 0.0, 0.0, 0
-    if not _rows_stats(data, 0, n - head, first0, first1, clip_level, acc):
+    if not _rows_stats(data, np.intp(0), n - head, first0, first1, clip_level, acc):  # no literal
         return False, 0.0, 0.0, 0
     mean0, mean1 = acc[0] / n, acc[3] / n
     var0 = acc[1] / n - mean0 * mean0

@@ -317,8 +317,8 @@ def associate_banded(tracks: FloatArray, u: FloatArray, taus: FloatArray, height
             continue
         z, h = taus[strong], heights[strong]
         if is_live(tracks[i]):
-            y, s, gate, best = innovations(z, h, lag_s, tracks[i:i + 1, TAU],
-                                           tracks[i:i + 1, P00], u[i:i + 1], par)
+            y, s, gate, best = innovations(z, h, lag_s, tracks[i:i + 1, TAU].copy(),
+                                           tracks[i:i + 1, P00].copy(), u[i:i + 1], par)
             j = gated_assignment(y, s, np.ones(y.shape, dtype=np.bool_), gate,
                                  par[GATE_SIGMAS] ** 2, np.zeros(y.shape), best,
                                  par[LIKELIHOOD_COST] > 0)[0]

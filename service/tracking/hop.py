@@ -135,12 +135,26 @@ def pick_and_track(curve: FloatArray, gv: Float32Array, with_bands: bool, tracks
     cross-spectrum ``gv`` (as ``GccPhat.process_spectra``; ``with_bands``: with their band
     coherence), then ``track_hop`` on them (a valid frame). ``tables``: the fields of the
     front-end's ``PeakTables`` then of its ``JointTables``."""
+    _pick_and_track(curve, gv, with_bands, tracks, dt, rate, lag_s, profiles, par, out, joint,
+                    tables)
+
+
+@numba.njit(cache=True, nogil=True)
+def _pick_and_track(curve: FloatArray, gv: Float32Array, with_bands: bool, tracks: FloatArray,
+                    dt: float, rate: FloatArray, lag_s: float, profiles: FloatArray,
+                    par: FloatArray, out: FloatArray, joint: bool, tables: Any) -> None:
+    """``pick_and_track``'s body, ``tables`` as one tuple: the same type from both of its
+    callers (a ``*tables`` passed on would be typed apart from one passed from Python, and
+    compiled twice). The flags are ``np.bool_`` values: a constant would compile each callee
+    once more, for its literal type."""
     idx = clean_pick(curve, tables[0], tables[1], tables[2], tables[3], tables[4], tables[5],
                      tables[6], tables[7])
     taus, heights, bands = refine_peaks(idx, curve, tables[8], gv, tables[9], tables[10],
-                                        tables[11], tables[12], tables[13], True, with_bands)
-    _track(tracks, dt, rate, True, taus, heights, bands, np.zeros(0, dtype=np.intp), False,
-           lag_s, True, profiles, par, out, joint, tables[N_PEAK_TABLES:])
+                                        tables[11], tables[12], tables[13], np.bool_(True),
+                                        with_bands)
+    _track(tracks, dt, rate, np.bool_(True), taus, heights, bands, np.zeros(0, dtype=np.intp),
+           np.bool_(False), lag_s, np.bool_(True), profiles, par, out, joint,
+           tables[N_PEAK_TABLES:])
 
 
 @numba.njit(cache=True, nogil=True)
@@ -155,8 +169,8 @@ def average_and_track(spec: npt.NDArray[np.complex64], start: int,
     ``PeakTables``' half basis) and ``pick_and_track`` (its arguments after)."""
     phat_average(spec, start, avg, auto, lam, first, epsilon, gv)
     curve = lag_curve(tables[8], gv)
-    pick_and_track(curve, gv, with_bands, tracks, dt, rate, lag_s, profiles, par, out, joint,
-                   *tables)
+    _pick_and_track(curve, gv, with_bands, tracks, dt, rate, lag_s, profiles, par, out, joint,
+                    tables)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -168,7 +182,7 @@ def identification_hop(tracks: FloatArray, index: int, dt: float, valid: bool,
     conf = 0.0
     row = tracks[index]
     if valid and taus.size:
-        predict(row, dt, 0.0, False, par)
+        predict(row, dt, 0.0, np.bool_(False), par)  # not a literal: one compile
         conf = update(row, taus[0], heights[0], lag_s, 0.0, 1.0, par[INIT_STD], par)
     for i in range(tracks.shape[0]):
         message(tracks[i], conf if i == index else 0.0, par, out[i])
