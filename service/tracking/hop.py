@@ -188,10 +188,13 @@ def identification_hop(tracks: FloatArray, index: int, dt: float, valid: bool,
         message(tracks[i], conf if i == index else 0.0, par, out[i])
 
 
-def warm_up() -> None:
-    """Compile (or load from the cache) the tracking side's compiled functions — the
-    front-end's (``dsp.compiled``, ``dsp.ring_check``) and the hop's — for the types the
-    tracker passes, on tiny inputs."""
+def warm_up(fused_by_fft: bool | None) -> None:
+    """Compile (or load from the cache) the tracking side's compiled functions that a tracker
+    calls — the front-end's (``dsp.compiled``, ``dsp.ring_check``) and the hop's — for the
+    types it passes, on tiny inputs. ``fused_by_fft``: the tracker's fused hop, by
+    ``pick_and_track`` after the FFT lag curve (True) or by ``average_and_track`` (False);
+    None: no fused hop. Each entry point compiles its whole call tree again (seconds), so
+    only the one the tracker uses is built."""
     compiled_warm_up()
     check_warm_up()
     par = parameters(TrackerConfig(), 6e-4, 1.25e-4)
@@ -208,10 +211,12 @@ def warm_up() -> None:
     identification_hop(tracks, 0, 0.03, True, taus, heights, 0.07, par, out)
     track_hop(tracks, 0.03, rate, True, taus, heights, bands, np.zeros(0, dtype=np.intp),
               False, 0.07, True, np.zeros((0, 1)), par, out, True, *joint)
-    spec = np.ones((2, 4), dtype=np.complex64)
-    avg, auto = np.zeros(2, dtype=np.complex64), np.zeros(2, dtype=np.float32)
     gv = np.zeros(4, dtype=np.float32)
-    pick_and_track(np.array([0.0, 1.0, 0.2, 0.5, 0.0]), gv, True, tracks, 0.03, rate, 0.07,
-                   np.zeros((0, 1)), par, out, True, *peaks, *joint)
-    average_and_track(spec, 1, avg, auto, 0.9, True, 1e-3, gv, True, tracks, 0.03, rate, 0.07,
-                      np.zeros((0, 1)), par, out, True, *peaks, *joint)
+    if fused_by_fft:
+        pick_and_track(np.array([0.0, 1.0, 0.2, 0.5, 0.0]), gv, True, tracks, 0.03, rate, 0.07,
+                       np.zeros((0, 1)), par, out, True, *peaks, *joint)
+    elif fused_by_fft is not None:
+        spec = np.ones((2, 4), dtype=np.complex64)
+        avg, auto = np.zeros(2, dtype=np.complex64), np.zeros(2, dtype=np.float32)
+        average_and_track(spec, 1, avg, auto, 0.9, True, 1e-3, gv, True, tracks, 0.03, rate,
+                          0.07, np.zeros((0, 1)), par, out, True, *peaks, *joint)

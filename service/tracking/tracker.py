@@ -106,7 +106,6 @@ class TdoaTracker:
         """The compiled hop's settings and buffers, its functions compiled (or loaded) now, not
         at a real-time hop."""
         tcfg, gcc = self.config.tracker, self._gccs[0]
-        warm_up()
         min_separation_s = self.config.gcc.min_peak_separation_samples / self.sample_rate
         self._par = parameters(tcfg, self._reach, min_separation_s)
         self._out = np.zeros((self.n_sources, 4))  # the hop's messages (``hop``)
@@ -122,6 +121,7 @@ class TdoaTracker:
         # a PHAT front-end with CLEAN: each tracking hop in one or two compiled calls
         self._fused_tables = None if peaks is None or self._banded else \
             (*peaks, *self._joint_tables)
+        warm_up(None if self._fused_tables is None else gcc.curve_by_fft)
 
     # ----------------------------------------------------------------- identification
     def begin_identification(self, source_index: int) -> None:
