@@ -22,6 +22,7 @@ from numba.core import event
 log = logging.getLogger("aural_servo.compile")
 
 _said = threading.Event()
+_law_builder: list[multiprocessing.process.BaseProcess] = []  # kept while it compiles
 
 
 def cache_place() -> str:
@@ -39,23 +40,42 @@ def notice_line() -> str:
             f"(first run only; cached in {cache_place()})")
 
 
+def build_law() -> None:
+    """Compile (or load) the control law's code into numba's cache: a law at an arbitrary
+    home, whose hop has the types of every law's (``control.law.ServoLaw``)."""
+    from service.control.config import ControlConfig
+    from service.control.law import ServoLaw
+
+    ServoLaw.for_home(ControlConfig(), [1e-4, -2e-4], 6e-4)
+
+
 class _FirstCompile(event.Listener):
-    """Logs ``notice_line()`` when the first compile starts."""
+    """Logs ``notice_line()`` when the first compile starts (``law_follows``: and starts
+    ``build_law`` in a second process)."""
+
+    def __init__(self, law_follows: bool) -> None:
+        self.law_follows = law_follows
 
     def on_start(self, event: Any) -> None:
         if not _said.is_set():
             _said.set()
             log.warning(notice_line())
+            if self.law_follows:
+                builder = multiprocessing.get_context("spawn").Process(
+                    target=build_law, name="compile-law", daemon=True)
+                builder.start()
+                _law_builder.append(builder)
 
     def on_end(self, event: Any) -> None:
         """Nothing to say when a compile ends."""
 
 
 @contextlib.contextmanager
-def compile_notice() -> Iterator[None]:
-    """Run the block; log ``notice_line()`` (once per process) if numba compiles in it."""
+def compile_notice(law_follows: bool = False) -> Iterator[None]:
+    """Run the block; log ``notice_line()`` (once per process) if numba compiles in it.
+    ``law_follows``: a control law is built after the block, so its compile starts now."""
     if _said.is_set() or multiprocessing.parent_process() is not None:
         yield
         return
-    with event.install_listener("numba:compile", _FirstCompile()):
+    with event.install_listener("numba:compile", _FirstCompile(law_follows)):
         yield

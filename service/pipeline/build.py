@@ -67,9 +67,12 @@ def build_tdoa_tracker(tdoa: TdoaConfig, n_sources: int, mics: MicPair, sample_r
 
 
 def build_tracker(config: ServiceConfig) -> TdoaTracker:
-    """Front-end and tracker of the service's configuration."""
-    return build_tdoa_tracker(config.tdoa, config.source_count(),
-                              config.microphones.mic_pair(), config.source.sample_rate)
+    """Front-end and tracker of the service's configuration (a first run compiles its control
+    law meanwhile, in a second process: ``compiling.compile_notice``)."""
+    mics = config.microphones.mic_pair()
+    with compile_notice(law_follows=True):
+        return TdoaTracker(config.tdoa, config.source_count(), mics.spacing,
+                           config.source.sample_rate, mics.speed_of_sound)
 
 
 def band_coded(config: ServiceConfig) -> bool:
