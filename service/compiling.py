@@ -10,9 +10,12 @@ and only in the main one (the workers of an experiment load what their parent co
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import logging
 import multiprocessing
+import subprocess
+import sys
 import threading
 from collections.abc import Iterator
 from typing import Any
@@ -22,7 +25,7 @@ from numba.core import event
 log = logging.getLogger("aural_servo.compile")
 
 _said = threading.Event()
-_law_builder: list[multiprocessing.process.BaseProcess] = []  # kept while it compiles
+_BUILD_LAW = "from service.compiling import build_law; build_law()"
 
 
 def cache_place() -> str:
@@ -49,6 +52,12 @@ def build_law() -> None:
     ServoLaw.for_home(ControlConfig(), [1e-4, -2e-4], 6e-4)
 
 
+def _stop(builder: subprocess.Popen[bytes]) -> None:
+    """At exit: end the law's compile if it still runs (its cache entries are written whole)."""
+    builder.terminate()
+    builder.wait()
+
+
 class _FirstCompile(event.Listener):
     """Logs ``notice_line()`` when the first compile starts (``law_follows``: and starts
     ``build_law`` in a second process)."""
@@ -60,11 +69,10 @@ class _FirstCompile(event.Listener):
         if not _said.is_set():
             _said.set()
             log.warning(notice_line())
-            if self.law_follows:
-                builder = multiprocessing.get_context("spawn").Process(
-                    target=build_law, name="compile-law", daemon=True)
-                builder.start()
-                _law_builder.append(builder)
+            if self.law_follows:  # silent: should it fail, the law compiles here later
+                builder = subprocess.Popen([sys.executable, "-c", _BUILD_LAW],
+                                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                atexit.register(_stop, builder)
 
     def on_end(self, event: Any) -> None:
         """Nothing to say when a compile ends."""
