@@ -69,12 +69,14 @@ def build_tdoa_tracker(tdoa: TdoaConfig, n_sources: int, mics: MicPair, sample_r
 
 def build_tracker(config: ServiceConfig) -> TdoaTracker | BeaconFrontEnd:
     """The per-hop TDOA stage of the service's configuration: matched filters in beacon mode,
-    else the GCC-PHAT front-end and tracker."""
-    if config.beacons.enabled:
-        with compile_notice():
+    else the GCC-PHAT front-end and tracker (a first run compiles its control law meanwhile, in
+    a second process: ``compiling.compile_notice``)."""
+    mics = config.microphones.mic_pair()
+    with compile_notice(law_follows=True):
+        if config.beacons.enabled:
             return BeaconFrontEnd.from_service_config(config)
-    return build_tdoa_tracker(config.tdoa, config.source_count(),
-                              config.microphones.mic_pair(), config.source.sample_rate)
+        return TdoaTracker(config.tdoa, config.source_count(), mics.spacing,
+                           config.source.sample_rate, mics.speed_of_sound)
 
 
 def band_coded(config: ServiceConfig) -> bool:
