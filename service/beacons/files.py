@@ -20,13 +20,19 @@ from service.errors import SourceError
 PCM_FULL_SCALE = 32767
 
 
+def beacon_period(config: ServiceConfig, index: int) -> npt.NDArray[np.int16]:
+    """(period,) int16 samples of one code period of source ``index`` (0-based) at
+    ``level_dbfs``: what every file and every speaker node loops."""
+    beacons, rate = config.beacons, config.source.sample_rate
+    return np.round(scaled_code(index, beacons, rate) * PCM_FULL_SCALE).astype(np.int16)
+
+
 def beacon_pcm(config: ServiceConfig, index: int, seconds: float) -> npt.NDArray[np.int16]:
     """(periods x period,) int16 samples of source ``index`` (0-based): its code at
     ``level_dbfs``, repeated over the fewest whole periods lasting ``seconds`` [s] or more."""
-    beacons, rate = config.beacons, config.source.sample_rate
-    period = np.round(scaled_code(index, beacons, rate) * PCM_FULL_SCALE).astype(np.int16)
-    periods = max(1, math.ceil(seconds * rate / beacons.period_samples))
-    return np.tile(period, periods)
+    periods = max(1, math.ceil(seconds * config.source.sample_rate
+                               / config.beacons.period_samples))
+    return np.tile(beacon_period(config, index), periods)
 
 
 def write_beacon_files(config: ServiceConfig, out: Path, seconds: float) -> list[Path]:

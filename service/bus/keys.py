@@ -11,6 +11,7 @@ key                                      payload
 ``<ns>/base/state``                      JSON, ``aural_servo.base_state``: poses, counters
 ``<ns>/alive/service``                   liveliness token of the service
 ``<ns>/alive/adapter/<name>``            liveliness token of each base adapter
+``<ns>/alive/speaker/<k>``               liveliness token of the speaker node of source k
 ======================================== ===================================================
 
 In rmw_zenoh mode ``odom`` and ``pose`` also take the rmw_zenoh form.
@@ -69,6 +70,10 @@ class KeyLayout:
     def adapter_alive(self, name: str) -> str:
         """Liveliness token key of the adapter called ``name``."""
         return f"{self.alive_prefix}/adapter/{name}"
+
+    def speaker_alive(self, index: int) -> str:
+        """Liveliness token key of the speaker node playing source ``index`` (1-based)."""
+        return f"{self.alive_prefix}/speaker/{index}"
 
     def all_keys(self) -> str:
         """A key expression that matches everything of ours (rmw_zenoh data keys excepted)."""
