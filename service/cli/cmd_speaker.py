@@ -73,13 +73,15 @@ def handle(args: argparse.Namespace) -> int:
     with LoopPlayer(beacon_period(config, k - 1), device, rate, wake.set) as player:
         print(f"speaker {k}: looping its beacon ({beacons.family.value}, period "
               f"{beacons.period_samples} samples = {beacons.period_samples / rate * 1e3:g} ms, "
-              f"{beacons.level_dbfs:g} dBFS RMS) on {device!r}", flush=True)
+              f"{beacons.level_dbfs:g} dBFS RMS) on {device!r}, output latency "
+              f"{player.latency_s * 1e3:.0f} ms", flush=True)
         with open_session(config.bus) as session, stop_on_signals(wake):
             token = declare_liveliness(session, key)
             print(f"speaker {k}: announced as {key}", flush=True)
             wake.wait()
             token.undeclare()
         if not player.active:
-            raise SourceError(f"playback device {device!r} stopped playing (device gone?)")
+            raise SourceError(f"playback device {device!r} stopped playing by itself (the "
+                              "device went away)")
     print(f"speaker {k}: stopped ({player.underflows} underflows)", flush=True)
     return 0

@@ -119,6 +119,7 @@ def test_two_speaker_nodes_play_their_beacons_and_announce_themselves(
             changed.notify_all()
 
     keys = [key_layout(BusConfig()).speaker_alive(k) for k in (1, 2)]
+    assert keys == ["robot/alive/speaker/1", "robot/alive/speaker/2"]
     router = BusConfig(mode=SessionMode.ROUTER, listen=(endpoint(port),), connect=())
     with open_session(router) as session:
         session.liveliness().declare_subscriber(
