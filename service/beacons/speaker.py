@@ -3,7 +3,8 @@
 The samples are those of ``aural-servo beacons`` (``service.beacons.files.beacon_period``),
 one code period looped, so the sound is the file's whatever the start. The PortAudio
 callback follows the real-time contract: it copies from the preallocated period into the
-device's buffer, counts underflows and returns (no logging, no allocation, no lock).
+device's buffer (``OUTPUT_LATENCY_S`` long), counts underflows and returns (no logging, no
+allocation, no lock).
 ``sounddevice`` is imported inside functions only: importing this module needs no PortAudio.
 """
 
@@ -17,6 +18,11 @@ import numpy as np
 import numpy.typing as npt
 
 from service.errors import SourceError
+
+# The output buffer [s]. Nothing waits on a beacon, so it can be long: PortAudio's "high"
+# latency is 35 ms on a PulseAudio sink, which a loaded host can miss (an underrun is a
+# click and shifts the code's phase).
+OUTPUT_LATENCY_S = 0.25
 
 
 def _sounddevice() -> Any:
@@ -57,6 +63,7 @@ class LoopPlayer:
     on_finished : called from PortAudio's thread when the stream ends by itself (the device
     went away) or is closed.
     underflows : callbacks PortAudio flagged with an output underflow (a gap was heard).
+    latency_s : output latency PortAudio reports for the open stream [s].
     """
 
     def __init__(self, period: npt.NDArray[np.int16], device: str, sample_rate: int,
@@ -65,13 +72,12 @@ class LoopPlayer:
         self._period = np.ascontiguousarray(period, dtype=np.int16)
         self._position = 0
         self.underflows = 0
-        self.device = device
         try:
             sd.check_output_settings(device=device, channels=1, dtype="int16",
                                      samplerate=sample_rate)
             self._stream = sd.OutputStream(
                 device=device, channels=1, samplerate=sample_rate, dtype="int16",
-                latency="high", callback=self._callback, finished_callback=on_finished,
+                latency=OUTPUT_LATENCY_S, callback=self._callback, finished_callback=on_finished,
             )
             self._stream.start()
         except (ValueError, sd.PortAudioError) as exc:
