@@ -1,7 +1,8 @@
 """``aural-servo speaker``: two speaker nodes (real processes) play into a real, real-time
 clocked playback device (a PulseAudio null sink, ../shared/NOTES.md), whose monitor is
-recorded: the sound is the written beacons, looped, and each node's liveliness token is on a
-loopback Zenoh router while it plays and gone after SIGTERM."""
+recorded: the sound is the written beacons, looped, also while their Zenoh router is away,
+and each node's liveliness token is on the loopback router while it plays (again once the
+router is back) and gone after SIGTERM."""
 
 from __future__ import annotations
 
@@ -11,7 +12,8 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +37,7 @@ SETTLE_S = 0.5  # ... after this much, while the streams start [s]
 PEAK_OVER_LAGS_DB = 10.0
 MAIN_LOBE = 2  # lags within this of the peak belong to it [samples]
 START_S = 30.0  # bound on a node's start (imports on a loaded 2-core host) [s]
+RECONNECT_S = 10.0  # bound on a node's return to its router [s]
 
 needs_pulseaudio = pytest.mark.skipif(
     not (shutil.which("pulseaudio") and shutil.which("parec") and shutil.which("pactl")),
@@ -89,6 +92,31 @@ def record_monitor(env: dict[str, str], seconds: float) -> npt.NDArray[np.int16]
     return np.frombuffer(data, dtype=np.int16)
 
 
+@contextmanager
+def speakers_seen(session: zenoh.Session
+                  ) -> Iterator[Callable[[list[str], zenoh.SampleKind, float], bool]]:
+    """``seen(keys, kind, timeout_s)``: True once every key's latest liveliness sample on
+    ``session`` is of ``kind`` (PUT: alive, DELETE: gone), False after ``timeout_s`` [s]."""
+    latest: dict[str, zenoh.SampleKind] = {}
+    changed = threading.Condition()
+
+    def on_alive(sample: zenoh.Sample) -> None:
+        with changed:
+            latest[str(sample.key_expr)] = sample.kind
+            changed.notify_all()
+
+    def seen(keys: list[str], kind: zenoh.SampleKind, timeout_s: float) -> bool:
+        with changed:
+            return changed.wait_for(lambda: all(latest.get(k) == kind for k in keys), timeout_s)
+
+    alive = key_layout(BusConfig()).alive_prefix + "/speaker/**"
+    watcher = session.liveliness().declare_subscriber(alive, on_alive, history=True)
+    try:
+        yield seen
+    finally:
+        watcher.undeclare()
+
+
 def circular_correlation(x: npt.NDArray[np.float64], code: npt.NDArray[np.float64]
                          ) -> npt.NDArray[np.float64]:
     """(PERIOD,) correlation of one period ``x`` with ``code`` at each circular lag."""
@@ -110,39 +138,30 @@ def test_two_speaker_nodes_play_their_beacons_and_announce_themselves(
     codes = [soundfile.read(tmp_path / "wav" / f"source_{k}.wav", dtype="int16")[0][:PERIOD]
              .astype(np.float64) for k in (1, 2)]
 
-    alive: dict[str, str] = {}
-    changed = threading.Condition()
-
-    def on_alive(sample: zenoh.Sample) -> None:
-        with changed:
-            alive[str(sample.key_expr)] = str(sample.kind)
-            changed.notify_all()
-
     keys = [key_layout(BusConfig()).speaker_alive(k) for k in (1, 2)]
     assert keys == ["robot/alive/speaker/1", "robot/alive/speaker/2"]
     router = BusConfig(mode=SessionMode.ROUTER, listen=(endpoint(port),), connect=())
-    with open_session(router) as session:
-        session.liveliness().declare_subscriber(
-            key_layout(router).alive_prefix + "/speaker/**", on_alive, history=True)
-        nodes, logs = [], [tmp_path / f"speaker_{k}.log" for k in (1, 2)]
-        try:
-            for k, log in zip((1, 2), logs, strict=True):
-                with log.open("wb") as out:
-                    nodes.append(subprocess.Popen(
-                        [sys.executable, "-m", "service", "speaker", "--config", str(config),
-                         "--index", str(k), "--device", "speaker"],
-                        env=pulse, stdout=out, stderr=subprocess.STDOUT))
-            with changed:
-                assert changed.wait_for(
-                    lambda: all(alive.get(key) == "SampleKind.PUT" for key in keys), START_S
-                ), [log.read_text() for log in logs]
-            captured = record_monitor(pulse, SETTLE_S + CAPTURE_S)[round(SETTLE_S * RATE):]
-        finally:
+    nodes, logs = [], [tmp_path / f"speaker_{k}.log" for k in (1, 2)]
+    try:
+        for k, log in zip((1, 2), logs, strict=True):  # before their router: they play anyway
+            with log.open("wb") as out:
+                nodes.append(subprocess.Popen(
+                    [sys.executable, "-m", "service", "speaker", "--config", str(config),
+                     "--index", str(k), "--device", "speaker"],
+                    env=pulse, stdout=out, stderr=subprocess.STDOUT))
+        with open_session(router) as session, speakers_seen(session) as seen:
+            assert seen(keys, zenoh.SampleKind.PUT, START_S), [log.read_text() for log in logs]
+        # the router gone (and with it any service), the beacons play on
+        captured = record_monitor(pulse, SETTLE_S + CAPTURE_S)[round(SETTLE_S * RATE):]
+        with open_session(router) as session, speakers_seen(session) as seen:
+            # the router back, the nodes are announced again
+            assert seen(keys, zenoh.SampleKind.PUT, RECONNECT_S)
             for node in nodes:
                 stop_daemon(node)
-        with changed:  # the tokens go with the nodes
-            assert changed.wait_for(
-                lambda: all(alive.get(key) == "SampleKind.DELETE" for key in keys), 5.0)
+            assert seen(keys, zenoh.SampleKind.DELETE, 5.0)  # the tokens go with the nodes
+    finally:
+        for node in nodes:
+            stop_daemon(node)
     for node, log in zip(nodes, logs, strict=True):
         assert node.returncode == 0, log.read_text()
         assert log.read_text().splitlines()[-1].endswith("underflows)")  # "... stopped (...)"
