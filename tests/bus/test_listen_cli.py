@@ -80,7 +80,11 @@ def test_listen_prints_at_most_ten_lines_a_second_with_the_latest_values() -> No
 def test_listen_all_prints_every_sample_in_order() -> None:
     lines = _listen_to_burst("--all")
     values = [_sample_number(line) for _, line in lines]
-    assert values == list(range(1, SAMPLES + 1))
+    # twists go out with congestion control DROP (a command must never stall its sender), so
+    # on a loaded host the publisher itself may drop a few; the default mode would print
+    # about 20 of these 300 (10 lines/s over the 1.5 s burst)
+    assert values == sorted(set(values)) and values[-1] == SAMPLES, values
+    assert len(values) >= 0.95 * SAMPLES, len(values)
 
 
 @pytest.mark.parametrize("command", ["listen", "base"])

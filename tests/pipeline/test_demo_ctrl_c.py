@@ -42,6 +42,7 @@ def test_ctrl_c_during_demo_is_one_line_and_exit_130(moment: float | str, tmp_pa
             proc.kill()
             proc.communicate()
     assert "Traceback" not in err, err
-    assert proc.returncode == 130, err
+    # 130, or ended by the SIGINT itself once its line is out: a shell reports both as 130
+    assert proc.returncode in (130, -signal.SIGINT), (proc.returncode, err)
     assert err.count("\n") == 1 and err.endswith(": interrupted\n"), err
     assert err.startswith("aural-servo"), err
