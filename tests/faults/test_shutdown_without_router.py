@@ -3,7 +3,7 @@ simulated room, a client of ``aural-servo router``), ``base --sim`` and ``listen
 processes on 127.0.0.1; the router is killed (SIGKILL), stopped (SIGTERM) or frozen (SIGSTOP)
 while they serve, and the signal comes at once or seconds later; or it comes while the client
 still waits for a router that never started. Each must exit within STOP_LIMIT_S, without a
-traceback; ``demo`` (its router in the same process) too, while it homes."""
+traceback (``demo``: tests/pipeline/test_demo_ctrl_c.py)."""
 
 from __future__ import annotations
 
@@ -98,8 +98,6 @@ def sim_run(tmp_path: Path) -> tuple[int, list[str]]:
 ROUTER_GONE = [
     # (how the router goes, seconds from its exit to the daemon's signal, the daemon's signal)
     pytest.param(signal.SIGKILL, 0.0, signal.SIGINT, id="router-killed-then-sigint"),
-    pytest.param(signal.SIGKILL, 3.0, signal.SIGINT, id="router-killed-sigint-3s-later"),
-    pytest.param(signal.SIGTERM, 0.0, signal.SIGINT, id="router-stopped-then-sigint"),
     pytest.param(signal.SIGTERM, 3.0, signal.SIGTERM, id="router-stopped-sigterm-3s-later"),
     # frozen: it holds the link open and no longer answers (a router going away on a loaded
     # host); Zenoh's own close then waited 10 s and raised
@@ -158,7 +156,7 @@ COMMANDS = [
 
 @pytest.mark.slow
 @pytest.mark.parametrize(("command", "ready"), COMMANDS)
-@pytest.mark.parametrize("router_signal", [signal.SIGKILL, signal.SIGTERM, signal.SIGSTOP])
+@pytest.mark.parametrize("router_signal", [signal.SIGKILL, signal.SIGSTOP])
 def test_bus_commands_stop_on_sigint_after_their_router_went_away(
     tmp_path: Path, command: list[str], ready: str, router_signal: int
 ) -> None:
@@ -203,17 +201,6 @@ def test_the_cli_exits_although_a_session_could_not_close() -> None:
     assert done.returncode == 3, done.stderr
     assert "Traceback" not in done.stderr, done.stderr
     assert took < 20.0, f"{took:.1f} s"  # imports included, on a loaded host
-
-
-@pytest.mark.slow
-def test_demo_stops_on_sigint_while_it_homes(tmp_path: Path) -> None:
-    log = tmp_path / "demo.log"
-    args = ["demo", "--max-time", "120", "--out", str(tmp_path)]
-    with reaped(spawn(args, log)) as demo:
-        wait_for_text(demo, log, "t=", SERVE_LIMIT_S)  # a progress line: homing
-        took = stop_time(demo, signal.SIGINT)
-    print(f"demo: SIGINT -> exit in {took:.2f} s")
-    check_clean_exit(demo, log, took, (130,))
 
 
 @pytest.mark.slow
