@@ -42,26 +42,27 @@ class LineReader:
 
 
 def _listen_to_burst(*extra: str) -> list[tuple[float, str]]:
-    """Spawn ``listen`` as a peer, publish SAMPLES twists (vx = i / 10000 m/s) at ~200 Hz to it,
-    wait for the last one to be printed and return the twist lines with their arrival times."""
+    """Publish SAMPLES twists (vx = i / 10000 m/s) at ~200 Hz from a peer that ``listen``, a
+    peer connected to it alone (nothing else on the machine reaches it), hears; wait for the
+    last one to be printed and return the twist lines with their arrival times."""
     port = free_port()
-    listener = subprocess.Popen(
-        [sys.executable, "-m", "service", "listen", "--mode", "peer", "--listen",
-         endpoint(port), "--key", "robot/cmd_vel", "--duration", "60", *extra],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )
-    try:
-        out = LineReader(listener.stdout)
-        conf = BusConfig(mode=SessionMode.PEER, connect=(endpoint(port),), connect_timeout_s=30.0)
-        with open_session(conf) as session, TwistPublisher(session, conf) as twists:
+    conf = BusConfig(mode=SessionMode.PEER, listen=(endpoint(port),), connect=())
+    with open_session(conf) as session, TwistPublisher(session, conf) as twists:
+        listener = subprocess.Popen(
+            [sys.executable, "-m", "service", "listen", "--mode", "peer", "--connect",
+             endpoint(port), "--key", "robot/cmd_vel", "--duration", "60", *extra],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )
+        try:
+            out = LineReader(listener.stdout)
             assert twists.wait_for_matching(30.0)
             for i in range(1, SAMPLES + 1):
                 twists.publish(Twist2D(i / 10000, 0.0, 0.0))
                 time.sleep(0.005)  # the publisher's pace, not a wait for anything
             assert out.wait_for(f"vx={SAMPLES / 10000:+.4f}", 10.0), out.lines[-3:]
-    finally:
-        listener.terminate()
-        listener.communicate(timeout=20)
+        finally:
+            listener.terminate()
+            listener.communicate(timeout=20)
     return [(t, line) for t, line in out.lines if "robot/cmd_vel: Twist" in line]
 
 
