@@ -23,7 +23,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--gamma",
         type=float,
-        default=0.9,
+        default=None,
         help="wall energy absorption, the paper's reverberation (1 = anechoic; default 0.9)",
     )
     parser.add_argument(
@@ -59,6 +59,10 @@ def register(commands: argparse._SubParsersAction) -> None:
 def handle(args: argparse.Namespace) -> int:
     from service.demo import DemoSettings, run_demo
     setup_from_args(args)
+    if args.gamma is not None and args.rt60 is not None:
+        raise ConfigError("--gamma and --rt60 both set the room's reverberation: give one")
+    if args.gamma is None:
+        args.gamma = 0.9
     if not 0 < args.gamma <= 1:
         raise ConfigError(f"--gamma must be in (0, 1], got {args.gamma}")
     if args.rt60 is not None and not 0 < args.rt60 <= 3:

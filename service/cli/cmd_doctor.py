@@ -118,8 +118,11 @@ def _check_zenoh(config: ServiceConfig) -> tuple[bool, str]:
     from service.bus.session import resolved_endpoints
 
     probe = BusConfig(**{**config.bus.model_dump(), "connect_timeout_s": 2.0})
-    try:
+    try:  # a missing or unreadable Zenoh file fails here, before any endpoint is known
         mode, listen, connect = resolved_endpoints(probe)
+    except AuralServoError as exc:
+        return False, str(exc)
+    try:
         with open_session(probe) as session:
             routers = list(session.info.routers_zid())
             peers = list(session.info.peers_zid())

@@ -74,3 +74,16 @@ def test_doctor_lists_every_device_the_overrides_and_what_to_start(tmp_path: Pat
         assert f"] {name} (ALSA, " in out, (name, out)
     zenoh = out[out.index("FAIL zenoh: "):]
     assert f"start a router, 'aural-servo router --listen tcp/127.0.0.1:{port}'" in zenoh, zenoh
+
+
+@pytest.mark.parametrize("content", [None, "{ not json5 ["], ids=["missing", "invalid"])
+def test_a_bad_zenoh_file_is_one_fail_line(tmp_path: Path, content: str | None) -> None:
+    zenoh_file = tmp_path / "zenoh.json5"
+    if content is not None:
+        zenoh_file.write_text(content)
+    proc = cli_subprocess("doctor", env={"AURAL_SERVO__BUS__ZENOH_CONFIG_FILE": str(zenoh_file)})
+    result = finish(proc)
+    assert result.returncode == 1, result
+    assert "Traceback" not in result.stderr, result.stderr
+    fails = [line for line in result.stdout.splitlines() if line.startswith("FAIL zenoh:")]
+    assert len(fails) == 1 and str(zenoh_file) in fails[0], result.stdout

@@ -7,7 +7,13 @@ import json
 from pathlib import Path
 
 from service.config import ServiceConfig
-from tests.helpers.bad_inputs import cli_inprocess, noise, write_home, write_pcm16
+from tests.helpers.bad_inputs import (
+    assert_one_line_error,
+    cli_inprocess,
+    noise,
+    write_home,
+    write_pcm16,
+)
 
 
 def test_record_help_shows_the_defaults() -> None:
@@ -39,3 +45,10 @@ def test_simulate_runs_the_daemons_default_strategy_and_gain() -> None:
     help_text = " ".join(cli_inprocess("simulate", "--help").stdout.split())
     assert "as the daemon's control.strategy" in help_text  # argparse may break the value
     assert f"(default: {control.gain})" in help_text
+
+
+def test_demo_refuses_gamma_and_rt60_together() -> None:
+    # both set the room's reverberation: one would silently win over the other
+    result = cli_inprocess("demo", "--gamma", "0.9", "--rt60", "0.2")
+    assert_one_line_error(result, "demo", "--gamma and --rt60")
+    assert result.returncode == 2
