@@ -193,19 +193,10 @@ class BeaconFrontEnd:
 
     def _feed(self, samples: np.ndarray | None, n: int, rate: FloatArray | None,
               out: list[TdoaTracks]) -> None:
-        pos = 0
         start = self._stream_start or 0
-        while pos < n:
-            room = self._next_end - self._ring.total_written
-            take = min(n - pos, room)
-            if samples is None:
-                self._ring.write_zeros(take)
-            else:
-                self._ring.write(samples[pos : pos + take])
-            pos += take
-            if take == room:
-                out.append(self._hop(start + self._next_end - 1, rate))
-                self._next_end += self.hop
+        for end in self._ring.write_by_hops(samples, n, self._next_end, self.hop):
+            out.append(self._hop(start + end - 1, rate))
+            self._next_end = end + self.hop
 
     def _analyse(self, commit: bool = True) -> None:
         """Taus [samples], SNRs and statuses of the ring's latest period, into the buffers;

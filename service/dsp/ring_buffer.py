@@ -7,6 +7,8 @@ caller-owned array, so a hop costs one copy of the window and no allocation.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 import numpy.typing as npt
 
@@ -82,6 +84,25 @@ class RingBuffer:
             if first < n:
                 self._data[: n - first] = arr[first:]
         self._total += n
+
+    def write_by_hops(self, samples: np.ndarray | None, n_frames: int, next_end: int,
+                      hop: int) -> Iterator[int]:
+        """Write ``n_frames`` of ``samples`` ((n_frames, channels); None: silence), stopping
+        each time the counter reaches the end of a hop: yields that end (the counter
+        value), ``next_end`` first, then every ``hop`` after it. The caller analyses
+        the window that ends there before the writing goes on."""
+        pos = 0
+        while pos < n_frames:
+            room = next_end - self._total
+            take = min(n_frames - pos, room)
+            if samples is None:
+                self.write_zeros(take)
+            else:
+                self.write(samples[pos : pos + take])
+            pos += take
+            if take == room:
+                yield next_end
+                next_end += hop
 
     def write_zeros(self, n_frames: int) -> None:
         """Advance the counter by ``n_frames`` of silence (a gap in the stream), in O(capacity)."""

@@ -279,21 +279,12 @@ class TdoaTracker:
 
     def _feed(self, samples: np.ndarray | None, n: int, rate: FloatArray,
               out: list[TdoaTracks]) -> None:
-        pos = 0
         start = self._stream_start or 0
         hop = self.config.gcc.hop
-        while pos < n:
-            room = self._next_end - self._ring.total_written
-            take = min(n - pos, room)
-            if samples is None:
-                self._ring.write_zeros(take)
-            else:
-                self._ring.write(samples[pos : pos + take])
-            pos += take
-            if take == room:
-                fused = self._check_segment()
-                out.append(self._hop(start + self._next_end, rate, fused))
-                self._next_end += hop
+        for end in self._ring.write_by_hops(samples, n, self._next_end, hop):
+            fused = self._check_segment()
+            out.append(self._hop(start + end, rate, fused))
+            self._next_end = end + hop
 
     def _check_segment(self) -> bool:
         """Judge the hop's newest samples in the ring (at the first hop the whole window, whose

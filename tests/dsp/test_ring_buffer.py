@@ -82,3 +82,20 @@ def test_window_latest_is_the_windowed_latest_frame_bit_for_bit_across_wraps() -
         ring.window_latest(window.astype(np.float64), out)
     with pytest.raises(ConfigError):
         RingBuffer(100).window_latest(window, out)  # nothing written yet
+
+
+def test_write_by_hops_stops_at_each_hop_end_whatever_the_block_sizes() -> None:
+    data = np.arange(2 * 1000, dtype=np.float32).reshape(1000, 2)
+    for blocks in ([1000], [7] * 142 + [6], [300, 1, 699]):
+        ring, next_end, seen, pos = RingBuffer(512, 2), 256, [], 0
+        for size in blocks:
+            for end in ring.write_by_hops(data[pos : pos + size], size, next_end, 100):
+                assert ring.total_written == end  # the window ending at ``end`` is in the ring
+                np.testing.assert_array_equal(ring.latest(1)[0], data[end - 1])
+                seen.append(end)
+                next_end = end + 100
+            pos += size
+        assert seen == [256, 356, 456, 556, 656, 756, 856, 956], blocks
+        assert ring.total_written == 1000
+    ring = RingBuffer(512, 2)
+    assert list(ring.write_by_hops(None, 300, 256, 100)) == [256]  # silence counts as well
