@@ -23,18 +23,17 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydantic import ValidationError
-from scipy.optimize import linear_sum_assignment
 
 from service.beacons.codes import beacon_code
 from service.beacons.config import BeaconsConfig, CodeFamily
 from service.beacons.frontend import BeaconFrontEnd, receiver_weights
 from service.beacons.scenes import SPACING_M, BeaconRecording, random_scene, render
+from service.bench.bench_tdoa import oracle_errors, plain_front_end
 from service.dsp.config import GccPhatConfig
 from service.errors import ConfigError
 from service.geometry import SPEED_OF_SOUND, MicPair
 from service.lab import lab_refusal
 from service.messages import AudioBlock, TrackState
-from service.pipeline.build import build_front_end
 from service.tracking.config import TdoaConfig
 
 FS = 16000
@@ -139,18 +138,13 @@ def unknown_score(recording: BeaconRecording, config: BeaconsConfig) -> SceneSco
     plain GCC-PHAT, the n largest peaks of each window, matched to the truths by an oracle
     (the best assignment, which no tracker can beat at identity), scored like ``score``."""
     n = len(recording.scene.beacons_m)
-    gcc_cfg = GccPhatConfig.for_sample_rate(FS, forgetting=0.0, min_forgetting=0.0,
-                                            max_peaks=n, clean_sidelobes=False)
-    gcc = build_front_end(gcc_cfg, FS, MicPair(SPACING_M, SPEED_OF_SOUND))
-    frame, audio = gcc_cfg.frame_length, recording.audio
+    gcc = plain_front_end(FS, n, MicPair(SPACING_M, SPEED_OF_SOUND))
+    frame, audio = gcc.config.frame_length, recording.audio
     hops, all_right, wrong, errors = 0, 0, 0, []
     for end in range(frame, audio.shape[0] + 1, HOP):
         taus = np.asarray(gcc.process(audio[end - frame:end]).taus)
         truth = recording.tau_at((end - frame / 2) / FS)[0]
-        err = np.full(n, np.inf)
-        if taus.size:
-            rows, cols = linear_sum_assignment(np.abs(taus[:, None] - truth[None, :]))
-            err[cols] = taus[rows] - truth[cols]
+        err = oracle_errors(taus, truth)
         ok = np.abs(err) <= 1 / FS
         hops += 1
         all_right += bool(ok.all())

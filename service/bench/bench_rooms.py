@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from service.bench.bench_tdoa import _oracle
+from service.bench.bench_tdoa import oracle_errors, plain_front_end
 from service.bench.room_scenes import (
     N_SOURCES,
     RT60_MS,
@@ -41,11 +41,10 @@ from service.bench.tdoa_scenes import FS, TOLERANCE_S, C, D
 from service.cli.cmd_tdoa import load_config
 from service.cli.common import check_output_file, positive_int
 from service.config import gcc_at_rate
-from service.dsp.config import GccPhatConfig
 from service.geometry import MicPair
 from service.lab import lab_refusal
 from service.messages import AudioBlock, TrackState
-from service.pipeline.build import build_front_end, build_tdoa_tracker
+from service.pipeline.build import build_tdoa_tracker
 from service.tracking import IdentificationError, TdoaConfig
 
 FloatArray = npt.NDArray[np.float64]
@@ -131,9 +130,7 @@ def run_plain(scene: Scene, x: FloatArray, cfg: TdoaConfig, fs: int) -> Hops:
     """Plain GCC-PHAT on the tracker's hops: the n largest local maxima of one frame, no
     CLEAN, no memory, matched to the audible sources' truths at the window centre."""
     frame, hop = cfg.gcc.frame_length, cfg.gcc.hop
-    plain_cfg = GccPhatConfig.for_sample_rate(fs, forgetting=0.0, min_forgetting=0.0,
-                                              max_peaks=N_SOURCES, clean_sidelobes=False)
-    gcc = build_front_end(plain_cfg, fs, MicPair(D, C))
+    gcc = plain_front_end(fs, N_SOURCES, MicPair(D, C))
     mix0 = round(scene.mix_start_s * fs)
     ends = [e for e in range(mix0 + hop, x.shape[0] + 1, hop) if scored(e, scene, frame, fs)]
     t, segment, audible = _hop_context(scene, ends, frame, fs)
@@ -142,7 +139,7 @@ def run_plain(scene: Scene, x: FloatArray, cfg: TdoaConfig, fs: int) -> Hops:
         est = gcc.process(x[end - frame : end]).taus
         truth = scene.truth((end - frame / 2) / fs)
         heard = audible[k]
-        right[k, heard] = np.abs(_oracle(np.asarray(est), truth[heard])) <= TOLERANCE_S
+        right[k, heard] = np.abs(oracle_errors(np.asarray(est), truth[heard])) <= TOLERANCE_S
     return Hops(t, segment, audible, right, np.full(right.shape, np.nan))
 
 

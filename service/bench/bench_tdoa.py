@@ -40,6 +40,7 @@ from service.bench.tdoa_scenes import (
 )
 from service.cli.common import check_output_file, positive_float, positive_int
 from service.dsp.config import GccPhatConfig
+from service.dsp.gcc_phat import GccPhat
 from service.errors import ConfigError
 from service.geometry import MicPair
 from service.messages import AudioBlock
@@ -87,14 +88,23 @@ class Record:
     switches: int = 0
 
 
-def _oracle(est: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    """Errors (n,) after the best matching of estimates to truths (missing ones: inf)."""
+def oracle_errors(est: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """Errors (n,) [s] after the best matching of estimates to truths (missing ones: inf): the
+    identity no tracker can beat, for the baselines without one."""
     err = np.full(truth.size, np.inf)
     if est.size:
         cost = np.abs(est[:, None] - truth[None, :])
         rows, cols = linear_sum_assignment(cost)
         err[cols] = est[rows] - truth[cols]
     return err
+
+
+def plain_front_end(fs: int, n_sources: int, mics: MicPair) -> GccPhat:
+    """Plain GCC-PHAT, the baseline of the benches: the ``n_sources`` largest local maxima of
+    one frame at ``fs`` [Hz], no CLEAN, no memory across frames."""
+    cfg = GccPhatConfig.for_sample_rate(fs, forgetting=0.0, min_forgetting=0.0,
+                                        max_peaks=n_sources, clean_sidelobes=False)
+    return build_front_end(cfg, fs, mics)
 
 
 def _switches(errors: np.ndarray, truths: np.ndarray, taus: np.ndarray) -> int:
@@ -140,9 +150,7 @@ def run_layout(x: np.ndarray, n_src: int, t_id: float, cfg: TdoaConfig, truth_at
     recs["tracker"].errors.extend(tr_err)
     recs["tracker"].switches += _switches(np.array(tr_err), np.array(truths), np.array(tr_tau))
     # the baseline is plain GCC-PHAT: the n largest local maxima of one frame, no CLEAN
-    plain_cfg = GccPhatConfig.for_sample_rate(fs, forgetting=0.0, min_forgetting=0.0,
-                                              max_peaks=n_src, clean_sidelobes=False)
-    plain = build_front_end(plain_cfg, fs, MicPair(D, C))
+    plain = plain_front_end(fs, n_src, MicPair(D, C))
     _frames(plain.process, lambda r: r.taus, x, scored, frame_len, mix0, truth_at, 1,
             recs["plain"], fs)
     if srp_every > 0:
@@ -162,7 +170,7 @@ def _frames(method: Callable, taus_of: Callable, x: np.ndarray, ends: list[int],
         est = taus_of(method(frame))
         rec.times.append(time.perf_counter() - t0)
         rec.cpu.append(time.thread_time() - c0)
-        rec.errors.append(_oracle(est, truth_at((end - frame_len / 2 - mix0) / fs)))
+        rec.errors.append(oracle_errors(est, truth_at((end - frame_len / 2 - mix0) / fs)))
 
 
 def summarise(rec: Record) -> dict[str, float]:
