@@ -135,6 +135,7 @@ class IntegrityMonitor:
         self._was_tracking = np.zeros(n, dtype=bool)
         self._suspect = np.zeros(n, dtype=bool)
         self._gates = {k: float(chi2.isf(config.motion_false_alarm, k)) for k in range(1, n + 1)}
+        self._slip = np.array([config.slip_m_s, config.slip_m_s, config.slip_rad_s])
 
     def check(self, tracks: TdoaTracks, tau_rate: FloatArray | None,
               u: FloatArray | None) -> IntegrityVerdict:
@@ -189,8 +190,7 @@ class IntegrityMonitor:
                 continue
             then, tau0, std0, predicted0, commanded0 = anchor
             span = now - then
-            sigma_q = np.array([cfg.slip_m_s, cfg.slip_m_s, cfg.slip_rad_s]) * span + \
-                cfg.motion_rel * (self._commanded - commanded0)
+            sigma_q = self._motion_sigma(span, self._commanded - commanded0)
             jac = self._jacobian[i]
             var = s.std_s ** 2 + std0 ** 2 + cfg.tau_wander_s ** 2 + float(jac ** 2 @ sigma_q ** 2)
             residual = s.tau_s - tau0 - (self._predicted[i] - predicted0[i])
@@ -207,6 +207,11 @@ class IntegrityMonitor:
             if (tracking and i not in failing) or self._anchor[i] is None:
                 self._anchor[i] = (tracks.time_s, s.tau_s, s.std_s, self._predicted.copy(),
                                    self._commanded.copy())
+
+    def _motion_sigma(self, span: float, moved: FloatArray) -> FloatArray:
+        """Sigma_q (3,) [m, m, rad]: the uncertainty of the motion made over ``span`` [s] with
+        the |commanded displacement| ``moved`` (3,) meanwhile."""
+        return self._slip * span + self.config.motion_rel * moved
 
     def _innovation_fails(self, i: int) -> bool:
         gate = self.config.nis_gate
@@ -238,9 +243,7 @@ class IntegrityMonitor:
         if rows.size == 0:
             return None
         residual = (taus - taus0 - (self._predicted - predicted0))[rows]
-        moved = self._commanded - commanded0
-        sigma_q = np.array([cfg.slip_m_s, cfg.slip_m_s, cfg.slip_rad_s]) * span + \
-            cfg.motion_rel * moved
+        sigma_q = self._motion_sigma(span, self._commanded - commanded0)
         jac = self._jacobian[rows]
         cov = np.diag(stds[rows] ** 2 + stds0[rows] ** 2 + cfg.tau_wander_s ** 2) + \
             (jac * sigma_q ** 2) @ jac.T
