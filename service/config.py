@@ -13,7 +13,7 @@ import os
 import re
 import tomllib
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 from pydantic_settings import (
@@ -218,6 +218,17 @@ class IdentificationConfig(BaseModel):
         False,
         description="skip the phase and use the identities stored in the home file (sources "
         "told apart by their spectral signatures only)",
+    )
+    speakers: Literal["none", "bus"] = Field(
+        "none",
+        description="who starts the schedule: 'none' = the sources follow it on their own "
+        "from the first captured sample; 'bus' = a live capture waits for every speaker "
+        "node's liveliness token <ns>/alive/speaker/<k> (aural-servo speaker) and publishes "
+        "the schedule on <ns>/identification/schedule for them to play",
+    )
+    speakers_timeout_s: float = Field(
+        30.0, gt=0, le=3600,
+        description="speakers = 'bus': longest wait for all the speaker nodes [s]",
     )
 
     @model_validator(mode="after")

@@ -23,6 +23,7 @@ from service.home import HomeFile
 from service.logs import PeriodTimer
 from service.pipeline.build import open_pipeline
 from service.pipeline.runner import PipelineRunner, RunnerCounters
+from service.pipeline.schedule import scheduled_identification
 from service.sources import SimSourceConfig
 from service.sources.level import LevelMeter
 from service.sources.sim_room import SimRoomSource
@@ -161,7 +162,8 @@ def run_daemon(
     with (
         TwistPublisher(session, config.bus) as twists,
         StatusPublisher(session, config.bus) as status,
-        open_pipeline(config, home) as (source, pipeline),
+        open_pipeline(config, home) as (captured, pipeline),
+        scheduled_identification(config, captured, session, stop) as source,
     ):
         token = declare_liveliness(session, key_layout(config.bus).service_alive)
         meter = LevelMeter(source)

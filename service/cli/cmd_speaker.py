@@ -1,17 +1,23 @@
 """``aural-servo speaker --config C --index K [--device D]``: a speaker node.
 
-It loops source K's beacon (the samples of ``aural-servo beacons``'s ``source_K.wav``) on a
-playback device and announces itself with the liveliness token ``<ns>/alive/speaker/<K>``
-until SIGINT or SIGTERM. The beacon does not depend on the service nor on the bus: it plays
-from the start, while the node waits for its router, and on when the router or the service
-goes away.
+It plays source K on a playback device and announces itself with the liveliness token
+``<ns>/alive/speaker/<K>`` until SIGINT or SIGTERM. In beacon mode it loops source K's beacon
+(the samples of ``aural-servo beacons``'s ``source_K.wav``), which does not depend on the
+service nor on the bus: it plays from the start, while the node waits for its router, and on
+when the router or the service goes away. In unknown-signal mode it plays source K's noise
+(``speaker.noise_loop``) following the identification schedule the service publishes
+(``pipeline.schedule``), silent without one: before the first, and from when the service's
+token disappears until the service publishes a new one.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import signal
 import threading
+import time
+from typing import TYPE_CHECKING
 
 from service.cli.common import (
     add_config_argument,
@@ -22,12 +28,18 @@ from service.cli.common import (
 )
 from service.errors import ConfigError, SourceError
 
+if TYPE_CHECKING:
+    import zenoh
+
+    from service.beacons.speaker import LoopPlayer
+    from service.config import ServiceConfig
+
 
 def register(commands: argparse._SubParsersAction) -> None:
     parser = commands.add_parser(
         "speaker",
-        help="loop source K's beacon on a playback device and announce it on the bus "
-        "(beacon mode)",
+        help="play source K on a playback device and announce it on the bus: its beacon, "
+        "looped (beacon mode), or its noise on the service's identification schedule",
     )
     add_config_argument(parser, required=True)
     parser.add_argument("--index", type=positive_int, required=True, metavar="K",
@@ -47,41 +59,92 @@ def device_argument(text: str | None) -> str | int | None:
 
 
 def handle(args: argparse.Namespace) -> int:
-    from service.beacons.files import beacon_period
-    from service.beacons.speaker import LoopPlayer, resolve_output_device
-    from service.bus import declare_liveliness, key_layout, open_session
-    from service.cli.cmd_base import stop_on_signals
+    from service.beacons.speaker import resolve_output_device
 
     setup_from_args(args)
     config = config_from_args(args)
     k, count = args.index, config.source_count()
-    if not config.beacons.enabled:
-        raise ConfigError(
-            f"{args.config}: [beacons] enabled is false: a speaker node plays beacons only; in "
-            "unknown-signal mode play each source's sound following the service's "
-            "identification schedule"
-        )
     if k > count:
         raise ConfigError(f"--index {k}: this configuration has {count} sources (1 .. {count})")
-    rate, beacons = config.source.sample_rate, config.beacons
     device = resolve_output_device(device_argument(args.device))
-    key = key_layout(config.bus).speaker_alive(k)
     # SIGTERM as Ctrl-C until the node is announced: it also ends the wait for a router that
     # is not up yet, and the player is closed on the way out (exit 130)
     signal.signal(signal.SIGTERM, signal.default_int_handler)
+    if config.beacons.enabled:
+        return _beacon(config, k, device)
+    return _scheduled(config, k, device)
+
+
+def _beacon(config: ServiceConfig, k: int, device: str) -> int:
+    """Loop source ``k``'s beacon on ``device`` until a signal."""
+    from service.beacons.files import beacon_period
+    from service.beacons.speaker import LoopPlayer
+
+    rate, beacons = config.source.sample_rate, config.beacons
     wake = threading.Event()  # a signal, or the stream ended by itself
     with LoopPlayer(beacon_period(config, k - 1), device, rate, wake.set) as player:
         print(f"speaker {k}: looping its beacon ({beacons.family.value}, period "
               f"{beacons.period_samples} samples = {beacons.period_samples / rate * 1e3:g} ms, "
               f"{beacons.level_dbfs:g} dBFS RMS) on {device!r}, output latency "
               f"{player.latency_s * 1e3:.0f} ms", flush=True)
-        with open_session(config.bus) as session, stop_on_signals(wake):
-            token = declare_liveliness(session, key)
-            print(f"speaker {k}: announced as {key}", flush=True)
-            wake.wait()
-            token.undeclare()
-        if not player.active:
-            raise SourceError(f"playback device {device!r} stopped playing by itself (the "
-                              "device went away)")
+        _announce(config, k, wake)
+        _check_playing(player, device)
     print(f"speaker {k}: stopped ({player.underflows} underflows)", flush=True)
     return 0
+
+
+def _scheduled(config: ServiceConfig, k: int, device: str) -> int:
+    """Play source ``k``'s noise on the service's schedules until a signal."""
+    from service.beacons.speaker import NOISE_LOOP_S, SchedulePlayer, noise_loop
+    from service.bus import open_session
+    from service.pipeline.schedule import IdentificationSchedule, ScheduleFollower
+
+    rate = config.source.sample_rate
+    wake = threading.Event()  # a signal, or the stream ended by itself
+    with SchedulePlayer(noise_loop(config, k), k, device, rate, wake.set) as player:
+        print(f"speaker {k}: unknown-signal mode: its noise ({NOISE_LOOP_S:g} s looped) on "
+              f"{device!r}, output latency {player.latency_s * 1e3:.0f} ms, silent until the "
+              "service publishes its identification schedule", flush=True)
+
+        def on_change(schedule: IdentificationSchedule | None) -> None:
+            player.follow(schedule)
+            if schedule is None:
+                print(f"speaker {k}: silent (the service withdrew its schedule or went away)",
+                      flush=True)
+                return
+            slots = [p + 1 for p, i in enumerate(schedule.order) if i == k]
+            solo = f"solo slot {slots[0]} of {len(schedule.order)}, then " if slots else ""
+            print(f"speaker {k}: following schedule {schedule.schedule_id}: {solo}all "
+                  f"together, {(schedule.start_ns - time.time_ns()) / 1e9:.2f} s from now",
+                  flush=True)
+
+        with open_session(config.bus) as session, ScheduleFollower(session, config.bus,
+                                                                    on_change) as follower:
+            follower.query()
+            _announce(config, k, wake, session)
+        _check_playing(player, device)
+    print(f"speaker {k}: stopped ({player.underflows} underflows)", flush=True)
+    return 0
+
+
+def _announce(config: ServiceConfig, k: int, wake: threading.Event,
+              session: zenoh.Session | None = None) -> None:
+    """Hold speaker ``k``'s liveliness token (on ``session``, else on a session opened here)
+    until ``wake`` is set (a signal, or the stream ended)."""
+    from service.bus import declare_liveliness, key_layout, open_session
+    from service.cli.cmd_base import stop_on_signals
+
+    key = key_layout(config.bus).speaker_alive(k)
+    opened = open_session(config.bus) if session is None else contextlib.nullcontext(session)
+    with opened as bus_session, stop_on_signals(wake):
+        token = declare_liveliness(bus_session, key)
+        print(f"speaker {k}: announced as {key}", flush=True)
+        wake.wait()
+        token.undeclare()
+
+
+def _check_playing(player: LoopPlayer, device: str) -> None:
+    """SourceError when the stream ended by itself (the device went away)."""
+    if not player.active:
+        raise SourceError(f"playback device {device!r} stopped playing by itself (the "
+                          "device went away)")

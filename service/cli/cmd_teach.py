@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from service.cli.common import (
     add_config_argument,
@@ -14,6 +17,10 @@ from service.cli.common import (
     setup_from_args,
 )
 from service.errors import ConfigError
+
+if TYPE_CHECKING:
+    from service.config import ServiceConfig
+    from service.sources import FrameSource
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -51,6 +58,22 @@ def _at_sim_home(config, pose: list[float]):  # -> ServiceConfig
     return config.model_copy(update={"source": source})
 
 
+@contextlib.contextmanager
+def _speaker_schedule(config: ServiceConfig, source: FrameSource) -> Iterator[FrameSource]:
+    """``source`` as teaching hears it: with ``identification.speakers = "bus"``, on a bus
+    session where the service is announced, from the start of the schedule it publishes for
+    the speaker nodes (``pipeline.schedule``)."""
+    from service.bus import open_session
+    from service.pipeline.schedule import scheduled_identification
+
+    if config.identification.speakers == "none":
+        yield source
+        return
+    with (open_session(config.bus) as session,
+          scheduled_identification(config, source, session, announce=True) as heard):
+        yield heard
+
+
 def handle(args: argparse.Namespace) -> int:
     from service.home import save_home
     from service.pipeline.build import teach
@@ -63,8 +86,8 @@ def handle(args: argparse.Namespace) -> int:
     if args.sim_home is not None:
         config = _at_sim_home(config, args.sim_home)
     check_output_file(args.out, "--out")  # before teaching, which takes seconds to minutes
-    with make_source(config.source) as source:
-        home = teach(config, source, args.seconds)
+    with make_source(config.source) as source, _speaker_schedule(config, source) as heard:
+        home = teach(config, heard, args.seconds)
     save_home(home, args.out)
     taus = ", ".join(
         f"{t * 1e6:.1f} +- {s * 1e6:.1f}"
