@@ -30,16 +30,17 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from types import TracebackType
-from typing import Self
+from typing import TYPE_CHECKING, Self
 
 import zenoh
 
 from service.bus import BusConfig, declare_liveliness, key_layout
-from service.config import ServiceConfig
 from service.errors import BusError, ConfigError, SourceError
 from service.messages import AudioBlock
-from service.pipeline.build import band_coded
-from service.sources import FrameSource, SourceStats
+
+if TYPE_CHECKING:  # a speaker node imports this module: not the service's heavy floors
+    from service.config import ServiceConfig
+    from service.sources import FrameSource, SourceStats
 
 log = logging.getLogger("aural_servo.schedule")
 
@@ -123,22 +124,23 @@ def monotonic_to_unix_ns() -> int:
 class SampleClock:
     """The capture's stream index <-> wall-clock UNIX time.
 
-    A block's last sample was captured ``latency_s`` before its delivery, plus however long
-    the block waited to be read: each block gives an upper bound of the wall time of stream
-    index 0, ``delivery - latency - (first_sample + n_frames) / rate``, and the smallest seen
-    (the block read the soonest) is the estimate. The source's clock is taken as exact
-    (a sound card 100 ppm off drifts 0.1 ms per second: negligible over a schedule).
+    A block's last sample was captured before its delivery, by however long the block
+    waited to be read: each block gives an upper bound of the wall time of stream index 0,
+    ``delivery - (first_sample + n_frames) / rate``, and the smallest seen (the block read the
+    soonest) is the estimate. PortAudio's input latency is not taken off: it is the size of
+    its buffer, while a callback hands each period on as soon as it is captured (taken off, it
+    put the slots 40 ms late on a PulseAudio source). The source's clock is taken as exact (a
+    sound card 100 ppm off drifts 0.1 ms per second: negligible over a schedule).
     """
 
-    def __init__(self, sample_rate: int, latency_s: float = 0.0) -> None:
+    def __init__(self, sample_rate: int) -> None:
         self.sample_rate = sample_rate
-        self.latency_ns = round(latency_s * 1e9)
         self.origin_ns: float | None = None  # UNIX time of stream index 0 [ns]
 
     def observe(self, block: AudioBlock, delivered_unix_ns: int) -> None:
         """Use ``block``, delivered at UNIX time ``delivered_unix_ns``."""
         end = block.first_sample + block.n_frames
-        origin = delivered_unix_ns - self.latency_ns - end * 1e9 / self.sample_rate
+        origin = delivered_unix_ns - end * 1e9 / self.sample_rate
         self.origin_ns = origin if self.origin_ns is None else min(self.origin_ns, origin)
 
     def sample_at(self, unix_ns: int) -> int:
@@ -157,7 +159,7 @@ class ScheduledStart:
         self.source = source
         self.sample_rate = source.sample_rate
         self.block_size = source.block_size
-        self.clock = SampleClock(source.sample_rate, getattr(source, "stream_latency_s", 0.0))
+        self.clock = SampleClock(source.sample_rate)
         self.start_ns = start_ns
         self.start_sample: int | None = None  # stream index of start_ns, once reached
         self._to_unix_ns = monotonic_to_unix_ns()
@@ -209,7 +211,7 @@ def wait_for_speakers(session: zenoh.Session, bus: BusConfig, count: int, timeou
     def on_token(sample: zenoh.Sample) -> None:
         with changed:
             key = str(sample.key_expr)
-            if sample.kind is zenoh.SampleKind.PUT:
+            if sample.kind == zenoh.SampleKind.PUT:
                 alive.add(key)
             else:
                 alive.discard(key)
@@ -291,7 +293,7 @@ class ScheduleFollower:
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         schedule = None
-        if sample.kind is zenoh.SampleKind.PUT:
+        if sample.kind == zenoh.SampleKind.PUT:
             try:
                 schedule = IdentificationSchedule.from_json(sample.payload.to_bytes())
             except BusError as exc:
@@ -300,7 +302,7 @@ class ScheduleFollower:
         self._set(schedule)
 
     def _on_service(self, sample: zenoh.Sample) -> None:
-        if sample.kind is zenoh.SampleKind.DELETE:
+        if sample.kind == zenoh.SampleKind.DELETE:
             self._set(None)
         else:
             self.query()
@@ -329,6 +331,8 @@ class ScheduleFollower:
 def solo_order(config: ServiceConfig) -> tuple[int, ...]:
     """The sources (1-based) that get a solo slot: all of them, in order, when an
     identification phase runs; none with band-coded sources or identities from the home."""
+    from service.pipeline.build import band_coded
+
     if band_coded(config) or config.identification.from_home:
         return ()
     return tuple(range(1, config.source_count() + 1))

@@ -1,8 +1,11 @@
 """``aural-servo speaker``: two speaker nodes (real processes) play into a real, real-time
 clocked playback device (a PulseAudio null sink, ../shared/NOTES.md), whose monitor is
-recorded: the sound is the written beacons, looped, also while their Zenoh router is away,
-and each node's liveliness token is on the loopback router while it plays (again once the
-router is back) and gone after SIGTERM."""
+recorded. Beacon mode: the sound is the written beacons, looped, also while their Zenoh router
+is away, and each node's liveliness token is on the loopback router while it plays (again once
+the router is back) and gone after SIGTERM. Unknown-signal mode: the monitor, captured as the
+service captures (``scheduled_identification`` on the live source), holds each node's noise in
+its solo slot of the schedule the service published and not in the other's, both in the joint
+part, nothing once the service's token is gone, and the next schedule is followed."""
 
 from __future__ import annotations
 
@@ -22,7 +25,13 @@ import pytest
 import soundfile
 import zenoh
 
+from service.beacons.speaker import noise_loop
 from service.bus import BusConfig, SessionMode, key_layout, open_session
+from service.config import ServiceConfig, load_config
+from service.messages import AudioBlock
+from service.pipeline.schedule import IdentificationSchedule, SampleClock, scheduled_identification
+from service.sources import FrameSource, make_source
+from service.sources.alsa import rescan_devices
 from tests.helpers.cli import aural, stop_daemon
 from tests.helpers.net import endpoint, free_port
 
@@ -51,7 +60,8 @@ def pulse(tmp_path: Path) -> Iterator[dict[str, str]]:
     clients (ALSA PCM ``speaker`` plays into the sink). Stopped after the test, by pid."""
     home = tmp_path / "home"
     home.mkdir()
-    (home / ".asoundrc").write_text('pcm.speaker { type pulse device "speakers" }\n')
+    (home / ".asoundrc").write_text('pcm.speaker { type pulse device "speakers" }\n'
+                                    'pcm.speakermonitor { type pulse device "speakers.monitor" }\n')
     socket = tmp_path / "native"
     (tmp_path / "pa.conf").write_text(
         "load-module module-null-sink sink_name=speakers rate=16000 channels=1 format=s16le\n"
@@ -186,10 +196,141 @@ def test_two_speaker_nodes_play_their_beacons_and_announce_themselves(
     np.testing.assert_array_equal(periods, np.broadcast_to(expected, periods.shape))
 
 
+SLOT_S, GAP_S, JOINT_S = 0.5, 0.15, 0.5  # the schedule's slots, their lead-in, the joint part [s]
+# the noise of a node is heard within this of where the schedule puts it [s]: the mapping's
+# error (its output latency compensated, the capture's estimated) is measured in milliseconds
+TIMING_TOLERANCE_S = 0.05
+PRESENT, ABSENT = 0.5, 0.2  # normalised correlation with a node's noise: heard / not heard
+SILENT_WITHIN_S = 0.6  # the nodes are silent this long after the service's token goes [s]
+
+
+def start_nodes(config: Path, env: dict[str, str], logs: list[Path]) -> list[subprocess.Popen]:
+    """One ``aural-servo speaker`` process per log, index 1, 2 ..., playing into ``speaker``."""
+    nodes = []
+    for k, log in enumerate(logs, start=1):
+        with log.open("wb") as out:
+            nodes.append(subprocess.Popen(
+                [sys.executable, "-m", "service", "speaker", "--config", str(config),
+                 "--index", str(k), "--device", "speaker"],
+                env=env, stdout=out, stderr=subprocess.STDOUT))
+    return nodes
+
+
+def read_seconds(source: FrameSource, seconds: float) -> npt.NDArray[np.float64]:
+    """(seconds * RATE,) channel 0 of ``source``'s next blocks, from its next sample on."""
+    wanted, pieces = round(seconds * RATE), []
+    while sum(map(len, pieces)) < wanted:
+        block = source.read()
+        assert block is not None
+        pieces.append(block.samples[:, 0].astype(np.float64))
+    return np.concatenate(pieces)[:wanted]
+
+
+def heard(captured: npt.NDArray[np.float64], loop: npt.NDArray[np.int16], a_s: float,
+          b_s: float) -> tuple[float, float]:
+    """(normalised correlation, delay [s]) of the node's noise ``loop`` in ``captured`` (schedule
+    samples from 0) over [a_s, b_s) [s of the schedule], at the best lag within
+    TIMING_TOLERANCE_S of the schedule's; delay > 0: heard later than scheduled."""
+    a, b, reach = round(a_s * RATE), round(b_s * RATE), round(TIMING_TOLERANCE_S * RATE)
+    x = captured[a:b]
+    ref = loop[np.arange(a - reach, b + reach) % loop.size].astype(np.float64)
+    corr = np.correlate(ref, x, mode="valid")  # (2 reach + 1,): lag j - reach
+    energy = np.convolve(ref ** 2, np.ones(x.size), mode="valid")
+    score = corr / np.sqrt(np.maximum(energy, 1e-30) * max(float(x @ x), 1e-30))
+    j = int(np.argmax(score))
+    return float(score[j]), (reach - j) / RATE
+
+
+def schedule_config(tmp_path: Path, port: int) -> tuple[Path, ServiceConfig]:
+    path = tmp_path / "schedule.toml"
+    path.write_text(
+        'n_sources = 2\n[source]\ntype = "alsa"\ndevice = "speakermonitor"\n'
+        f"[identification]\nseconds_per_source = {SLOT_S}\ngap_s = {GAP_S}\n"
+        f'speakers = "bus"\nspeakers_timeout_s = {START_S}\n'
+        f'[bus]\nconnect = ["{endpoint(port)}"]\nconnect_timeout_s = {START_S}\n'
+    )
+    return path, load_config(path)
+
+
+@needs_pulseaudio
+def test_speaker_nodes_play_the_schedule_the_service_publishes(
+        tmp_path: Path, pulse: dict[str, str], monkeypatch: pytest.MonkeyPatch) -> None:
+    port = free_port()
+    path, config = schedule_config(tmp_path, port)
+    loops = [noise_loop(config, k) for k in (1, 2)]
+    for name in ("HOME", "XDG_RUNTIME_DIR", "PULSE_SERVER"):  # this process captures too
+        monkeypatch.setenv(name, pulse[name])
+    rescan_devices()
+    router = BusConfig(mode=SessionMode.ROUTER, listen=(endpoint(port),), connect=())
+    logs = [tmp_path / f"speaker_{k}.log" for k in (1, 2)]
+    nodes = start_nodes(path, pulse, logs)
+    try:
+        with open_session(router) as session, make_source(config.source) as capture:
+            with scheduled_identification(config, capture, session, announce=True) as source:
+                first = read_seconds(source, 2 * SLOT_S + JOINT_S)
+            after = read_seconds(capture, SILENT_WITHIN_S + 0.4)  # the service gone
+            with scheduled_identification(config, capture, session, announce=True) as source:
+                again = read_seconds(source, SLOT_S)
+        for node in nodes:
+            stop_daemon(node)
+    finally:
+        for node in nodes:
+            stop_daemon(node)
+    out = [log.read_text() for log in logs]
+    for node, text in zip(nodes, out, strict=True):
+        assert node.returncode == 0, text
+        assert text.count("following schedule") == 2 and "silent (the service" in text, text
+
+    margin = TIMING_TOLERANCE_S
+    delays = []
+    for p, (mine, other) in enumerate([(0, 1), (1, 0)]):  # solo slot p: node p + 1 alone
+        a, b = p * SLOT_S + GAP_S + margin, (p + 1) * SLOT_S - margin
+        score, delay = heard(first, loops[mine], a, b)
+        assert score >= PRESENT, (p, score, out)
+        assert heard(first, loops[other], a, b)[0] <= ABSENT, p
+        delays.append(delay)
+        silent_gap = first[round((p * SLOT_S + margin) * RATE):
+                           round((p * SLOT_S + GAP_S - margin) * RATE)]
+        assert np.sqrt(np.mean(silent_gap ** 2)) < 1e-3, p  # the slot's lead-in is silent
+    joint = 2 * SLOT_S + margin, 2 * SLOT_S + JOINT_S - margin
+    for loop in loops:
+        score, delay = heard(first, loop, *joint)
+        assert score >= PRESENT / np.sqrt(2), score  # two equal noises: 1 / sqrt(2) each
+        delays.append(delay)
+    print(f"noise heard {', '.join(f'{d * 1e3:+.1f}' for d in delays)} ms after the schedule")
+    assert np.max(np.abs(after[round(SILENT_WITHIN_S * RATE):])) == 0.0  # the nodes are silent
+    score, _ = heard(again, loops[0], GAP_S + margin, SLOT_S - margin)  # the next schedule
+    assert score >= PRESENT and heard(again, loops[1], GAP_S + margin, SLOT_S - margin)[0] <= ABSENT
+
+
+def test_the_wall_clock_maps_onto_the_capture_sample_clock() -> None:
+    """Blocks delivered late (queued before being read) bound the mapping from one side: the
+    one read the soonest gives it to a sample, whatever the others' delays."""
+    rng = np.random.default_rng(3)
+    origin_ns = 1_767_000_000_000_000_000  # UNIX time of sample 0 [ns]
+    clock, first = SampleClock(RATE), 5000
+    for i in range(40):
+        n = int(rng.integers(160, 1024))
+        captured_ns = origin_ns + (first + n) * 1e9 / RATE  # its last sample
+        delay_s = 0.0 if i == 17 else float(rng.exponential(0.02))
+        block = AudioBlock(np.zeros((n, 2), np.float32), first, RATE, 0.0)
+        clock.observe(block, round(captured_ns + delay_s * 1e9))
+        first += n + (int(rng.integers(1, 500)) if i == 30 else 0)  # frames lost: a gap
+    for index in (0, 5000, 123_456, 10**8):
+        assert abs(clock.sample_at(round(origin_ns + index * 1e9 / RATE)) - index) <= 1
+
+
+def test_a_source_plays_its_solo_slot_after_the_gap_then_the_joint_part() -> None:
+    schedule = IdentificationSchedule.starting(10**18, 0.5, 0.1, (1, 2, 3))
+    assert IdentificationSchedule.from_json(schedule.to_json()) == schedule
+    assert schedule.joint_start_ns == 10**18 + 1_500_000_000
+    assert schedule.on_intervals(2, RATE) == ((9600, 16000), (24000, None))
+    assert IdentificationSchedule.starting(0, 0.5, 0.1, ()).on_intervals(2, RATE) == ((0, None),)
+
+
 @pytest.mark.parametrize(("toml", "argv", "message"), [
     ("[beacons]\nenabled = true\n", ["--index", "4"],
      "--index 4: this configuration has 3 sources (1 .. 3)"),
-    ("", ["--index", "1"], "[beacons] enabled is false: a speaker node plays beacons only"),
     ("[beacons]\nenabled = true\n", ["--index", "1", "--device", "no such device"],
      "playback device 'no such device': "),
 ])
