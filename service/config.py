@@ -410,6 +410,12 @@ def _check_consistency(config: ServiceConfig, origin: str) -> None:
             f"{max_delay * 1e6:.0f} us of a {config.microphones.spacing_m} m pair"
         )
     _check_audio_timeout(config, origin)
+    if config.identification.speakers == "bus" and source.type != "alsa":
+        where = blame(origin, ("identification", "speakers"), ("source", "type"))
+        raise ConfigError(
+            f"{where}: identification.speakers = 'bus' times the speaker nodes against a live "
+            f"capture (source.type = 'alsa'), not {source.type!r}"
+        )
     if isinstance(source, SimSourceConfig):
         if not math.isclose(source.mic_spacing, config.microphones.spacing_m):
             where = blame(origin, ("source", "mic_spacing"), ("microphones", "spacing_m"))

@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING, Self
 import zenoh
 
 from service.bus import BusConfig, declare_liveliness, key_layout
-from service.errors import BusError, ConfigError, SourceError
+from service.errors import BusError, SourceError
 from service.messages import AudioBlock
 
 if TYPE_CHECKING:  # a speaker node imports this module: not the service's heavy floors
@@ -347,7 +347,7 @@ def scheduled_identification(config: ServiceConfig, source: FrameSource,
     With ``identification.speakers = "bus"``: (the service's liveliness token declared when
     ``announce``, for a caller that has none) wait for the speaker nodes, publish a schedule
     starting ``SCHEDULE_LEAD_S`` from now and yield ``ScheduledStart`` of it; on exit the
-    schedule is withdrawn. Else ``source`` itself. ConfigError when the source is not live.
+    schedule is withdrawn. Else ``source`` itself.
     """
     ident = config.identification
     if ident.speakers == "none" or config.beacons.enabled:
@@ -356,9 +356,6 @@ def scheduled_identification(config: ServiceConfig, source: FrameSource,
                         "nodes loop their beacons without a schedule")
         yield source
         return
-    if config.source.type != "alsa":
-        raise ConfigError(f"identification.speakers = 'bus' needs a live capture "
-                          f"(source.type = 'alsa'), not {config.source.type!r}")
     token = declare_liveliness(session, key_layout(config.bus).service_alive) if announce else None
     publisher = SchedulePublisher(session, config.bus)
     try:

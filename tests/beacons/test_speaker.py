@@ -344,3 +344,32 @@ def test_a_mistake_is_one_line_and_exit_2(tmp_path: Path, capsys: pytest.Capture
     out, err = capsys.readouterr()
     assert out == "" and err.count("\n") == 1
     assert err.startswith("aural-servo speaker: error: ") and message in err
+
+
+def test_a_wait_for_missing_speakers_names_them_in_one_line() -> None:
+    from service.errors import BusError
+    from service.pipeline.schedule import wait_for_speakers
+
+    port = free_port()
+    router = BusConfig(mode=SessionMode.ROUTER, listen=(endpoint(port),), connect=())
+    with open_session(router) as session:
+        token = session.liveliness().declare_token(key_layout(router).speaker_alive(2))
+        with pytest.raises(BusError) as caught:
+            wait_for_speakers(session, router, 3, 0.3)
+        token.undeclare()
+    message = str(caught.value)
+    assert message.startswith("speakers 1, 3 of 3 did not announce themselves in 0.3 s")
+    assert "\n" not in message
+
+
+def test_speakers_on_the_bus_need_a_live_capture(tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    from service.cli import main
+
+    config = tmp_path / "teach.toml"
+    config.write_text('[identification]\nspeakers = "bus"\n')  # the simulated room
+    assert main(["teach", "--config", str(config), "--out", str(tmp_path / "home.json")]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1
+    assert "identification.speakers = 'bus' times the speaker nodes against a live capture " \
+           "(source.type = 'alsa'), not 'sim'" in err
