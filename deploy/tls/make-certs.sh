@@ -6,7 +6,7 @@
 # ROUTER_NAME: every DNS name or IP address that clients use to reach the router (they go into
 # the router certificate's subjectAltName; a client refuses a router whose certificate does not
 # name the address it dialled). Default: localhost 127.0.0.1.
-# Writes OUTDIR/ca.pem, ca.key and <role>.pem, <role>.key for router, service, base, observer;
+# Writes OUTDIR/ca.pem, ca.key and <role>.pem, <role>.key for router, service, base, speaker, observer;
 # the common names are those the access-control list of router-tls-acl.json5 knows.
 # Validity: DAYS (default 825) days. Keep ca.key offline once the certificates are made.
 set -eu
@@ -57,6 +57,7 @@ leaf() {
 leaf router aural-servo-router serverAuth "$san"
 leaf service aural-servo clientAuth
 leaf base aural-servo-base clientAuth
+leaf speaker aural-servo-speaker clientAuth
 leaf observer aural-servo-observer clientAuth
 chmod 0644 "$out"/*.pem
 echo "made $out/{ca,router,service,base,observer}.{pem,key}; router names: $san"

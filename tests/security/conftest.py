@@ -19,6 +19,7 @@ class Pki:
     router: Identity
     service: Identity
     base: Identity
+    speaker: Identity
     observer: Identity
     stranger: Identity  # signed by our CA, but a common name the ACL does not know
     rogue_ca: Authority
@@ -36,6 +37,7 @@ def pki(tmp_path_factory: pytest.TempPathFactory) -> Pki:
         router=make_identity(directory, "router", "aural-servo-router", ca),
         service=make_identity(directory, "service", "aural-servo", ca),
         base=make_identity(directory, "base", "aural-servo-base", ca),
+        speaker=make_identity(directory, "speaker", "aural-servo-speaker", ca),
         observer=make_identity(directory, "observer", "aural-servo-observer", ca),
         stranger=make_identity(directory, "stranger", "someone-else", ca),
         rogue_ca=rogue,

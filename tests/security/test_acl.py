@@ -1,18 +1,20 @@
 """The access-control list of the shipped router: who may publish what (real Zenoh on 127.0.0.1).
 
-Four clients with certificates from our CA connect to deploy/zenoh/router-tls-acl.json5: the
-service, the base, an observer and a stranger (a CN the ACL does not know). Each puts on every key
-of a table; a subscriber inside the router process records what the router let in.
+Five clients with certificates from our CA connect to deploy/zenoh/router-tls-acl.json5: the
+service, the base, a speaker node, an observer and a stranger (a CN the ACL does not know). Each
+puts on every key of a table; a subscriber inside the router process records what the router let
+in.
 
 Denied puts are shown absent by ordering where the sender has an allowed key: on one link, at one
 priority, Zenoh delivers in order, so once a later allowed put from the same client has arrived an
-earlier denied one can no longer come. Senders with no allowed key at all (observer, stranger)
-get a grace of ``GRACE`` seconds after a put of the service has arrived: loopback delivery takes
-~0.1 ms here (NOTES.md).
+earlier denied one can no longer come. Senders with no allowed key at all (speaker, observer,
+stranger) get a grace of ``GRACE`` seconds after a put of the service has arrived: loopback
+delivery takes ~0.1 ms here (NOTES.md).
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 
 import pytest
@@ -25,27 +27,29 @@ pytestmark = [pytest.mark.zenoh, pytest.mark.timeout(60)]
 
 GRACE = 0.3  # [s]
 
-CMD_VEL, STATUS, ODOM, POSE, BASE_STATE = (
+CMD_VEL, STATUS, ODOM, POSE, BASE_STATE, SCHEDULE = (
     "robot/cmd_vel",
     "robot/status",
     "robot/odom",
     "robot/pose",
     "robot/base/state",
+    "robot/identification/schedule",
 )
 OUTSIDE = ("robot/other", "robot/cmd_vel/extra", "robot", "elsewhere/cmd_vel")
 ALLOWED = {
-    "service": {CMD_VEL, STATUS},
+    "service": {CMD_VEL, STATUS, SCHEDULE},
     "base": {ODOM, POSE, BASE_STATE},
+    "speaker": set(),
     "observer": set(),
     "stranger": set(),
 }
-KEYS = (CMD_VEL, STATUS, ODOM, POSE, BASE_STATE, *OUTSIDE)
+KEYS = (CMD_VEL, STATUS, ODOM, POSE, BASE_STATE, SCHEDULE, *OUTSIDE)
 CLIENT_FILE = {"service": "service-tls-client.json5", "base": "base-tls-client.json5"}
 
 
 @pytest.fixture
 def network(pki) -> Iterator[tuple[Inbox, dict[str, zenoh.Session]]]:
-    """The router with a subscriber on ``**`` in its own session, and the four clients."""
+    """The router with a subscriber on ``**`` in its own session, and the five clients."""
     port = free_port()
     at_router = Inbox()
     with zenoh.open(router_config(pki.ca.cert, pki.router, port)) as router:
@@ -71,7 +75,7 @@ def _put_all(session: zenoh.Session, role: str) -> None:
 def test_router_lets_in_only_each_roles_own_keys(network) -> None:
     """The matrix role x key: exactly the ALLOWED puts reach the router, nothing else."""
     at_router, sessions = network
-    for role in ("observer", "stranger"):
+    for role in ("speaker", "observer", "stranger"):
         _put_all(sessions[role], role)
     for role in ("service", "base"):
         _put_all(sessions[role], role)
@@ -82,6 +86,7 @@ def test_router_lets_in_only_each_roles_own_keys(network) -> None:
         assert at_router.wait_for(sentinel), f"{sentinel} never arrived"
     # Observer and stranger have no key to flush their link with: the grace bounds the wait.
     assert not at_router.wait_for("stranger|robot/cmd_vel", GRACE)
+    assert not at_router.wait_for("speaker|robot/identification/schedule", GRACE)
     expected = {f"{role}|{key}" for role, keys in ALLOWED.items() for key in keys}
     expected |= {"service|end", "base|end"}
     assert at_router.payloads() == expected
@@ -123,6 +128,33 @@ def test_liveliness_tokens_follow_the_roles(network) -> None:
     assert seen.wait_for("robot/alive/adapter/sim"), "the base's liveliness token never arrived"
     for token in (stranger_token, service_token, base_token):
         token.undeclare()
+    token_watch.undeclare()
+
+
+def test_a_speaker_announces_itself_and_asks_the_service_for_its_schedule(network) -> None:
+    """The speaker node's token reaches a watcher; its query reaches the service's queryable
+    and the answer comes back; a stranger's query gets no answer."""
+    _, sessions = network
+    seen = Inbox()
+    token_watch = (
+        sessions["observer"]
+        .liveliness()
+        .declare_subscriber("robot/alive/**", lambda sample: seen(_Token(sample)), history=True)
+    )
+    token = sessions["speaker"].liveliness().declare_token("robot/alive/speaker/1")
+    assert seen.wait_for("robot/alive/speaker/1"), "the speaker's liveliness token never arrived"
+    queryable = sessions["service"].declare_queryable(
+        SCHEDULE, lambda query: query.reply(SCHEDULE, "the-schedule"))
+    answers = []
+    deadline = time.monotonic() + 5.0
+    while not answers and time.monotonic() < deadline:  # until the queryable is known
+        answers = [r.ok.payload.to_string() for r in sessions["speaker"].get(SCHEDULE, timeout=1.0)
+                   if r.ok is not None]
+    assert answers == ["the-schedule"]
+    stranger = [r for r in sessions["stranger"].get(SCHEDULE, timeout=GRACE) if r.ok is not None]
+    assert stranger == []
+    queryable.undeclare()
+    token.undeclare()
     token_watch.undeclare()
 
 
