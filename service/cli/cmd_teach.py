@@ -66,7 +66,7 @@ def _speaker_schedule(config: ServiceConfig, source: FrameSource) -> Iterator[Fr
     from service.bus import open_session
     from service.pipeline.schedule import scheduled_identification
 
-    if config.identification.speakers == "none":
+    if config.identification.speakers == "none" or config.beacons.enabled:
         yield source
         return
     with (open_session(config.bus) as session,

@@ -96,6 +96,7 @@ class IdentificationSchedule:
         return (*solo, (sample(self.joint_start_ns), None))
 
     def to_json(self) -> bytes:
+        """The payload published on ``schedule_key`` (JSON, schema ``SCHEMA``)."""
         return json.dumps({
             "schema": SCHEMA, "id": self.schedule_id, "start_unix_ns": self.start_ns,
             "slot_s": self.slot_s, "gap_s": self.gap_s, "order": list(self.order),
@@ -186,9 +187,11 @@ class ScheduledStart:
 
     @property
     def stats(self) -> SourceStats:
+        """The wrapped source's counters."""
         return self.source.stats
 
     def close(self) -> None:
+        """Close the wrapped source."""
         self.source.close()
 
     def __enter__(self) -> Self:
@@ -256,11 +259,13 @@ class SchedulePublisher:
             query.reply(self.key, current.to_json())
 
     def publish(self, schedule: IdentificationSchedule) -> None:
+        """Put ``schedule`` and answer queries with it from now on."""
         self.current = schedule
         self._session.put(self.key, schedule.to_json(), express=True,
                           encoding=zenoh.Encoding.APPLICATION_JSON)
 
     def close(self) -> None:
+        """Withdraw the current schedule (a DELETE on the key) and undeclare."""
         if self.current is not None:
             self._session.delete(self.key)
             self.current = None
@@ -317,6 +322,7 @@ class ScheduleFollower:
             self._on_change(schedule)
 
     def close(self) -> None:
+        """Undeclare the subscriptions."""
         self._schedules.undeclare()
         self._service.undeclare()
 
@@ -350,10 +356,7 @@ def scheduled_identification(config: ServiceConfig, source: FrameSource,
     schedule is withdrawn. Else ``source`` itself.
     """
     ident = config.identification
-    if ident.speakers == "none" or config.beacons.enabled:
-        if ident.speakers == "bus":
-            log.warning("identification.speakers = 'bus' is unused in beacon mode: the speaker "
-                        "nodes loop their beacons without a schedule")
+    if ident.speakers == "none" or config.beacons.enabled:  # beacons need no schedule
         yield source
         return
     token = declare_liveliness(session, key_layout(config.bus).service_alive) if announce else None
@@ -370,8 +373,8 @@ def scheduled_identification(config: ServiceConfig, source: FrameSource,
             ident.gap_s, solo_order(config))
         publisher.publish(schedule)
         log.info("identification schedule %s published on %s: starts in %g s, %d solo "
-                    "slots of %g s", schedule.schedule_id, publisher.key, SCHEDULE_LEAD_S,
-                    len(schedule.order), schedule.slot_s)
+                 "slots of %g s", schedule.schedule_id, publisher.key, SCHEDULE_LEAD_S,
+                 len(schedule.order), schedule.slot_s)
         yield ScheduledStart(source, schedule.start_ns)
     finally:
         publisher.close()
