@@ -151,7 +151,6 @@ class LoopPlayer:
         self.close()
 
 
-
 class SchedulePlayer(LoopPlayer):
     """Plays source ``index``'s ``loop`` when the schedule it follows says so, silence
     otherwise (no schedule: silence).
@@ -174,11 +173,6 @@ class SchedulePlayer(LoopPlayer):
         self._anchor = 0  # stream frame that sounds at the anchored schedule's start
         self._frames = 0  # stream frames filled so far
         super().__init__(loop, device, sample_rate, on_finished)
-
-    @property
-    def schedule(self) -> IdentificationSchedule | None:
-        plan = self._plan
-        return None if plan is None else plan[0]
 
     def follow(self, schedule: IdentificationSchedule | None) -> None:
         """Play ``schedule`` from now on (None: silence)."""

@@ -162,13 +162,13 @@ class ScheduledStart:
         self.block_size = source.block_size
         self.clock = SampleClock(source.sample_rate)
         self.start_ns = start_ns
-        self.start_sample: int | None = None  # stream index of start_ns, once reached
+        self._start_sample: int | None = None  # stream index of start_ns, once reached
         self._to_unix_ns = monotonic_to_unix_ns()
 
     def read(self) -> AudioBlock | None:
         """The next block, from the schedule's start sample on."""
         while (block := self.source.read()) is not None:
-            if self.start_sample is not None:
+            if self._start_sample is not None:
                 return block
             self.clock.observe(block, round(block.wall_time * 1e9) + self._to_unix_ns)
             start = self.clock.sample_at(self.start_ns)
@@ -180,8 +180,8 @@ class ScheduledStart:
                             "its start: the slots are heard that much early",
                             -cut / self.sample_rate * 1e3)
             cut = max(cut, 0)
-            self.start_sample = block.first_sample + cut
-            return AudioBlock(block.samples[cut:], self.start_sample, block.sample_rate,
+            self._start_sample = block.first_sample + cut
+            return AudioBlock(block.samples[cut:], self._start_sample, block.sample_rate,
                               block.wall_time)
         return None
 
