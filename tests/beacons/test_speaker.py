@@ -229,9 +229,9 @@ def read_seconds(source: FrameSource, seconds: float) -> npt.NDArray[np.float64]
 def heard(captured: npt.NDArray[np.float64], loop: npt.NDArray[np.int16], a_s: float,
           b_s: float) -> tuple[float, float]:
     """(normalised correlation, delay [s]) of the node's noise ``loop`` in ``captured`` (schedule
-    samples from 0) over [a_s, b_s) [s of the schedule], at the best lag within
+    samples from 0) over [a_s, b_s) [s of the schedule], at the best lag within twice
     TIMING_TOLERANCE_S of the schedule's; delay > 0: heard later than scheduled."""
-    a, b, reach = round(a_s * RATE), round(b_s * RATE), round(TIMING_TOLERANCE_S * RATE)
+    a, b, reach = round(a_s * RATE), round(b_s * RATE), round(2 * TIMING_TOLERANCE_S * RATE)
     x = captured[a:b]
     ref = loop[np.arange(a - reach, b + reach) % loop.size].astype(np.float64)
     corr = np.correlate(ref, x, mode="valid")  # (2 reach + 1,): lag j - reach
@@ -297,7 +297,9 @@ def test_speaker_nodes_play_the_schedule_the_service_publishes(
         score, delay = heard(first, loop, *joint)
         assert score >= PRESENT / np.sqrt(2), score  # two equal noises: 1 / sqrt(2) each
         delays.append(delay)
-    print(f"noise heard {', '.join(f'{d * 1e3:+.1f}' for d in delays)} ms after the schedule")
+    timing = f"noise heard {', '.join(f'{d * 1e3:+.1f}' for d in delays)} ms after the schedule"
+    print(timing)
+    assert max(map(abs, delays)) <= TIMING_TOLERANCE_S, timing
     assert np.max(np.abs(after[round(SILENT_WITHIN_S * RATE):])) == 0.0  # the nodes are silent
     score, _ = heard(again, loops[0], GAP_S + margin, SLOT_S - margin)  # the next schedule
     assert score >= PRESENT and heard(again, loops[1], GAP_S + margin, SLOT_S - margin)[0] <= ABSENT
