@@ -5,7 +5,8 @@ is away, and each node's liveliness token is on the loopback router while it pla
 the router is back) and gone after SIGTERM. Unknown-signal mode: the monitor, captured as the
 service captures (``scheduled_identification`` on the live source), holds each node's noise in
 its solo slot of the schedule the service published and not in the other's, both in the joint
-part, nothing once the service's token is gone, and the next schedule is followed."""
+part, nothing once the service's token is gone (its schedule still published), and a new
+service's schedule is followed."""
 
 from __future__ import annotations
 
@@ -26,7 +27,7 @@ import soundfile
 import zenoh
 
 from service.beacons.speaker import noise_loop
-from service.bus import BusConfig, SessionMode, key_layout, open_session
+from service.bus import BusConfig, SessionMode, declare_liveliness, key_layout, open_session
 from service.config import ServiceConfig, load_config
 from service.messages import AudioBlock
 from service.pipeline.schedule import IdentificationSchedule, SampleClock, scheduled_identification
@@ -266,9 +267,12 @@ def test_speaker_nodes_play_the_schedule_the_service_publishes(
     nodes = start_nodes(path, pulse, logs)
     try:
         with open_session(router) as session, make_source(config.source) as capture:
-            with scheduled_identification(config, capture, session, announce=True) as source:
+            service = declare_liveliness(session, key_layout(config.bus).service_alive)
+            with scheduled_identification(config, capture, session) as source:
                 first = read_seconds(source, 2 * SLOT_S + JOINT_S)
-            after = read_seconds(capture, SILENT_WITHIN_S + 0.4)  # the service gone
+                service.undeclare()  # the service is lost, its schedule not withdrawn
+                after = read_seconds(source, SILENT_WITHIN_S + 0.4)
+            # a new service: it announces itself and publishes its own schedule
             with scheduled_identification(config, capture, session, announce=True) as source:
                 again = read_seconds(source, SLOT_S)
         for node in nodes:
