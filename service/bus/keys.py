@@ -12,6 +12,7 @@ key                                      payload
 ``<ns>/alive/service``                   liveliness token of the service
 ``<ns>/alive/adapter/<name>``            liveliness token of each base adapter
 ``<ns>/alive/speaker/<k>``               liveliness token of the speaker node of source k
+``<ns>/identification/schedule``         JSON, ``aural_servo.identification_schedule``
 ======================================== ===================================================
 
 In rmw_zenoh mode ``odom`` and ``pose`` also take the rmw_zenoh form.
