@@ -410,7 +410,8 @@ def _check_consistency(config: ServiceConfig, origin: str) -> None:
             f"{max_delay * 1e6:.0f} us of a {config.microphones.spacing_m} m pair"
         )
     _check_audio_timeout(config, origin)
-    if config.identification.speakers == "bus" and source.type != "alsa":
+    bus_speakers = config.identification.speakers == "bus" and not config.beacons.enabled
+    if bus_speakers and source.type != "alsa":
         where = blame(origin, ("identification", "speakers"), ("source", "type"))
         raise ConfigError(
             f"{where}: identification.speakers = 'bus' times the speaker nodes against a live "
