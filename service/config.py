@@ -13,7 +13,7 @@ import os
 import re
 import tomllib
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 from pydantic_settings import (
@@ -219,6 +219,17 @@ class IdentificationConfig(BaseModel):
         description="skip the phase and use the identities stored in the home file (sources "
         "told apart by their spectral signatures only)",
     )
+    speakers: Literal["none", "bus"] = Field(
+        "none",
+        description="who starts the schedule: 'none' = the sources follow it on their own "
+        "from the first captured sample; 'bus' = a live capture waits for every speaker "
+        "node's liveliness token <ns>/alive/speaker/<k> (aural-servo speaker) and publishes "
+        "the schedule on <ns>/identification/schedule for them to play",
+    )
+    speakers_timeout_s: float = Field(
+        30.0, gt=0, le=3600,
+        description="speakers = 'bus': longest wait for all the speaker nodes [s]",
+    )
 
     @model_validator(mode="after")
     def _gap_inside_the_slot(self) -> IdentificationConfig:
@@ -399,6 +410,13 @@ def _check_consistency(config: ServiceConfig, origin: str) -> None:
             f"{max_delay * 1e6:.0f} us of a {config.microphones.spacing_m} m pair"
         )
     _check_audio_timeout(config, origin)
+    bus_speakers = config.identification.speakers == "bus" and not config.beacons.enabled
+    if bus_speakers and source.type != "alsa":
+        where = blame(origin, ("identification", "speakers"), ("source", "type"))
+        raise ConfigError(
+            f"{where}: identification.speakers = 'bus' times the speaker nodes against a live "
+            f"capture (source.type = 'alsa'), not {source.type!r}"
+        )
     if isinstance(source, SimSourceConfig):
         if not math.isclose(source.mic_spacing, config.microphones.spacing_m):
             where = blame(origin, ("source", "mic_spacing"), ("microphones", "spacing_m"))
