@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import contextvars
 import gc
 import importlib
 import logging
@@ -42,7 +43,11 @@ class OneLineArgumentParser(argparse.ArgumentParser):
         self.exit(EXIT_USER_ERROR, f"{self.prog}: error: {message}\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The command line's parser. With ``argv`` naming a command, only that command's module
+    is imported (a command's module imports what it needs: scipy, numba, zenoh — a second or
+    two), so that a mistyped option is refused at once; otherwise (no command, a typo) every
+    command is registered."""
     parser = OneLineArgumentParser(
         prog="aural-servo",
         description="Drive a robot base from sound alone, with two microphones.",
@@ -52,17 +57,47 @@ def build_parser() -> argparse.ArgumentParser:
         title="commands", dest="command", metavar="COMMAND", parser_class=OneLineArgumentParser
     )
     commands.required = True
-    package = importlib.import_module(__name__)
-    for info in sorted(pkgutil.iter_modules(package.__path__), key=lambda m: m.name):
-        if info.name.startswith("cmd_"):
-            importlib.import_module(f"{__name__}.{info.name}").register(commands)
+    words = tuple(sys.argv[1:] if argv is None else argv)
+    first = _first_positional(words)
+    token = _words_after_command.set(words[first + 1:] if first is not None else ())
+    try:
+        for name in named_modules(__name__, "cmd_", words):
+            importlib.import_module(f"{__name__}.{name}").register(commands)
+    finally:
+        _words_after_command.reset(token)
     return parser
+
+
+_words_after_command: contextvars.ContextVar[tuple[str, ...]] = contextvars.ContextVar(
+    "words_after_command", default=()
+)
+
+
+def _first_positional(words: Sequence[str]) -> int | None:
+    return next((i for i, word in enumerate(words) if not word.startswith("-")), None)
+
+
+def named_modules(package: str, prefix: str, words: Sequence[str]) -> list[str]:
+    """The modules ``<package>.<prefix><name>`` to register for a command line whose words
+    are ``words``: the one its first positional word names, or all of them when it names none
+    (no command, a typo: the parser then lists them all)."""
+    found = importlib.import_module(package).__path__
+    names = sorted(m.name for m in pkgutil.iter_modules(found) if m.name.startswith(prefix))
+    first = _first_positional(words)
+    named = f"{prefix}{words[first]}" if first is not None else None
+    return [named] if named in names else names
+
+
+def words_after_command() -> tuple[str, ...]:
+    """While a command's module registers its parser: the words of the command line after
+    the command's name (``bench`` registers only the benchmark they name)."""
+    return _words_after_command.get()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script; returns the process exit code."""
     try:
-        args = build_parser().parse_args(argv)
+        args = build_parser(argv).parse_args(argv)
     except KeyboardInterrupt:  # while the commands are imported (seconds on a busy machine)
         return _interrupted("aural-servo")
     command = " ".join(filter(None, ("aural-servo", args.command, getattr(args, "bench", None))))

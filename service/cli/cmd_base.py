@@ -5,11 +5,9 @@ from __future__ import annotations
 
 import argparse
 import math
-import signal
 import threading
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from pydantic import ValidationError
@@ -21,7 +19,12 @@ from service.bus.cli_args import add_bus_arguments, bus_config_from_args
 from service.bus.config import BusConfig
 from service.bus.keys import key_layout
 from service.bus.session import open_session, resolved_endpoints
-from service.cli.common import DefaultsHelpFormatter, bounded_by_duration, positive_float
+from service.cli.common import (
+    DefaultsHelpFormatter,
+    bounded_by_duration,
+    positive_float,
+    signals_set,
+)
 from service.errors import ConfigError
 from service.messages import Pose2D
 from service.scene import DEFAULT_SCENE
@@ -99,17 +102,6 @@ def _handle(args: argparse.Namespace) -> int:
     return main(run)
 
 
-@contextmanager
-def stop_on_signals(stop: threading.Event) -> Iterator[None]:
-    """Set ``stop`` on SIGINT and SIGTERM while inside the block."""
-    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-
-
 def _printer(every: float) -> Callable[[AdapterRunner], None]:
     next_time = [time.monotonic()]
 
@@ -150,7 +142,7 @@ def main(run: BaseRun) -> int:
     )
     with (
         open_session(bus) as session,  # Ctrl-C while waiting for the router: exit 130
-        stop_on_signals(stop),
+        signals_set(stop),
         AdapterRunner(session, bus, base, run.runner) as runner,
     ):
         print(

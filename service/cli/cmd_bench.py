@@ -4,15 +4,13 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import pkgutil
 
-import service.bench
+from service.cli import named_modules, words_after_command
 
 
 def register(commands: argparse._SubParsersAction) -> None:
     parser = commands.add_parser("bench", help="run a benchmark and print its figures")
     benches = parser.add_subparsers(title="benchmarks", dest="bench", metavar="NAME")
     benches.required = True
-    for info in sorted(pkgutil.iter_modules(service.bench.__path__), key=lambda m: m.name):
-        if info.name.startswith("bench_"):
-            importlib.import_module(f"service.bench.{info.name}").register(benches)
+    for name in named_modules("service.bench", "bench_", words_after_command()):
+        importlib.import_module(f"service.bench.{name}").register(benches)

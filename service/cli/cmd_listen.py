@@ -20,8 +20,7 @@ from service.bus.cli_args import add_bus_arguments, bus_config_from_args
 from service.bus.config import BusConfig, RosTransport, TwistType
 from service.bus.keys import key_layout
 from service.bus.session import open_session
-from service.cli.cmd_base import stop_on_signals
-from service.cli.common import bounded_by_duration, positive_float, positive_int
+from service.cli.common import bounded_by_duration, positive_float, positive_int, signals_set
 from service.errors import BusError, ConfigError
 from service.messages import Pose2D, Twist2D
 
@@ -153,7 +152,7 @@ def main(
     period_s = 0.0 if every_sample else 1.0 / MAX_LINES_PER_S
     next_line_at = 0.0
     printed = 0
-    with open_session(config) as session, stop_on_signals(stop):
+    with open_session(config) as session, signals_set(stop):
         subs = [session.declare_subscriber(k, on_data) for k in keys]
         alive = key_layout(config).alive_prefix + "/**"
         subs.append(session.liveliness().declare_subscriber(alive, on_alive, history=True))

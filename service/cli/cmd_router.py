@@ -11,8 +11,7 @@ from pydantic import ValidationError
 
 from service.bus.config import BusConfig, SessionMode
 from service.bus.session import open_session, resolved_endpoints
-from service.cli.cmd_base import stop_on_signals
-from service.cli.common import positive_float
+from service.cli.common import positive_float, signals_set
 from service.errors import ConfigError
 
 
@@ -60,7 +59,7 @@ def main(config: BusConfig, duration_s: float | None = None) -> int:
     """Hold a router session open until a signal or ``duration_s`` [s]."""
     stop = threading.Event()
     _, listen, connect = resolved_endpoints(config)
-    with stop_on_signals(stop), open_session(config) as session:
+    with signals_set(stop), open_session(config) as session:
         print(
             f"router {session.zid()} listening on {list(listen)}, connected to {list(connect)}",
             flush=True,

@@ -132,11 +132,11 @@ def _announce(config: ServiceConfig, k: int, wake: threading.Event,
     """Hold speaker ``k``'s liveliness token (on ``session``, else on a session opened here)
     until ``wake`` is set (a signal, or the stream ended)."""
     from service.bus import declare_liveliness, key_layout, open_session
-    from service.cli.cmd_base import stop_on_signals
+    from service.cli.common import signals_set
 
     key = key_layout(config.bus).speaker_alive(k)
     opened = open_session(config.bus) if session is None else contextlib.nullcontext(session)
-    with opened as bus_session, stop_on_signals(wake):
+    with opened as bus_session, signals_set(wake):
         token = declare_liveliness(bus_session, key)
         print(f"speaker {k}: announced as {key}", flush=True)
         wake.wait()

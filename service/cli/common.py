@@ -8,7 +8,8 @@ import os
 import signal
 import tempfile
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -207,3 +208,14 @@ def check_output_folder(path: Path, option: str) -> None:
         action = "write in" if existing == path else "create"
         reason = exc.strerror or exc
         raise ConfigError(f"{option} {path}: cannot {action} this folder ({reason})") from None
+
+
+@contextmanager
+def signals_set(stop: threading.Event) -> Iterator[None]:
+    """Set ``stop`` on SIGINT and SIGTERM while inside the block."""
+    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

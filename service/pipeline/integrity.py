@@ -42,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 from pydantic import BaseModel, ConfigDict, Field
-from scipy.stats import binom, chi2
+from scipy.special import bdtrc, chdtrc, chdtri
 
 from service.messages import TdoaTracks, TrackState
 
@@ -83,8 +83,8 @@ class IntegrityConfig(BaseModel):
         """Per-hop false-alarm probability of one track's innovation test for independent
         chi-square(1) NIS values: P(at least ``nis_count`` of ``window_hops`` exceed the
         gate) [1]."""
-        p = float(chi2.sf(self.nis_gate, 1))
-        return float(binom.sf(self.nis_count - 1, self.window_hops, p))
+        p = float(chdtrc(1, self.nis_gate))
+        return float(bdtrc(self.nis_count - 1, self.window_hops, p))
 
 
 @dataclass(frozen=True)
@@ -134,7 +134,7 @@ class IntegrityMonitor:
             [None] * n
         self._was_tracking = np.zeros(n, dtype=bool)
         self._suspect = np.zeros(n, dtype=bool)
-        self._gates = {k: float(chi2.isf(config.motion_false_alarm, k)) for k in range(1, n + 1)}
+        self._gates = {k: float(chdtri(k, config.motion_false_alarm)) for k in range(1, n + 1)}
         self._slip = np.array([config.slip_m_s, config.slip_m_s, config.slip_rad_s])
 
     def check(self, tracks: TdoaTracks, tau_rate: FloatArray | None,
