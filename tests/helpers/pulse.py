@@ -150,14 +150,15 @@ class RecordStreams(threading.Thread):
 class PipeFeeder(threading.Thread):
     """Writes the server's capture pipe in real time, as a microphone would be heard.
 
-    Silence until a client records (a record stream ``RecordStreams.settled`` for
-    ``settle_s``), so that the client's first frames are the first of ``render``: stream time
-    0 of the client is stream time 0 of the writer, give or take ~40 ms (measured: the server
-    posts what it reads at once, whatever the margin). Then ``render()`` -> (frames, 2) int16,
-    called again whenever the frames written are less than ``margin_s`` [s] ahead of the
-    wall clock (``time.monotonic``) since the start; between calls the thread sleeps. The
-    server reads the pipe as it clocks its source; it is opened read-write, so a write never
-    meets a closed pipe.
+    Nothing until a client records (a record stream ``RecordStreams.settled`` for
+    ``settle_s``): the pipe source waits for data rather than inventing any, so the client's
+    first frame is the first frame of ``render`` (measured: bit-exact, lag 0, at 16 and
+    48 kHz; frames written before the stream opens would reach it late, as a backlog). Then
+    ``render()`` -> (frames, 2) int16 is called whenever the frames written are less than
+    ``margin_s`` [s] ahead of the wall clock (``time.monotonic``) since the start; between
+    calls the thread sleeps. The writer is the clock: when it falls behind, the client's
+    callbacks wait (a capture watchdog sees a stall after its timeout). The pipe is opened
+    read-write, so a write never meets a closed pipe.
 
     started : time.monotonic() of stream time 0 (None before a client records).
     late : writes that found the clock past what was written (the render fell behind).
@@ -193,7 +194,7 @@ class PipeFeeder(threading.Thread):
                     self.started = now
                     continue
             else:
-                if self.frames < (now - self.started) * self.rate:
+                if 0 < self.frames < (now - self.started) * self.rate:
                     self.late += 1
                 while self.frames < (time.monotonic() - self.started + self.margin_s) * self.rate:
                     frames = self.render()

@@ -5,12 +5,16 @@ through PortAudio -> ALSA (pulse plugin) -> a PulseAudio server whose capture so
 The test is the room: a writer subscribes to the base's pose on the bus and renders the
 microphone signals for it with the product's room (``SimRoomSource``, the ``sim`` source, its
 mic pose set by the daemon's own ``follow_base_pose``), paced by the wall clock a little
-ahead of it; the server clocks them out. The room plays the solo slots of the service's
-identification schedule from the daemon's first frame (the feeder starts when its record
-stream opens). The home is taught offline from the same room at the home pose (``teach`` on
-the ``sim`` source): the live path delivers the rendered samples as they are, rounded to
-int16, and teaching through it would add its identification and teaching seconds, in real
-time, to a suite at its limit.
+ahead of it. The room plays the solo slots of the service's identification schedule from the
+daemon's first frame (the feeder starts when the daemon's record stream opens). Everything
+runs at 48 kHz, the rate of the rooms' campaigns, whose room, sources and schedule these are
+(at 16 kHz the tracker does not identify this scene's sources at RT60 150 ms).
+
+The home is taught offline, in the same room at the home pose, by the campaigns' teaching
+(``closed_loop.teach_home``): the live path delivers the rendered samples bit-exact (rounded
+to int16), so teaching through it would give the same home and add its identification and
+teaching seconds, in real time, to a suite at its limit; and ``aural-servo teach``'s
+pipeline refuses this home at RT60 300 ms (no source tracked reliably enough).
 
 RT60 150 ms: the daemon homes (within 5 cm and 2 deg). RT60 300 ms: it homes, or it ends
 held with a reason; either way the robot never ends farther from home than it started.
@@ -74,7 +78,7 @@ START = Pose2D(HOME.x - 0.3, HOME.y - 0.2, HOME.theta - 0.1)  # 0.36 m and 5.7 d
 N_SOURCES = 3
 IDENTIFICATION_S = N_SOURCES * ROOM_IDENTIFICATION_S
 TEACH_S = 2.0  # all sources together after identification, at the home [s]
-SERVO_LIMIT_S = 25.0  # homing time allowed after identification [s]
+SERVO_LIMIT_S = 15.0  # homing time allowed after identification [s]
 RECORDING_TIMEOUT_S = 60.0  # bound on the daemon's start, until it records [s]
 RIR_UPDATE_S = 0.2  # the writer's room recomputes its RIRs at most this often while moving
 HOMED_M, HOMED_DEG = 0.05, 2.0
