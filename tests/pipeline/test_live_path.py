@@ -42,7 +42,7 @@ from adapters.runner import AdapterRunner
 from adapters.sim_base import SimBase
 from service.bus import BusConfig, SessionMode, key_layout, open_session
 from service.bus.codec import decode_status
-from service.config import IdentificationConfig, ServiceConfig
+from service.config import IdentificationConfig, ServiceConfig, load_config
 from service.daemon import follow_base_pose
 from service.dsp.config import GccPhatConfig
 from service.experiments.options import DEFAULT_SAMPLE_RATE
@@ -161,6 +161,9 @@ def run_live(tmp_path: Path, pulse: PulseServer, rt60_s: float) -> LiveRun:
     port = free_port()
     (tmp_path / "live.toml").write_text(daemon_toml(port))
     config = service_config(room_config(rt60_s, START, seed=100))
+    live = load_config(tmp_path / "live.toml")  # the daemon's service is the one taught
+    for section in ("identification", "tdoa", "microphones", "control", "supervisor"):
+        assert getattr(live, section) == getattr(config, section), section
     room = SimRoomSource(config.source)
     statuses: list[dict] = []
 
