@@ -260,6 +260,15 @@ class ServiceConfig(_Sections):
         default_factory=BeaconsConfig, description="known coded signals instead of unknown ones"
     )
 
+    @model_validator(mode="after")
+    def _gcc_at_source_rate(self) -> ServiceConfig:
+        # the GCC defaults are for 16 kHz: a configuration built for another rate scales the
+        # window, hop and band it did not give (``gcc_at_rate``), as one read from a file does
+        gcc = gcc_at_rate(self.tdoa.gcc, self.source.sample_rate)
+        if gcc is not self.tdoa.gcc:
+            object.__setattr__(self, "tdoa", self.tdoa.model_copy(update={"gcc": gcc}))
+        return self
+
     def source_count(self) -> int:
         """Number of sources: ``n_sources`` or the simulated room's; ConfigError otherwise."""
         if self.n_sources is not None:

@@ -191,3 +191,25 @@ def test_gcc_defaults_follow_the_source_rate(tmp_path: Path) -> None:
     assert (gcc.frame_length, gcc.hop, gcc.band_hz) == (4096, 512, (50.0, 24000.0))
     path.write_text("n_sources = 3\n" + alsa.replace("48000", "16000"))
     assert load_config(path).tdoa.gcc == load_config().tdoa.gcc
+
+
+@pytest.mark.parametrize("gcc", ["", "[tdoa.gcc]\nframe_length = 4096\nhop = 1024\n"])
+def test_a_config_built_in_python_scales_the_gcc_as_one_read_from_a_file(
+    tmp_path: Path, gcc: str
+) -> None:
+    """The GCC defaults are for 16 kHz; at 48 kHz the window, hop and band a configuration did
+    not give follow the rate whether it was read from TOML or built in Python."""
+    from service.config import ServiceConfig
+    from service.dsp import GccPhatConfig
+    from service.sources import SimSourceConfig
+    from service.tracking import TdoaConfig
+
+    path = tmp_path / "c.toml"
+    path.write_text('[source]\ntype = "sim"\nsample_rate = 48000\n' + gcc)
+    given = {"frame_length": 4096, "hop": 1024} if gcc else {}
+    built = ServiceConfig(source=SimSourceConfig(sample_rate=48000),
+                          tdoa=TdoaConfig(gcc=GccPhatConfig(**given)))
+    assert built.tdoa.gcc == load_config(path).tdoa.gcc
+    window = (4096, 1024) if gcc else (6144, 1536)  # given, or 128 ms / 32 ms at 48 kHz
+    assert (built.tdoa.gcc.frame_length, built.tdoa.gcc.hop) == window
+    assert built.tdoa.gcc.band_hz[1] == 24000.0
