@@ -33,6 +33,12 @@ if TYPE_CHECKING:
 
     from service.beacons.speaker import LoopPlayer
     from service.config import ServiceConfig
+    from service.pipeline.schedule import IdentificationSchedule
+
+
+# a schedule starting more than SCHEDULE_LEAD_S plus this ahead of this machine's clock tells
+# that the clock is behind the service's [s] (a publication takes milliseconds to arrive)
+CLOCK_BEHIND_S = 0.1
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -97,7 +103,7 @@ def _scheduled(config: ServiceConfig, k: int, device: str) -> int:
     """Play source ``k``'s noise on the service's schedules until a signal."""
     from service.beacons.speaker import NOISE_LOOP_S, SchedulePlayer, noise_loop
     from service.bus import open_session
-    from service.pipeline.schedule import IdentificationSchedule, ScheduleFollower
+    from service.pipeline.schedule import ScheduleFollower
 
     rate = config.source.sample_rate
     wake = threading.Event()  # a signal, or the stream ended by itself
@@ -108,15 +114,7 @@ def _scheduled(config: ServiceConfig, k: int, device: str) -> int:
 
         def on_change(schedule: IdentificationSchedule | None) -> None:
             player.follow(schedule)
-            if schedule is None:
-                print(f"speaker {k}: silent (the service withdrew its schedule or went away)",
-                      flush=True)
-                return
-            slots = [p + 1 for p, i in enumerate(schedule.order) if i == k]
-            solo = f"solo slot {slots[0]} of {len(schedule.order)}, then " if slots else ""
-            print(f"speaker {k}: following schedule {schedule.schedule_id}: {solo}all "
-                  f"together, {(schedule.start_ns - time.time_ns()) / 1e9:.2f} s from now",
-                  flush=True)
+            print(schedule_lines(schedule, k, time.time_ns()), flush=True)
 
         with open_session(config.bus) as session, ScheduleFollower(session, config.bus,
                                                                     on_change) as follower:
@@ -125,6 +123,26 @@ def _scheduled(config: ServiceConfig, k: int, device: str) -> int:
         _check_playing(player, device)
     print(f"speaker {k}: stopped ({player.underflows} underflows)", flush=True)
     return 0
+
+
+def schedule_lines(schedule: IdentificationSchedule | None, k: int, now_ns: int) -> str:
+    """What speaker ``k`` says when it takes ``schedule`` (None: withdrawn) at UNIX time
+    ``now_ns`` [ns]: one line, and a second when the start is further ahead than the service
+    puts it (``SCHEDULE_LEAD_S``): this machine's clock is behind the service's."""
+    from service.pipeline.schedule import SCHEDULE_LEAD_S
+
+    if schedule is None:
+        return f"speaker {k}: silent (the service withdrew its schedule or went away)"
+    ahead_s = (schedule.start_ns - now_ns) / 1e9
+    slots = [p + 1 for p, i in enumerate(schedule.order) if i == k]
+    solo = f"solo slot {slots[0]} of {len(schedule.order)}, then " if slots else ""
+    line = (f"speaker {k}: following schedule {schedule.schedule_id}: {solo}all together, "
+            f"{ahead_s:.2f} s from now")
+    if ahead_s > SCHEDULE_LEAD_S + CLOCK_BEHIND_S:
+        line += (f"\nspeaker {k}: WARNING this machine's clock is at least "
+                 f"{ahead_s - SCHEDULE_LEAD_S:.1f} s behind the service's: it plays the "
+                 "schedule that much late (keep the machines' clocks in step, e.g. with NTP)")
+    return line
 
 
 def _announce(config: ServiceConfig, k: int, wake: threading.Event,

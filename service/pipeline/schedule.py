@@ -50,6 +50,11 @@ SCHEMA = "aural_servo.identification_schedule"
 # rest lets the capture's clock be measured on blocks read before the start
 SCHEDULE_LEAD_S = 1.0
 POLL_S = 0.1  # a wait for the speakers looks at its stop event this often [s]
+# the capture may reach a schedule's start this much late (or its slots' lead-in gap, if
+# longer) [s]: the end of each slot's identified half then spills into the next slot's silence
+# or settling, as the schedule's timing error does (tens of ms, tests/beacons/test_speaker.py)
+MAX_LATE_S = 0.05
+QUERY_TIMEOUT_S = 1.0  # longest wait for another service's answer to a query [s]
 
 
 def schedule_key(bus: BusConfig) -> str:
@@ -110,11 +115,28 @@ class IdentificationSchedule:
             data = json.loads(payload)
             if data["schema"] != SCHEMA:
                 raise ValueError(f"schema {data['schema']!r}")
-            return cls(str(data["id"]), int(data["start_unix_ns"]), float(data["slot_s"]),
-                       float(data["gap_s"]), tuple(int(k) for k in data["order"]),
-                       int(data["joint_start_unix_ns"]))
-        except (ValueError, KeyError, TypeError) as exc:
+            schedule = cls(str(data["id"]), int(data["start_unix_ns"]),
+                           float(data["slot_s"]), float(data["gap_s"]),
+                           tuple(int(k) for k in data["order"]),
+                           int(data["joint_start_unix_ns"]))
+            schedule.check()
+        except (ValueError, KeyError, TypeError, OverflowError) as exc:
             raise BusError(f"malformed identification schedule: {exc}") from None
+        return schedule
+
+    def check(self) -> None:
+        """ValueError (one line) unless the slots are finite, the gap inside them, the
+        sources 1-based and the joint part where the slots end."""
+        if not 0.0 < self.slot_s <= 3600.0:
+            raise ValueError(f"slot_s {self.slot_s!r} not in (0, 3600]")
+        if not 0.0 <= self.gap_s < self.slot_s:
+            raise ValueError(f"gap_s {self.gap_s!r} not in [0, slot_s)")
+        if any(k < 1 for k in self.order):
+            raise ValueError(f"order {list(self.order)}: sources are 1-based")
+        joint = self.start_ns + round(len(self.order) * self.slot_s * 1e9)
+        if abs(self.joint_start_ns - joint) > 1_000:
+            raise ValueError(f"joint_start_unix_ns {self.joint_start_ns} is not where the "
+                             f"slots end ({joint})")
 
 
 def monotonic_to_unix_ns() -> int:
@@ -154,14 +176,18 @@ class SampleClock:
 class ScheduledStart:
     """``source`` from the sample captured at the schedule's start on (a FrameSource): blocks
     before it are read (to measure the clock, ``SampleClock``) and dropped, the one holding it
-    is cut there."""
+    is cut there. A capture first read after the start (its reader was busy past the
+    schedule's lead) cannot place it: more than ``max_late_s`` [s] late is a SourceError,
+    less is taken from the first block read."""
 
-    def __init__(self, source: FrameSource, start_ns: int) -> None:
+    def __init__(self, source: FrameSource, start_ns: int, max_late_s: float = MAX_LATE_S
+                 ) -> None:
         self.source = source
         self.sample_rate = source.sample_rate
         self.block_size = source.block_size
         self.clock = SampleClock(source.sample_rate)
         self.start_ns = start_ns
+        self.max_late_s = max_late_s
         self._start_sample: int | None = None  # stream index of start_ns, once reached
         self._to_unix_ns = monotonic_to_unix_ns()
 
@@ -175,10 +201,11 @@ class ScheduledStart:
             if block.first_sample + block.n_frames <= start:
                 continue
             cut = start - block.first_sample
-            if cut < 0:
-                log.warning("the capture reached the identification schedule %.0f ms after "
-                            "its start: the slots are heard that much early",
-                            -cut / self.sample_rate * 1e3)
+            if -cut > self.max_late_s * self.sample_rate:
+                raise SourceError(
+                    f"the capture was first read {-cut / self.sample_rate * 1e3:.0f} ms after "
+                    f"the identification schedule's start (at most {self.max_late_s * 1e3:.0f} "
+                    "ms): its slots cannot be placed; the host was too busy, run again")
             cut = max(cut, 0)
             self._start_sample = block.first_sample + cut
             return AudioBlock(block.samples[cut:], self._start_sample, block.sample_rate,
@@ -231,9 +258,11 @@ def wait_for_speakers(session: zenoh.Session, bus: BusConfig, count: int, timeou
                 left = deadline - time.monotonic()
                 if left <= 0:
                     missing = sorted(k for key, k in wanted.items() if key not in alive)
+                    who = (f"speaker {missing[0]} of {count} did not announce itself"
+                           if len(missing) == 1 else f"speakers {', '.join(map(str, missing))} "
+                           f"of {count} did not announce themselves")
                     raise BusError(
-                        f"speakers {', '.join(map(str, missing))} of {count} did not announce "
-                        f"themselves in {timeout_s:g} s (liveliness "
+                        f"{who} in {timeout_s:g} s (liveliness "
                         f"{layout.alive_prefix}/speaker/<k>): start 'aural-servo speaker "
                         "--config C --index K' for each, on this bus"
                     )
@@ -257,6 +286,15 @@ class SchedulePublisher:
         current = self.current
         if current is not None:
             query.reply(self.key, current.to_json())
+
+    def check_alone(self, timeout_s: float = QUERY_TIMEOUT_S) -> None:
+        """BusError (one line) when another service answers for the key with its schedule:
+        the nodes would follow the latest of the two, and fall silent when either ends."""
+        for reply in self._session.get(self.key, timeout=timeout_s):
+            if reply.ok is not None:
+                raise BusError(
+                    f"another service's identification schedule is on {self.key}: one "
+                    "service per [bus] namespace can time the speaker nodes")
 
     def publish(self, schedule: IdentificationSchedule) -> None:
         """Put ``schedule`` and answer queries with it from now on."""
@@ -362,6 +400,7 @@ def scheduled_identification(config: ServiceConfig, source: FrameSource,
     token = declare_liveliness(session, key_layout(config.bus).service_alive) if announce else None
     publisher = SchedulePublisher(session, config.bus)
     try:
+        publisher.check_alone()
         count = config.source_count()
         log.warning("waiting for the %d speaker nodes on %s/speaker/<k>", count,
                     key_layout(config.bus).alive_prefix)
@@ -375,7 +414,7 @@ def scheduled_identification(config: ServiceConfig, source: FrameSource,
         log.info("identification schedule %s published on %s: starts in %g s, %d solo "
                  "slots of %g s", schedule.schedule_id, publisher.key, SCHEDULE_LEAD_S,
                  len(schedule.order), schedule.slot_s)
-        yield ScheduledStart(source, schedule.start_ns)
+        yield ScheduledStart(source, schedule.start_ns, max(MAX_LATE_S, ident.gap_s))
     finally:
         publisher.close()
         if token is not None:

@@ -362,10 +362,13 @@ def test_a_wait_for_missing_speakers_names_them_in_one_line() -> None:
         token = session.liveliness().declare_token(key_layout(router).speaker_alive(2))
         with pytest.raises(BusError) as caught:
             wait_for_speakers(session, router, 3, 0.3)
+        with pytest.raises(BusError) as one:
+            wait_for_speakers(session, router, 2, 0.3)
         token.undeclare()
     message = str(caught.value)
     assert message.startswith("speakers 1, 3 of 3 did not announce themselves in 0.3 s")
     assert "\n" not in message
+    assert str(one.value).startswith("speaker 1 of 2 did not announce itself in 0.3 s")
 
 
 def test_speakers_on_the_bus_need_a_live_capture(tmp_path: Path,
@@ -379,3 +382,103 @@ def test_speakers_on_the_bus_need_a_live_capture(tmp_path: Path,
     assert out == "" and err.count("\n") == 1
     assert "identification.speakers = 'bus' times the speaker nodes against a live capture " \
            "(source.type = 'alsa'), not 'sim'" in err
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    ({"slot_s": float("nan")}, "slot_s nan not in (0, 3600]"),
+    ({"slot_s": -0.5}, "slot_s -0.5 not in (0, 3600]"),
+    ({"gap_s": 0.5}, "gap_s 0.5 not in [0, slot_s)"),
+    ({"order": [1, 0]}, "order [1, 0]: sources are 1-based"),
+    ({"joint_start_unix_ns": 10**18}, "is not where the slots end"),
+    ({"start_unix_ns": float("inf")}, "malformed identification schedule: "),
+    ({"schema": "other"}, "schema 'other'"),
+])
+def test_a_malformed_schedule_is_one_line_and_not_played(change: dict[str, object],
+                                                          message: str) -> None:
+    import json
+
+    from service.errors import BusError
+
+    good = json.loads(IdentificationSchedule.starting(10**18, 0.5, 0.1, (1, 2)).to_json())
+    with pytest.raises(BusError) as caught:
+        IdentificationSchedule.from_json(json.dumps({**good, **change}).encode())
+    assert message in str(caught.value) and "\n" not in str(caught.value)
+
+
+def stereo_file(tmp_path: Path, seconds: float) -> FrameSource:
+    """A stereo WAV source of ``seconds`` [s] of noise at RATE, read as fast as asked."""
+    from service.sources import WavSourceConfig
+
+    path = tmp_path / "capture.wav"
+    noise = np.random.default_rng(5).normal(0.0, 0.1, (round(seconds * RATE), 2))
+    soundfile.write(path, noise, RATE, subtype="PCM_16")
+    return make_source(WavSourceConfig(path=path, sample_rate=RATE, realtime=False))
+
+
+def test_a_capture_first_read_after_the_schedule_start_is_one_error_line(tmp_path: Path) -> None:
+    """Read at once, a block's samples end when it is read: a start this long before the
+    first read is this late, less the block."""
+    from service.errors import SourceError
+    from service.pipeline.schedule import ScheduledStart
+
+    with stereo_file(tmp_path, 1.0) as capture:
+        block_s = capture.block_size / RATE
+        late = ScheduledStart(capture, time.time_ns() - round((block_s + 0.1) * 1e9), 0.5)
+        block = late.read()  # within the tolerance: from the first sample read
+        assert block is not None and block.first_sample == 0
+        assert block.n_frames == capture.block_size
+    with stereo_file(tmp_path, 1.0) as capture:
+        too_late = ScheduledStart(capture, time.time_ns() - round((block_s + 0.6) * 1e9), 0.5)
+        with pytest.raises(SourceError) as caught:
+            too_late.read()
+    message = str(caught.value)
+    assert "after the identification schedule's start (at most 500 ms)" in message
+    assert "\n" not in message
+
+
+def test_a_second_service_on_the_bus_is_refused() -> None:
+    from service.errors import BusError
+    from service.pipeline.schedule import SchedulePublisher
+
+    router = BusConfig(mode=SessionMode.ROUTER, listen=(endpoint(free_port()),), connect=())
+    with open_session(router) as session:
+        first = SchedulePublisher(session, router)
+        first.check_alone()  # no other service: answers nothing
+        first.publish(IdentificationSchedule.starting(time.time_ns(), 0.5, 0.1, (1, 2)))
+        second = SchedulePublisher(session, router)
+        with pytest.raises(BusError) as caught:
+            second.check_alone()
+        second.close()
+        first.close()
+    assert str(caught.value) == ("another service's identification schedule is on "
+                                 "robot/identification/schedule: one service per [bus] "
+                                 "namespace can time the speaker nodes")
+
+
+def test_a_speaker_whose_clock_is_behind_says_so() -> None:
+    from service.cli.cmd_speaker import schedule_lines
+
+    now = 10**18
+    schedule = IdentificationSchedule.starting(now + 10**9, 0.5, 0.1, (1, 2))
+    assert schedule_lines(schedule, 2, now) == (
+        f"speaker 2: following schedule {schedule.schedule_id}: solo slot 2 of 2, then all "
+        "together, 1.00 s from now")
+    behind = schedule_lines(schedule, 2, now - 3 * 10**9).splitlines()
+    assert behind[1] == ("speaker 2: WARNING this machine's clock is at least 3.0 s behind "
+                         "the service's: it plays the schedule that much late (keep the "
+                         "machines' clocks in step, e.g. with NTP)")
+    assert schedule_lines(None, 2, now).endswith("silent (the service withdrew its schedule "
+                                                 "or went away)")
+
+
+def test_teach_checks_the_layout_before_it_waits_for_the_speakers(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from service.cli import main
+
+    config = tmp_path / "teach.toml"  # 2 sources for a holonomic base; no router, no device
+    config.write_text('n_sources = 2\n[source]\ntype = "alsa"\ndevice = "no such device"\n'
+                      '[identification]\nspeakers = "bus"\n')
+    assert main(["teach", "--config", str(config), "--out", str(tmp_path / "home.json")]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1
+    assert "2 sources cannot home the base's 3 DOF" in err
