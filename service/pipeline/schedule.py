@@ -278,6 +278,7 @@ class SchedulePublisher:
 
     def __init__(self, session: zenoh.Session, bus: BusConfig) -> None:
         self.key = schedule_key(bus)
+        self._service_key = key_layout(bus).service_alive
         self._session = session
         self.current: IdentificationSchedule | None = None
         self._queryable = session.declare_queryable(self.key, self._answer)
@@ -288,8 +289,14 @@ class SchedulePublisher:
             query.reply(self.key, current.to_json())
 
     def check_alone(self, timeout_s: float = QUERY_TIMEOUT_S) -> None:
-        """BusError (one line) when another service answers for the key with its schedule:
-        the nodes would follow the latest of the two, and fall silent when either ends."""
+        """BusError (one line) when another service is on the bus (its liveliness token, or
+        its schedule answered for the key; before this one declares its token): the nodes
+        would follow the latest of the two schedules, and fall silent when either ends."""
+        for reply in self._session.liveliness().get(self._service_key, timeout=timeout_s):
+            if reply.ok is not None:
+                raise BusError(
+                    f"another service is alive on this bus ({self._service_key}): one "
+                    "service per [bus] namespace can time the speaker nodes")
         for reply in self._session.get(self.key, timeout=timeout_s):
             if reply.ok is not None:
                 raise BusError(
@@ -388,8 +395,9 @@ def scheduled_identification(config: ServiceConfig, source: FrameSource,
                              announce: bool = False) -> Iterator[FrameSource]:
     """``source`` as the service identifies from (a live capture, open).
 
-    With ``identification.speakers = "bus"``: (the service's liveliness token declared when
-    ``announce``, for a caller that has none) wait for the speaker nodes, publish a schedule
+    With ``identification.speakers = "bus"``: check that no other service is on the bus
+    (``SchedulePublisher.check_alone``: before the caller's own liveliness token, or the one
+    declared here when ``announce``), wait for the speaker nodes, publish a schedule
     starting ``SCHEDULE_LEAD_S`` from now and yield ``ScheduledStart`` of it; on exit the
     schedule is withdrawn. Else ``source`` itself.
     """
@@ -397,10 +405,12 @@ def scheduled_identification(config: ServiceConfig, source: FrameSource,
     if ident.speakers == "none" or config.beacons.enabled:  # beacons need no schedule
         yield source
         return
-    token = declare_liveliness(session, key_layout(config.bus).service_alive) if announce else None
     publisher = SchedulePublisher(session, config.bus)
+    token = None
     try:
         publisher.check_alone()
+        if announce:
+            token = declare_liveliness(session, key_layout(config.bus).service_alive)
         count = config.source_count()
         log.warning("waiting for the %d speaker nodes on %s/speaker/<k>", count,
                     key_layout(config.bus).alive_prefix)

@@ -267,8 +267,9 @@ def test_speaker_nodes_play_the_schedule_the_service_publishes(
     nodes = start_nodes(path, pulse, logs)
     try:
         with open_session(router) as session, make_source(config.source) as capture:
-            service = declare_liveliness(session, key_layout(config.bus).service_alive)
             with scheduled_identification(config, capture, session) as source:
+                # the daemon's token, declared once the schedule is out (check_alone)
+                service = declare_liveliness(session, key_layout(config.bus).service_alive)
                 first = read_seconds(source, 2 * SLOT_S + JOINT_S)
                 service.undeclare()  # the service is lost, its schedule not withdrawn
                 after = read_seconds(source, SILENT_WITHIN_S + 0.4)
@@ -450,9 +451,17 @@ def test_a_second_service_on_the_bus_is_refused() -> None:
             second.check_alone()
         second.close()
         first.close()
+        token = declare_liveliness(session, key_layout(router).service_alive)
+        third = SchedulePublisher(session, router)
+        with pytest.raises(BusError) as alive:
+            third.check_alone()  # no schedule yet, but a service is announced
+        third.close()
+        token.undeclare()
     assert str(caught.value) == ("another service's identification schedule is on "
                                  "robot/identification/schedule: one service per [bus] "
                                  "namespace can time the speaker nodes")
+    assert str(alive.value) == ("another service is alive on this bus (robot/alive/service): "
+                                "one service per [bus] namespace can time the speaker nodes")
 
 
 def test_a_speaker_whose_clock_is_behind_says_so() -> None:
