@@ -36,9 +36,10 @@ if TYPE_CHECKING:
     from service.pipeline.schedule import IdentificationSchedule
 
 
-# a schedule starting more than SCHEDULE_LEAD_S plus this ahead of this machine's clock tells
-# that the clock is behind the service's [s] (a publication takes milliseconds to arrive)
-CLOCK_BEHIND_S = 0.1
+# a schedule starting more than SCHEDULE_LEAD_S plus this ahead of this machine's clock (or,
+# just published, less than SCHEDULE_LEAD_S minus this) tells that the clocks disagree [s]: a
+# publication takes milliseconds to arrive
+CLOCK_SKEW_S = 0.1
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -112,9 +113,9 @@ def _scheduled(config: ServiceConfig, k: int, device: str) -> int:
               f"{device!r}, output latency {player.latency_s * 1e3:.0f} ms, silent until the "
               "service publishes its identification schedule", flush=True)
 
-        def on_change(schedule: IdentificationSchedule | None) -> None:
+        def on_change(schedule: IdentificationSchedule | None, published: bool) -> None:
             player.follow(schedule)
-            print(schedule_lines(schedule, k, time.time_ns()), flush=True)
+            print(schedule_lines(schedule, k, time.time_ns(), published), flush=True)
 
         with open_session(config.bus) as session, ScheduleFollower(session, config.bus,
                                                                     on_change) as follower:
@@ -125,10 +126,12 @@ def _scheduled(config: ServiceConfig, k: int, device: str) -> int:
     return 0
 
 
-def schedule_lines(schedule: IdentificationSchedule | None, k: int, now_ns: int) -> str:
+def schedule_lines(schedule: IdentificationSchedule | None, k: int, now_ns: int,
+                   published: bool = False) -> str:
     """What speaker ``k`` says when it takes ``schedule`` (None: withdrawn) at UNIX time
     ``now_ns`` [ns]: one line, and a second when the start is further ahead than the service
-    puts it (``SCHEDULE_LEAD_S``): this machine's clock is behind the service's."""
+    puts it (``SCHEDULE_LEAD_S``: this machine's clock is behind the service's) or, for one
+    just ``published`` (not a query's answer, which may be under way), nearer (ahead)."""
     from service.pipeline.schedule import SCHEDULE_LEAD_S
 
     if schedule is None:
@@ -138,10 +141,12 @@ def schedule_lines(schedule: IdentificationSchedule | None, k: int, now_ns: int)
     solo = f"solo slot {slots[0]} of {len(schedule.order)}, then " if slots else ""
     line = (f"speaker {k}: following schedule {schedule.schedule_id}: {solo}all together, "
             f"{ahead_s:.2f} s from now")
-    if ahead_s > SCHEDULE_LEAD_S + CLOCK_BEHIND_S:
-        line += (f"\nspeaker {k}: WARNING this machine's clock is at least "
-                 f"{ahead_s - SCHEDULE_LEAD_S:.1f} s behind the service's: it plays the "
-                 "schedule that much late (keep the machines' clocks in step, e.g. with NTP)")
+    skew_s = ahead_s - SCHEDULE_LEAD_S  # > 0: this clock is behind the service's
+    if skew_s > CLOCK_SKEW_S or (published and skew_s < -CLOCK_SKEW_S):
+        line += (f"\nspeaker {k}: WARNING this machine's clock is at least {abs(skew_s):.1f} s "
+                 f"{'behind' if skew_s > 0 else 'ahead of'} the service's: it plays the "
+                 f"schedule that much {'late' if skew_s > 0 else 'early'} (keep the machines' "
+                 "clocks in step, e.g. with NTP)")
     return line
 
 

@@ -318,13 +318,15 @@ class SchedulePublisher:
 
 
 class ScheduleFollower:
-    """A speaker node's view of the service's schedule: ``on_change(schedule)`` is called
-    (from Zenoh's threads) with each new schedule published or answered to a query, and with
-    None when it is withdrawn or the service's liveliness token disappears (the service is
-    gone: a schedule without it is never resumed)."""
+    """A speaker node's view of the service's schedule: ``on_change(schedule, published)`` is
+    called (from Zenoh's threads) with each new schedule published (``published`` True: it
+    left the service ``SCHEDULE_LEAD_S`` before its start, milliseconds ago) or answered to a
+    query (False: it may be under way), and with None (False) when it is withdrawn or the
+    service's liveliness token disappears (the service is gone: a schedule without it is
+    never resumed)."""
 
     def __init__(self, session: zenoh.Session, bus: BusConfig,
-                 on_change: Callable[[IdentificationSchedule | None], None]) -> None:
+                 on_change: Callable[[IdentificationSchedule | None, bool], None]) -> None:
         self.key = schedule_key(bus)
         self._session, self._on_change = session, on_change
         self._lock = threading.Lock()
@@ -339,9 +341,9 @@ class ScheduleFollower:
 
     def _on_reply(self, reply: zenoh.Reply) -> None:
         if reply.ok is not None:
-            self._on_sample(reply.ok)
+            self._on_sample(reply.ok, published=False)
 
-    def _on_sample(self, sample: zenoh.Sample) -> None:
+    def _on_sample(self, sample: zenoh.Sample, published: bool = True) -> None:
         schedule = None
         if sample.kind == zenoh.SampleKind.PUT:
             try:
@@ -349,22 +351,22 @@ class ScheduleFollower:
             except BusError as exc:
                 log.warning("%s: ignored", exc)
                 return
-        self._set(schedule)
+        self._set(schedule, published and schedule is not None)
 
     def _on_service(self, sample: zenoh.Sample) -> None:
         if sample.kind == zenoh.SampleKind.DELETE:
-            self._set(None)
+            self._set(None, False)
         else:
             self.query()
 
-    def _set(self, schedule: IdentificationSchedule | None) -> None:
+    def _set(self, schedule: IdentificationSchedule | None, published: bool) -> None:
         with self._lock:
             same = (schedule is None if self.current is None else
                     schedule is not None and schedule.schedule_id == self.current.schedule_id)
             if same:
                 return
             self.current = schedule
-            self._on_change(schedule)
+            self._on_change(schedule, published)
 
     def close(self) -> None:
         """Undeclare the subscriptions."""

@@ -464,7 +464,7 @@ def test_a_second_service_on_the_bus_is_refused() -> None:
                                 "one service per [bus] namespace can time the speaker nodes")
 
 
-def test_a_speaker_whose_clock_is_behind_says_so() -> None:
+def test_a_speaker_whose_clock_disagrees_says_so() -> None:
     from service.cli.cmd_speaker import schedule_lines
 
     now = 10**18
@@ -476,6 +476,13 @@ def test_a_speaker_whose_clock_is_behind_says_so() -> None:
     assert behind[1] == ("speaker 2: WARNING this machine's clock is at least 3.0 s behind "
                          "the service's: it plays the schedule that much late (keep the "
                          "machines' clocks in step, e.g. with NTP)")
+    ahead = schedule_lines(schedule, 2, now + 2 * 10**9, published=True).splitlines()
+    assert ahead[1] == ("speaker 2: WARNING this machine's clock is at least 2.0 s ahead of "
+                        "the service's: it plays the schedule that much early (keep the "
+                        "machines' clocks in step, e.g. with NTP)")
+    # a query's answer may be under way: no warning; nor for one just published on time
+    assert len(schedule_lines(schedule, 2, now + 2 * 10**9).splitlines()) == 1
+    assert len(schedule_lines(schedule, 2, now + 5 * 10**7, published=True).splitlines()) == 1
     assert schedule_lines(None, 2, now).endswith("silent (the service withdrew its schedule "
                                                  "or went away)")
 
