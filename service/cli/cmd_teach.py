@@ -58,20 +58,15 @@ def _at_sim_home(config, pose: list[float]):  # -> ServiceConfig
     return config.model_copy(update={"source": source})
 
 
-def _on_the_bus(config: ServiceConfig) -> bool:
-    """True when the speaker nodes play the identification schedule teaching publishes."""
-    return config.identification.speakers == "bus" and not config.beacons.enabled
-
-
 @contextlib.contextmanager
 def _speaker_schedule(config: ServiceConfig, source: FrameSource) -> Iterator[FrameSource]:
     """``source`` as teaching hears it: with ``identification.speakers = "bus"``, on a bus
     session where the service is announced, from the start of the schedule it publishes for
     the speaker nodes (``pipeline.schedule``)."""
     from service.bus import open_session
-    from service.pipeline.schedule import scheduled_identification
+    from service.pipeline.schedule import scheduled_identification, speakers_on_the_bus
 
-    if not _on_the_bus(config):
+    if not speakers_on_the_bus(config):
         yield source
         return
     with (open_session(config.bus) as session,
@@ -82,6 +77,7 @@ def _speaker_schedule(config: ServiceConfig, source: FrameSource) -> Iterator[Fr
 def handle(args: argparse.Namespace) -> int:
     from service.home import save_home
     from service.pipeline.build import _check_enough_sources, build_tracker, teach
+    from service.pipeline.schedule import speakers_on_the_bus
     from service.sources import make_source
 
     setup_from_args(args)
@@ -91,7 +87,7 @@ def handle(args: argparse.Namespace) -> int:
     if args.sim_home is not None:
         config = _at_sim_home(config, args.sim_home)
     check_output_file(args.out, "--out")  # before teaching, which takes seconds to minutes
-    if _on_the_bus(config):
+    if speakers_on_the_bus(config):
         # teach() builds its tracker before it reads: built here first (the layout checked,
         # the per-hop code compiled or loaded: seconds), teaching reads as soon as the
         # schedule is out, long before its start (pipeline.schedule.SCHEDULE_LEAD_S)

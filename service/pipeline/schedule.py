@@ -381,6 +381,12 @@ class ScheduleFollower:
         self.close()
 
 
+def speakers_on_the_bus(config: ServiceConfig) -> bool:
+    """True when the speaker nodes play the identification schedule the service publishes:
+    ``identification.speakers = "bus"`` in unknown-signal mode (beacons need no schedule)."""
+    return config.identification.speakers == "bus" and not config.beacons.enabled
+
+
 def solo_order(config: ServiceConfig) -> tuple[int, ...]:
     """The sources (1-based) that get a solo slot: all of them, in order, when an
     identification phase runs; none with band-coded sources or identities from the home."""
@@ -404,7 +410,7 @@ def scheduled_identification(config: ServiceConfig, source: FrameSource,
     schedule is withdrawn. Else ``source`` itself.
     """
     ident = config.identification
-    if ident.speakers == "none" or config.beacons.enabled:  # beacons need no schedule
+    if not speakers_on_the_bus(config):
         yield source
         return
     publisher = SchedulePublisher(session, config.bus)
