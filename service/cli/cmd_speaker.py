@@ -33,6 +33,13 @@ if TYPE_CHECKING:
 
     from service.beacons.speaker import LoopPlayer
     from service.config import ServiceConfig
+    from service.pipeline.schedule import IdentificationSchedule
+
+
+# a schedule starting more than SCHEDULE_LEAD_S plus this ahead of this machine's clock (or,
+# just published, less than SCHEDULE_LEAD_S minus this) tells that the clocks disagree [s]: a
+# publication takes milliseconds to arrive
+CLOCK_SKEW_S = 0.1
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -97,7 +104,7 @@ def _scheduled(config: ServiceConfig, k: int, device: str) -> int:
     """Play source ``k``'s noise on the service's schedules until a signal."""
     from service.beacons.speaker import NOISE_LOOP_S, SchedulePlayer, noise_loop
     from service.bus import open_session
-    from service.pipeline.schedule import IdentificationSchedule, ScheduleFollower
+    from service.pipeline.schedule import ScheduleFollower
 
     rate = config.source.sample_rate
     wake = threading.Event()  # a signal, or the stream ended by itself
@@ -106,17 +113,9 @@ def _scheduled(config: ServiceConfig, k: int, device: str) -> int:
               f"{device!r}, output latency {player.latency_s * 1e3:.0f} ms, silent until the "
               "service publishes its identification schedule", flush=True)
 
-        def on_change(schedule: IdentificationSchedule | None) -> None:
+        def on_change(schedule: IdentificationSchedule | None, published: bool) -> None:
             player.follow(schedule)
-            if schedule is None:
-                print(f"speaker {k}: silent (the service withdrew its schedule or went away)",
-                      flush=True)
-                return
-            slots = [p + 1 for p, i in enumerate(schedule.order) if i == k]
-            solo = f"solo slot {slots[0]} of {len(schedule.order)}, then " if slots else ""
-            print(f"speaker {k}: following schedule {schedule.schedule_id}: {solo}all "
-                  f"together, {(schedule.start_ns - time.time_ns()) / 1e9:.2f} s from now",
-                  flush=True)
+            print(schedule_lines(schedule, k, time.time_ns(), published), flush=True)
 
         with open_session(config.bus) as session, ScheduleFollower(session, config.bus,
                                                                     on_change) as follower:
@@ -125,6 +124,30 @@ def _scheduled(config: ServiceConfig, k: int, device: str) -> int:
         _check_playing(player, device)
     print(f"speaker {k}: stopped ({player.underflows} underflows)", flush=True)
     return 0
+
+
+def schedule_lines(schedule: IdentificationSchedule | None, k: int, now_ns: int,
+                   published: bool = False) -> str:
+    """What speaker ``k`` says when it takes ``schedule`` (None: withdrawn) at UNIX time
+    ``now_ns`` [ns]: one line, and a second when the start is further ahead than the service
+    puts it (``SCHEDULE_LEAD_S``: this machine's clock is behind the service's) or, for one
+    just ``published`` (not a query's answer, which may be under way), nearer (ahead)."""
+    from service.pipeline.schedule import SCHEDULE_LEAD_S
+
+    if schedule is None:
+        return f"speaker {k}: silent (the service withdrew its schedule or went away)"
+    ahead_s = (schedule.start_ns - now_ns) / 1e9
+    slots = [p + 1 for p, i in enumerate(schedule.order) if i == k]
+    solo = f"solo slot {slots[0]} of {len(schedule.order)}, then " if slots else ""
+    line = (f"speaker {k}: following schedule {schedule.schedule_id}: {solo}all together, "
+            f"{ahead_s:.2f} s from now")
+    skew_s = ahead_s - SCHEDULE_LEAD_S  # > 0: this clock is behind the service's
+    if skew_s > CLOCK_SKEW_S or (published and skew_s < -CLOCK_SKEW_S):
+        line += (f"\nspeaker {k}: WARNING this machine's clock is at least {abs(skew_s):.1f} s "
+                 f"{'behind' if skew_s > 0 else 'ahead of'} the service's: it plays the "
+                 f"schedule that much {'late' if skew_s > 0 else 'early'} (keep the machines' "
+                 "clocks in step, e.g. with NTP)")
+    return line
 
 
 def _announce(config: ServiceConfig, k: int, wake: threading.Event,
