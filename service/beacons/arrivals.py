@@ -129,10 +129,66 @@ def _first_pair(e1: FloatArray, e2: FloatArray, search_back: int, noise_len: int
 
 
 @numba.njit(cache=True, nogil=True)
+def _gate_peak(e: FloatArray, centre: float, gate: int) -> int:
+    """Highest local maximum of ``e`` within ``gate`` samples of circular position
+    ``centre``, or -1."""
+    n = e.size
+    best, top = -1, -1.0
+    middle = math.floor(centre + 0.5)
+    for k in range(-gate, gate + 1):
+        i = (middle + k) % n
+        if e[i] > top and _is_peak(e, i, 0.0):
+            best, top = i, e[i]
+    return best
+
+
+@numba.njit(cache=True, nogil=True)
+def _fine_tau(h1: ComplexArray, h2: ComplexArray, e1: FloatArray, e2: FloatArray, j1: int,
+              j2: int, carrier: float) -> float:
+    """t2 - t1 [samples] of arrivals j1, j2: the carrier phases' difference, its period
+    picked by the envelopes' parabolic peaks."""
+    n = e1.size
+    coarse = _wrap(j2 + _parabola(e2, j2) - j1 - _parabola(e1, j1), float(n))
+    a, b = h1[j1], h2[j2]
+    dphi = math.atan2(b.imag * a.real - b.real * a.imag, b.real * a.real + b.imag * a.imag)
+    fine = _wrap(float(j2 - j1), float(n)) - dphi * carrier / (2.0 * math.pi)
+    return fine + carrier * math.floor((coarse - fine) / carrier + 0.5)
+
+
+@numba.njit(cache=True, nogil=True)
+def _gated_pair(e1: FloatArray, e2: FloatArray, lag1: float, lag2: float, gate: int,
+                gate_snr: float, search_back: int, noise_len: int, max_lag: int,
+                scratch: FloatArray) -> tuple[int, int, float, float]:
+    """(g1, g2, noise1, noise2): the strongest arrival within ``gate`` of each microphone's
+    predicted lag, g1 = -1 unless both are ``gate_snr`` over their floors (measured as in
+    ``_first_pair``, before the arrival) and within ``max_lag`` of each other."""
+    g1, g2 = _gate_peak(e1, lag1, gate), _gate_peak(e2, lag2, gate)
+    if g1 < 0 or g2 < 0 or abs(_wrap(float(g2 - g1), float(e1.size))) > max_lag:
+        return -1, -1, 0.0, 0.0
+    noise1 = _noise_floor(e1, g1 - search_back, noise_len, scratch)
+    noise2 = _noise_floor(e2, g2 - search_back, noise_len, scratch)
+    if not (noise1 > 0.0 and noise2 > 0.0 and e1[g1] >= gate_snr * noise1
+            and e2[g2] >= gate_snr * noise2):
+        return -1, -1, noise1, noise2
+    return g1, g2, noise1, noise2
+
+
+@numba.njit(cache=True, nogil=True)
+def _confirmed(now1: FloatArray, now2: FloatArray, j1: int, j2: int, ratio: float,
+               search_back: int, noise_len: int, scratch: FloatArray) -> bool:
+    """Whether this hop's powers ``now1``, ``now2`` have arrivals j1, j2 ``ratio`` over their
+    floors too (an average remembers a source that stopped)."""
+    floor1 = _noise_floor(now1, j1 - search_back, noise_len, scratch)
+    floor2 = _noise_floor(now2, j2 - search_back, noise_len, scratch)
+    return floor1 > 0.0 and floor2 > 0.0 and now1[j1] >= ratio * floor1 and \
+        now2[j2] >= ratio * floor2
+
+
+@numba.njit(cache=True, nogil=True)
 def pair_arrivals(h: ComplexArray, search_back: int, noise_len: int, first_snr: float,
                   relative: float, detect_snr: float, max_lag: int, f_c: float,
-                  power: FloatArray, tau: FloatArray, snr: FloatArray,
-                  status: npt.NDArray[np.int64]) -> None:
+                  power: FloatArray, lags: FloatArray, gate: int, gate_snr: float,
+                  tau: FloatArray, snr: FloatArray, status: npt.NDArray[np.int64]) -> None:
     """For each code k, the TDOA of its direct path between the two microphones.
 
     h : (2, n_codes, period) complex64 analytic impulse responses, microphone-major: their
@@ -140,8 +196,14 @@ def pair_arrivals(h: ComplexArray, search_back: int, noise_len: int, first_snr: 
     power : (2, n_codes, period) float64, the power in which the arrivals are detected (|h|^2,
         or its average over hops, ``average_power``); an arrival found in an average must be
         first_snr over this hop's floor too.
-    search_back, noise_len, max_lag : [samples]; first_snr, relative, detect_snr : power
-        ratios; f_c : the kernel's centroid frequency [cycles per sample].
+    lags : (2, n_codes) [samples] each code's direct path predicted from its track, NaN
+        without one; in: the prediction, out: the arrivals taken (sub-sample), NaN if none.
+        Within ``gate`` samples of a prediction an arrival ``gate_snr`` over the floor on
+        both microphones is the direct path when the search from the strongest arrival finds
+        none or only a later one (the direct path faded under its threshold, a reflection
+        did not); an earlier one found wins (the track had locked on a reflection).
+    search_back, noise_len, max_lag, gate : [samples]; first_snr, relative, detect_snr,
+        gate_snr : power ratios; f_c : the kernel's centroid frequency [cycles per sample].
     Outputs (n_codes,): tau [samples], t2 - t1 (positive when the source is nearer
     microphone 1); snr, the weaker microphone's first-path power over its noise floor [1];
     status, NOT_HEARD | HEARD | INCONSISTENT.
@@ -155,26 +217,31 @@ def pair_arrivals(h: ComplexArray, search_back: int, noise_len: int, first_snr: 
         j1, j2, noise1, noise2 = _first_pair(e1, e2, search_back, noise_len, first_snr,
                                              relative, detect_snr, max_lag, scratch)
         tau[k], snr[k], status[k] = 0.0, 0.0, NOT_HEARD
-        if j1 < 0:
-            continue
-        if j2 < 0:
-            status[k] = INCONSISTENT
-            continue
         _power(h[0, k], now1)
         _power(h[1, k], now2)
-        floor1 = _noise_floor(now1, j1 - search_back, noise_len, scratch)
-        floor2 = _noise_floor(now2, j2 - search_back, noise_len, scratch)
-        if not (floor1 > 0.0 and floor2 > 0.0 and now1[j1] >= first_snr * floor1
-                and now2[j2] >= first_snr * floor2):
-            continue  # in the average only: this hop does not hear it (it stopped)
-        coarse = _wrap(j2 + _parabola(e2, j2) - j1 - _parabola(e1, j1), float(n))
-        a, b = h[0, k, j1], h[1, k, j2]
-        dphi = math.atan2(b.imag * a.real - b.real * a.imag, b.real * a.real + b.imag * a.imag)
-        fine = _wrap(float(j2 - j1), float(n)) - dphi * carrier / (2.0 * math.pi)
-        fine += carrier * math.floor((coarse - fine) / carrier + 0.5)
+        if j1 >= 0 and j2 >= 0:
+            if not _confirmed(now1, now2, j1, j2, first_snr, search_back, noise_len, scratch):
+                j1 = -1  # in the average only: this hop does not hear it (it stopped)
+        elif j1 >= 0:
+            status[k] = INCONSISTENT
+        if not math.isnan(lags[0, k]):
+            g1, g2, gnoise1, gnoise2 = _gated_pair(e1, e2, lags[0, k], lags[1, k], gate,
+                                                   gate_snr, search_back, noise_len,
+                                                   max_lag, scratch)
+            if g1 >= 0 and (j1 < 0 or j2 < 0 or _wrap(float(j1 - g1), float(n)) > gate) \
+                    and _confirmed(now1, now2, g1, g2, gate_snr, search_back, noise_len,
+                                   scratch):
+                j1, j2, noise1, noise2 = g1, g2, gnoise1, gnoise2
+        lags[0, k], lags[1, k] = np.nan, np.nan
+        if j1 < 0 or j2 < 0:
+            continue
+        fine = _fine_tau(h[0, k], h[1, k], e1, e2, j1, j2, carrier)
         tau[k] = fine
         snr[k] = min(e1[j1] / noise1, e2[j2] / noise2)
         status[k] = HEARD if abs(fine) <= max_lag else INCONSISTENT
+        if status[k] == HEARD:
+            lags[0, k] = j1 + _parabola(e1, j1)
+            lags[1, k] = j2 + _parabola(e2, j2)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -217,8 +284,8 @@ def warm_up() -> None:
     h[:, 0, 10] = 1.0
     power = np.zeros((2, 1, 64))
     average_power(h, power.copy(), 4, 0.5, power)
-    pair_arrivals(h, 8, 8, 2.0, 0.1, 3.0, 4, 0.25, power, np.zeros(1), np.zeros(1),
-                  np.zeros(1, dtype=np.int64))
+    pair_arrivals(h, 8, 8, 2.0, 0.1, 3.0, 4, 0.25, power, np.full((2, 1), np.nan), 2, 2.0,
+                  np.zeros(1), np.zeros(1), np.zeros(1, dtype=np.int64))
     strong_taps(h, 10.0, 0.01, np.empty_like(h))
     band = np.zeros((2, 1, 8), dtype=np.complex64)
     subtract_cross_talk(band, band, np.zeros((1, 1, 8), dtype=np.complex64), band.copy())

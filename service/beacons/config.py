@@ -103,6 +103,22 @@ class BeaconsConfig(BaseModel):
         description="the two microphones' arrivals may differ by the pair's largest delay "
         "d / c plus this [s]; more means they are not the same path",
     )
+    gate_s: float = Field(
+        125e-6, ge=0, le=1e-3,
+        description="a tracked source's direct path is looked for this far around where its "
+        "track predicts it [s] ...",
+    )
+    gate_snr_db: float = Field(
+        4.0, gt=0,
+        description="... and taken there when it is this far above the noise floor on both "
+        "microphones [dB power], if the search from the strongest arrival finds no earlier "
+        "one",
+    )
+    gate_hold_s: float = Field(
+        0.25, ge=0, le=2,
+        description="a track predicts its direct path for this long after it was last found "
+        "[s]",
+    )
     full_confidence_snr_db: float = Field(
         14.0, gt=0,
         description="first-path SNR giving confidence 1 (confidence 0 at first_path_snr_db) "
