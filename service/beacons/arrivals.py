@@ -157,13 +157,15 @@ def _fine_tau(h1: ComplexArray, h2: ComplexArray, e1: FloatArray, e2: FloatArray
 
 @numba.njit(cache=True, nogil=True)
 def _gated_pair(e1: FloatArray, e2: FloatArray, lag1: float, lag2: float, gate: int,
-                gate_snr: float, search_back: int, noise_len: int, max_lag: int,
-                scratch: FloatArray) -> tuple[int, int, float, float]:
+                gate_snr: float, relative: float, search_back: int, noise_len: int,
+                max_lag: int, scratch: FloatArray) -> tuple[int, int, float, float]:
     """(g1, g2, noise1, noise2): the strongest arrival within ``gate`` of each microphone's
     predicted lag, g1 = -1 unless both are ``gate_snr`` over their floors (measured as in
-    ``_first_pair``, before the arrival) and within ``max_lag`` of each other."""
+    ``_first_pair``, before the arrival), ``relative`` of their strongest arrivals, and
+    within ``max_lag`` of each other."""
     g1, g2 = _gate_peak(e1, lag1, gate), _gate_peak(e2, lag2, gate)
-    if g1 < 0 or g2 < 0 or abs(_wrap(float(g2 - g1), float(e1.size))) > max_lag:
+    if g1 < 0 or g2 < 0 or abs(_wrap(float(g2 - g1), float(e1.size))) > max_lag or \
+            e1[g1] < relative * e1.max() or e2[g2] < relative * e2.max():
         return -1, -1, 0.0, 0.0
     noise1 = _noise_floor(e1, g1 - search_back, noise_len, scratch)
     noise2 = _noise_floor(e2, g2 - search_back, noise_len, scratch)
@@ -198,10 +200,11 @@ def pair_arrivals(h: ComplexArray, search_back: int, noise_len: int, first_snr: 
         first_snr over this hop's floor too.
     lags : (2, n_codes) [samples] each code's direct path predicted from its track, NaN
         without one; in: the prediction, out: the arrivals taken (sub-sample), NaN if none.
-        Within ``gate`` samples of a prediction an arrival ``gate_snr`` over the floor on
-        both microphones is the direct path when the search from the strongest arrival finds
-        none or only a later one (the direct path faded under its threshold, a reflection
-        did not); an earlier one found wins (the track had locked on a reflection).
+        Within ``gate`` samples of a prediction an arrival ``gate_snr`` over the floor and
+        ``relative`` of the strongest on both microphones is the direct path when the search
+        from the strongest arrival finds none or only a later one (the direct path faded
+        under its threshold, a reflection did not); an earlier one found wins (the track had
+        locked on a reflection).
     search_back, noise_len, max_lag, gate : [samples]; first_snr, relative, detect_snr,
         gate_snr : power ratios; f_c : the kernel's centroid frequency [cycles per sample].
     Outputs (n_codes,): tau [samples], t2 - t1 (positive when the source is nearer
@@ -226,8 +229,8 @@ def pair_arrivals(h: ComplexArray, search_back: int, noise_len: int, first_snr: 
             status[k] = INCONSISTENT
         if not math.isnan(lags[0, k]):
             g1, g2, gnoise1, gnoise2 = _gated_pair(e1, e2, lags[0, k], lags[1, k], gate,
-                                                   gate_snr, search_back, noise_len,
-                                                   max_lag, scratch)
+                                                   gate_snr, relative, search_back,
+                                                   noise_len, max_lag, scratch)
             if g1 >= 0 and (j1 < 0 or j2 < 0 or _wrap(float(j1 - g1), float(n)) > gate) \
                     and _confirmed(now1, now2, g1, g2, gate_snr, search_back, noise_len,
                                    scratch):
