@@ -189,8 +189,9 @@ def _confirmed(now1: FloatArray, now2: FloatArray, j1: int, j2: int, ratio: floa
 @numba.njit(cache=True, nogil=True)
 def pair_arrivals(h: ComplexArray, search_back: int, noise_len: int, first_snr: float,
                   relative: float, detect_snr: float, max_lag: int, f_c: float,
-                  power: FloatArray, lags: FloatArray, gate: int, gate_snr: float,
-                  tau: FloatArray, snr: FloatArray, status: npt.NDArray[np.int64]) -> None:
+                  power: FloatArray, predicted: FloatArray, gate: int, gate_snr: float,
+                  lags: FloatArray, tau: FloatArray, snr: FloatArray,
+                  status: npt.NDArray[np.int64]) -> None:
     """For each code k, the TDOA of its direct path between the two microphones.
 
     h : (2, n_codes, period) complex64 analytic impulse responses, microphone-major: their
@@ -198,16 +199,17 @@ def pair_arrivals(h: ComplexArray, search_back: int, noise_len: int, first_snr: 
     power : (2, n_codes, period) float64, the power in which the arrivals are detected (|h|^2,
         or its average over hops, ``average_power``); an arrival found in an average must be
         first_snr over this hop's floor too.
-    lags : (2, n_codes) [samples] each code's direct path predicted from its track, NaN
-        without one; in: the prediction, out: the arrivals taken (sub-sample), NaN if none.
-        Within ``gate`` samples of a prediction an arrival ``gate_snr`` over the floor and
-        ``relative`` of the strongest on both microphones is the direct path when the search
-        from the strongest arrival finds none or only a later one (the direct path faded
-        under its threshold, a reflection did not); an earlier one found wins (the track had
-        locked on a reflection).
+    predicted : (2, n_codes) [samples] each code's direct path per microphone predicted
+        from its track (``predict_lags``), NaN without one. Within ``gate`` samples of a
+        prediction an arrival ``gate_snr`` over the floor and ``relative`` of the strongest
+        on both microphones is the direct path when the search from the strongest arrival
+        finds none or only a later one (the direct path faded under its threshold, a
+        reflection did not); an earlier one found wins (the track had locked on a
+        reflection).
     search_back, noise_len, max_lag, gate : [samples]; first_snr, relative, detect_snr,
         gate_snr : power ratios; f_c : the kernel's centroid frequency [cycles per sample].
-    Outputs (n_codes,): tau [samples], t2 - t1 (positive when the source is nearer
+    Outputs: lags (2, n_codes), the arrivals taken [samples, sub-sample], NaN if none;
+    (n_codes,): tau [samples], t2 - t1 (positive when the source is nearer
     microphone 1); snr, the weaker microphone's first-path power over its noise floor [1];
     status, NOT_HEARD | HEARD | INCONSISTENT.
     """
@@ -227,8 +229,9 @@ def pair_arrivals(h: ComplexArray, search_back: int, noise_len: int, first_snr: 
                 j1 = -1  # in the average only: this hop does not hear it (it stopped)
         elif j1 >= 0:
             status[k] = INCONSISTENT
-        if not math.isnan(lags[0, k]):
-            g1, g2, gnoise1, gnoise2 = _gated_pair(e1, e2, lags[0, k], lags[1, k], gate,
+        if not math.isnan(predicted[0, k]):
+            g1, g2, gnoise1, gnoise2 = _gated_pair(e1, e2, predicted[0, k], predicted[1, k],
+                                                   gate,
                                                    gate_snr, relative, search_back,
                                                    noise_len, max_lag, scratch)
             if g1 >= 0 and (j1 < 0 or j2 < 0 or _wrap(float(j1 - g1), float(n)) > gate) \
@@ -245,6 +248,45 @@ def pair_arrivals(h: ComplexArray, search_back: int, noise_len: int, first_snr: 
         if status[k] == HEARD:
             lags[0, k] = j1 + _parabola(e1, j1)
             lags[1, k] = j2 + _parabola(e2, j2)
+
+
+@numba.njit(cache=True, nogil=True)
+def predict_lags(found: FloatArray, drift: FloatArray, since: npt.NDArray[np.int64], hop: int,
+                 hold: int, period: int, out: FloatArray) -> None:
+    """out (2, n_codes) [samples]: where each code's direct path should be one hop after
+    ``found`` (2, n_codes), last found ``since`` (n_codes,) hops before it, each hop moving
+    it ``hop`` earlier in the window plus its ``drift`` (2, n_codes) [samples per hop],
+    modulo ``period``; NaN without a track or when last found more than ``hold`` hops ago."""
+    for k in range(found.shape[1]):
+        m = since[k] + 1
+        for mic in range(2):
+            if math.isnan(found[mic, k]) or m > hold:
+                out[mic, k] = np.nan
+            else:
+                out[mic, k] = (found[mic, k] - m * (hop - drift[mic, k])) % period
+
+
+@numba.njit(cache=True, nogil=True)
+def update_tracks(lags: FloatArray, predicted: FloatArray, found: FloatArray,
+                  drift: FloatArray, since: npt.NDArray[np.int64], gain: float,
+                  period: int) -> None:
+    """Each code's track after a hop whose arrivals are ``lags`` (2, n_codes), NaN if none,
+    against ``predicted`` (``predict_lags``): ``found`` and ``since`` move to them; ``drift``
+    moves by ``gain`` of the prediction's error per hop (from 0 when there was no
+    prediction)."""
+    for k in range(found.shape[1]):
+        m = since[k] + 1
+        if math.isnan(lags[0, k]):
+            since[k] = m
+            continue
+        for mic in range(2):
+            if math.isnan(predicted[mic, k]):
+                drift[mic, k] = 0.0
+            else:
+                miss = _wrap(lags[mic, k] - predicted[mic, k], float(period))
+                drift[mic, k] += gain * miss / m
+            found[mic, k] = lags[mic, k]
+        since[k] = 0
 
 
 @numba.njit(cache=True, nogil=True)
@@ -287,8 +329,12 @@ def warm_up() -> None:
     h[:, 0, 10] = 1.0
     power = np.zeros((2, 1, 64))
     average_power(h, power.copy(), 4, 0.5, power)
-    pair_arrivals(h, 8, 8, 2.0, 0.1, 3.0, 4, 0.25, power, np.full((2, 1), np.nan), 2, 2.0,
+    lags = np.full((2, 1), np.nan)
+    pair_arrivals(h, 8, 8, 2.0, 0.1, 3.0, 4, 0.25, power, lags.copy(), 2, 2.0, lags,
                   np.zeros(1), np.zeros(1), np.zeros(1, dtype=np.int64))
+    found, drift, since = lags.copy(), np.zeros((2, 1)), np.zeros(1, dtype=np.int64)
+    predict_lags(found, drift, since, 4, 2, 64, lags)
+    update_tracks(lags, lags.copy(), found, drift, since, 0.3, 64)
     strong_taps(h, 10.0, 0.01, np.empty_like(h))
     band = np.zeros((2, 1, 8), dtype=np.complex64)
     subtract_cross_talk(band, band, np.zeros((1, 1, 8), dtype=np.complex64), band.copy())

@@ -43,8 +43,10 @@ from service.beacons.arrivals import (
     HEARD,
     average_power,
     pair_arrivals,
+    predict_lags,
     strong_taps,
     subtract_cross_talk,
+    update_tracks,
     warm_up,
 )
 from service.beacons.codes import code_spectrum
@@ -117,6 +119,7 @@ class BeaconFrontEnd:
         self._found = np.full((2, self.n_sources), np.nan)
         self._drift = np.zeros((2, self.n_sources))
         self._since = np.zeros(self.n_sources, dtype=np.int64)
+        self._predicted = np.full((2, self.n_sources), np.nan)
         self._lags = np.full((2, self.n_sources), np.nan)
         self._gate = round(beacons.gate_s * sample_rate)
         self._gate_hops = math.floor(beacons.gate_hold_s * sample_rate / self.hop)
@@ -217,27 +220,19 @@ class BeaconFrontEnd:
         if self._cross is not None:
             responses = self._cancelled(responses)
         average_power(responses, self._average, self.hop, self._alpha, self._power)
-        period = self.frame_length
-        since = self._since + 1
-        held = np.isfinite(self._found[0]) & (since <= self._gate_hops)
-        predicted = np.mod(self._found - since * (self.hop - self._drift), period)
-        self._lags[:] = np.where(held, predicted, np.nan)
+        predict_lags(self._found, self._drift, self._since, self.hop, self._gate_hops,
+                     self.frame_length, self._predicted)
         pair_arrivals(
             responses, self._search_back, self._noise_len,
             10 ** (cfg.first_path_snr_db / 10), 10 ** (cfg.first_path_relative_db / 10),
             10 ** (cfg.detection_snr_db / 10), math.floor(self._max_lag), self._f_c,
-            self._power, self._lags, self._gate, 10 ** (cfg.gate_snr_db / 10),
-            self._tau, self._snr, self._status,
+            self._power, self._predicted, self._gate, 10 ** (cfg.gate_snr_db / 10),
+            self._lags, self._tau, self._snr, self._status,
         )
         if commit:
             self._average, self._power = self._power, self._average
-            found = np.isfinite(self._lags[0])
-            moved = (self._lags - predicted + period / 2) % period - period / 2
-            continued = found & held
-            self._drift += np.where(continued, cfg.tau_smoothing * moved / since, 0.0)
-            self._drift[:, found & ~held] = 0.0
-            self._found = np.where(found, self._lags, self._found)
-            self._since = np.where(found, 0, since)
+            update_tracks(self._lags, self._predicted, self._found, self._drift, self._since,
+                          cfg.tau_smoothing, self.frame_length)
 
     def _cancelled(self, responses: npt.NDArray[np.complex64]) -> npt.NDArray[np.complex64]:
         """The responses (2, n_codes, period) with the other codes' strong arrivals' cross

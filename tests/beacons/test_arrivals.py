@@ -35,12 +35,13 @@ def responses(direct_db: float, reflection_db: float = 20.0, seed: int = 0) -> n
 def arrivals(h: np.ndarray, predicted: tuple[float, float] | None) -> tuple[float, int, np.ndarray]:
     """(tau [samples], status, lags (2, 1) out) of ``pair_arrivals`` on this hop's power."""
     power = (np.abs(h) ** 2).astype(np.float64)
-    lags = np.full((2, 1), np.nan)
+    gate = np.full((2, 1), np.nan)
     if predicted is not None:
-        lags[:, 0] = predicted
-    tau, snr, status = np.zeros(1), np.zeros(1), np.zeros(1, dtype=np.int64)
+        gate[:, 0] = predicted
+    lags, tau, snr = np.zeros((2, 1)), np.zeros(1), np.zeros(1)
+    status = np.zeros(1, dtype=np.int64)
     pair_arrivals(h, SEARCH_BACK, NOISE_LEN, FIRST, RELATIVE, DETECT, MAX_LAG, F_C, power,
-                  lags, GATE, GATE_SNR, tau, snr, status)
+                  gate, GATE, GATE_SNR, lags, tau, snr, status)
     return float(tau[0]), int(status[0]), lags
 
 
