@@ -6,7 +6,8 @@ found as ultra-wideband receivers find their first path: the strongest arrival, 
 searching forward from ``search_back`` samples before it, the first local maximum whose power
 is above both a noise-relative and a peak-relative threshold, here on both microphones at
 once: the first such arrival on one microphone with one on the other within ``max_lag``
-samples (the pair's largest delay plus a tolerance), so that a floor fluctuation on one
+samples (the pair's largest delay plus a tolerance) and of nearly its level (a direct path
+reaches both microphones at nearly one level), so that a floor fluctuation on one
 microphone alone is no arrival. The noise floor is the median power over a window just before
 the search, divided by ln 2 (the median of an exponential law is ln 2 times its mean). The
 TDOA then comes from the two peaks' carrier phases: the kernel is
@@ -97,9 +98,16 @@ def _partner(e: FloatArray, centre: int, max_lag: int, threshold: float) -> int:
 
 
 @numba.njit(cache=True, nogil=True)
+def _balanced(snr1: float, snr2: float, balance: float) -> bool:
+    """Whether two arrivals' SNRs are within a factor ``balance`` of each other: a direct path
+    reaches microphones 0.2 m apart at nearly one level (1.6 dB at 1 m)."""
+    return snr1 <= balance * snr2 and snr2 <= balance * snr1
+
+
+@numba.njit(cache=True, nogil=True)
 def _first_pair(e1: FloatArray, e2: FloatArray, search_back: int, noise_len: int,
                 first_snr: float, relative: float, detect_snr: float, max_lag: int,
-                scratch: FloatArray) -> tuple[int, int, float, float]:
+                balance: float, scratch: FloatArray) -> tuple[int, int, float, float]:
     """(j1, j2, noise1, noise2): the earliest coincident arrival, a local maximum above its
     microphone's threshold with one on the other microphone within ``max_lag``, searched from
     ``search_back`` before the earlier strongest arrival; j1 = -1 when a microphone's
@@ -119,11 +127,11 @@ def _first_pair(e1: FloatArray, e2: FloatArray, search_back: int, noise_len: int
         i = (start + k) % n
         if _is_peak(e1, i, th1):
             j2 = _partner(e2, i, max_lag, th2)
-            if j2 >= 0:
+            if j2 >= 0 and _balanced(e1[i] / noise1, e2[j2] / noise2, balance):
                 return i, j2, noise1, noise2
         if _is_peak(e2, i, th2):
             j1 = _partner(e1, i, max_lag, th1)
-            if j1 >= 0:
+            if j1 >= 0 and _balanced(e1[j1] / noise1, e2[i] / noise2, balance):
                 return j1, i, noise1, noise2
     return 0, -1, noise1, noise2
 
@@ -188,8 +196,8 @@ def _confirmed(now1: FloatArray, now2: FloatArray, j1: int, j2: int, ratio: floa
 
 @numba.njit(cache=True, nogil=True)
 def pair_arrivals(h: ComplexArray, search_back: int, noise_len: int, first_snr: float,
-                  relative: float, detect_snr: float, max_lag: int, f_c: float,
-                  power: FloatArray, predicted: FloatArray, gate: int, gate_snr: float,
+                  relative: float, detect_snr: float, max_lag: int, balance: float,
+                  f_c: float, power: FloatArray, predicted: FloatArray, gate: int, gate_snr: float,
                   lags: FloatArray, tau: FloatArray, snr: FloatArray,
                   status: npt.NDArray[np.int64]) -> None:
     """For each code k, the TDOA of its direct path between the two microphones.
@@ -207,7 +215,9 @@ def pair_arrivals(h: ComplexArray, search_back: int, noise_len: int, first_snr: 
         reflection did not); an earlier one found wins (the track had locked on a
         reflection).
     search_back, noise_len, max_lag, gate : [samples]; first_snr, relative, detect_snr,
-        gate_snr : power ratios; f_c : the kernel's centroid frequency [cycles per sample].
+        gate_snr : power ratios; balance : the largest ratio of the two microphones'
+        first-path SNRs in one path [1]; f_c : the kernel's centroid frequency [cycles per
+        sample].
     Outputs: lags (2, n_codes), the arrivals taken [samples, sub-sample], NaN if none;
     (n_codes,): tau [samples], t2 - t1 (positive when the source is nearer
     microphone 1); snr, the weaker microphone's first-path power over its noise floor [1];
@@ -220,7 +230,8 @@ def pair_arrivals(h: ComplexArray, search_back: int, noise_len: int, first_snr: 
     for k in range(n_codes):
         e1, e2 = power[0, k], power[1, k]
         j1, j2, noise1, noise2 = _first_pair(e1, e2, search_back, noise_len, first_snr,
-                                             relative, detect_snr, max_lag, scratch)
+                                             relative, detect_snr, max_lag, balance,
+                                             scratch)
         tau[k], snr[k], status[k] = 0.0, 0.0, NOT_HEARD
         _power(h[0, k], now1)
         _power(h[1, k], now2)
@@ -330,7 +341,7 @@ def warm_up() -> None:
     power = np.zeros((2, 1, 64))
     average_power(h, power.copy(), 4, 0.5, power)
     lags = np.full((2, 1), np.nan)
-    pair_arrivals(h, 8, 8, 2.0, 0.1, 3.0, 4, 0.25, power, lags.copy(), 2, 2.0, lags,
+    pair_arrivals(h, 8, 8, 2.0, 0.1, 3.0, 4, 4.0, 0.25, power, lags.copy(), 2, 2.0, lags,
                   np.zeros(1), np.zeros(1), np.zeros(1, dtype=np.int64))
     found, drift, since = lags.copy(), np.zeros((2, 1)), np.zeros(1, dtype=np.int64)
     predict_lags(found, drift, since, 4, 2, 64, lags)

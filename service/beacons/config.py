@@ -119,6 +119,12 @@ class BeaconsConfig(BaseModel):
         description="a track predicts its direct path for this long after it was last found "
         "[s]",
     )
+    pair_balance_db: float = Field(
+        6.0, gt=0,
+        description="the two microphones' first arrivals are one path only if their SNRs "
+        "are within this of each other [dB power] (the direct path reaches microphones 0.2 m "
+        "apart at nearly one level)",
+    )
     full_confidence_snr_db: float = Field(
         14.0, gt=0,
         description="first-path SNR giving confidence 1 (confidence 0 at first_path_snr_db) "

@@ -225,7 +225,8 @@ class BeaconFrontEnd:
         pair_arrivals(
             responses, self._search_back, self._noise_len,
             10 ** (cfg.first_path_snr_db / 10), 10 ** (cfg.first_path_relative_db / 10),
-            10 ** (cfg.detection_snr_db / 10), math.floor(self._max_lag), self._f_c,
+            10 ** (cfg.detection_snr_db / 10), math.floor(self._max_lag),
+            10 ** (cfg.pair_balance_db / 10), self._f_c,
             self._power, self._predicted, self._gate, 10 ** (cfg.gate_snr_db / 10),
             self._lags, self._tau, self._snr, self._status,
         )

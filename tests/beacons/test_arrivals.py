@@ -13,7 +13,7 @@ from service.beacons.arrivals import HEARD, NOT_HEARD, pair_arrivals
 P = 2048
 SEARCH_BACK, NOISE_LEN, MAX_LAG = 192, 256, 10
 FIRST, RELATIVE, DETECT = 10 ** 0.9, 10 ** -1.5, 10.0  # 9 dB, -15 dB, 10 dB
-GATE, GATE_SNR = 2, 10 ** 0.4  # samples, 4 dB
+GATE, GATE_SNR, BALANCE = 2, 10 ** 0.4, 10 ** 0.6  # samples, 4 dB, 6 dB
 F_C = 0.25  # carrier [cycles per sample]
 DIRECT, REFLECTION, TDOA = 700, 760, 3.3  # [samples] mic 1's lags, t2 - t1
 
@@ -32,7 +32,8 @@ def responses(direct_db: float, reflection_db: float = 20.0, seed: int = 0) -> n
     return h.astype(np.complex64)
 
 
-def arrivals(h: np.ndarray, predicted: tuple[float, float] | None) -> tuple[float, int, np.ndarray]:
+def arrivals(h: np.ndarray, predicted: tuple[float, float] | None,
+             balance: float = BALANCE) -> tuple[float, int, np.ndarray]:
     """(tau [samples], status, lags (2, 1) out) of ``pair_arrivals`` on this hop's power."""
     power = (np.abs(h) ** 2).astype(np.float64)
     gate = np.full((2, 1), np.nan)
@@ -40,8 +41,8 @@ def arrivals(h: np.ndarray, predicted: tuple[float, float] | None) -> tuple[floa
         gate[:, 0] = predicted
     lags, tau, snr = np.zeros((2, 1)), np.zeros(1), np.zeros(1)
     status = np.zeros(1, dtype=np.int64)
-    pair_arrivals(h, SEARCH_BACK, NOISE_LEN, FIRST, RELATIVE, DETECT, MAX_LAG, F_C, power,
-                  gate, GATE, GATE_SNR, lags, tau, snr, status)
+    pair_arrivals(h, SEARCH_BACK, NOISE_LEN, FIRST, RELATIVE, DETECT, MAX_LAG, balance, F_C,
+                  power, gate, GATE, GATE_SNR, lags, tau, snr, status)
     return float(tau[0]), int(status[0]), lags
 
 
@@ -60,6 +61,18 @@ def test_a_track_keeps_the_faded_direct_path_over_a_later_reflection() -> None:
 def test_an_earlier_direct_path_found_wins_over_a_track_on_a_reflection() -> None:
     _, status, lags = arrivals(responses(direct_db=14.0), (REFLECTION, REFLECTION + 3))
     assert status == HEARD and abs(lags[0, 0] - DIRECT) <= 0.5
+
+
+def test_a_weak_peak_on_one_microphone_is_not_the_partner_of_a_strong_direct_path() -> None:
+    """A 12 dB floor peak on microphone 2 two samples before microphone 1's 22 dB direct path:
+    within the pair's delay, but 10 dB weaker than its partner."""
+    h = responses(direct_db=22.0, reflection_db=25.0)
+    h[1, 0, DIRECT - 3: DIRECT] = 10 ** (12 / 20) * np.array([0.6, 1.0, 0.6])
+    tau, status, lags = arrivals(h, None)
+    assert status == HEARD and abs(lags[1, 0] - DIRECT - 3) <= 0.5
+    assert abs(tau - TDOA) < 1e-3
+    _, _, unbalanced = arrivals(h, None, balance=1e3)
+    assert abs(unbalanced[1, 0] - (DIRECT - 2)) <= 0.5
 
 
 def test_a_gate_on_the_floor_alone_is_rarely_taken() -> None:
