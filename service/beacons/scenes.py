@@ -24,6 +24,7 @@ The truth is the direct path's TDOA at any instant (``BeaconRecording.tau_at``).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -32,6 +33,8 @@ import numpy.typing as npt
 
 from service.beacons.codes import LoopedCode, beacon_code
 from service.beacons.config import BeaconsConfig
+from service.bench.room_renderers import RoomShape
+from service.errors import ConfigError
 from service.geometry import SPEED_OF_SOUND
 from service.sources.signals import SpeechLikeNoise, make_signal
 
@@ -62,6 +65,7 @@ class BeaconScene:
     seed: int
     talker_db: float = -6.0
     snr_db: float = 20.0
+    room: RoomShape | None = None  # a room of ``service.bench.room_renderers``; None: shoebox
 
     def mics_at(self, t: FloatArray) -> tuple[FloatArray, FloatArray]:
         """(len(t), 3) positions of microphones 1 and 2 at times ``t`` [s]."""
@@ -115,6 +119,27 @@ def random_scene(seed: int, rt60_s: float, n_beacons: int = 4, duration_s: float
     )
 
 
+def room_scene(seed: int, rt60_s: float, room: RoomShape, n_beacons: int = 4,
+               duration_s: float = 4.0) -> BeaconScene:
+    """A scene drawn from ``seed`` in ``room`` (furnished, any floor polygon), as
+    ``random_scene`` draws one in a shoebox: beacons, talker and the array's path 0.3 m clear
+    of walls and furniture, every beacon in sight of the microphones all along the path."""
+    rng = np.random.default_rng([seed, round(rt60_s * 1000), n_beacons, 0xF0])
+    dims = room.dims()
+    for _ in range(2000):
+        base = random_scene(int(rng.integers(1 << 30)), rt60_s, n_beacons, duration_s,
+                            (float(dims[0]), float(dims[1]), float(dims[2])))
+        scene = dataclasses.replace(base, seed=seed, room=room)
+        t = np.linspace(0.0, duration_s, 9)
+        m1, m2 = scene.mics_at(t)
+        beacons = np.array(scene.beacons_m)
+        if room.is_free(np.vstack([m1, m2]), 0.3) and room.is_free(beacons, 0.3) and \
+                room.is_free(np.array([scene.talker_m]), 0.3) and \
+                all(room.sight_line_clear(m, b) for m in (*m1, *m2) for b in beacons):
+            return scene
+    raise ConfigError(f"no beacon scene fits room {room.name}")
+
+
 @dataclass(frozen=True)
 class BeaconRecording:
     """A rendered scene: ``audio`` (n, 2) float32 [full scale], column 0 microphone 1."""
@@ -166,6 +191,8 @@ def render(scene: BeaconScene, config: BeaconsConfig, fs: int,
     n = round(scene.duration_s * fs)
     t = np.arange(n) / fs
     m1, m2 = scene.mics_at(t)
+    if scene.room is not None:
+        return _render_in_room(scene, config, fs, unknown, m1, m2)
     mics_t = (m1, m2)
     reverberant = scene.rt60_s > 0
     late_len = max(round(scene.rt60_s * fs), 1)
@@ -173,11 +200,10 @@ def render(scene: BeaconScene, config: BeaconsConfig, fs: int,
     pose_times = np.arange(0.0, scene.duration_s + POSE_STEP_S, POSE_STEP_S)
     p1, p2 = scene.mics_at(pose_times)
     out = np.zeros((n, 2))
-    for k, source in enumerate(scene.beacons_m):
+    for k, (source, player) in enumerate(zip(scene.beacons_m,
+                                             _played(scene, config, fs, unknown),
+                                             strict=True)):
         gain = 10 ** (scene.levels_db[k] / 20)
-        signal = (unknown_signal(k, config, fs, scene.duration_s) if unknown
-                  else beacon_code(k, config, fs))
-        player = LoopedCode(signal, scene.phases[k], scene.clocks_ppm[k])
         played = gain * player.generate(n)  # at the loudspeaker
         for m in range(2):
             r = np.linalg.norm(mics_t[m] - source, axis=1)
@@ -190,12 +216,30 @@ def render(scene: BeaconScene, config: BeaconsConfig, fs: int,
             _rir(scene, fs, source, start, EARLY_ORDER, late_len)
         out += fftconvolve(played[:, None], late, axes=0)[:n]
         out += _early_crossfaded(scene, fs, source, played, p1, p2, pose_times, early_len)
-    beacon_power = float(np.mean(out**2))
-    rng = np.random.default_rng([scene.seed, 7])
-    talker = make_signal(SpeechLikeNoise(level_db=-20.0), fs, scene.seed, 99).generate(n)
     talker_mics = np.stack([m1[0], m2[0]])
     h_talker = (_rir(scene, fs, scene.talker_m, talker_mics, -1, late_len) if reverberant
                 else _rir(scene, fs, scene.talker_m, talker_mics, 0, round(0.02 * fs)))
+    return _finish(scene, out, h_talker, fs)
+
+
+def _played(scene: BeaconScene, config: BeaconsConfig, fs: int,
+            unknown: bool) -> list[LoopedCode]:
+    """Each loudspeaker's player (its code, or ``unknown_signal``), phase and clock."""
+    return [LoopedCode(unknown_signal(k, config, fs, scene.duration_s) if unknown
+                       else beacon_code(k, config, fs), scene.phases[k], scene.clocks_ppm[k])
+            for k in range(len(scene.beacons_m))]
+
+
+def _finish(scene: BeaconScene, out: FloatArray, h_talker: FloatArray,
+            fs: int) -> BeaconRecording:
+    """The recording: the beacons' sound ``out`` (n, 2), the talker through ``h_talker``
+    (taps, 2) at ``talker_db`` re the beacons' mean, white noise at ``snr_db``."""
+    from scipy.signal import fftconvolve
+
+    n = out.shape[0]
+    beacon_power = float(np.mean(out**2))
+    rng = np.random.default_rng([scene.seed, 7])
+    talker = make_signal(SpeechLikeNoise(level_db=-20.0), fs, scene.seed, 99).generate(n)
     heard = fftconvolve(talker[:, None], h_talker, axes=0)[:n]
     # the talker's level: 6 dB below the beacons' mean, each measured at the microphones
     heard *= math.sqrt(beacon_power / len(scene.beacons_m) / np.mean(heard**2)) * \
@@ -228,3 +272,27 @@ def _early_crossfaded(scene: BeaconScene, fs: int, source: tuple[float, float, f
         weight = 1 - np.abs(np.arange(lo, hi) - centre) / step
         out[lo:hi] += seg * weight[:, None]
     return out
+
+
+def _render_in_room(scene: BeaconScene, config: BeaconsConfig, fs: int, unknown: bool,
+                    m1: FloatArray, m2: FloatArray) -> BeaconRecording:
+    """``render`` in ``scene.room`` by its renderer (``room_renderers.render``: the early
+    response recomputed along the path and crossfaded, the late part of the start pose); the
+    talker through the start pose's whole response."""
+    from service.bench.room_renderers import render as render_room
+    from service.bench.room_renderers import rirs
+
+    assert scene.room is not None
+    n = m1.shape[0]
+    players = _played(scene, config, fs, unknown)
+    signals = np.array([10 ** (scene.levels_db[k] / 20) * p.generate(n)
+                        for k, p in enumerate(players)])
+    wet, _ = render_room(scene.room, scene.rt60_s, np.array(scene.beacons_m), signals,
+                         lambda i: np.stack([m1[min(i, n - 1)], m2[min(i, n - 1)]], axis=1),
+                         (0, n), fs)
+    start = np.stack([m1[0], m2[0]], axis=1)
+    h_talker = rirs(scene.room, scene.rt60_s, start, np.array([scene.talker_m]), fs)
+    taps = max(h.size for h in (h_talker[0][0], h_talker[1][0]))
+    talker = np.stack([np.pad(h_talker[m][0], (0, taps - h_talker[m][0].size))
+                       for m in range(2)], axis=1)
+    return _finish(scene, wet.T, talker, fs)

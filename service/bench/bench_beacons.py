@@ -1,6 +1,7 @@
 """Beacon front-end on rir-generator scenes (``service.beacons.scenes``).
 
-``aural-servo bench beacons [--rt60 0 0.3 0.45] [--seeds 0-5] [--held-out]`` prints, per RT60,
+``aural-servo bench beacons [--rt60 0 0.3 0.45] [--seeds 0-5] [--held-out] [--rooms
+furnished]`` prints, per RT60,
 the share of hops with every beacon right (TRACKING, within one sample of its direct-path TDOA
 at the middle of the hop's window; the identity is the code's), the TDOA RMSE of the right
 estimates [us], the share of right estimates among those reported with confidence >= 0.9, the
@@ -9,7 +10,9 @@ in the same scenes (``unknown_score``). Tuning seeds are 0-99, held-out seeds 10
 (other rooms, layouts, players and motions).
 
 ``--codes`` prints the code families' correlation figures instead (``code_figures``). Scenes:
-``service.beacons.scenes`` (needs rir-generator, the ``lab`` extra).
+``service.beacons.scenes`` (needs rir-generator, the ``lab`` extra); ``--rooms furnished``
+draws each seed's scene in both furnished rooms of ``bench rooms``
+(``service.bench.room_scenes``), rendered by pyroomacoustics' image sources and ray tracing.
 """
 
 from __future__ import annotations
@@ -27,8 +30,17 @@ from pydantic import ValidationError
 from service.beacons.codes import beacon_code
 from service.beacons.config import BeaconsConfig, CodeFamily
 from service.beacons.frontend import BeaconFrontEnd, receiver_weights
-from service.beacons.scenes import SPACING_M, BeaconRecording, random_scene, render
+from service.beacons.scenes import (
+    SPACING_M,
+    BeaconRecording,
+    BeaconScene,
+    random_scene,
+    render,
+    room_scene,
+)
 from service.bench.bench_tdoa import oracle_errors, plain_front_end
+from service.bench.room_renderers import Renderer
+from service.bench.room_scenes import HELD_OUT_ROOMS, TUNING_ROOMS
 from service.dsp.config import GccPhatConfig
 from service.errors import ConfigError
 from service.geometry import SPEED_OF_SOUND, MicPair
@@ -153,6 +165,16 @@ def unknown_score(recording: BeaconRecording, config: BeaconsConfig) -> SceneSco
     return SceneScore(hops, all_right, wrong, errors, [], [], n)
 
 
+def _scenes(rooms: str, seeds: list[int], rt60_s: float) -> list[BeaconScene]:
+    """The scenes of ``seeds`` at ``rt60_s`` [s]: shoeboxes (``random_scene``), or each seed
+    in each of the rooms bench's furnished rooms (``room_scene``)."""
+    if rooms == "shoebox":
+        return [random_scene(seed, rt60_s) for seed in seeds]
+    furnished = [room for room in (*TUNING_ROOMS, *HELD_OUT_ROOMS)
+                 if room.renderer is Renderer.PRA_HYBRID]
+    return [room_scene(seed, rt60_s, room) for seed in seeds for room in furnished]
+
+
 def _seeds(text: str) -> list[int]:
     first, _, last = text.partition("-")
     return list(range(int(first), int(last or first) + 1))
@@ -166,6 +188,10 @@ def register(benches: argparse._SubParsersAction) -> None:
     parser.add_argument("--seeds", default="0-5", help="scene seeds, e.g. 0-5")
     parser.add_argument("--held-out", action="store_true",
                         help=f"the held-out seeds instead ({HELD_OUT_SEED} + the --seeds)")
+    parser.add_argument("--rooms", choices=["shoebox", "furnished"], default="shoebox",
+                        help="shoeboxes by rir-generator (default) or the rooms bench's two "
+                        "furnished rooms by its pyroomacoustics hybrid renderer, each seed in "
+                        "both")
     parser.add_argument("--family", default=CodeFamily.ZADOFF_CHU.value,
                         choices=[f.value for f in CodeFamily])
     parser.add_argument("--period", type=int, default=2048, help="code period [samples]")
@@ -191,11 +217,12 @@ def main(args: argparse.Namespace) -> int:
         raise ConfigError(f"--family/--period: {exc.errors()[0]['msg']}") from None
     offset = HELD_OUT_SEED if args.held_out else 0
     for rt60 in args.rt60:
-        scenes = [random_scene(offset + seed, rt60) for seed in _seeds(args.seeds)]
+        scenes = _scenes(args.rooms, [offset + seed for seed in _seeds(args.seeds)], rt60)
         beacon = summary([score(render(scene, config, FS), config) for scene in scenes])
         unknown = summary([unknown_score(render(scene, config, FS, unknown=True), config)
                            for scene in scenes])
-        print(json.dumps({"rt60_s": rt60, "held_out": args.held_out, "family": args.family,
+        print(json.dumps({"rt60_s": rt60, "rooms": args.rooms, "held_out": args.held_out,
+                          "family": args.family,
                           **{k: round(v, 3) for k, v in beacon.items()},
                           "unknown_all_right_pct": round(unknown["all_right_pct"], 3),
                           "unknown_right_pct": round(unknown["right_pct"], 3),
