@@ -43,8 +43,10 @@ from service.beacons.arrivals import (
     HEARD,
     average_power,
     pair_arrivals,
+    predict_lags,
     strong_taps,
     subtract_cross_talk,
+    update_tracks,
     warm_up,
 )
 from service.beacons.codes import code_spectrum
@@ -112,6 +114,15 @@ class BeaconFrontEnd:
         self._tau = np.zeros(self.n_sources)
         self._snr = np.zeros(self.n_sources)
         self._status = np.zeros(self.n_sources, dtype=np.int64)
+        # each code's direct path per microphone [samples, circular]: where it was found last,
+        # its drift per hop beyond the hop's own shift, hops since, and this hop's (NaN: none)
+        self._found = np.full((2, self.n_sources), np.nan)
+        self._drift = np.zeros((2, self.n_sources))
+        self._since = np.zeros(self.n_sources, dtype=np.int64)
+        self._predicted = np.full((2, self.n_sources), np.nan)
+        self._lags = np.full((2, self.n_sources), np.nan)
+        self._gate = round(beacons.gate_s * sample_rate)
+        self._gate_hops = math.floor(beacons.gate_hold_s * sample_rate / self.hop)
         self._search_back = round(beacons.search_back_s * sample_rate)
         self._noise_len = round(beacons.noise_window_s * sample_rate)
         self._max_lag = (self.mics.max_tau + beacons.arrival_tolerance_s) * sample_rate
@@ -209,14 +220,20 @@ class BeaconFrontEnd:
         if self._cross is not None:
             responses = self._cancelled(responses)
         average_power(responses, self._average, self.hop, self._alpha, self._power)
+        predict_lags(self._found, self._drift, self._since, self.hop, self._gate_hops,
+                     self.frame_length, self._predicted)
         pair_arrivals(
             responses, self._search_back, self._noise_len,
             10 ** (cfg.first_path_snr_db / 10), 10 ** (cfg.first_path_relative_db / 10),
-            10 ** (cfg.detection_snr_db / 10), math.floor(self._max_lag), self._f_c,
-            self._power, self._tau, self._snr, self._status,
+            10 ** (cfg.detection_snr_db / 10), math.floor(self._max_lag),
+            10 ** (cfg.pair_balance_db / 10), self._f_c,
+            self._power, self._predicted, self._gate, 10 ** (cfg.gate_snr_db / 10),
+            self._lags, self._tau, self._snr, self._status,
         )
         if commit:
             self._average, self._power = self._power, self._average
+            update_tracks(self._lags, self._predicted, self._found, self._drift, self._since,
+                          cfg.tau_smoothing, self.frame_length)
 
     def _cancelled(self, responses: npt.NDArray[np.complex64]) -> npt.NDArray[np.complex64]:
         """The responses (2, n_codes, period) with the other codes' strong arrivals' cross
