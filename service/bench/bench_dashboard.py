@@ -31,6 +31,8 @@ from service.errors import ConfigError
 MB = 1024.0 * 1024.0
 SOAK_WARM_UP_S = 60.0  # memory is compared from this far into the soak (caches, JIT) [s]
 HEAP_SCRIPT = "return performance.memory.usedJSHeapSize"
+CPU_SAMPLE_S = 0.5  # CPU times read this often, the window's start picked among them [s]
+BROWSER_NICE = 19  # the pages of the last run: a laptop's browser, not the robot's CPU
 
 
 def rss_of(pid: int) -> int:
@@ -55,24 +57,139 @@ class MemorySamples:
                 f"{t[-1]:.0f} s (max {v.max():.1f} MB, fitted slope {slope:+.3f} MB/min)")
 
 
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of process ``pid`` so far [s] (Linux /proc); 0 once it is gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as handle:
+            fields = handle.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def host_cpu_seconds() -> float:
+    """CPU time spent by every process of the host so far, all cores [s] (/proc/stat)."""
+    with open("/proc/stat") as handle:
+        ticks = handle.readline().split()[1:]
+    busy = sum(int(v) for v in ticks[:8]) - int(ticks[3]) - int(ticks[4])  # not idle, iowait
+    return busy / os.sysconf("SC_CLK_TCK")
+
+
+def descendants(pid: int) -> list[int]:
+    """The processes under ``pid`` (children, their children, ...), from /proc."""
+    children: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as handle:
+                    parent = int(handle.read().rsplit(")", 1)[1].split()[1])
+            except OSError:
+                continue
+            children.setdefault(parent, []).append(int(entry))
+    found, todo = [], [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            found.append(child)
+            todo.append(child)
+    return found
+
+
+def chromium_role(pid: int) -> str:
+    """'renderer', 'GPU' or 'browser' (the browser process, its utilities, zygotes and the
+    driver) of a Chromium process, from its command line."""
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as handle:
+            line = handle.read()  # Chromium rewrites it: one string, spaces between
+    except OSError:
+        return "browser"
+    kinds = {b"--type=renderer": "renderer", b"--type=gpu-process": "GPU"}
+    return next((role for flag, role in kinds.items() if flag in line), "browser")
+
+
+class CpuWatch:
+    """CPU time per group of processes over the last ``last_s`` of a block [s]: ``service``
+    (this process: the runner, the router, the twist listener), ``dashboard server``, and the
+    Chromium processes of ``drivers`` by role; ``host`` (every process, all cores) says how
+    busy the machine was besides. Sampled every CPU_SAMPLE_S in a thread; a process started
+    in the window counts from 0."""
+
+    def __init__(self, dashboard_pid: int | None, drivers: list[Any], last_s: float) -> None:
+        self._dashboard = dashboard_pid
+        self._drivers = drivers
+        self._last_s = last_s
+        self.seconds: dict[str, float] = {}
+        self.wall_s = 0.0
+
+    def _groups(self) -> dict[str, list[int]]:
+        groups: dict[str, list[int]] = {"service": [os.getpid()]}
+        if self._dashboard is not None:
+            groups["dashboard server"] = [self._dashboard]
+        for driver in self._drivers:
+            root = driver.service.process.pid
+            for pid in [root, *descendants(root)]:
+                groups.setdefault(f"chromium {chromium_role(pid)}", []).append(pid)
+        return groups
+
+    def _snapshot(self) -> tuple[float, dict[tuple[str, int], float]]:
+        used = {(name, pid): cpu_seconds(pid)
+                for name, pids in self._groups().items() for pid in pids}
+        used[("host", 0)] = host_cpu_seconds()
+        return time.monotonic(), used
+
+    @contextlib.contextmanager
+    def watching(self) -> Iterator[CpuWatch]:
+        samples = [self._snapshot()]
+        stop = threading.Event()
+
+        def sample() -> None:
+            while not stop.wait(CPU_SAMPLE_S):
+                samples.append(self._snapshot())
+
+        sampler = threading.Thread(target=sample, name="cpu-watch", daemon=True)
+        sampler.start()
+        try:
+            yield self
+        finally:
+            stop.set()
+            sampler.join()
+        end_t, after = self._snapshot()
+        start_t, before = min(samples, key=lambda s: abs(s[0] - (end_t - self._last_s)))
+        self.wall_s = end_t - start_t
+        for key, used in after.items():
+            self.seconds[key[0]] = self.seconds.get(key[0], 0.0) + used - before.get(key, 0.0)
+
+    def line(self) -> str:
+        """Each group's share of one core over the window [%], the host's last."""
+        return ", ".join(f"{name} {100 * used / self.wall_s:.0f} %"
+                         for name, used in self.seconds.items())
+
+
 @contextlib.contextmanager
-def pages(url: str, count: int) -> Iterator[list[Any]]:
-    """``count`` headless Chromium pages open on ``url`` while the block runs."""
+def pages(url: str, count: int, nice: int = 0) -> Iterator[list[Any]]:
+    """``count`` headless Chromium pages open on ``url`` while the block runs, each its own
+    browser, at niceness ``nice`` and unable to raise its priority."""
     from service.dashboard.browser import headless_chromium
 
     with contextlib.ExitStack() as stack:
         drivers = []
         for _ in range(count):
-            driver = headless_chromium()
+            driver = headless_chromium(nice=nice)
             stack.callback(driver.quit)
             driver.get(url)
             drivers.append(driver)
         yield drivers
 
 
-def statuses_seen(drivers: list[Any]) -> list[int]:
-    """The live statuses each page received (its own count, read in the page)."""
-    return [d.execute_script("return window.auralDashboard.statuses") for d in drivers]
+PAGE_SCRIPT = ("const D = window.auralDashboard;"
+               " return [D.statuses, D.tauRateHz(), D.pageErrors]")
+
+
+def page_line(drivers: list[Any]) -> str:
+    """What each page saw, read in the page: live statuses received, τ chart redraws per
+    second (over its last 3 s), events it could not use."""
+    seen = [d.execute_script(PAGE_SCRIPT) for d in drivers]
+    return "; ".join(f"{n} statuses, τ redrawn {hz:.1f} Hz, {bad} unusable"
+                     for n, hz, bad in seen)
 
 
 def _sample(pid: int, driver: Any, stop: threading.Event, period_s: float,
@@ -83,6 +200,16 @@ def _sample(pid: int, driver: Any, stop: threading.Event, period_s: float,
             HEAP_SCRIPT)))
         if stop.wait(period_s):
             return
+
+
+@dataclass
+class Run:
+    """One latency run: its label, the latencies, the CPU per process, what the pages saw."""
+
+    label: str
+    latencies: Any
+    cpu: CpuWatch
+    pages: str = ""
 
 
 def main(seconds: float, browsers: int, soak_s: float, sample_s: float) -> None:
@@ -99,14 +226,23 @@ def main(seconds: float, browsers: int, soak_s: float, sample_s: float) -> None:
         raise ConfigError(f"bench dashboard opens real browsers: {missing}")
     home = teach_in_room(_config(_free_port(), realtime=False), DEFAULT_SCENE.home.to_pose())
     memory = MemorySamples()
+    runs: list[Run] = []
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
-        alone, _ = measure_latency(seconds, folder, home, status=True)
-        port = _free_port()
-        with dashboard_process("127.0.0.1:0", f"tcp/127.0.0.1:{port}") as dashboard, \
-                pages(dashboard.url, browsers) as drivers:
-            watched, _ = measure_latency(seconds, folder, home, port=port, status=True)
-            seen = statuses_seen(drivers)
+        with (cpu := CpuWatch(None, [], seconds)).watching():
+            alone, _ = measure_latency(seconds, folder, home, status=True)
+        runs.append(Run("no dashboard", alone, cpu))
+        for label, count, nice in (
+            ("dashboard server, no page", 0, 0),
+            (f"dashboard + {browsers} pages, same priority", browsers, 0),
+            (f"dashboard + {browsers} pages at nice {BROWSER_NICE}", browsers, BROWSER_NICE),
+        ):
+            port = _free_port()
+            with dashboard_process("127.0.0.1:0", f"tcp/127.0.0.1:{port}") as dashboard, \
+                    pages(dashboard.url, count, nice) as drivers:
+                with (cpu := CpuWatch(dashboard.pid, drivers, seconds)).watching():
+                    watched, _ = measure_latency(seconds, folder, home, port=port, status=True)
+                runs.append(Run(label, watched, cpu, page_line(drivers)))
         if soak_s > 0:  # a dashboard and a page of its own
             port = _free_port()
             with dashboard_process("127.0.0.1:0", f"tcp/127.0.0.1:{port}") as dashboard, \
@@ -121,12 +257,15 @@ def main(seconds: float, browsers: int, soak_s: float, sample_s: float) -> None:
                 finally:
                     stop.set()
                     sampler.join()
-    print("hop -> twist received on <ns>/cmd_vel over Zenoh loopback, a status at every tick:")
-    print(f"  no dashboard:                          {_spread(alone.received)} "
-          f"({len(alone.received)} hops, {alone.lost} twists lost)")
-    print(f"  dashboard + {browsers} browser page(s) open:     {_spread(watched.received)} "
-          f"({len(watched.received)} hops, {watched.lost} twists lost; statuses received by "
-          f"the pages: {', '.join(map(str, seen))})")
+    print("hop -> twist received on <ns>/cmd_vel over Zenoh loopback, a status at every tick;")
+    print("CPU per process over each run [% of one core; host: every process, all cores]:")
+    for run in runs:
+        received = run.latencies.received
+        print(f"  {run.label + ':':<40} {_spread(received)} ({len(received)} hops, "
+              f"{run.latencies.lost} twists lost)")
+        print(f"      CPU: {run.cpu.line()}")
+        if run.pages:
+            print(f"      pages: {run.pages}")
     if memory.rows:
         print(f"soak {soak_s:.0f} s, dashboard + 1 page open (hop -> twist "
               f"{_spread(soak.received)}):")

@@ -5,6 +5,8 @@ downloaded: the driver is the installed one."""
 
 from __future__ import annotations
 
+import ctypes
+import os
 import shutil
 from pathlib import Path
 from typing import Any
@@ -15,6 +17,7 @@ CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
 FLAGS = ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
          "--enable-precise-memory-info")
+PR_CAPBSET_DROP, CAP_SYS_NICE = 24, 23  # linux/prctl.h, linux/capability.h
 
 
 def chromium_missing() -> str | None:
@@ -29,10 +32,20 @@ def chromium_missing() -> str | None:
     return None
 
 
-def headless_chromium(width: int = 1400, height: int = 1000) -> Any:
+def _as_a_user_would(nice: int) -> None:
+    """In the driver's child before it starts: niceness ``nice``, and no CAP_SYS_NICE for it
+    or anything it starts. Chromium run by root raises its browser and GPU processes to
+    nice -8 (above the service); a user's browser cannot, and neither can this one."""
+    os.nice(nice)
+    ctypes.CDLL(None, use_errno=True).prctl(PR_CAPBSET_DROP, CAP_SYS_NICE, 0, 0, 0)
+
+
+def headless_chromium(width: int = 1400, height: int = 1000, nice: int | None = None) -> Any:
     """A selenium WebDriver of a headless Chromium window of ``width`` x ``height`` px [px],
     its console kept (``driver.get_log("browser")``) and ``performance.memory`` precise.
-    ConfigError when Chromium, its driver or selenium is missing; ``quit()`` it when done."""
+    ``nice`` (None: as started): the driver and every Chromium process under it at that
+    niceness, unable to raise their priority (``_as_a_user_would``). ConfigError when
+    Chromium, its driver or selenium is missing; ``quit()`` it when done."""
     missing = chromium_missing()
     if missing:
         raise ConfigError(missing)
@@ -44,4 +57,5 @@ def headless_chromium(width: int = 1400, height: int = 1000) -> Any:
     for flag in (*FLAGS, f"--window-size={width},{height}"):
         options.add_argument(flag)
     options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-    return webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
+    popen_kw = {} if nice is None else {"preexec_fn": lambda: _as_a_user_would(nice)}
+    return webdriver.Chrome(service=Service(CHROMEDRIVER, popen_kw=popen_kw), options=options)
