@@ -31,6 +31,7 @@ from service.errors import ConfigError
 MB = 1024.0 * 1024.0
 SOAK_WARM_UP_S = 60.0  # memory is compared from this far into the soak (caches, JIT) [s]
 HEAP_SCRIPT = "return performance.memory.usedJSHeapSize"
+PAGE_SCRIPT = "const D = window.auralDashboard; return [D.statuses, D.tauDrawCount]"
 CPU_SAMPLE_S = 0.5  # CPU times read this often, the window's start picked among them [s]
 BROWSER_NICE = 19  # the pages of the last run: a laptop's browser, not the robot's CPU
 
@@ -110,14 +111,16 @@ class CpuWatch:
     """CPU time per group of processes over the last ``last_s`` of a block [s]: ``service``
     (this process: the runner, the router, the twist listener), ``dashboard server``, and the
     Chromium processes of ``drivers`` by role; ``host`` (every process, all cores) says how
-    busy the machine was besides. Sampled every CPU_SAMPLE_S in a thread; a process started
-    in the window counts from 0."""
+    busy the machine was besides; and what each page counted (statuses received, τ chart
+    redraws). Sampled every CPU_SAMPLE_S in a thread; a process started in the window counts
+    from 0."""
 
     def __init__(self, dashboard_pid: int | None, drivers: list[Any], last_s: float) -> None:
         self._dashboard = dashboard_pid
         self._drivers = drivers
         self._last_s = last_s
         self.seconds: dict[str, float] = {}
+        self.page_counts: list[tuple[float, float]] = []  # per page: (statuses, redraws)
         self.wall_s = 0.0
 
     def _groups(self) -> dict[str, list[int]]:
@@ -134,6 +137,9 @@ class CpuWatch:
         used = {(name, pid): cpu_seconds(pid)
                 for name, pids in self._groups().items() for pid in pids}
         used[("host", 0)] = host_cpu_seconds()
+        for i, driver in enumerate(self._drivers):
+            statuses, draws = driver.execute_script(PAGE_SCRIPT)
+            used[("page statuses", i)], used[("page redraws", i)] = statuses, draws
         return time.monotonic(), used
 
     @contextlib.contextmanager
@@ -156,12 +162,24 @@ class CpuWatch:
         start_t, before = min(samples, key=lambda s: abs(s[0] - (end_t - self._last_s)))
         self.wall_s = end_t - start_t
         for key, used in after.items():
+            if key[0].startswith("page"):
+                continue
             self.seconds[key[0]] = self.seconds.get(key[0], 0.0) + used - before.get(key, 0.0)
+        self.page_counts = [
+            tuple(after[(name, i)] - before.get((name, i), 0.0)
+                  for name in ("page statuses", "page redraws"))
+            for i in range(len(self._drivers))
+        ]
 
     def line(self) -> str:
         """Each group's share of one core over the window [%], the host's last."""
         return ", ".join(f"{name} {100 * used / self.wall_s:.0f} %"
                          for name, used in self.seconds.items())
+
+    def pages_line(self) -> str:
+        """What each page received and drew over the window, per second [1/s]."""
+        return "; ".join(f"{n / self.wall_s:.1f} statuses/s, τ redrawn {d / self.wall_s:.1f} Hz"
+                         for n, d in self.page_counts)
 
 
 @contextlib.contextmanager
@@ -180,18 +198,6 @@ def pages(url: str, count: int, nice: int = 0) -> Iterator[list[Any]]:
         yield drivers
 
 
-PAGE_SCRIPT = ("const D = window.auralDashboard;"
-               " return [D.statuses, D.tauRateHz(), D.pageErrors]")
-
-
-def page_line(drivers: list[Any]) -> str:
-    """What each page saw, read in the page: live statuses received, τ chart redraws per
-    second (over its last 3 s), events it could not use."""
-    seen = [d.execute_script(PAGE_SCRIPT) for d in drivers]
-    return "; ".join(f"{n} statuses, τ redrawn {hz:.1f} Hz, {bad} unusable"
-                     for n, hz, bad in seen)
-
-
 def _sample(pid: int, driver: Any, stop: threading.Event, period_s: float,
             out: MemorySamples) -> None:
     started = time.monotonic()
@@ -204,12 +210,11 @@ def _sample(pid: int, driver: Any, stop: threading.Event, period_s: float,
 
 @dataclass
 class Run:
-    """One latency run: its label, the latencies, the CPU per process, what the pages saw."""
+    """One latency run: its label, the latencies, the CPU per process and what the pages saw."""
 
     label: str
     latencies: Any
     cpu: CpuWatch
-    pages: str = ""
 
 
 def main(seconds: float, browsers: int, soak_s: float, sample_s: float) -> None:
@@ -242,7 +247,7 @@ def main(seconds: float, browsers: int, soak_s: float, sample_s: float) -> None:
                     pages(dashboard.url, count, nice) as drivers:
                 with (cpu := CpuWatch(dashboard.pid, drivers, seconds)).watching():
                     watched, _ = measure_latency(seconds, folder, home, port=port, status=True)
-                runs.append(Run(label, watched, cpu, page_line(drivers)))
+                runs.append(Run(label, watched, cpu))
         if soak_s > 0:  # a dashboard and a page of its own
             port = _free_port()
             with dashboard_process("127.0.0.1:0", f"tcp/127.0.0.1:{port}") as dashboard, \
@@ -264,8 +269,8 @@ def main(seconds: float, browsers: int, soak_s: float, sample_s: float) -> None:
         print(f"  {run.label + ':':<40} {_spread(received)} ({len(received)} hops, "
               f"{run.latencies.lost} twists lost)")
         print(f"      CPU: {run.cpu.line()}")
-        if run.pages:
-            print(f"      pages: {run.pages}")
+        if run.cpu.page_counts:
+            print(f"      pages: {run.cpu.pages_line()}")
     if memory.rows:
         print(f"soak {soak_s:.0f} s, dashboard + 1 page open (hop -> twist "
               f"{_spread(soak.received)}):")

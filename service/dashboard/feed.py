@@ -2,15 +2,18 @@
 
 ``Feed`` is a plain object driven synchronously: ``on_status`` / ``on_base_state`` /
 ``on_twist`` / ``on_alive`` take raw payloads (a malformed one is counted, with its error, and
-never raises), ``connect()`` gives a ``Client`` whose ``wait`` returns the encoded events due
-to it. Each event is encoded once and shared by every client; a client that falls behind
-loses its oldest events (counted), so a slow browser never holds up a bus callback.
+never raises) and only queue the events they make; ``flush()`` (the server calls it at a fixed
+rate) hands what came since the last one to every client as one batch, with a health event
+every ``health_period_s``; ``connect()`` gives a ``Client`` whose ``wait`` returns the encoded
+events due to it. Each event is encoded once and shared by every client; a client that falls
+behind loses its oldest events (counted), so a slow browser never holds up a bus callback.
 
 Events (SSE ``event:`` names; data is JSON, times are the dashboard's wall clock [s]):
-``status`` (views.status_view + ``t``, ``in_state_s``), ``pose`` (views.base_view + ``t``,
-at most ``pose_rate_hz``), ``past`` (a status from before the page connected: the last
-``history_s``), ``track`` (the trajectory so far, at connection), ``health`` (counters,
-rates, ages, bus; made by ``health()`` on demand).
+``status`` (a list of views.status_view + ``t``, ``in_state_s``, without the scene: the
+statuses of one batch), ``scene`` (the status's scene, when it changes and at connection),
+``pose`` (views.base_view + ``t``, at most ``pose_rate_hz``), ``past`` (the same list of the
+statuses of the last ``history_s``, at connection), ``track`` (the trajectory so far, at
+connection), ``health`` (counters, rates, ages, bus: ``health()``).
 """
 
 from __future__ import annotations
@@ -31,10 +34,24 @@ RATE_WINDOW_S = 2.0  # messages per second over this window [s]
 MAX_ERROR_CHARS = 160
 
 
+def compact(data: Any) -> str:
+    """``data`` as compact JSON (no NaN: the views hold None instead)."""
+    return json.dumps(data, separators=(",", ":"), allow_nan=False)
+
+
 def sse(event: str, data: Any) -> bytes:
     """One server-sent event: ``event: <name>`` and one ``data:`` line of compact JSON."""
-    body = json.dumps(data, separators=(",", ":"), allow_nan=False)
+    return sse_json(event, compact(data))
+
+
+def sse_json(event: str, body: str) -> bytes:
+    """One server-sent event of ``body``, JSON already encoded (one line)."""
     return f"event: {event}\ndata: {body}\n\n".encode()
+
+
+def json_list(bodies: list[str]) -> str:
+    """The JSON list of items already encoded."""
+    return "[" + ",".join(bodies) + "]"
 
 
 @dataclass
@@ -78,12 +95,13 @@ class Client:
         self.dropped = 0
         self.closed = False
 
-    def put(self, event: bytes) -> None:
+    def put(self, events: list[bytes]) -> None:
+        """Queue ``events`` (one wake-up of the page's thread for all of them)."""
         with self._cond:
-            if len(self._events) >= self._limit:
+            self._events.extend(events)
+            while len(self._events) > self._limit:
                 self._events.popleft()
                 self.dropped += 1
-            self._events.append(event)
             self._cond.notify()
 
     def wait(self, timeout: float) -> list[bytes]:
@@ -113,16 +131,22 @@ class Feed:
         pose_rate_hz: float = 20.0,
         track_points: int = 5000,
         client_limit: int = 1000,
+        health_period_s: float = 0.25,
     ) -> None:
         self._twist_type = twist_type
         self._clock = wall_clock
         self._history_s = history_s
         self._pose_period = 1.0 / pose_rate_hz
         self._client_limit = client_limit
+        self._health_period = health_period_s
+        self._next_health = -float("inf")
+        self._pending: list[bytes] = []
+        self._scene: dict[str, Any] | None = None
         self._lock = threading.Lock()
         self._clients: list[Client] = []
         self._streams = {name: StreamCounts() for name in (STATUS, BASE, TWIST)}
-        self._history: collections.deque[tuple[float, bytes]] = collections.deque()
+        self._history: collections.deque[tuple[float, str]] = collections.deque()
+        self._statuses: list[str] = []  # the statuses since the last flush, encoded
         self._track: collections.deque[list[float]] = collections.deque(maxlen=track_points)
         self._last_pose_sent = -float("inf")
         self._state: tuple[str, str] | None = None
@@ -152,13 +176,17 @@ class Feed:
             key = (view["state"], view["reason"])
             if key != self._state:
                 self._state, self._state_since = key, now
+            scene = view.pop("scene")
+            if scene is not None and scene != self._scene:
+                self._scene = scene
+                self._broadcast(sse("scene", scene))
             view["t"] = now
             view["in_state_s"] = now - self._state_since
-            event = sse(STATUS, view)
-            self._history.append((now, sse("past", view)))
+            body = compact(view)
+            self._statuses.append(body)
+            self._history.append((now, body))
             while self._history and self._history[0][0] < now - self._history_s:
                 self._history.popleft()
-            self._broadcast(event)
 
     def on_base_state(self, payload: bytes) -> None:
         now = self._clock()
@@ -198,19 +226,34 @@ class Feed:
             self._bus.update(bus)
 
     def _broadcast(self, event: bytes) -> None:
-        for client in self._clients:
-            client.put(event)
+        self._pending.append(event)
 
     # --- page side (the server's threads) -----------------------------------------------------
 
+    def flush(self) -> int:
+        """Hand the events made since the last call to every client, one batch each: the
+        other events, then one ``status`` event (the list of the statuses since the last
+        call), then a health event when one is due; the number of events handed over."""
+        now = self._clock()
+        health = [sse("health", self.health())] if now >= self._next_health else []
+        if health:
+            self._next_health = now + self._health_period
+        with self._lock:
+            statuses = [sse_json(STATUS, json_list(self._statuses))] if self._statuses else []
+            batch, self._pending, self._statuses = self._pending + statuses + health, [], []
+            if batch:
+                for client in self._clients:
+                    client.put(batch)
+        return len(batch)
+
     def connect(self) -> Client:
-        """A new client, its queue primed with the last ``history_s`` of statuses and the
-        trajectory so far."""
+        """A new client, its queue primed with the trajectory so far, the scene and one
+        ``past`` event: the list of the statuses of the last ``history_s``."""
         client = Client(self, self._client_limit)
         with self._lock:
-            client.put(sse("track", list(self._track)))
-            for _, event in self._history:
-                client.put(event)
+            scene = [] if self._scene is None else [sse("scene", self._scene)]
+            past = sse_json("past", json_list([body for _, body in self._history]))
+            client.put([sse("track", list(self._track)), *scene, past])
             self._clients.append(client)
         return client
 

@@ -15,9 +15,10 @@ import time
 from importlib import resources
 from typing import Any
 
-from service.dashboard.feed import Feed, sse
+from service.dashboard.feed import Feed
 
-HEALTH_PERIOD_S = 0.25  # a health event at least this often: the page's clock of silence [s]
+BATCH_HZ = 15.0  # the events of the bus go to the pages in batches at this rate [1/s]
+WAIT_S = 1.0  # a page's thread checks for the server's stop at least this often [s]
 RETRY_MS = 1000  # how soon a browser reconnects after losing /events [ms]
 
 
@@ -87,14 +88,11 @@ class _Handler(http.server.BaseHTTPRequestHandler):
         client = feed.connect()
         try:
             self.wfile.write(f"retry: {RETRY_MS}\n\n".encode())
-            next_health = 0.0
             while not stopping.is_set():
-                events = client.wait(HEALTH_PERIOD_S)
-                if time.monotonic() >= next_health:
-                    next_health = time.monotonic() + HEALTH_PERIOD_S
-                    events.append(sse("health", feed.health()))
-                self.wfile.write(b"".join(events))
-                self.wfile.flush()
+                events = client.wait(WAIT_S)
+                if events:
+                    self.wfile.write(b"".join(events))
+                    self.wfile.flush()
         except (BrokenPipeError, ConnectionResetError, TimeoutError, OSError):
             pass  # the page went away
         finally:
@@ -102,8 +100,9 @@ class _Handler(http.server.BaseHTTPRequestHandler):
 
 
 class DashboardServer(http.server.ThreadingHTTPServer):
-    """``DashboardServer((host, port), feed)``; ``serve_forever()`` in a thread, ``stop()``
-    ends it and every open event stream. Port 0 picks a free one (see ``url``)."""
+    """``DashboardServer((host, port), feed)``; ``serve_forever()`` in a thread (it flushes
+    the feed to the pages at BATCH_HZ from another), ``stop()`` ends it and every open event
+    stream. Port 0 picks a free one (see ``url``)."""
 
     daemon_threads = True
     allow_reuse_address = True
@@ -115,6 +114,25 @@ class DashboardServer(http.server.ThreadingHTTPServer):
         if ":" in address[0]:
             self.address_family = socket.AF_INET6
         super().__init__(address, _Handler)
+
+    def serve_forever(self, poll_interval: float = 0.5) -> None:
+        pump = threading.Thread(target=self._pump, name="dashboard-pump", daemon=True)
+        pump.start()
+        try:
+            super().serve_forever(poll_interval)
+        finally:
+            self.stopping.set()
+            pump.join()
+
+    def _pump(self) -> None:
+        """``feed.flush()`` every 1 / BATCH_HZ s on a fixed schedule, until ``stopping``."""
+        period = 1.0 / BATCH_HZ
+        due = time.monotonic()
+        while True:
+            due = max(due + period, time.monotonic())
+            if self.stopping.wait(due - time.monotonic()):
+                return
+            self.feed.flush()
 
     @property
     def url(self) -> str:

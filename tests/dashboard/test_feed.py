@@ -34,8 +34,10 @@ class Clock:
         return self.now
 
 
-def status(state: str = "servoing", reason: str = "none", tau_s: float = 1e-4) -> bytes:
+def status(state: str = "servoing", reason: str = "none", tau_s: float = 1e-4,
+           scene: dict | None = None) -> bytes:
     return encode_status({
+        "scene": scene,
         "time_s": 1.0, "state": state, "reason": reason,
         "sources": [{"tau_s": tau_s, "std_s": 2e-6, "confidence": 0.9, "state": "tracking"}],
         "error_norm_s": 3e-6, "rank": 1, "condition_number": 1.5,
@@ -59,12 +61,15 @@ def test_a_status_reaches_the_page_in_microseconds_with_its_time_in_state() -> N
     clock = Clock()
     feed = Feed(TwistType.TWIST, wall_clock=clock)
     client = feed.connect()
+    client.wait(0.0)  # the history primer
     feed.on_status(status("identifying", "identifying"))
     clock.now += 2.5
     feed.on_status(status("identifying", "identifying"))
     clock.now += 1.0
     feed.on_status(status())
-    got = [data for name, data in events(client.wait(0.1)) if name == "status"]
+    assert not client.wait(0.0)  # nothing before the server's flush
+    assert feed.flush() == 2  # one event of the three statuses, a health event
+    got = [st for name, data in events(client.wait(0.1)) if name == "status" for st in data]
     assert [s["state"] for s in got] == ["identifying", "identifying", "servoing"]
     assert [s["in_state_s"] for s in got] == [0.0, 2.5, 0.0]
     assert got[-1]["sources"][0]["tau_us"] == pytest.approx(100.0)
@@ -82,13 +87,15 @@ def test_a_status_reaches_the_page_in_microseconds_with_its_time_in_state() -> N
 def test_a_malformed_status_is_counted_and_shown_never_raised(payload: bytes) -> None:
     feed = Feed(TwistType.TWIST)
     client = feed.connect()
-    client.wait(0.0)  # the history primer
+    feed.flush()  # the first health event
+    client.wait(0.0)  # and the history primer
     feed.on_status(payload)
     feed.on_status(status())
     health = feed.health()["streams"]["status"]
     assert (health["received"], health["malformed"]) == (2, 1)
     assert health["last_error"]
-    assert [name for name, _ in events(client.wait(0.1))] == ["status"]
+    feed.flush()
+    assert [(name, len(data)) for name, data in events(client.wait(0.1))] == [("status", 1)]
 
 
 def test_base_states_and_twists_are_checked_and_counted() -> None:
@@ -102,6 +109,7 @@ def test_base_states_and_twists_are_checked_and_counted() -> None:
     feed.on_base_state(encode_base_state({"name": "sim"}))  # no pose
     feed.on_twist(encode_twist(Twist2D(0.1, 0.0, 0.0, 0.0), TwistType.TWIST))
     feed.on_twist(b"\x00\x01")
+    feed.flush()
     poses = [d for name, d in events(client.wait(0.1)) if name == "pose"]
     assert len(poses) == 2 and poses[0]["mic_pose"] == pose
     streams = feed.health()["streams"]
@@ -111,13 +119,32 @@ def test_base_states_and_twists_are_checked_and_counted() -> None:
 
 
 def test_a_page_that_falls_behind_loses_its_oldest_events_counted() -> None:
-    feed = Feed(TwistType.TWIST, client_limit=5, history_s=0.0)
+    feed = Feed(TwistType.TWIST, client_limit=3, history_s=0.0)
     client = feed.connect()
     for i in range(12):
         feed.on_status(status(tau_s=i * 1e-6))
-    got = [d["sources"][0]["tau_us"] for n, d in events(client.wait(0.1)) if n == "status"]
-    assert got == pytest.approx([7.0, 8.0, 9.0, 10.0, 11.0])
-    assert feed.health()["dropped_events"] == 8  # the primer and 7 statuses
+        feed.flush()  # twelve batches, the first with a health event
+    got = [st["sources"][0]["tau_us"]
+           for n, d in events(client.wait(0.1)) if n == "status" for st in d]
+    assert got == pytest.approx([9.0, 10.0, 11.0])
+    assert feed.health()["dropped_events"] == 12  # the primer's 2, a health event, 9 batches
+
+
+def test_the_scene_goes_once_when_it_changes_and_to_each_page_that_connects() -> None:
+    feed = Feed(TwistType.TWIST)
+    client = feed.connect()
+    room = {"room_size_m": [4.0, 3.0], "sources": [[1.0, 2.0]], "home": None}
+    other = {**room, "room_size_m": [5.0, 3.0]}
+    for scene in (room, room, other):
+        feed.on_status(status(scene=scene))
+    feed.flush()
+    got = events(client.wait(0.1))
+    assert [d["room_size_m"] for n, d in got if n == "scene"] == [[4.0, 3.0], [5.0, 3.0]]
+    assert [len(d) for n, d in got if n == "status"] == [3]
+    assert all("scene" not in st for n, d in got if n == "status" for st in d)
+    late = events(feed.connect().wait(0.1))
+    assert [d["room_size_m"] for n, d in late if n == "scene"] == [[5.0, 3.0]]
+    assert [len(d) for n, d in late if n == "past"] == [3]
 
 
 def test_a_page_connecting_late_gets_the_last_30_s() -> None:
@@ -126,7 +153,7 @@ def test_a_page_connecting_late_gets_the_last_30_s() -> None:
     for _ in range(40):
         feed.on_status(status())
         clock.now += 1.0
-    past = [d for n, d in events(feed.connect().wait(0.1)) if n == "past"]
+    past = [st for n, d in events(feed.connect().wait(0.1)) if n == "past" for st in d]
     assert len(past) == 31 and past[-1]["t"] - past[0]["t"] == 30.0
 
 

@@ -7,8 +7,9 @@ const WINDOW_S = 30;           // τ and task history shown [s]
 const SILENCE_S = 1.0;         // "no data" after this long without a status [s]
 const MAX_TRACK = 5000;        // trajectory points kept
 const RATE_WINDOW_MS = 3000;   // rates measured in the page over this window [ms]
-const FRAME_MS = 40;           // the timer's period: 'past' statuses, liveness [ms]
-const SLOW_MS = 100;           // the other panels' at most this often: 10 Hz [ms]
+const CHART_MS = 40;           // the τ charts redrawn at most this often (≤ 25 Hz) [ms]
+const SLOW_MS = 100;           // the other panels at most this often (10 Hz), and liveness [ms]
+const HEALTH_MS = 500;         // the health table at most this often [ms]
 const COLORS = ["#2563eb", "#dc2626", "#059669", "#d97706", "#7c3aed", "#0891b2"];
 const MAX_TWIST = { linear: 0.5, angular: 1.5 };  // full scale of the arrow [m/s], dial [rad/s]
 const TAU_MAX_US = 600;        // the τ axis before any value: |τ| ≤ d/c = 583 µs for d = 0.2 m
@@ -23,6 +24,7 @@ const D = window.auralDashboard = {
   lastPageError: "",
   reconnects: 0,
   tauDraws: [],           // performance.now() of each redraw of the τ charts with new data
+  tauDrawCount: 0,        // those redraws since the page opened
   statusTimes: [],        // performance.now() of each live status received
   live: false,
   health: null,
@@ -96,10 +98,8 @@ function addStatus(st) {
     }
     s.lastState = state;
   }
-  if (st.scene) store.scene = st.scene;
   store.lastStatus = st;
   store.dirty = true;
-  trimToWindow();
 }
 
 function noteState(st) {
@@ -213,17 +213,32 @@ function makeTaskChart() {
   charts.task = new uPlot(opts, [[], [], []], el);
 }
 
-let chartDrawQueued = false;
+// the τ charts: drawn once per batch of statuses (the server sends ~15 a second), at most every
+// CHART_MS (a batch that comes sooner is drawn by a timer, or with the next batch if that comes
+// first: a busy renderer runs network events before timers), never while the page is hidden
+let chartTimer = null, lastChartDraw = -Infinity;
+
+function drawChartsSoon() {
+  const wait = lastChartDraw + CHART_MS - performance.now();
+  if (wait <= 0) {
+    clearTimeout(chartTimer);
+    chartTimer = null;
+    drawCharts();
+  } else if (chartTimer === null) {
+    chartTimer = setTimeout(() => { chartTimer = null; drawCharts(); }, wait);
+  }
+}
 
 function drawCharts() {
-  if (!store.dirty) return;
+  if (!store.dirty || document.hidden) return;
   store.dirty = false;
+  lastChartDraw = performance.now();
   while (charts.sources.length < store.src.length) makeSourceChart(charts.sources.length);
   store.src.forEach((s, i) => {
     charts.sources[i].u.setData([store.t, s.lo, s.hi, s.tau, s.star, s.conf]);
   });
   changed.task = true;  // the task chart follows at the slower rate
-  if (store.src.length) D.tauDraws.push(performance.now());
+  if (store.src.length) { D.tauDraws.push(lastChartDraw); D.tauDrawCount += 1; }
   if (D.tauDraws.length > 1000) D.tauDraws.splice(0, 500);
 }
 
@@ -282,6 +297,17 @@ function showLiveness() {
 }
 
 // ---------------------------------------------------------------- twist arrow and dial
+let twistDrawn = null;  // what the arrow and the dial show, as text
+
+function drawTwistAndDial() {
+  const tw = store.lastStatus && D.live ? store.lastStatus.twist : null;
+  const shown = JSON.stringify(tw);
+  if (shown === twistDrawn) return;
+  twistDrawn = shown;
+  drawTwist();
+  drawDial();
+}
+
 function drawTwist() {
   const cv = $("twist"), ctx = cv.getContext("2d");
   const w = cv.width, h = cv.height, cx = w / 2, cy = h / 2 + 5, r = Math.min(w, h) / 2 - 14;
@@ -459,27 +485,30 @@ function connect() {
     if (source.readyState === EventSource.CLOSED) setTimeout(connect, 1000);
     D.reconnects += 1;
   };
-  source.addEventListener("status", guarded((st) => {
-    D.statuses += 1;
+  // a batch of statuses (the server's, ~15 a second): stored, then drawn once
+  source.addEventListener("status", guarded((batch) => {
     store.lastStatusRx = performance.now();
-    D.statusTimes.push(store.lastStatusRx);
-    if (D.statusTimes.length > 1000) D.statusTimes.splice(0, 500);
-    noteState(st);
-    addStatus(st);
-    changed.status = true;
-    // drawn right after the event (statuses that came together, once): on a busy host the
-    // renderer runs network events before timers, and the τ charts must follow the statuses
-    if (!chartDrawQueued) {
-      chartDrawQueued = true;
-      queueMicrotask(() => { chartDrawQueued = false; drawCharts(); });
+    for (const st of batch) {
+      D.statuses += 1;
+      D.statusTimes.push(store.lastStatusRx);
+      noteState(st);
+      addStatus(st);
     }
-  }));
-  source.addEventListener("past", guarded((st) => {
-    D.pastStatuses += 1;
-    if (store.t.length && st.t <= store.t[store.t.length - 1]) return;  // already drawn
-    addStatus(st);
+    if (D.statusTimes.length > 1000) D.statusTimes.splice(0, 500);
+    trimToWindow();
     changed.status = true;
+    drawChartsSoon();
   }));
+  source.addEventListener("past", guarded((batch) => {  // at connection: the last 30 s
+    for (const st of batch) {
+      D.pastStatuses += 1;
+      if (!store.t.length || st.t > store.t[store.t.length - 1]) addStatus(st);  // else drawn
+    }
+    trimToWindow();
+    changed.status = true;
+    drawChartsSoon();
+  }));
+  source.addEventListener("scene", guarded((sc) => { store.scene = sc; changed.pose = true; }));
   source.addEventListener("pose", guarded((p) => {
     D.poses += 1;
     store.pose = p.mic_pose;
@@ -498,30 +527,29 @@ function connect() {
   source.addEventListener("health", guarded((h) => { D.health = h; }));
 }
 
-// the canvases and readouts are redrawn only when what they show changed: the τ charts at
-// every status, the rest (task chart, twist, top view, readouts) at most every SLOW_MS
-const changed = { status: false, pose: false, live: null, task: false };
-let lastSlow = -Infinity;
-
+// the other canvases and readouts every SLOW_MS, each only when what it shows changed (the
+// top view: a pose, the scene or the trajectory; the twist: its values), none while hidden;
 // on a timer, not requestAnimationFrame: a busy host's compositor can hold frames back to a
 // few per second
+const changed = { status: false, pose: false, live: null, task: false };
+
 function frame() {
-  drawCharts();
   showLiveness();
-  const now = performance.now();
+  if (document.hidden) return;
   const liveFlip = changed.live !== D.live;
-  if (!liveFlip && now - lastSlow < SLOW_MS) return;
-  lastSlow = now;
   changed.live = D.live;
   if (changed.task) charts.task.setData([store.t, store.err, store.cond]);
   if (changed.status || liveFlip) {
     if (D.live) showStatus();
-    drawTwist();
-    drawDial();
+    drawTwistAndDial();
   }
-  if (changed.status || changed.pose || liveFlip) drawTopView();
+  if (changed.pose || liveFlip) drawTopView();
   changed.status = changed.pose = changed.task = false;
 }
+
+document.addEventListener("visibilitychange", () => {
+  if (!document.hidden) { changed.live = null; drawChartsSoon(); }  // all redrawn
+});
 
 window.addEventListener("resize", () => {
   for (const c of charts.sources) c.u.setSize({ width: chartWidth(c.el), height: 150 });
@@ -530,5 +558,5 @@ window.addEventListener("resize", () => {
 
 makeTaskChart();
 connect();
-setInterval(showHealth, 250);
-setInterval(frame, FRAME_MS);
+setInterval(() => { if (!document.hidden) showHealth(); }, HEALTH_MS);
+setInterval(frame, SLOW_MS);
