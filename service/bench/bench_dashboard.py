@@ -31,7 +31,8 @@ from service.errors import ConfigError
 MB = 1024.0 * 1024.0
 SOAK_WARM_UP_S = 60.0  # memory is compared from this far into the soak (caches, JIT) [s]
 HEAP_SCRIPT = "return performance.memory.usedJSHeapSize"
-PAGE_SCRIPT = "const D = window.auralDashboard; return [D.statuses, D.tauDrawCount]"
+PAGE_SCRIPT = "const D = window.auralDashboard; return [D.statuses, D.batches, D.tauDrawCount]"
+PAGE_COUNTS = ("statuses", "batches", "redraws")  # PAGE_SCRIPT's
 CPU_SAMPLE_S = 0.5  # CPU times read this often, the window's start picked among them [s]
 BROWSER_NICE = 19  # the pages of the last run: a laptop's browser, not the robot's CPU
 
@@ -111,16 +112,16 @@ class CpuWatch:
     """CPU time per group of processes over the last ``last_s`` of a block [s]: ``service``
     (this process: the runner, the router, the twist listener), ``dashboard server``, and the
     Chromium processes of ``drivers`` by role; ``host`` (every process, all cores) says how
-    busy the machine was besides; and what each page counted (statuses received, τ chart
-    redraws). Sampled every CPU_SAMPLE_S in a thread; a process started in the window counts
-    from 0."""
+    busy the machine was besides; and what each page counted (PAGE_COUNTS: statuses
+    received, the events that brought them, τ chart redraws). Sampled every CPU_SAMPLE_S in
+    a thread; a process started in the window counts from 0."""
 
     def __init__(self, dashboard_pid: int | None, drivers: list[Any], last_s: float) -> None:
         self._dashboard = dashboard_pid
         self._drivers = drivers
         self._last_s = last_s
         self.seconds: dict[str, float] = {}
-        self.page_counts: list[tuple[float, float]] = []  # per page: (statuses, redraws)
+        self.page_counts: list[list[float]] = []  # per page: PAGE_COUNTS over the window
         self.wall_s = 0.0
 
     def _groups(self) -> dict[str, list[int]]:
@@ -138,8 +139,9 @@ class CpuWatch:
                 for name, pids in self._groups().items() for pid in pids}
         used[("host", 0)] = host_cpu_seconds()
         for i, driver in enumerate(self._drivers):
-            statuses, draws = driver.execute_script(PAGE_SCRIPT)
-            used[("page statuses", i)], used[("page redraws", i)] = statuses, draws
+            for name, count in zip(PAGE_COUNTS, driver.execute_script(PAGE_SCRIPT),
+                                   strict=True):
+                used[(f"page {name}", i)] = count
         return time.monotonic(), used
 
     @contextlib.contextmanager
@@ -166,8 +168,8 @@ class CpuWatch:
                 continue
             self.seconds[key[0]] = self.seconds.get(key[0], 0.0) + used - before.get(key, 0.0)
         self.page_counts = [
-            tuple(after[(name, i)] - before.get((name, i), 0.0)
-                  for name in ("page statuses", "page redraws"))
+            [after[(f"page {name}", i)] - before.get((f"page {name}", i), 0.0)
+             for name in PAGE_COUNTS]
             for i in range(len(self._drivers))
         ]
 
@@ -178,8 +180,9 @@ class CpuWatch:
 
     def pages_line(self) -> str:
         """What each page received and drew over the window, per second [1/s]."""
-        return "; ".join(f"{n / self.wall_s:.1f} statuses/s, τ redrawn {d / self.wall_s:.1f} Hz"
-                         for n, d in self.page_counts)
+        return "; ".join(f"{n / self.wall_s:.1f} statuses/s in {b / self.wall_s:.1f} "
+                         f"events/s, τ redrawn {d / self.wall_s:.1f} Hz"
+                         for n, b, d in self.page_counts)
 
 
 @contextlib.contextmanager

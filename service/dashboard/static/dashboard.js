@@ -16,7 +16,8 @@ const TAU_MAX_US = 600;        // the τ axis before any value: |τ| ≤ d/c = 5
 
 // what a test (or a curious person in the console) can read
 const D = window.auralDashboard = {
-  statuses: 0,            // live status events received
+  statuses: 0,            // live statuses received
+  batches: 0,             // the events that brought them (the server batches them)
   pastStatuses: 0,        // history statuses received at connection
   poses: 0,
   states: [],             // [{state, reason, t}] each change of state or reason, in order
@@ -213,32 +214,69 @@ function makeTaskChart() {
   charts.task = new uPlot(opts, [[], [], []], el);
 }
 
-// the τ charts: drawn once per batch of statuses (the server sends ~15 a second), at most every
-// CHART_MS (a batch that comes sooner is drawn by a timer, or with the next batch if that comes
-// first: a busy renderer runs network events before timers), never while the page is hidden
-let chartTimer = null, lastChartDraw = -Infinity;
+// What the page shows changes in one go, so that the browser composes one frame for it: when a
+// batch of statuses comes (the server sends ~15 a second), at most every CHART_MS (a batch that
+// comes sooner is drawn by a timer, or with the next batch if that comes first: a busy renderer
+// runs network events before timers). The τ charts at each, the other panels at most every
+// SLOW_MS, each only when what it shows changed, the health table every HEALTH_MS; nothing while
+// the page is hidden. While no status comes, the SLOW_MS timer alone keeps the page current.
+let chartTimer = null, lastChartDraw = -Infinity, lastSlow = -Infinity, lastHealth = -Infinity;
+const changed = { status: false, pose: false, live: null, task: false };
 
-function drawChartsSoon() {
+function renderSoon() {
   const wait = lastChartDraw + CHART_MS - performance.now();
   if (wait <= 0) {
     clearTimeout(chartTimer);
     chartTimer = null;
-    drawCharts();
+    render();
   } else if (chartTimer === null) {
-    chartTimer = setTimeout(() => { chartTimer = null; drawCharts(); }, wait);
+    chartTimer = setTimeout(() => { chartTimer = null; render(); }, wait);
   }
 }
 
+function render() {
+  if (document.hidden) return;
+  const now = performance.now();
+  lastChartDraw = now;
+  drawCharts();
+  if (now - lastSlow >= SLOW_MS) drawSlow(now);
+}
+
+function drawSlow(now) {
+  lastSlow = now;
+  showLiveness();
+  const liveFlip = changed.live !== D.live;
+  changed.live = D.live;
+  if (changed.task) charts.task.setData([store.t, store.err, store.cond]);
+  if (changed.status || liveFlip) {
+    if (D.live) showStatus();
+    drawTwistAndDial();
+  }
+  if (changed.pose || liveFlip) drawTopView();
+  changed.status = changed.pose = changed.task = false;
+  if (now - lastHealth >= HEALTH_MS) {
+    lastHealth = now;
+    showHealth();
+  }
+}
+
+// the timer: only the liveness while statuses come; everything else when none does
+function tick() {
+  if (document.hidden) return;
+  const wasLive = D.live;
+  showLiveness();
+  if (!D.live || wasLive !== D.live) drawSlow(performance.now());
+}
+
 function drawCharts() {
-  if (!store.dirty || document.hidden) return;
+  if (!store.dirty) return;
   store.dirty = false;
-  lastChartDraw = performance.now();
   while (charts.sources.length < store.src.length) makeSourceChart(charts.sources.length);
   store.src.forEach((s, i) => {
     charts.sources[i].u.setData([store.t, s.lo, s.hi, s.tau, s.star, s.conf]);
   });
   changed.task = true;  // the task chart follows at the slower rate
-  if (store.src.length) { D.tauDraws.push(lastChartDraw); D.tauDrawCount += 1; }
+  if (store.src.length) { D.tauDraws.push(performance.now()); D.tauDrawCount += 1; }
   if (D.tauDraws.length > 1000) D.tauDraws.splice(0, 500);
 }
 
@@ -250,6 +288,8 @@ function showStatus() {
   setText(stateEl, st.state);
   setClass(stateEl, `badge state live-value ${st.state}`);
   setText($("reason"), st.reason && st.reason !== "none" ? st.reason : "");
+  const silentS = (performance.now() - store.lastStatusRx) / 1000;
+  setText($("in-state"), `for ${(st.in_state_s + silentS).toFixed(1)} s`);
   setText($("detail"), st.detail || "");
   if ($("detail").title !== (st.detail || "")) $("detail").title = st.detail || "";
   st.sources.forEach((v, i) => {
@@ -281,10 +321,10 @@ function showLiveness() {
   const flipped = live !== D.live;
   D.live = live;
   if (flipped) document.body.classList.toggle("nodata", !live);
-  setText($("nodata"), isFinite(silentS) ? `no data for ${silentS.toFixed(0)} s` : "no data");
+  if (!live) setText($("nodata"), isFinite(silentS) ? `no data for ${silentS.toFixed(0)} s` : "no data");
   const st = store.lastStatus;
-  setText($("in-state"), live && st ? `for ${(st.in_state_s + silentS).toFixed(1)} s` : "");
   if (!live && flipped) {
+    $("in-state").textContent = "";
     for (const el of document.querySelectorAll(".live-value")) {
       if (!el.classList.contains("state")) el.textContent = "—";
     }
@@ -488,6 +528,7 @@ function connect() {
   // a batch of statuses (the server's, ~15 a second): stored, then drawn once
   source.addEventListener("status", guarded((batch) => {
     store.lastStatusRx = performance.now();
+    D.batches += 1;
     for (const st of batch) {
       D.statuses += 1;
       D.statusTimes.push(store.lastStatusRx);
@@ -497,7 +538,7 @@ function connect() {
     if (D.statusTimes.length > 1000) D.statusTimes.splice(0, 500);
     trimToWindow();
     changed.status = true;
-    drawChartsSoon();
+    renderSoon();
   }));
   source.addEventListener("past", guarded((batch) => {  // at connection: the last 30 s
     for (const st of batch) {
@@ -506,7 +547,7 @@ function connect() {
     }
     trimToWindow();
     changed.status = true;
-    drawChartsSoon();
+    renderSoon();
   }));
   source.addEventListener("scene", guarded((sc) => { store.scene = sc; changed.pose = true; }));
   source.addEventListener("pose", guarded((p) => {
@@ -527,28 +568,10 @@ function connect() {
   source.addEventListener("health", guarded((h) => { D.health = h; }));
 }
 
-// the other canvases and readouts every SLOW_MS, each only when what it shows changed (the
-// top view: a pose, the scene or the trajectory; the twist: its values), none while hidden;
-// on a timer, not requestAnimationFrame: a busy host's compositor can hold frames back to a
-// few per second
-const changed = { status: false, pose: false, live: null, task: false };
-
-function frame() {
-  showLiveness();
-  if (document.hidden) return;
-  const liveFlip = changed.live !== D.live;
-  changed.live = D.live;
-  if (changed.task) charts.task.setData([store.t, store.err, store.cond]);
-  if (changed.status || liveFlip) {
-    if (D.live) showStatus();
-    drawTwistAndDial();
-  }
-  if (changed.pose || liveFlip) drawTopView();
-  changed.status = changed.pose = changed.task = false;
-}
-
+// on timers and network events, not requestAnimationFrame: a busy host's compositor can hold
+// frames back to a few per second
 document.addEventListener("visibilitychange", () => {
-  if (!document.hidden) { changed.live = null; drawChartsSoon(); }  // all redrawn
+  if (!document.hidden) { changed.live = null; lastSlow = -Infinity; renderSoon(); }
 });
 
 window.addEventListener("resize", () => {
@@ -558,5 +581,4 @@ window.addEventListener("resize", () => {
 
 makeTaskChart();
 connect();
-setInterval(() => { if (!document.hidden) showHealth(); }, HEALTH_MS);
-setInterval(frame, SLOW_MS);
+setInterval(tick, SLOW_MS);
