@@ -2,11 +2,12 @@
 
 ``Feed`` is a plain object driven synchronously: ``on_status`` / ``on_base_state`` /
 ``on_twist`` / ``on_alive`` take raw payloads (a malformed one is counted, with its error, and
-never raises) and only queue the events they make; ``flush()`` (the server calls it at a fixed
-rate) hands what came since the last one to every client as one batch, with a health event
-every ``health_period_s``; ``connect()`` gives a ``Client`` whose ``wait`` returns the encoded
-events due to it. Each event is encoded once and shared by every client; a client that falls
-behind loses its oldest events (counted), so a slow browser never holds up a bus callback.
+never raises) and only queue the events they make; ``flush()`` (the server calls it when
+``wait_pending`` says something is queued, at most at a fixed rate) hands what came since the
+last one to every client as one batch, with a health event every ``health_period_s``;
+``connect()`` gives a ``Client`` whose ``wait`` returns the encoded events due to it. Each
+event is encoded once and shared by every client; a client that falls behind loses its oldest
+events (counted), so a slow browser never holds up a bus callback.
 
 Events (SSE ``event:`` names; data is JSON, times are the dashboard's wall clock [s]):
 ``status`` (a list of views.status_view + ``t``, ``in_state_s``, without the scene: the
@@ -141,6 +142,7 @@ class Feed:
         self._health_period = health_period_s
         self._next_health = -float("inf")
         self._pending: list[bytes] = []
+        self._queued = threading.Event()  # set: something waits for the next flush
         self._scene: dict[str, Any] | None = None
         self._lock = threading.Lock()
         self._clients: list[Client] = []
@@ -184,6 +186,7 @@ class Feed:
             view["in_state_s"] = now - self._state_since
             body = compact(view)
             self._statuses.append(body)
+            self._queued.set()
             self._history.append((now, body))
             while self._history and self._history[0][0] < now - self._history_s:
                 self._history.popleft()
@@ -227,8 +230,13 @@ class Feed:
 
     def _broadcast(self, event: bytes) -> None:
         self._pending.append(event)
+        self._queued.set()
 
     # --- page side (the server's threads) -----------------------------------------------------
+
+    def wait_pending(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` [s] for an event to flush; True when one is queued."""
+        return self._queued.wait(timeout)
 
     def flush(self) -> int:
         """Hand the events made since the last call to every client, one batch each: the
@@ -239,6 +247,7 @@ class Feed:
         if health:
             self._next_health = now + self._health_period
         with self._lock:
+            self._queued.clear()
             statuses = [sse_json(STATUS, json_list(self._statuses))] if self._statuses else []
             batch, self._pending, self._statuses = self._pending + statuses + health, [], []
             if batch:

@@ -11,13 +11,13 @@ import http.server
 import mimetypes
 import socket
 import threading
-import time
 from importlib import resources
 from typing import Any
 
 from service.dashboard.feed import Feed
 
-BATCH_HZ = 15.0  # the events of the bus go to the pages in batches at this rate [1/s]
+BATCH_HZ = 20.0  # the events of the bus go to the pages in batches at most this often [1/s]
+HEALTH_PERIOD_S = 0.25  # a health event this often at least: the page's clock of silence [s]
 WAIT_S = 1.0  # a page's thread checks for the server's stop at least this often [s]
 RETRY_MS = 1000  # how soon a browser reconnects after losing /events [ms]
 
@@ -101,7 +101,7 @@ class _Handler(http.server.BaseHTTPRequestHandler):
 
 class DashboardServer(http.server.ThreadingHTTPServer):
     """``DashboardServer((host, port), feed)``; ``serve_forever()`` in a thread (it flushes
-    the feed to the pages at BATCH_HZ from another), ``stop()`` ends it and every open event
+    the feed to the pages from another, at most BATCH_HZ), ``stop()`` ends it and every open event
     stream. Port 0 picks a free one (see ``url``)."""
 
     daemon_threads = True
@@ -125,14 +125,14 @@ class DashboardServer(http.server.ThreadingHTTPServer):
             pump.join()
 
     def _pump(self) -> None:
-        """``feed.flush()`` every 1 / BATCH_HZ s on a fixed schedule, until ``stopping``."""
-        period = 1.0 / BATCH_HZ
-        due = time.monotonic()
-        while True:
-            due = max(due + period, time.monotonic())
-            if self.stopping.wait(due - time.monotonic()):
-                return
+        """``feed.flush()`` as soon as an event is queued (or HEALTH_PERIOD_S passed), then
+        1 / BATCH_HZ s for more to gather, until ``stopping``: a status that comes alone goes
+        at once, a burst goes as one batch."""
+        while not self.stopping.is_set():
+            self.feed.wait_pending(HEALTH_PERIOD_S)
             self.feed.flush()
+            if self.stopping.wait(1.0 / BATCH_HZ):
+                return
 
     @property
     def url(self) -> str:

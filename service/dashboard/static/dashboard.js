@@ -7,7 +7,7 @@ const WINDOW_S = 30;           // τ and task history shown [s]
 const SILENCE_S = 1.0;         // "no data" after this long without a status [s]
 const MAX_TRACK = 5000;        // trajectory points kept
 const RATE_WINDOW_MS = 3000;   // rates measured in the page over this window [ms]
-const CHART_MS = 40;           // the τ charts redrawn at most this often (≤ 25 Hz) [ms]
+const FRAME_MS = 16;           // batches this close together are drawn as one: a frame [ms]
 const SLOW_MS = 100;           // the other panels at most this often (10 Hz), and liveness [ms]
 const HEALTH_MS = 500;         // the health table at most this often [ms]
 const COLORS = ["#2563eb", "#dc2626", "#059669", "#d97706", "#7c3aed", "#0891b2"];
@@ -215,16 +215,17 @@ function makeTaskChart() {
 }
 
 // What the page shows changes in one go, so that the browser composes one frame for it: when a
-// batch of statuses comes (the server sends ~15 a second), at most every CHART_MS (a batch that
-// comes sooner is drawn by a timer, or with the next batch if that comes first: a busy renderer
-// runs network events before timers). The τ charts at each, the other panels at most every
-// SLOW_MS, each only when what it shows changed, the health table every HEALTH_MS; nothing while
-// the page is hidden. While no status comes, the SLOW_MS timer alone keeps the page current.
+// batch of statuses comes (the server sends at most 20 a second). Batches that come together
+// (a busy host) are drawn once: one within FRAME_MS of the last drawing waits for the next
+// batch or a timer (timers run late on a busy host: measured 90-1200 ms for 40). The τ charts
+// at each, the other panels at most every SLOW_MS, each only when what it shows changed, the
+// health table every HEALTH_MS; nothing while the page is hidden. While no status comes, the
+// SLOW_MS timer alone keeps the page current.
 let chartTimer = null, lastChartDraw = -Infinity, lastSlow = -Infinity, lastHealth = -Infinity;
 const changed = { status: false, pose: false, live: null, task: false };
 
 function renderSoon() {
-  const wait = lastChartDraw + CHART_MS - performance.now();
+  const wait = lastChartDraw + FRAME_MS - performance.now();
   if (wait <= 0) {
     clearTimeout(chartTimer);
     chartTimer = null;
@@ -525,7 +526,7 @@ function connect() {
     if (source.readyState === EventSource.CLOSED) setTimeout(connect, 1000);
     D.reconnects += 1;
   };
-  // a batch of statuses (the server's, ~15 a second): stored, then drawn once
+  // a batch of statuses (the server's, at most 20 a second): stored, then drawn once
   source.addEventListener("status", guarded((batch) => {
     store.lastStatusRx = performance.now();
     D.batches += 1;
