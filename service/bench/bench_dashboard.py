@@ -1,9 +1,13 @@
 """``aural-servo bench dashboard``: what an open dashboard costs the service, and its memory.
 
 Latency: ``bench daemon``'s hop -> twist latency (a recording of the room paced at real time,
-the runner publishing every twist and, as the daemon does, a status at every tick) twice in
-one run: without a dashboard, then with ``aural-servo dashboard`` (its own process, a client of
-the same router) and ``--browsers`` headless Chromium pages open on it; printed side by side.
+the runner publishing every twist and, as the daemon does, a status at every tick) four times
+in one run, printed side by side: without a dashboard; with ``aural-servo dashboard`` (its own
+process, a client of the same router) and no page; with ``--browsers`` headless Chromium pages
+open on it at the service's priority; and with them at nice BROWSER_NICE (a laptop's browser,
+which does not take the robot's CPU). Chromium is kept from raising its own priority, as a
+user's browser is (service.dashboard.browser). Each run also prints the CPU each process used
+over its last ``--seconds`` (CpuWatch) and what each page received and drew.
 Soak (``--soak-seconds``; 0: none): the same service for that long with the dashboard and one
 page open; the dashboard process's RSS and the page's JS heap (``performance.memory``) are
 sampled every ``--sample-seconds``: after the first minute, at the end, the largest, and the
@@ -288,7 +292,7 @@ def register(benches: argparse._SubParsersAction) -> None:
     parser.add_argument("--seconds", type=seconds_at_least(1.0), default=20.0,
                         help="each latency run's length [s], at least 1")
     parser.add_argument("--browsers", type=int, default=3,
-                        help="headless Chromium pages open in the second run (default 3)")
+                        help="headless Chromium pages in the third and fourth runs (default 3)")
     parser.add_argument("--soak-seconds", type=float, default=0.0,
                         help="then this long with the dashboard and one page open, memory "
                         "sampled (0: no soak; the figures in the docs: 600) [s]")

@@ -322,7 +322,9 @@ function showLiveness() {
   const flipped = live !== D.live;
   D.live = live;
   if (flipped) document.body.classList.toggle("nodata", !live);
-  if (!live) setText($("nodata"), isFinite(silentS) ? `no data for ${silentS.toFixed(0)} s` : "no data");
+  if (!live) {
+    setText($("nodata"), isFinite(silentS) ? `no data for ${silentS.toFixed(0)} s` : "no data");
+  }
   const st = store.lastStatus;
   if (!live && flipped) {
     $("in-state").textContent = "";
