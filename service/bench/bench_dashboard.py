@@ -139,14 +139,15 @@ class CpuWatch:
         return groups
 
     def _snapshot(self) -> tuple[float, dict[tuple[str, int], float]]:
-        used = {(name, pid): cpu_seconds(pid)
-                for name, pids in self._groups().items() for pid in pids}
-        used[("host", 0)] = host_cpu_seconds()
+        groups = self._groups()  # walks /proc: slow on a busy host, before the clock is read
+        now, host = time.monotonic(), host_cpu_seconds()
+        used = {(name, pid): cpu_seconds(pid) for name, pids in groups.items() for pid in pids}
+        used[("host", 0)] = host
         for i, driver in enumerate(self._drivers):
             for name, count in zip(PAGE_COUNTS, driver.execute_script(PAGE_SCRIPT),
                                    strict=True):
                 used[(f"page {name}", i)] = count
-        return time.monotonic(), used
+        return now, used
 
     @contextlib.contextmanager
     def watching(self) -> Iterator[CpuWatch]:
