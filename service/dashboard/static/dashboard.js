@@ -184,8 +184,9 @@ function makeSourceChart(i) {
       { scale: "us", stroke: color + "33", width: 1, points: { show: false } },
       { scale: "us", stroke: color + "33", width: 1, points: { show: false } },
       { scale: "us", stroke: color, width: 2, points: { show: false } },
-      { scale: "us", stroke: "#111827", width: 1.5, dash: [6, 4], points: { show: false } },
-      { scale: "conf", stroke: "#6b7280", width: 1, dash: [2, 3], points: { show: false } },
+      // solid lines: a dashed one of 600 points costs a quarter of a redraw (measured)
+      { scale: "us", stroke: "#111827", width: 1, points: { show: false } },
+      { scale: "conf", stroke: "#9ca3af", width: 1, points: { show: false } },
     ],
     bands: [{ series: [2, 1], fill: color + "26" }],
     plugins: [marksPlugin(i)],
