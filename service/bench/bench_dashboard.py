@@ -25,12 +25,15 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from service.cli.common import positive_float, seconds_at_least
 from service.errors import ConfigError
+
+if TYPE_CHECKING:  # the service's modules are loaded when the bench runs, not at CLI start
+    from service.bench.bench_daemon import Latencies
 
 MB = 1024.0 * 1024.0
 SOAK_WARM_UP_S = 60.0  # memory is compared from this far into the soak (caches, JIT) [s]
@@ -221,7 +224,7 @@ class Run:
     """One latency run: its label, the latencies, the CPU per process and what the pages saw."""
 
     label: str
-    latencies: Any
+    latencies: Latencies
     cpu: CpuWatch
 
 
