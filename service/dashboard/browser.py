@@ -8,6 +8,7 @@ from __future__ import annotations
 import ctypes
 import os
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -32,12 +33,18 @@ def chromium_missing() -> str | None:
     return None
 
 
-def _as_a_user_would(nice: int) -> None:
-    """In the driver's child before it starts: niceness ``nice``, and no CAP_SYS_NICE for it
-    or anything it starts. Chromium run by root raises its browser and GPU processes to
-    nice -8 (above the service); a user's browser cannot, and neither can this one."""
-    os.nice(nice)
-    ctypes.CDLL(None, use_errno=True).prctl(PR_CAPBSET_DROP, CAP_SYS_NICE, 0, 0, 0)
+def _as_a_user_would(nice: int) -> Callable[[], None]:
+    """What the driver's child runs before it starts: niceness ``nice``, and no CAP_SYS_NICE
+    for it or anything it starts. Chromium run by root raises its browser and GPU processes
+    to nice -8 (above the service); a user's browser cannot, and neither can this one. The C
+    function is found here, before the fork (the child of a threaded process loads nothing)."""
+    prctl = ctypes.CDLL(None, use_errno=True).prctl
+
+    def in_child() -> None:
+        os.nice(nice)
+        prctl(PR_CAPBSET_DROP, CAP_SYS_NICE, 0, 0, 0)
+
+    return in_child
 
 
 def headless_chromium(width: int = 1400, height: int = 1000, nice: int | None = None) -> Any:
@@ -57,5 +64,5 @@ def headless_chromium(width: int = 1400, height: int = 1000, nice: int | None = 
     for flag in (*FLAGS, f"--window-size={width},{height}"):
         options.add_argument(flag)
     options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-    popen_kw = {} if nice is None else {"preexec_fn": lambda: _as_a_user_would(nice)}
+    popen_kw = {} if nice is None else {"preexec_fn": _as_a_user_would(nice)}
     return webdriver.Chrome(service=Service(CHROMEDRIVER, popen_kw=popen_kw), options=options)
