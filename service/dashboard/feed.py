@@ -10,8 +10,10 @@ event is encoded once and shared by every client; a client that falls behind los
 events (counted), so a slow browser never holds up a bus callback.
 
 Events (SSE ``event:`` names; data is JSON, times are the dashboard's wall clock [s]):
-``status`` (a list of views.status_view + ``t``, ``in_state_s``, without the scene: the
-statuses of one batch), ``scene`` (the status's scene, when it changes and at connection),
+``status`` (a list of views.status_view + ``t``, ``in_state_s``, without the scene and the
+service's ``time_s``: the statuses of one batch; the time in state starts again when the
+state or reason changes, or when ``time_s`` goes back: a service started again), ``scene``
+(the status's scene, when it changes and at connection),
 ``pose`` (views.base_view + ``t``, at most ``pose_rate_hz``), ``past`` (the same list of the
 statuses of the last ``history_s``, at connection), ``track`` (the trajectory so far, at
 connection), ``health`` (counters, rates, ages, bus: ``health()``).
@@ -153,9 +155,9 @@ class Feed:
         self._last_pose_sent = -float("inf")
         self._state: tuple[str, str] | None = None
         self._state_since = 0.0
+        self._service_time: float | None = None  # the last status's time_s [s]
         self._alive: set[str] = set()
         self._bus: dict[str, Any] = {"routers": 0, "peers": 0, "session": "connecting"}
-        self.started = self._clock()
 
     # --- bus side (Zenoh's threads) -----------------------------------------------------------
 
@@ -175,9 +177,13 @@ class Feed:
             return
         with self._lock:
             self._streams[STATUS].seen(now)
-            key = (view["state"], view["reason"])
-            if key != self._state:
+            key, service_time = (view["state"], view["reason"]), view.pop("time_s")
+            restarted = (service_time is not None and self._service_time is not None
+                         and service_time < self._service_time)
+            if key != self._state or restarted:  # a service started again: a new state
                 self._state, self._state_since = key, now
+            if service_time is not None:
+                self._service_time = service_time
             scene = view.pop("scene")
             if scene is not None and scene != self._scene:
                 self._scene = scene

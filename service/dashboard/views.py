@@ -93,7 +93,6 @@ def status_view(payload: bytes) -> dict[str, Any]:
         "identifying": identifying,
         "sources": sources,
         "tau_star_us": _numbers(doc.get("tau_star_s", []), "tau_star_s", US),
-        "tau_spread_us": _numbers(doc.get("tau_spread_s", []), "tau_spread_s", US),
         "error_norm_us": _number(doc.get("error_norm_s"), "error_norm_s", US),
         "condition_number": _number(doc.get("condition_number"), "condition_number"),
         "rank": _number(doc.get("rank"), "rank"),
@@ -112,18 +111,13 @@ def status_view(payload: bytes) -> dict[str, Any]:
 
 
 def base_view(payload: bytes) -> dict[str, Any]:
-    """The page's view of a base adapter's state (``<ns>/base/state``): its name, the
-    microphone frame's pose (what the home is a pose of) and the base's, in the world."""
+    """The page's view of a base adapter's state (``<ns>/base/state``): the microphone
+    frame's pose in the world (what the home is a pose of; the top view draws it)."""
     doc = codec.decode_base_state(payload)
     mic = _pose(doc.get("mic_pose"), "mic_pose")
     if mic is None:
         raise BusError("a base state without mic_pose")
-    return {
-        "name": _text(doc.get("name"), "name"),
-        "mic_pose": mic,
-        "base_pose": _pose(doc.get("base_pose"), "base_pose"),
-        "reason": _text(doc.get("reason"), "reason"),
-    }
+    return {"mic_pose": mic}
 
 
 def twist_check(payload: bytes, twist_type: Any) -> None:

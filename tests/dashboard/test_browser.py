@@ -96,6 +96,7 @@ def test_router_killed_and_restarted_the_page_goes_no_data_then_live(
             back = wait_page(browser, lambda p: p["live"] and p["statuses"] > down["statuses"],
                              30)
             resumed_s = time.monotonic() - restarted
+            gaps = browser.execute_script("return window.auralDashboard.gaps")
     finally:
         stop(dashboard)
         stop_daemon(daemon)
@@ -105,5 +106,6 @@ def test_router_killed_and_restarted_the_page_goes_no_data_then_live(
     print(f"router killed: 'no data' after {silent_s:.1f} s; live again {resumed_s:.1f} s "
           "after the restart")
     assert live["statuses"] <= down["statuses"] < back["statuses"]
+    assert gaps >= 1  # the τ lines break at the silence, never bridge it as if live
     assert down["banner"].startswith("no data")
     assert silent_s <= 2.0  # "no data" after 1 s of silence (polled every 0.1 s)

@@ -35,10 +35,10 @@ class Clock:
 
 
 def status(state: str = "servoing", reason: str = "none", tau_s: float = 1e-4,
-           scene: dict | None = None) -> bytes:
+           scene: dict | None = None, time_s: float | None = 1.0) -> bytes:
     return encode_status({
         "scene": scene,
-        "time_s": 1.0, "state": state, "reason": reason,
+        "time_s": time_s, "state": state, "reason": reason,
         "sources": [{"tau_s": tau_s, "std_s": 2e-6, "confidence": 0.9, "state": "tracking"}],
         "error_norm_s": 3e-6, "rank": 1, "condition_number": 1.5,
         "twist": {"linear_x": 0.1, "linear_y": 0.0, "angular_z": -0.2},
@@ -77,6 +77,20 @@ def test_a_status_reaches_the_page_in_microseconds_with_its_time_in_state() -> N
     assert got[-1]["hop_ms"] == pytest.approx(0.25)
 
 
+def test_the_time_in_state_starts_again_when_the_service_starts_again() -> None:
+    clock = Clock()
+    feed = Feed(TwistType.TWIST, wall_clock=clock)
+    client = feed.connect()
+    client.wait(0.0)  # the history primer
+    for time_s in (10.0, 12.0, None, 0.5, 1.5):  # a hold without a hop, then a new service
+        feed.on_status(status("identifying", "identifying", time_s=time_s))
+        clock.now += 2.0
+    feed.flush()
+    got = [st for name, data in events(client.wait(0.1)) if name == "status" for st in data]
+    assert [s["in_state_s"] for s in got] == [0.0, 2.0, 4.0, 0.0, 2.0]
+    assert all("time_s" not in s for s in got)
+
+
 @pytest.mark.parametrize("payload", [
     b"\xff\x00 not json",
     b'{"schema": "aural_servo.status", "version": 1}',  # no state
@@ -111,7 +125,7 @@ def test_base_states_and_twists_are_checked_and_counted() -> None:
     feed.on_twist(b"\x00\x01")
     feed.flush()
     poses = [d for name, d in events(client.wait(0.1)) if name == "pose"]
-    assert len(poses) == 2 and poses[0]["mic_pose"] == pose
+    assert len(poses) == 2 and poses[0] == {"mic_pose": pose, "t": 1000.0}
     streams = feed.health()["streams"]
     assert (streams["base"]["received"], streams["base"]["malformed"]) == (4, 1)
     assert (streams["cmd_vel"]["received"], streams["cmd_vel"]["malformed"]) == (2, 1)

@@ -24,6 +24,7 @@ const D = window.auralDashboard = {
   pageErrors: 0,          // events the page could not use (counted, shown)
   lastPageError: "",
   reconnects: 0,
+  gaps: 0,                // silences longer than SILENCE_S, where the lines break
   tauDraws: [],           // performance.now() of each redraw of the τ charts with new data
   tauDrawCount: 0,        // those redraws since the page opened
   statusTimes: [],        // performance.now() of each live status received
@@ -50,7 +51,7 @@ const store = {
   dirty: false,
   track: [], pose: null, poseRx: -Infinity,
   scene: null,
-  lastStatus: null, lastStatusRx: -Infinity, lastServerT: null,
+  lastStatus: null, lastStatusRx: -Infinity, healthRx: -Infinity,
 };
 
 function sourceStore(i) {
@@ -79,7 +80,18 @@ function trimToWindow() {
 
 const positive = (v) => (v === null || v <= 0) ? null : v;
 
+// a row of nulls at time t [s]: the lines stop at a silence instead of bridging it as if live
+function addBreak(t) {
+  store.t.push(t);
+  store.err.push(null);
+  store.cond.push(null);
+  for (const s of store.src) for (const arr of [s.tau, s.lo, s.hi, s.star, s.conf]) arr.push(null);
+  D.gaps += 1;
+}
+
 function addStatus(st) {
+  const lastT = store.t[store.t.length - 1];
+  if (lastT !== undefined && st.t - lastT > SILENCE_S) addBreak((lastT + st.t) / 2);
   store.t.push(st.t);
   store.err.push(positive(st.error_norm_us));
   store.cond.push(positive(st.condition_number));
@@ -332,6 +344,7 @@ function showLiveness() {
     for (const el of document.querySelectorAll(".live-value")) {
       if (!el.classList.contains("state")) el.textContent = "—";
     }
+    for (const el of document.querySelectorAll(".track")) el.className = "track live-value";
     $("state").textContent = st ? `${st.state} (last seen)` : "—";
     $("twist-values").textContent = "—";
   }
@@ -470,7 +483,9 @@ function row(name, value, cls = "") { return `<tr><td>${name}</td><td class="${c
 const esc = (t) => String(t).replace(/[&<>"]/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" }[c]));
 
 function showHealth() {
-  const hl = D.health, st = D.live ? store.lastStatus : null;
+  // the server's counters only while its health events come (every 0.25 s): never the last ones
+  const healthAgeS = (performance.now() - store.healthRx) / 1000;
+  const hl = healthAgeS <= SILENCE_S ? D.health : null, st = D.live ? store.lastStatus : null;
   const lv = $("levels");
   if (st && st.rms_dbfs.length) {
     setHtml(lv, st.rms_dbfs.map((rms, i) => {
@@ -502,6 +517,8 @@ function showHealth() {
       if (sc.malformed) html += row(`${name}: malformed`, `${sc.malformed} (last: ${esc(sc.last_error)})`, "bad");
     }
     html += row("pages connected / events dropped", `${hl.clients} / ${hl.dropped_events}`, hl.dropped_events ? "warn" : "");
+  } else {
+    html += row("dashboard server", D.health ? `no word for ${healthAgeS.toFixed(0)} s` : "no word yet", "bad");
   }
   html += row("page: statuses/s, τ redraws/s, reconnects",
     `${D.statusRateHz().toFixed(1)}, ${D.tauRateHz().toFixed(1)}, ${D.reconnects}`);
@@ -569,7 +586,7 @@ function connect() {
     store.track = older.concat(store.track).slice(-MAX_TRACK);
     changed.pose = true;
   }));
-  source.addEventListener("health", guarded((h) => { D.health = h; }));
+  source.addEventListener("health", guarded((h) => { D.health = h; store.healthRx = performance.now(); }));
 }
 
 // on timers and network events, not requestAnimationFrame: a busy host's compositor can hold
