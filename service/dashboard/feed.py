@@ -9,7 +9,9 @@ last one to every client as one batch, with a health event every ``health_period
 event is encoded once and shared by every client; a client that falls behind loses its oldest
 events (counted), so a slow browser never holds up a bus callback.
 
-Events (SSE ``event:`` names; data is JSON, times are the dashboard's wall clock [s]):
+Events (SSE ``event:`` names; data is JSON; times ``t`` are the dashboard's wall clock as it
+was at start, carried on by the monotonic clock [s], so that a step of the wall clock (NTP at
+boot) neither reorders the page's charts nor stops the history's trimming):
 ``status`` (a list of views.status_view + ``t``, ``in_state_s``, without the scene and the
 service's ``time_s``: the statuses of one batch; the time in state starts again when the
 state or reason changes, or when ``time_s`` goes back: a service started again), ``scene``
@@ -130,6 +132,7 @@ class Feed:
         twist_type: Any,
         *,
         wall_clock: Clock = time.time,
+        clock: Clock = time.monotonic,
         history_s: float = 30.0,
         pose_rate_hz: float = 20.0,
         track_points: int = 5000,
@@ -137,7 +140,8 @@ class Feed:
         health_period_s: float = 0.25,
     ) -> None:
         self._twist_type = twist_type
-        self._clock = wall_clock
+        self._clock = clock  # every interval: rates, ages, history, periods [s]
+        self._to_wall = wall_clock() - clock()  # clock -> the times ``t`` sent [s]
         self._history_s = history_s
         self._pose_period = 1.0 / pose_rate_hz
         self._client_limit = client_limit
@@ -188,7 +192,7 @@ class Feed:
             if scene is not None and scene != self._scene:
                 self._scene = scene
                 self._broadcast(sse("scene", scene))
-            view["t"] = now
+            view["t"] = now + self._to_wall
             view["in_state_s"] = now - self._state_since
             body = compact(view)
             self._statuses.append(body)
@@ -210,8 +214,8 @@ class Feed:
                 return
             self._last_pose_sent = now
             mic = view["mic_pose"]
-            self._track.append([now, mic["x"], mic["y"]])
-            view["t"] = now
+            self._track.append([now + self._to_wall, mic["x"], mic["y"]])
+            view["t"] = now + self._to_wall
             self._broadcast(sse("pose", view))
 
     def on_twist(self, payload: bytes) -> None:
@@ -292,7 +296,7 @@ class Feed:
                 for name, c in self._streams.items()
             }
             return {
-                "t": now,
+                "t": now + self._to_wall,
                 "streams": streams,
                 "alive": sorted(self._alive),
                 "bus": dict(self._bus),

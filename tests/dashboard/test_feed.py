@@ -59,7 +59,7 @@ def events(payloads: list[bytes]) -> list[tuple[str, dict]]:
 
 def test_a_status_reaches_the_page_in_microseconds_with_its_time_in_state() -> None:
     clock = Clock()
-    feed = Feed(TwistType.TWIST, wall_clock=clock)
+    feed = Feed(TwistType.TWIST, wall_clock=clock, clock=clock)
     client = feed.connect()
     client.wait(0.0)  # the history primer
     feed.on_status(status("identifying", "identifying"))
@@ -79,7 +79,7 @@ def test_a_status_reaches_the_page_in_microseconds_with_its_time_in_state() -> N
 
 def test_the_time_in_state_starts_again_when_the_service_starts_again() -> None:
     clock = Clock()
-    feed = Feed(TwistType.TWIST, wall_clock=clock)
+    feed = Feed(TwistType.TWIST, wall_clock=clock, clock=clock)
     client = feed.connect()
     client.wait(0.0)  # the history primer
     for time_s in (10.0, 12.0, None, 0.5, 1.5):  # a hold without a hop, then a new service
@@ -89,6 +89,18 @@ def test_the_time_in_state_starts_again_when_the_service_starts_again() -> None:
     got = [st for name, data in events(client.wait(0.1)) if name == "status" for st in data]
     assert [s["in_state_s"] for s in got] == [0.0, 2.0, 4.0, 0.0, 2.0]
     assert all("time_s" not in s for s in got)
+
+
+def test_a_step_of_the_wall_clock_neither_reorders_the_times_nor_keeps_the_past() -> None:
+    clock, wall = Clock(), Clock()
+    feed = Feed(TwistType.TWIST, wall_clock=wall, clock=clock)
+    for step in range(80):
+        feed.on_status(status())
+        clock.now += 1.0
+        wall.now += 1.0 if step != 40 else -3600.0  # NTP sets the wall clock an hour back
+    past = [st["t"] for n, d in events(feed.connect().wait(0.1)) if n == "past" for st in d]
+    assert len(past) == 31 and past == sorted(past) and past[-1] == 1000.0 + 79.0
+    assert feed.health()["streams"]["status"]["age_s"] == 1.0
 
 
 @pytest.mark.parametrize("payload", [
@@ -114,7 +126,7 @@ def test_a_malformed_status_is_counted_and_shown_never_raised(payload: bytes) ->
 
 def test_base_states_and_twists_are_checked_and_counted() -> None:
     clock = Clock()
-    feed = Feed(TwistType.TWIST, wall_clock=clock, pose_rate_hz=10.0)
+    feed = Feed(TwistType.TWIST, wall_clock=clock, clock=clock, pose_rate_hz=10.0)
     client = feed.connect()
     pose = {"x": 1.0, "y": 2.0, "theta": 0.5}
     for _ in range(3):  # ~17 Hz in, at most 10 Hz to the page
@@ -163,7 +175,7 @@ def test_the_scene_goes_once_when_it_changes_and_to_each_page_that_connects() ->
 
 def test_a_page_connecting_late_gets_the_last_30_s() -> None:
     clock = Clock()
-    feed = Feed(TwistType.TWIST, wall_clock=clock)
+    feed = Feed(TwistType.TWIST, wall_clock=clock, clock=clock)
     for _ in range(40):
         feed.on_status(status())
         clock.now += 1.0

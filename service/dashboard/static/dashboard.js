@@ -1,5 +1,6 @@
 // aural-servo dashboard: server-sent events from /events drawn with uPlot and canvases.
-// Read only. Times on the x axes are the dashboard server's wall clock [s]. A value is shown
+// Read only. Times on the x axes are the dashboard server's (its wall clock at its start, run on
+// by its monotonic clock) [s]. A value is shown
 // as live only while statuses keep coming: after SILENCE_S without one the page says "no data".
 "use strict";
 
