@@ -1,7 +1,7 @@
 // aural-servo dashboard: server-sent events from /events drawn with uPlot and canvases.
-// Read only. Times on the x axes are the dashboard server's (its wall clock at its start, run on
-// by its monotonic clock) [s]. A value is shown
-// as live only while statuses keep coming: after SILENCE_S without one the page says "no data".
+// Read only. Times on the x axes are the dashboard server's [s]: its wall clock at its start, run
+// on by its monotonic clock. A value is shown as live only while statuses keep coming: after
+// SILENCE_S without one the page says "no data".
 "use strict";
 
 const WINDOW_S = 30;           // τ and task history shown [s]
