@@ -14,6 +14,7 @@ from service.bus import codec
 from service.errors import BusError
 
 US = 1e6  # seconds -> microseconds
+MAX_ITEMS = 16  # sources or channels in a list: the configuration allows n_sources <= 16
 
 
 def _number(value: Any, what: str, scale: float = 1.0) -> float | None:
@@ -26,10 +27,18 @@ def _number(value: Any, what: str, scale: float = 1.0) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def _numbers(values: Any, what: str, scale: float = 1.0) -> list[float | None]:
+def _list(values: Any, what: str) -> list[Any]:
+    """A list of at most MAX_ITEMS (a page draws a chart, a bar, a dot for each); BusError
+    for anything else."""
     if not isinstance(values, list):
         raise BusError(f"{what} is not a list: {values!r}")
-    return [_number(v, what, scale) for v in values]
+    if len(values) > MAX_ITEMS:
+        raise BusError(f"{what} has {len(values)} items (at most {MAX_ITEMS})")
+    return values
+
+
+def _numbers(values: Any, what: str, scale: float = 1.0) -> list[float | None]:
+    return [_number(v, what, scale) for v in _list(values, what)]
 
 
 def _text(value: Any, what: str) -> str:
@@ -64,7 +73,7 @@ def status_view(payload: bytes) -> dict[str, Any]:
     if not state:
         raise BusError("a status without a state")
     sources = []
-    for i, src in enumerate(doc.get("sources") or []):
+    for i, src in enumerate(_list(doc.get("sources") or [], "sources")):
         src = _object(src, f"sources[{i}]")
         sources.append({
             "tau_us": _number(src.get("tau_s"), "tau_s", US),
@@ -104,7 +113,8 @@ def status_view(payload: bytes) -> dict[str, Any]:
         "counters": counters,
         "scene": {
             "room_size_m": _numbers(scene.get("room_size_m", []), "room_size_m"),
-            "sources": [_numbers(p, "scene.sources") for p in scene.get("sources", [])],
+            "sources": [_numbers(p, "scene.sources")
+                        for p in _list(scene.get("sources", []), "scene.sources")],
             "home": _pose(scene.get("home"), "scene.home"),
         } if scene else None,
     }

@@ -109,6 +109,9 @@ def test_a_step_of_the_wall_clock_neither_reorders_the_times_nor_keeps_the_past(
     encode_status({"state": "servoing", "sources": [{"tau_s": "a lot"}]}),
     encode_status({"state": "servoing", "sources": "none"}),
     encode_status({"state": "servoing", "identifying_source": True}),
+    # a chart per source, a bar per channel: a page must not be asked for thousands
+    encode_status({"state": "servoing", "sources": [{"tau_s": 1e-4}] * 17}),
+    encode_status({"state": "servoing", "input": {"rms_dbfs": [-20.0] * 1000}}),
 ])
 def test_a_malformed_status_is_counted_and_shown_never_raised(payload: bytes) -> None:
     feed = Feed(TwistType.TWIST)
