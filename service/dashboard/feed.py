@@ -9,9 +9,13 @@ last one to every client as one batch, with a health event every ``health_period
 event is encoded once and shared by every client; a client that falls behind loses its oldest
 events (counted), so a slow browser never holds up a bus callback.
 
-Events (SSE ``event:`` names; data is JSON, times are the dashboard's wall clock [s]):
-``status`` (a list of views.status_view + ``t``, ``in_state_s``, without the scene: the
-statuses of one batch), ``scene`` (the status's scene, when it changes and at connection),
+Events (SSE ``event:`` names; data is JSON; times ``t`` are the dashboard's wall clock as it
+was at start, carried on by the monotonic clock [s], so that a step of the wall clock (NTP at
+boot) neither reorders the page's charts nor stops the history's trimming):
+``status`` (a list of views.status_view + ``t``, ``in_state_s``, without the scene and the
+service's ``time_s``: the statuses of one batch; the time in state starts again when the
+state or reason changes, or when ``time_s`` goes back: a service started again), ``scene``
+(the status's scene, when it changes and at connection),
 ``pose`` (views.base_view + ``t``, at most ``pose_rate_hz``), ``past`` (the same list of the
 statuses of the last ``history_s``, at connection), ``track`` (the trajectory so far, at
 connection), ``health`` (counters, rates, ages, bus: ``health()``).
@@ -128,6 +132,7 @@ class Feed:
         twist_type: Any,
         *,
         wall_clock: Clock = time.time,
+        clock: Clock = time.monotonic,
         history_s: float = 30.0,
         pose_rate_hz: float = 20.0,
         track_points: int = 5000,
@@ -135,7 +140,8 @@ class Feed:
         health_period_s: float = 0.25,
     ) -> None:
         self._twist_type = twist_type
-        self._clock = wall_clock
+        self._clock = clock  # every interval: rates, ages, history, periods [s]
+        self._to_wall = wall_clock() - clock()  # clock -> the times ``t`` sent [s]
         self._history_s = history_s
         self._pose_period = 1.0 / pose_rate_hz
         self._client_limit = client_limit
@@ -153,9 +159,9 @@ class Feed:
         self._last_pose_sent = -float("inf")
         self._state: tuple[str, str] | None = None
         self._state_since = 0.0
+        self._service_time: float | None = None  # the last status's time_s [s]
         self._alive: set[str] = set()
         self._bus: dict[str, Any] = {"routers": 0, "peers": 0, "session": "connecting"}
-        self.started = self._clock()
 
     # --- bus side (Zenoh's threads) -----------------------------------------------------------
 
@@ -175,14 +181,18 @@ class Feed:
             return
         with self._lock:
             self._streams[STATUS].seen(now)
-            key = (view["state"], view["reason"])
-            if key != self._state:
+            key, service_time = (view["state"], view["reason"]), view.pop("time_s")
+            restarted = (service_time is not None and self._service_time is not None
+                         and service_time < self._service_time)
+            if key != self._state or restarted:  # a service started again: a new state
                 self._state, self._state_since = key, now
+            if service_time is not None:
+                self._service_time = service_time
             scene = view.pop("scene")
             if scene is not None and scene != self._scene:
                 self._scene = scene
                 self._broadcast(sse("scene", scene))
-            view["t"] = now
+            view["t"] = now + self._to_wall
             view["in_state_s"] = now - self._state_since
             body = compact(view)
             self._statuses.append(body)
@@ -204,8 +214,8 @@ class Feed:
                 return
             self._last_pose_sent = now
             mic = view["mic_pose"]
-            self._track.append([now, mic["x"], mic["y"]])
-            view["t"] = now
+            self._track.append([now + self._to_wall, mic["x"], mic["y"]])
+            view["t"] = now + self._to_wall
             self._broadcast(sse("pose", view))
 
     def on_twist(self, payload: bytes) -> None:
@@ -286,7 +296,7 @@ class Feed:
                 for name, c in self._streams.items()
             }
             return {
-                "t": now,
+                "t": now + self._to_wall,
                 "streams": streams,
                 "alive": sorted(self._alive),
                 "bus": dict(self._bus),

@@ -35,10 +35,10 @@ class Clock:
 
 
 def status(state: str = "servoing", reason: str = "none", tau_s: float = 1e-4,
-           scene: dict | None = None) -> bytes:
+           scene: dict | None = None, time_s: float | None = 1.0) -> bytes:
     return encode_status({
         "scene": scene,
-        "time_s": 1.0, "state": state, "reason": reason,
+        "time_s": time_s, "state": state, "reason": reason,
         "sources": [{"tau_s": tau_s, "std_s": 2e-6, "confidence": 0.9, "state": "tracking"}],
         "error_norm_s": 3e-6, "rank": 1, "condition_number": 1.5,
         "twist": {"linear_x": 0.1, "linear_y": 0.0, "angular_z": -0.2},
@@ -59,7 +59,7 @@ def events(payloads: list[bytes]) -> list[tuple[str, dict]]:
 
 def test_a_status_reaches_the_page_in_microseconds_with_its_time_in_state() -> None:
     clock = Clock()
-    feed = Feed(TwistType.TWIST, wall_clock=clock)
+    feed = Feed(TwistType.TWIST, wall_clock=clock, clock=clock)
     client = feed.connect()
     client.wait(0.0)  # the history primer
     feed.on_status(status("identifying", "identifying"))
@@ -77,12 +77,41 @@ def test_a_status_reaches_the_page_in_microseconds_with_its_time_in_state() -> N
     assert got[-1]["hop_ms"] == pytest.approx(0.25)
 
 
+def test_the_time_in_state_starts_again_when_the_service_starts_again() -> None:
+    clock = Clock()
+    feed = Feed(TwistType.TWIST, wall_clock=clock, clock=clock)
+    client = feed.connect()
+    client.wait(0.0)  # the history primer
+    for time_s in (10.0, 12.0, None, 0.5, 1.5):  # a hold without a hop, then a new service
+        feed.on_status(status("identifying", "identifying", time_s=time_s))
+        clock.now += 2.0
+    feed.flush()
+    got = [st for name, data in events(client.wait(0.1)) if name == "status" for st in data]
+    assert [s["in_state_s"] for s in got] == [0.0, 2.0, 4.0, 0.0, 2.0]
+    assert all("time_s" not in s for s in got)
+
+
+def test_a_step_of_the_wall_clock_neither_reorders_the_times_nor_keeps_the_past() -> None:
+    clock, wall = Clock(), Clock()
+    feed = Feed(TwistType.TWIST, wall_clock=wall, clock=clock)
+    for step in range(80):
+        feed.on_status(status())
+        clock.now += 1.0
+        wall.now += 1.0 if step != 40 else -3600.0  # NTP sets the wall clock an hour back
+    past = [st["t"] for n, d in events(feed.connect().wait(0.1)) if n == "past" for st in d]
+    assert len(past) == 31 and past == sorted(past) and past[-1] == 1000.0 + 79.0
+    assert feed.health()["streams"]["status"]["age_s"] == 1.0
+
+
 @pytest.mark.parametrize("payload", [
     b"\xff\x00 not json",
     b'{"schema": "aural_servo.status", "version": 1}',  # no state
     encode_status({"state": "servoing", "sources": [{"tau_s": "a lot"}]}),
     encode_status({"state": "servoing", "sources": "none"}),
     encode_status({"state": "servoing", "identifying_source": True}),
+    # a chart per source, a bar per channel: a page must not be asked for thousands
+    encode_status({"state": "servoing", "sources": [{"tau_s": 1e-4}] * 17}),
+    encode_status({"state": "servoing", "input": {"rms_dbfs": [-20.0] * 1000}}),
 ])
 def test_a_malformed_status_is_counted_and_shown_never_raised(payload: bytes) -> None:
     feed = Feed(TwistType.TWIST)
@@ -100,7 +129,7 @@ def test_a_malformed_status_is_counted_and_shown_never_raised(payload: bytes) ->
 
 def test_base_states_and_twists_are_checked_and_counted() -> None:
     clock = Clock()
-    feed = Feed(TwistType.TWIST, wall_clock=clock, pose_rate_hz=10.0)
+    feed = Feed(TwistType.TWIST, wall_clock=clock, clock=clock, pose_rate_hz=10.0)
     client = feed.connect()
     pose = {"x": 1.0, "y": 2.0, "theta": 0.5}
     for _ in range(3):  # ~17 Hz in, at most 10 Hz to the page
@@ -111,7 +140,7 @@ def test_base_states_and_twists_are_checked_and_counted() -> None:
     feed.on_twist(b"\x00\x01")
     feed.flush()
     poses = [d for name, d in events(client.wait(0.1)) if name == "pose"]
-    assert len(poses) == 2 and poses[0]["mic_pose"] == pose
+    assert len(poses) == 2 and poses[0] == {"mic_pose": pose, "t": 1000.0}
     streams = feed.health()["streams"]
     assert (streams["base"]["received"], streams["base"]["malformed"]) == (4, 1)
     assert (streams["cmd_vel"]["received"], streams["cmd_vel"]["malformed"]) == (2, 1)
@@ -149,7 +178,7 @@ def test_the_scene_goes_once_when_it_changes_and_to_each_page_that_connects() ->
 
 def test_a_page_connecting_late_gets_the_last_30_s() -> None:
     clock = Clock()
-    feed = Feed(TwistType.TWIST, wall_clock=clock)
+    feed = Feed(TwistType.TWIST, wall_clock=clock, clock=clock)
     for _ in range(40):
         feed.on_status(status())
         clock.now += 1.0
