@@ -161,7 +161,7 @@ def run_daemon(
     with (
         TwistPublisher(session, config.bus) as twists,
         StatusPublisher(session, config.bus) as status,
-        open_pipeline(config, home) as (source, pipeline),
+        open_pipeline(config, home, hold_on_contradiction=True) as (source, pipeline),
     ):
         token = declare_liveliness(session, key_layout(config.bus).service_alive)
         meter = LevelMeter(source)

@@ -95,6 +95,7 @@ def build_pipeline(
     home: HomeFile,
     distance: Callable[[], FloatArray] | None = None,
     estimator: DistanceEstimator | None = None,
+    hold_on_contradiction: bool = False,
 ) -> ServicePipeline:
     """Tracker + servo stage for a taught home, checked against the configuration.
 
@@ -134,7 +135,8 @@ def build_pipeline(
                            distance, fall_back_to_desired=estimator is not None)
     taught = Identity.from_dict(home.identity) if home.identity else None
     return ServicePipeline(tracker, servo, identify_seconds, estimator,
-                           identify_gap_s=config.identification.gap_s, taught=taught)
+                           identify_gap_s=config.identification.gap_s, taught=taught,
+                           hold_on_contradiction=hold_on_contradiction)
 
 
 @contextlib.contextmanager
@@ -143,11 +145,12 @@ def open_pipeline(
     home: HomeFile,
     distance: Callable[[], FloatArray] | None = None,
     estimator: DistanceEstimator | None = None,
+    hold_on_contradiction: bool = False,
 ) -> Iterator[tuple[FrameSource, ServicePipeline]]:
     """(the configured source, open in the block and closed after it; ``build_pipeline``'s
     pipeline that its blocks go through). The pipeline is built first: its compiled code is
     loaded before a live source starts capturing."""
-    pipeline = build_pipeline(config, home, distance, estimator)
+    pipeline = build_pipeline(config, home, distance, estimator, hold_on_contradiction)
     with make_source(config.source) as source:
         yield source, pipeline
 

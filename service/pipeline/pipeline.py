@@ -9,6 +9,7 @@ next hop, whatever the blocks: ``push`` cuts them at the hop ends.
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass, replace
 from typing import Any
@@ -22,9 +23,15 @@ from service.pipeline.integrity import IntegrityMonitor
 from service.pipeline.servo import ServoOutput, ServoStage
 from service.pipeline.supervisor import HoldReason
 from service.tracking import Identity, TdoaTracker
-from service.tracking.identification import check_same_sources
+from service.tracking.identification import IdentificationError, SpacingError, check_same_sources
 from service.tracking.phases import HopSegments, IdentificationPhases
 from service.values import quick_init
+
+# what the identification raises when the configuration contradicts the audio (a schedule that
+# does not fit it, a slot with no source, a spacing the delays contradict, a home taught with
+# other sources, nothing heard at all)
+CONTRADICTIONS = (IdentificationError, SpacingError)
+log = logging.getLogger("aural_servo.pipeline")
 
 
 @quick_init  # built every hop
@@ -88,9 +95,15 @@ class ServicePipeline:
         distance_estimator: DistanceEstimator | None = None,
         identify_gap_s: float = 0.0,
         taught: Identity | None = None,
+        hold_on_contradiction: bool = False,
     ) -> None:
         """``taught``: the home's identity, which the sources identified now must match
-        (``identification.check_same_sources``; None: not checked)."""
+        (``identification.check_same_sources``; None: not checked).
+        ``hold_on_contradiction`` (the daemon): an identification that contradicts the
+        configuration (``CONTRADICTIONS``) does not raise; every hop from then on holds with
+        reason ``identification`` and the error in its detail, until the process is
+        restarted with a configuration that fits (offline commands: False, the error ends
+        them)."""
         self.tracker = tracker
         self.servo = servo
         self._phases = (
@@ -102,6 +115,8 @@ class ServicePipeline:
         self._taught = taught if self._phases is not None else None
         self._estimator = distance_estimator
         self._identifying: int | None = None
+        self._hold_on_contradiction = hold_on_contradiction
+        self.contradiction = ""  # why the identification was refused ("": it was not)
         self._tau_rate: np.ndarray | None = None
         self._last_u = np.zeros(3)
         self._last_time: float | None = None
@@ -125,11 +140,16 @@ class ServicePipeline:
         return [hop for piece in pieces for hop in self._push_piece(piece)]
 
     def _push_piece(self, block: AudioBlock) -> list[HopResult]:
-        if self._phases is not None:
-            self._identifying = self._phases.advance(block)
-            if self._taught is not None and self._phases.done:
-                check_same_sources(self.tracker.identity_or_raise(), self._taught)
-                self._taught = None
+        if self._phases is not None and not self.contradiction:
+            try:
+                self._identifying = self._phases.advance(block)
+                if self._taught is not None and self._phases.done:
+                    check_same_sources(self.tracker.identity_or_raise(), self._taught)
+                    self._taught = None
+            except CONTRADICTIONS as exc:
+                if not self._hold_on_contradiction:
+                    raise
+                self._refuse(str(exc))
         started = time.perf_counter()
         all_tracks = self.tracker.push(
             block, None if self._identifying is not None else self._tau_rate
@@ -138,6 +158,13 @@ class ServicePipeline:
         if all_tracks:
             self._last_tracks = all_tracks[-1]
         return [self._servo(tracks, tracker_s, block.wall_time) for tracks in all_tracks]
+
+    def _refuse(self, error: str) -> None:
+        """Hold from now on: the identification contradicts the configuration."""
+        self.contradiction = (f"{error}; holding: fix the configuration (identification, "
+                              "microphones, home) and restart")
+        self._identifying = None
+        log.error("identification refused: %s", self.contradiction)
 
     def warm(self, next_block_frames: int) -> bool:
         """Run the last hop's computations again without changing any state, so that the next
@@ -154,7 +181,11 @@ class ServicePipeline:
 
     def _servo(self, tracks: TdoaTracks, tracker_s: float, arrival_s: float) -> HopResult:
         started = time.perf_counter()
-        if self._identifying is not None:
+        if self.contradiction:  # no identity to trust: no tau is reported as confident
+            tracks = replace(tracks, sources=tuple(replace(s, confidence=0.0)
+                                                   for s in tracks.sources))
+            out = self.servo.hold(tracks.time_s, HoldReason.IDENTIFICATION, self.contradiction)
+        elif self._identifying is not None:
             out = self.servo.identifying(tracks.time_s)
         else:
             self._update_distances(tracks)

@@ -1,8 +1,9 @@
 """The supervisor: decides, hop by hop, whether the robot may move.
 
 States: IDENTIFYING (sources playing in succession), SERVOING, HOLD (a feature is lost, the
-confidence is too low, a track failed the integrity monitor (``pipeline.integrity``), the task
-is ill-conditioned, the audio failed, or the law refused ->
+confidence is too low, a track failed the integrity monitor (``pipeline.integrity``), the
+identification contradicts the configuration, the task is ill-conditioned, the audio failed,
+or the law refused ->
 zero twist, with the reason; one feature short, after ``partial_after_s`` the others servo
 for up to ``partial_task_s``), CONVERGED (error under a threshold for a while -> zero twist),
 FAULT (the source ended or cannot be reopened -> zero twist until the process exits).
@@ -40,7 +41,9 @@ class HoldReason(enum.Enum):
     CONVERGED = "converged"
     END_OF_STREAM = "end_of_stream"
     SOURCE_FAILED = "source_failed"
-    PIPELINE_FAILED = "pipeline_failed"  # a stage raised (e.g. identification heard nothing)
+    PIPELINE_FAILED = "pipeline_failed"  # a stage raised an error the daemon cannot hold on
+    IDENTIFICATION = "identification"  # the configuration contradicts the audio (the detail
+    # says what to fix): the daemon holds until it is restarted with another
     INTEGRITY = "integrity"  # a track failed the integrity monitor (the detail names it)
     STOPPED = "stopped"
 

@@ -105,12 +105,16 @@ def test_dc_offset_changes_nothing(clean: np.ndarray, home, tmp_path: Path) -> N
             assert np.all(np.isfinite(b.twist.as_array()))
 
 
-def test_silence_from_the_start_ends_the_daemon_run_with_a_reason(home, tmp_path: Path) -> None:
-    """Nothing to identify: the threaded runner (the daemon's) ends by itself, every twist it
-    sent is zero, and its last status says why (before the fix its processing thread died
-    with a traceback and the daemon held still forever with reason 'no_audio')."""
-    wav = write_wav(tmp_path / "silence.wav", np.zeros((5 * RATE, 2), np.float32))
+def test_silence_from_the_start_holds_the_daemon_with_reason_identification(
+        home, tmp_path: Path) -> None:
+    """Nothing to identify: the threaded runner with the daemon's pipeline keeps running to the
+    end of the file (paced at real time, as a device), every twist it sends is zero, and the
+    statuses after the first slot hold with reason 'identification' and the error in one
+    line."""
+    wav = write_wav(tmp_path / "silence.wav", np.zeros((round(1.6 * RATE), 2), np.float32))
     config = replay_config(ServiceConfig(n_sources=3), wav, home, 1.0)
+    config = config.model_copy(update={"source": config.source.model_copy(
+        update={"realtime": True})})
     twists, statuses = [], []
     stop = threading.Event()
     timer = threading.Timer(20.0, stop.set)  # a hang fails below, not the whole session
@@ -119,7 +123,7 @@ def test_silence_from_the_start_ends_the_daemon_run_with_a_reason(home, tmp_path
         with make_source(config.source) as source:
             runner = PipelineRunner(
                 source,
-                build_pipeline(config, home),
+                build_pipeline(config, home, hold_on_contradiction=True),
                 twists.append,
                 statuses.append,
                 config.supervisor,
@@ -129,9 +133,9 @@ def test_silence_from_the_start_ends_the_daemon_run_with_a_reason(home, tmp_path
     finally:
         timer.cancel()
     assert not stop.is_set(), "the runner did not end by itself"
-    assert counters.end_reason == "pipeline_failed"
-    assert counters.errors == ["source S1: no usable hop during its identification"]
+    assert counters.end_reason == "end_of_stream" and not counters.errors
     assert twists and not any(np.any(t.as_array()) for t in twists)
-    last = statuses[-1]
-    assert (last["state"], last["reason"]) == ("fault", "pipeline_failed")
-    assert "no usable hop" in last["detail"]
+    held = [s for s in statuses if s["reason"] == "identification"]
+    assert held and all(s["state"] == "hold" for s in held)
+    assert "source S1: no usable hop during its identification" in held[-1]["detail"]
+    assert "\n" not in held[-1]["detail"]

@@ -11,10 +11,15 @@ import pytest
 import soundfile as sf
 
 from service.cli import main
-from service.home import save_home
+from service.config import ServiceConfig
+from service.home import load_home, save_home
+from service.pipeline.build import build_pipeline
+from service.replay import replay_config
 from service.scene import DEFAULT_SCENE
+from service.sources import make_source
 from service.tracking import Identity, SourceIdentity
 from service.tracking.identification import SignatureError, check_same_sources
+from tests.helpers.bad_inputs import write_home
 from tests.helpers.recordings import SCENE_HOME, render, room_config, write_wav
 from tests.tracking.conftest import far_field_mix
 
@@ -92,6 +97,29 @@ def test_replay_of_2_s_slots_with_identify_seconds_1_is_one_line_and_exit_2(
     err = one_line_error(capsys, ["replay", str(wav), "--home", str(home),
                                   "--identify-seconds", "1", "--out", str(tmp_path / "o.jsonl")])
     assert "slots 1 and 2 heard the same source" in err
+
+
+def test_the_daemon_holds_with_reason_identification_on_a_schedule_the_audio_contradicts(
+        tmp_path, mix) -> None:
+    """The daemon's pipeline on 2 s slots identified as 1 s ones: no error ends it; from the
+    hop where slot 2 is refused, every hop holds with reason 'identification', the error and
+    what to fix in its detail, confidences 0; no twist is ever non-zero."""
+    wav = tmp_path / "rec.wav"
+    write_protocol(wav, mix, slot_s=2.0)
+    home = load_home(write_home(tmp_path / "home.json"))
+    config = replay_config(ServiceConfig(n_sources=3), wav, home, 1.0)
+    pipeline = build_pipeline(config, home, hold_on_contradiction=True)
+    with make_source(config.source) as source:
+        hops = [hop for block in iter(source.read, None) for hop in pipeline.push(block)]
+    assert "slots 1 and 2 heard the same source" in pipeline.contradiction
+    assert "fix the configuration" in pipeline.contradiction
+    assert not any(np.any(h.twist.as_array()) for h in hops)
+    first = next(i for i, h in enumerate(hops) if h.servo.decision.reason.value != "identifying")
+    held = hops[first:]
+    assert 2.0 < held[0].tracks.time_s < 2.1 and len(held) > 100 and all(
+        (h.servo.decision.state.value, h.servo.decision.reason.value) == ("hold", "identification")
+        and h.servo.detail == pipeline.contradiction and not any(h.tracks.confidences())
+        for h in held)
 
 
 def _identity(spectra: list[np.ndarray]) -> Identity:
