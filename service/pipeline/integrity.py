@@ -24,7 +24,10 @@ autonomous integrity monitoring (GNSS RAIM), each naming the sources that fail i
   since then, with the same covariance over that span and the chi-square(1) gate at
   ``motion_false_alarm`` (test ``reacquired``): a track re-acquired on a reflection or on
   another source lies far from where its source can be. It stays failed until its tau is
-  back where its source can be.
+  back where its source can be. Only a hop the tracker is sure of (confidence at least
+  ``anchor_confidence``) renews a track's anchor: a track that slid onto a reflection at a
+  middling confidence, undetected, would otherwise make the anchor of its own return to the
+  direct path, and fail it there for good.
 - **signature**: the mean signature mismatch (``SourceTdoa.mismatch``, 1 - cosine between the
   band coherence of the peak a track took and its learned signature) over its last
   ``window_hops`` updates above ``mismatch_max``. Only with signatures (sources that the band
@@ -76,6 +79,9 @@ class IntegrityConfig(BaseModel):
                               "commanded displacement (latency, the law's distances) [1]")
     mismatch_max: float = Field(0.6, gt=0, le=1, description="a track fails the signature "
                                 "test when its mean mismatch over the window exceeds this [1]")
+    anchor_confidence: float = Field(0.9, ge=0, le=1, description="a track's hop renews its "
+                                     "anchor for the reacquired test only with at least this "
+                                     "confidence [1]")
     resume_s: float = Field(1.0, ge=0, description="a failed source resumes after passing "
                             "every test this long [s]")
 
@@ -200,11 +206,13 @@ class IntegrityMonitor:
         return out
 
     def _keep_anchors(self, tracks: TdoaTracks, failing: dict[int, list[str]]) -> None:
-        """Each track tracking and failing no test is its source's anchor from now on; one
-        that has none yet takes its tau as it stands (at the first hop, the identified one)."""
+        """Each track tracking, sure (``anchor_confidence``) and failing no test is its
+        source's anchor from now on; one that has none yet takes its tau as it stands (at the
+        first hop, the identified one)."""
+        sure = self.config.anchor_confidence
         for i, s in enumerate(tracks.sources):
-            tracking = s.state is TrackState.TRACKING
-            if (tracking and i not in failing) or self._anchor[i] is None:
+            trusted = s.state is TrackState.TRACKING and s.confidence >= sure
+            if (trusted and i not in failing) or self._anchor[i] is None:
                 self._anchor[i] = (tracks.time_s, s.tau_s, s.std_s, self._predicted.copy(),
                                    self._commanded.copy())
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from service.messages import SourceTdoa, TdoaTracks, TrackState
 from service.pipeline.integrity import (
@@ -22,9 +23,10 @@ TRACKING = TrackState.TRACKING
 
 
 def hop(k: int, taus, nis=(0.5, 0.5, 0.5), mismatch=(-1.0, -1.0, -1.0), std=3e-6,
-        states=(TRACKING,) * 3) -> TdoaTracks:
-    sources = tuple(SourceTdoa(float(t), std, 0.9, s, float(v), float(m))
-                    for t, v, m, s in zip(taus, nis, mismatch, states, strict=True))
+        states=(TRACKING,) * 3, confidence=(0.9, 0.9, 0.9)) -> TdoaTracks:
+    sources = tuple(SourceTdoa(float(t), std, c, s, float(v), float(m))
+                    for t, v, m, s, c in zip(taus, nis, mismatch, states, confidence,
+                                             strict=True))
     return TdoaTracks(int(k * 512), k * HOP_S, sources)
 
 
@@ -165,3 +167,24 @@ def test_a_track_re_acquired_where_the_motion_took_its_source_passes() -> None:
     states = [(TRACKING,) * 3] * 20 + [lost] * 20 + [(TRACKING,) * 3] * 20
     hops = [hop(k, taus + rate * k * HOP_S, states=s) for k, s in enumerate(states)]
     assert all(v.ok for v in run(monitor, hops, rate, u))
+
+
+@pytest.mark.parametrize(("sliding_confidence", "fails_on_return"), [(0.5, False), (0.95, True)])
+def test_only_a_sure_hop_renews_the_anchor_of_the_reacquired_test(
+        sliding_confidence: float, fails_on_return: bool) -> None:
+    """The array held still: track 3 slides 1 us a hop (too slowly for the motion test) 250 us
+    away, is lost, and comes back on its source's tau. Slid at a middling confidence, its
+    anchor stayed where the tracker was sure (its source): the return passes. Slid at a
+    confidence above ``anchor_confidence``, the slide was its anchor, and the return fails."""
+    monitor = IntegrityMonitor(IntegrityConfig(resume_s=0.0), JACOBIAN)
+    taus = np.array([1e-4, -2e-4, 3e-4])
+    still = np.zeros(3)
+    sure, sliding = (0.9, 0.9, 0.95), (0.9, 0.9, sliding_confidence)
+    hops = [hop(k, taus, confidence=sure) for k in range(20)]
+    hops += [hop(20 + k, taus - np.array([0.0, 0.0, 1e-6 * k]), confidence=sliding)
+             for k in range(250)]
+    lost = (TRACKING, TRACKING, TrackState.LOST)
+    hops += [hop(270 + k, taus, (0.5, 0.5, -1.0), states=lost) for k in range(30)]
+    assert all(v.ok for v in run(monitor, hops, still, still))
+    back = run(monitor, [hop(300 + k, taus) for k in range(5)], still, still)
+    assert any(REACQUIRED in t for v in back for t in v.tests) is fails_on_return
