@@ -38,6 +38,7 @@ from service.pipeline.build import teach
 from service.pipeline.supervisor import ServoState
 from service.scene import DEFAULT_SCENE, PoseConfig, SceneConfig
 from service.simulation.ideal import pose_errors
+from service.simulation.safety import RunSafety, run_safety
 from service.sources import RoomConfig, SimSourceConfig, make_source
 
 IDENTIFY_SECONDS = 1.5
@@ -76,8 +77,11 @@ class DemoResult:
     twists: int = 0
     plot: Path | None = None
     home: HomeFile | None = None
+    last: tuple[str, str, str] = ("no_audio", "no_audio", "")  # state, reason, detail
+    safety: RunSafety | None = None
 
     def summary(self) -> dict[str, Any]:
+        safety = self.safety
         return {
             "converged": self.converged,
             "final_position_error_m": self.final_position_error_m,
@@ -85,6 +89,15 @@ class DemoResult:
             "duration_s": self.duration_s,
             "states": self.states,
             "plot": str(self.plot) if self.plot else None,
+            "safety": None if safety is None else {
+                "start_error_m": safety.start_error_m,
+                "final_error_m": safety.final_error_m,
+                "max_excursion_m": safety.max_excursion_m,
+                "farther_than_start": safety.farther,
+                "final_state": safety.final_state,
+                "final_reason": safety.final_reason,
+                "final_detail": safety.final_detail,
+            },
         }
 
 
@@ -167,6 +180,9 @@ def run_demo(settings: DemoSettings, progress: Callable[[str], None] = print) ->
     result.final_position_error_m, result.final_heading_error_deg = pose_errors(base.mic_pose, home)
     result.converged = watcher.converged_at is not None
     result.duration_s = watcher.elapsed()
+    positions = [(x, y) for _, x, y, _ in result.trajectory] + [(base.mic_pose.x,
+                                                                 base.mic_pose.y)]
+    result.safety = run_safety(start, home, positions, result.converged, *result.last)
     if settings.out_dir is not None:
         result.plot = _plot(result, settings, start, settings.out_dir, progress)
     return result
@@ -204,6 +220,7 @@ class _Watcher:
         if hop is None:
             return
         state = hop.servo.decision.state
+        self.result.last = (state.value, hop.servo.decision.reason.value, hop.servo.detail)
         self.result.states[state.value] = self.result.states.get(state.value, 0) + 1
         position, heading = pose_errors(mic, self.home)
         if t >= self._next_line:

@@ -106,4 +106,6 @@ def handle(args: argparse.Namespace) -> int:
             f"{verdict}: final error {result.final_position_error_m * 100:.1f} cm, "
             f"{result.final_heading_error_deg:.2f} deg after {result.duration_s:.1f} s{plot}"
         )
+        if result.safety is not None:
+            print(f"safety: {result.safety.outcome()}")
     return 0 if ok else 1

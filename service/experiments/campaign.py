@@ -34,6 +34,7 @@ from service.simulation.closed_loop import (
     run_closed_loop,
     teach_home,
 )
+from service.simulation.safety import RunSafety, run_safety
 from service.sources.config import SimSourceConfig
 from service.tracking import TdoaConfig
 
@@ -72,7 +73,8 @@ class RunRecord:
     """Outcome of one run. Tau statistics per source (n,): RMS of (measured - true) [s] and
     fraction of hops off by more than ``OUTLIER_S``; ``hold_fraction`` of hops the supervisor
     held; ``path`` (k, 3) mic-frame poses (every few hops); ``tau_star`` (n,) [s] the taught
-    home; ``run`` the whole LoopRun if kept."""
+    home; ``safety`` its start, final and largest distance from home and how it ended;
+    ``run`` the whole LoopRun if kept."""
 
     condition: str
     index: int
@@ -89,6 +91,7 @@ class RunRecord:
     tau_outlier_fraction: FloatArray
     path: FloatArray
     tau_star: FloatArray
+    safety: RunSafety
     run: LoopRun | None = None
 
     def row(self) -> dict[str, object]:
@@ -107,6 +110,10 @@ class RunRecord:
             "wall_s": round(self.wall_s, 3),
             "hold_fraction": round(self.hold_fraction, 4),
             "failure": self.failure,
+            "start_error_m": round(self.safety.start_error_m, 5),
+            "max_excursion_m": round(self.safety.max_excursion_m, 5),
+            "final_state": self.safety.final_state,
+            "final_reason": self.safety.final_reason,
         }
         pairs = zip(self.tau_rms_error_s, self.tau_outlier_fraction, strict=True)
         for i, (rms, out) in enumerate(pairs):
@@ -127,6 +134,9 @@ def record(spec: RunSpec, run: LoopRun, wall_s: float, stride: int = 4) -> RunRe
     rms = np.sqrt(np.mean(err**2, axis=0)) if len(err) else np.full(n, math.nan)
     outliers = np.mean(np.abs(err) > OUTLIER_S, axis=0) if len(err) else np.full(n, math.nan)
     holds = float(np.mean([s == "hold" for s in run.states])) if run.states else 0.0
+    last = (run.states[-1], run.reasons[-1]) if run.states else ("identifying", "identifying")
+    safety = run_safety(spec.start, spec.taught.pose, run.poses, run.success, *last,
+                        run.final_detail)
     return RunRecord(
         condition=spec.condition.name,
         index=spec.index,
@@ -143,6 +153,7 @@ def record(spec: RunSpec, run: LoopRun, wall_s: float, stride: int = 4) -> RunRe
         tau_outlier_fraction=outliers,
         path=run.poses[::stride].copy(),
         tau_star=spec.taught.tau_star,
+        safety=safety,
         run=run if spec.keep_run else None,
     )
 

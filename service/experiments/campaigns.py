@@ -32,6 +32,7 @@ from service.experiments.report import (
     condition_stats,
     failure_rows,
     markdown_table,
+    safety_text,
     success_rows,
     write_csv,
 )
@@ -63,6 +64,12 @@ SUCCESS_TEXT = (
     f"CONVERGED (RMS of τ − τ* ≤ {CONVERGED_ERROR_S * 1e6:g} µs for 1 s) or after "
     f"{TIME_LIMIT_S:g} s of servoing (after the identification phase), or "
     "when a microphone leaves the room."
+)
+
+SAFETY_TEXT = (
+    "Safety (every run; distances of the mic frame from home): no run may end farther from "
+    "home than it started, and a run that does not home must end held, with a reason. Per "
+    "run, `start_error_m`, `position_error_m` (final) and `max_excursion_m` are in the CSV."
 )
 
 
@@ -121,7 +128,8 @@ def _campaign_markdown(title: str, intro: str, groups: dict[str, list[RunRecord]
     all_records = [r for rs in groups.values() for r in rs]
     failures = failure_rows(all_records)
     parts = [f"# {title}", "", intro, "", SUCCESS_TEXT, "",
-             markdown_table(SUCCESS_HEADER, success_rows(list(groups.items())))]
+             markdown_table(SUCCESS_HEADER, success_rows(list(groups.items()))), "",
+             SAFETY_TEXT, "", safety_text(all_records)]
     if failures:
         parts += ["", "Failed runs (τ statistics against the true near-field τ along the run):",
                   "", markdown_table(FAILURE_HEADER, failures)]

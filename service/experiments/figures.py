@@ -20,7 +20,7 @@ from service.experiments.options import (
     ExperimentResult,
     finish,
 )
-from service.experiments.report import markdown_table, write_csv
+from service.experiments.report import markdown_table, safety_text, write_csv
 from service.experiments.setup import FIG3_HOME, FIG3_START, Reverb, Setup
 from service.geometry import FieldModel, MicPair, directions_and_distances, ideal_tau
 from service.messages import Pose2D
@@ -68,7 +68,8 @@ def _outcome(record: RunRecord) -> str:
     conv = (f", ran to the {record.sim_time_s:.0f} s limit" if record.converged_at_s is None
             else f", converged at {record.converged_at_s:.1f} s")
     return (f"{verdict}: final error {100 * record.position_error_m:.2f} cm, "
-            f"{record.heading_error_deg:.2f}°{conv} ({record.wall_s:.1f} s wall)")
+            f"{record.heading_error_deg:.2f}°{conv} ({record.wall_s:.1f} s wall); "
+            f"{record.safety.outcome()}")
 
 
 def run_fig3(opts: ExperimentOptions) -> ExperimentResult:
@@ -94,6 +95,8 @@ def run_fig3(opts: ExperimentOptions) -> ExperimentResult:
         f"Result: {_outcome(record)}.",
         "",
         f"τ* − true τ at the home [µs]: {_fmt_us(record.tau_star - _home_tau(setup))}",
+        "",
+        safety_text([record]),
     ])
     return finish(opts, "fig3", md, (png, csv), started, {"fig3": float(record.success)})
 
@@ -134,6 +137,8 @@ def run_fig5(opts: ExperimentOptions) -> ExperimentResult:
         "Typical task (Fig. 3), γ = 0.7, SNR 20 dB; L(s, ℓ) and the mean use the true ℓ.",
         "",
         markdown_table(("strategy", "result", "path length [m]"), table),
+        "",
+        safety_text(records),
     ])
     return finish(opts, "fig5", md, (png, csv), started,
                    {r.condition: float(r.success) for r in records})
@@ -201,6 +206,7 @@ def distance_trajectories(opts: ExperimentOptions) -> tuple[list[RunRecord], tup
     md = markdown_table(("ell in L", "typical task (Fig. 3)", "path length [m]"),
                         [[r.condition, _outcome(r), f"{_path_length(r.run.poses):.2f}"]
                          for r in records if r.run])
+    md += "\n\n" + safety_text(records)
     md += ("\n\nOnline estimate at the end of the typical task: relative error "
            + ", ".join(f"S{i + 1} {100 * e:.0f} %" for i, e in enumerate(final_err))
            + f" (prior: mean ell* = {np.mean(ell_star):.2f} m for every source).")

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from service.experiments.campaign import RunRecord
+from service.simulation.safety import safety_summary
 
 
 def write_csv(path: Path, rows: Sequence[dict[str, object]]) -> Path:
@@ -96,3 +97,10 @@ FAILURE_HEADER = (
     "condition", "run", "start (x, y, θ)", "final error", "held", "tau RMS error per source [us]",
     "hops > 62.5 us off, per source [%]", "how it ended",
 )
+
+
+def safety_text(records: Sequence[RunRecord]) -> str:
+    """The safety property over the runs (``simulation.safety.safety_summary``), each run
+    named by its condition and index."""
+    return "\n".join(safety_summary([(f"{r.condition}, run {r.index}", r.safety)
+                                     for r in records]))

@@ -92,7 +92,8 @@ class TaughtHome:
 class LoopRun:
     """Per hop: times (T,) [s] since the end of identification, true mic poses (T, 3),
     measured tau (T, n) [s], their confidences (T, n), true near-field tau (T, n) [s], twists
-    (T, 3), states (T,) and the supervisor's reasons (T,)."""
+    (T, 3), states (T,) and the supervisor's reasons (T,); ``final_detail`` the last hop's
+    status detail (which sources failed the integrity monitor, what to fix ...)."""
 
     times: FloatArray
     poses: FloatArray
@@ -108,6 +109,7 @@ class LoopRun:
     distance_estimates: FloatArray | None = None
     reasons: tuple[str, ...] = ()
     confidences: FloatArray | None = None
+    final_detail: str = ""
 
 
 def loop_config(
@@ -201,7 +203,7 @@ def _loop(source, pipeline, base, taught, positions, mics, cfg, estimator) -> Lo
     id_end = source.schedule.identification_end_s
     rows: dict[str, list] = {k: [] for k in ("t", "pose", "tau", "conf", "true", "twist", "state",
                                                 "reason", "ell")}
-    converged_at, failure = None, ""
+    converged_at, failure, detail = None, "", ""
     while True:
         block = source.read()
         if block is None:
@@ -221,6 +223,7 @@ def _loop(source, pipeline, base, taught, positions, mics, cfg, estimator) -> Lo
             rows["twist"].append(hop.twist.as_array())
             rows["state"].append(hop.servo.decision.state.value)
             rows["reason"].append(hop.servo.decision.reason.value)
+            detail = hop.servo.detail
             if estimator is not None:
                 rows["ell"].append(estimator.distances.copy())
             if hop.servo.decision.state is ServoState.CONVERGED and converged_at is None:
@@ -254,4 +257,5 @@ def _loop(source, pipeline, base, taught, positions, mics, cfg, estimator) -> Lo
         distance_estimates=np.array(rows["ell"]) if rows["ell"] else None,
         reasons=tuple(rows["reason"]),
         confidences=np.array(rows["conf"]),
+        final_detail=detail,
     )

@@ -62,9 +62,13 @@ def test_quick_fig4_converges_at_every_paper_gamma(tmp_path: Path) -> None:
         assert float(row["position_error_m"]) < 0.05, row
         assert float(row["heading_error_deg"]) < 2.0, row
         assert row["converged_at_s"] != "", row
+        assert float(row["max_excursion_m"]) >= float(row["start_error_m"]) >= 0.3, row
+        assert (row["final_state"], row["final_reason"]) == ("converged", "converged"), row
     assert set(result.rates) == {"gamma 1", "gamma 0.9", "gamma 0.8", "gamma 0.7"}
     assert (tmp_path / "fig4.png").stat().st_size > 10_000
-    assert "T30" in (tmp_path / "fig4_summary.md").read_text()
+    summary = (tmp_path / "fig4_summary.md").read_text()
+    assert "T30" in summary
+    assert "Safety: 8 run(s); 0 end farther from home than they started; 0 do not home" in summary
 
 
 def test_cli_rejects_bad_workers(tmp_path: Path, capsys) -> None:
