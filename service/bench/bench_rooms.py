@@ -45,6 +45,12 @@ from service.geometry import MicPair
 from service.lab import lab_refusal
 from service.messages import AudioBlock, TrackState
 from service.pipeline.build import build_tdoa_tracker
+from service.pipeline.confidence import (
+    FEATURES,
+    ConfidenceCalibrator,
+    ConfidenceConfig,
+    fit_weights,
+)
 from service.tracking import IdentificationError, TdoaConfig
 
 FloatArray = npt.NDArray[np.float64]
@@ -60,13 +66,16 @@ FULL = {"layouts": 5, "rt60s": RT60_MS, "t_id": 2.0, "static_s": (2.0, 3.0), "mo
 @dataclasses.dataclass(frozen=True)
 class Hops:
     """One method on one scene, per scored hop: end time t (k,) [s], segment (k,) index into
-    SEGMENTS, audible (k, n), right (k, n), confidence (k, n) (plain GCC-PHAT: NaN)."""
+    SEGMENTS, audible (k, n), right (k, n), confidence (k, n) (the calibrated one,
+    ``pipeline.confidence``; plain GCC-PHAT: NaN) and the calibration's features (k, n, f)
+    (NaN where there are none)."""
 
     t: FloatArray
     segment: npt.NDArray[np.int64]
     audible: BoolArray
     right: BoolArray
     confidence: FloatArray
+    features: FloatArray
 
     def all_right(self) -> BoolArray:
         """(k,) every audible source right."""
@@ -90,10 +99,13 @@ def scored(end: int, scene: Scene, frame: int, fs: int) -> bool:
     return end - frame >= round(scene.mix_start_s * fs) + frame
 
 
-def run_tracker(scene: Scene, x: FloatArray, cfg: TdoaConfig, prior: bool, fs: int) -> Hops:
+def run_tracker(scene: Scene, x: FloatArray, cfg: TdoaConfig, prior: bool, fs: int,
+                calibration: ConfidenceConfig) -> Hops:
     """Identification slot by slot, then tracking hop by hop (``tau_rate`` the true rate with
-    ``prior``, else none); an identification that fails scores every hop wrong."""
+    ``prior``, else none), the confidence calibrated as the pipeline does; an identification
+    that fails scores every hop wrong."""
     tracker = build_tdoa_tracker(cfg, N_SOURCES, MicPair(D, C), fs)
+    calibrator = ConfidenceCalibrator(calibration, N_SOURCES)
     n_id, hop, frame = round(scene.t_id * fs), cfg.gcc.hop, cfg.gcc.frame_length
     identified = True
     for i in range(N_SOURCES):
@@ -104,26 +116,30 @@ def run_tracker(scene: Scene, x: FloatArray, cfg: TdoaConfig, prior: bool, fs: i
         except IdentificationError:
             identified = False
             break
-    ends, taus, conf, lost = [], [], [], []
+    ends, taus, conf, lost, evidence = [], [], [], [], []
     mix0 = N_SOURCES * n_id
     for start in range(mix0, x.shape[0] - hop + 1, hop) if identified else ():
         rate = scene.tau_rate((start + hop) / fs) if prior else None
-        for tracks in tracker.push(AudioBlock(x[start : start + hop], start, fs, 0.0), rate):
+        for raw in tracker.push(AudioBlock(x[start : start + hop], start, fs, 0.0), rate):
+            tracks = calibrator.calibrate(raw, prior)
             if scored(tracks.sample_index, scene, frame, fs):
                 ends.append(tracks.sample_index)
                 taus.append(tracks.taus())
                 conf.append(tracks.confidences())
                 lost.append([s.state is TrackState.LOST for s in tracks.sources])
+                evidence.append(calibrator.evidence)
     if not identified:
         ends = [e for e in range(mix0 + hop, x.shape[0] + 1, hop) if scored(e, scene, frame, fs)]
         taus = [np.full(N_SOURCES, np.inf)] * len(ends)
         conf = [np.zeros(N_SOURCES)] * len(ends)
         lost = [[True] * N_SOURCES] * len(ends)
+        evidence = [np.full((N_SOURCES, len(FEATURES)), np.nan)] * len(ends)
     t, segment, audible = _hop_context(scene, ends, frame, fs)
     truth = np.array([scene.truth(tk) for tk in t]).reshape(-1, N_SOURCES)
     right = (np.abs(np.array(taus).reshape(-1, N_SOURCES) - truth) <= TOLERANCE_S) & \
         ~np.array(lost, dtype=bool).reshape(-1, N_SOURCES)
-    return Hops(t, segment, audible, right, np.array(conf).reshape(-1, N_SOURCES))
+    return Hops(t, segment, audible, right, np.array(conf).reshape(-1, N_SOURCES),
+                np.array(evidence, dtype=float).reshape(-1, N_SOURCES, len(FEATURES)))
 
 
 def run_plain(scene: Scene, x: FloatArray, cfg: TdoaConfig, fs: int) -> Hops:
@@ -140,7 +156,8 @@ def run_plain(scene: Scene, x: FloatArray, cfg: TdoaConfig, fs: int) -> Hops:
         truth = scene.truth((end - frame / 2) / fs)
         heard = audible[k]
         right[k, heard] = np.abs(oracle_errors(np.asarray(est), truth[heard])) <= TOLERANCE_S
-    return Hops(t, segment, audible, right, np.full(right.shape, np.nan))
+    return Hops(t, segment, audible, right, np.full(right.shape, np.nan),
+                np.full((*right.shape, len(FEATURES)), np.nan))
 
 
 def recoveries(scene: Scene, hops: Hops) -> list[float]:
@@ -247,8 +264,19 @@ def print_table(set_name: str, rows: list[dict], tables: dict[bool, list[dict]])
         print("  " + "".join(f"{_pct(t['right_pct']):>9}" for t in table) + "   % right")
 
 
-def run_set(set_name: str, plan: dict, cfg: TdoaConfig, cache: Path, fs: int) -> dict:
-    """Every scene of the set: tracker with and without the prior, plain GCC-PHAT."""
+def fitted_weights(hops: list[Hops]) -> FloatArray:
+    """The calibration's weights (``confidence.fit_weights``) fitted on the audible
+    source-hops of ``hops`` that have features."""
+    x = np.concatenate([h.features[h.audible] for h in hops])
+    right = np.concatenate([h.right[h.audible] for h in hops])
+    keep = np.all(np.isfinite(x), axis=1)
+    return fit_weights(x[keep], right[keep])
+
+
+def run_set(set_name: str, plan: dict, cfg: TdoaConfig, cache: Path, fs: int,
+            fit: bool = False) -> dict:
+    """Every scene of the set: tracker with and without the prior, plain GCC-PHAT; with
+    ``fit``, the confidence weights fitted on the set, printed."""
     groups: dict[tuple[int, str, bool], Group] = {}
     pooled: dict[bool, list[Hops]] = {True: [], False: []}
     for scene in corpus(set_name, plan["layouts"], plan["rt60s"], plan["t_id"],
@@ -256,7 +284,7 @@ def run_set(set_name: str, plan: dict, cfg: TdoaConfig, cache: Path, fs: int) ->
         x, rt60 = cached_recording(scene, cache, fs)
         plain = run_plain(scene, x, cfg, fs)
         for prior in (True, False):
-            hops = run_tracker(scene, x, cfg, prior, fs)
+            hops = run_tracker(scene, x, cfg, prior, fs, ConfidenceConfig())
             lost = recoveries(scene, hops)
             for room in (scene.room.name, BOTH_ROOMS):
                 g = groups.setdefault((scene.rt60_ms, room, prior), Group())
@@ -269,8 +297,14 @@ def run_set(set_name: str, plan: dict, cfg: TdoaConfig, cache: Path, fs: int) ->
     rows = [summarise(k, groups[k]) for k in order]
     tables = {prior: reliability(h) for prior, h in pooled.items()}
     print_table(set_name, rows, tables)
-    return {"set": set_name, "rows": rows,
-            "reliability": {("prior" if p else "no_prior"): t for p, t in tables.items()}}
+    out = {"set": set_name, "rows": rows,
+           "reliability": {("prior" if p else "no_prior"): t for p, t in tables.items()}}
+    if fit:
+        weights = fitted_weights(pooled[True] + pooled[False])
+        out["confidence_weights"] = weights.tolist()
+        print(f"\nset {set_name}, confidence weights (supervisor.confidence.weights; "
+              f"features {', '.join(FEATURES)}):\n  ({', '.join(f'{w:.3f}' for w in weights)})")
+    return out
 
 
 def main(args: argparse.Namespace) -> int:
@@ -291,7 +325,7 @@ def main(args: argparse.Namespace) -> int:
           f"identification {plan['t_id']} s per source, then static {plan['static_s'][0]} s, "
           f"moving {plan['moving_s']} s, static {plan['static_s'][1]} s; right tau: within "
           f"{TOLERANCE_S * 1e6:.1f} us; scene cache {cache}")
-    out = [run_set(name, plan, cfg, cache, FS) for name in sets]
+    out = [run_set(name, plan, cfg, cache, FS, args.fit_confidence) for name in sets]
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(out, fh, indent=1)
@@ -312,4 +346,7 @@ def register(benches: argparse._SubParsersAction) -> None:
     parser.add_argument("--cache", default="", help="scene cache directory (default: "
                         "$XDG_CACHE_HOME/aural-servo/rooms)")
     parser.add_argument("--json", default="", help="also write the figures to this file")
+    parser.add_argument("--fit-confidence", action="store_true",
+                        help="also fit the confidence calibration's weights on each set run "
+                        "and print them (the defaults are those of --set tuning)")
     parser.set_defaults(handler=main)

@@ -1,4 +1,6 @@
-"""The synchronous service pipeline: audio block -> tracker -> servo stage -> hop results.
+"""The synchronous service pipeline: audio block -> tracker -> calibrated confidence
+(``pipeline.confidence``) -> integrity monitor (``pipeline.integrity``) -> servo stage -> hop
+results.
 
 Driven in one thread by the threaded runner (daemon), by replay, and by the lockstep closed
 loop. The identification phase follows a schedule in stream time: source k plays alone during
@@ -19,6 +21,7 @@ import numpy as np
 from service.control.distance import DistanceEstimator
 from service.control.features import TdoaFeatures
 from service.messages import AudioBlock, TdoaTracks, TrackState, Twist2D
+from service.pipeline.confidence import ConfidenceCalibrator
 from service.pipeline.integrity import IntegrityMonitor
 from service.pipeline.servo import ServoOutput, ServoStage
 from service.pipeline.supervisor import HoldReason
@@ -121,6 +124,9 @@ class ServicePipeline:
         self._last_u = np.zeros(3)
         self._last_time: float | None = None
         self._last_tracks: TdoaTracks | None = None
+        calibration = servo.supervisor.config.confidence
+        self._calibrator = ConfidenceCalibrator(calibration, tracker.n_sources) \
+            if calibration.enabled else None
         checks = servo.supervisor.config.integrity
         self._integrity = IntegrityMonitor(checks, servo.law.interaction.desired_matrix) \
             if checks.enabled else None
@@ -151,9 +157,11 @@ class ServicePipeline:
                     raise
                 self._refuse(str(exc))
         started = time.perf_counter()
-        all_tracks = self.tracker.push(
-            block, None if self._identifying is not None else self._tau_rate
-        )
+        rate = None if self._identifying is not None else self._tau_rate
+        all_tracks = self.tracker.push(block, rate)
+        if self._calibrator is not None:
+            calibrator = self._calibrator
+            all_tracks = [calibrator.calibrate(t, rate is not None) for t in all_tracks]
         tracker_s = (time.perf_counter() - started) / max(len(all_tracks), 1)
         if all_tracks:
             self._last_tracks = all_tracks[-1]

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from service.pipeline.confidence import ConfidenceConfig
 from service.pipeline.integrity import IntegrityConfig
 from service.values import quick_init
 
@@ -92,6 +93,10 @@ class SupervisorConfig(BaseModel):
     )
     integrity: IntegrityConfig = Field(
         IntegrityConfig(), description="the integrity monitor's tests (pipeline.integrity)"
+    )
+    confidence: ConfidenceConfig = Field(
+        ConfidenceConfig(), description="the calibration of the reported confidence "
+        "(pipeline.confidence)"
     )
     warm_lead_s: float = Field(
         0.002,

@@ -2,8 +2,10 @@
 scenes' identification with a lead-in gap): in this run a lost track is re-acquired ~850 us
 from its source (the far end-fire); the robot holds with reason 'integrity' instead of
 servoing on it, and ends nearer home than it started. The failing source's confidence is
-reported 0, and the confidences reported are calibrated at the top: of the tracks reported
-with confidence >= 0.9, at least 95 % are within one sample of their source."""
+reported 0, and the confidences reported are calibrated (``pipeline.confidence``, on the
+conservative side in this room, where tracks are often young): of the tracks reported with
+confidence >= 0.5, at least 95 % are within one sample of their source, and every one
+reported >= 0.9 is."""
 
 from __future__ import annotations
 
@@ -45,9 +47,10 @@ def test_a_wrong_track_holds_with_reason_integrity_and_the_robot_does_not_drive_
     assert run.confidences is not None
     held = np.array([r == "integrity" for r in run.reasons])
     assert np.all(np.min(run.confidences[held], axis=1) == 0.0)
-    sure = run.confidences >= 0.9
+    likely = run.confidences >= 0.5
     right = np.abs(run.taus - run.true_taus) <= 1 / 16000
-    assert sure.sum() > 50 and right[sure].mean() >= 0.95
+    assert likely.sum() > 50 and right[likely].mean() >= 0.95
+    assert np.all(right[run.confidences >= 0.9])
     distance = np.hypot(run.poses[:, 0] - FIG3_HOME.x, run.poses[:, 1] - FIG3_HOME.y)
     start_distance = math.hypot(start.x - FIG3_HOME.x, start.y - FIG3_HOME.y)
     assert distance[-1] < start_distance and distance.max() <= start_distance + 0.01
