@@ -153,7 +153,8 @@ class IntegrityMonitor:
         dt = 0.0 if self._last_time is None else max(now - self._last_time, 0.0)
         self._last_time = now
         if tau_rate is not None:
-            self._predicted = self._predicted + np.nan_to_num(tau_rate) * dt
+            finite = tau_rate if np.isfinite(tau_rate).all() else np.nan_to_num(tau_rate)
+            self._predicted = self._predicted + finite * dt
         if u is not None:
             self._commanded = self._commanded + np.abs(u) * dt
         failing: dict[int, list[str]] = {}
@@ -255,9 +256,8 @@ class IntegrityMonitor:
         jac = self._jacobian[rows]
         cov = np.diag(stds[rows] ** 2 + stds0[rows] ** 2 + cfg.tau_wander_s ** 2) + \
             (jac * sigma_q ** 2) @ jac.T
-        inverse = np.linalg.inv(cov)
-        weighted = inverse @ residual
+        weighted = np.linalg.solve(cov, residual)  # C^-1 r
         if float(residual @ weighted) <= self._gates[rows.size]:
             return None
-        w = np.abs(weighted) / np.sqrt(np.diag(inverse))
+        w = np.abs(weighted) / np.sqrt(np.diag(np.linalg.inv(cov)))
         return int(rows[int(np.argmax(w))])
