@@ -184,6 +184,7 @@ def run_daemon(
             with follow:
                 log.info("serving", extra={"fields": {"source": config.source.type}})
                 counters = runner.run(stop, tick)
+            counters.refused = pipeline.contradiction
             run_log.finish()
         finally:
             token.undeclare()

@@ -186,4 +186,7 @@ def handle(args: argparse.Namespace) -> int:
     if counters.end_reason in FAILED_REASONS:  # the robot was stopped; say why in one line
         detail = counters.errors[-1] if counters.errors else counters.end_reason
         print(f"aural-servo run: error: {counters.end_reason}: {detail}", file=sys.stderr)
+    elif counters.refused:  # it held the whole run: the configuration contradicts the audio
+        print(f"aural-servo run: error: identification: {counters.refused}", file=sys.stderr)
+        return 1
     return 0 if counters.end_reason in ("stopped", "end_of_stream") else 1

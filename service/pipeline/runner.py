@@ -3,7 +3,9 @@
 capture thread:    source.read() -> bounded block queue (full: the oldest block is dropped
                    and counted, so audio is never blocked)
 processing thread: queue -> pipeline.push(block) -> latest hop result, published at once; a
-                   stage that raises ends the run (reason "pipeline_failed", the error kept).
+                   stage that raises ends the run (reason "pipeline_failed", the error kept;
+                   the daemon's pipeline holds instead on an identification the audio
+                   contradicts, ``ServicePipeline``).
                    Idle, it calls pipeline.warm() once warm_lead_s before the next block is
                    due (one block after the last one arrived; the pipeline recomputes only
                    if that block completes a hop): a hop that comes after 30 ms
@@ -80,6 +82,7 @@ class RunnerCounters:
     device_losses: int = 0
     last_source_error: str = ""
     errors: list[str] = field(default_factory=list)
+    refused: str = ""  # why the identification was refused (the pipeline held for it)
 
     @property
     def realtime_factor(self) -> float:

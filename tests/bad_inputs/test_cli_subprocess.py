@@ -97,13 +97,16 @@ def test_doctor_bad_config(results: dict[str, CliResult]) -> None:
     assert any(line.startswith("FAIL config:") for line in result.stdout.splitlines())
 
 
-def test_run_on_silence_stops_with_the_reason(results: dict[str, CliResult]) -> None:
-    """The daemon cannot identify silent sources: it stops (zero twist sent), logs, and its
-    last line says why; exit 1 (a run-time fault, not a usage error)."""
+def test_run_on_silence_holds_and_says_why(results: dict[str, CliResult]) -> None:
+    """The daemon cannot identify silent sources: it holds (zero twists) with the reason until
+    the file ends, logs it, and its last line says why and what to fix; exit 1 (a run-time
+    fault, not a usage error)."""
     result = results["run on silence"]
     assert result.returncode == 1 and "Traceback" not in result.stderr, result.stderr
+    assert "identification refused" in result.stderr
     last = result.stderr.strip().splitlines()[-1]
     assert last == (
-        "aural-servo run: error: pipeline_failed: source S1: no usable hop during its "
-        "identification"
+        "aural-servo run: error: identification: source S1: no usable hop during its "
+        "identification; holding: fix the configuration (identification, microphones, home) "
+        "and restart"
     ), last

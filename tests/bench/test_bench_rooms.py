@@ -99,7 +99,8 @@ def test_a_loss_is_timed_from_its_first_wrong_hop_and_an_unmuting_from_the_mute_
     other = (who + 1) % 3
     right[(t > 8.0) & (t < 8.3), other] = False  # a 0.3 s loss of another source
     right[t > 14.0, (who + 2) % 3] = False  # and one that never comes back
-    hops = Hops(t, np.zeros(t.size, dtype=np.int64), audible, right, np.ones(right.shape))
+    hops = Hops(t, np.zeros(t.size, dtype=np.int64), audible, right, np.ones(right.shape),
+                np.zeros((*right.shape, 0)))
     got = sorted(recoveries(scene, hops))
     assert len(got) == 3 and got[2] == np.inf
     assert abs(got[0] - 0.3) < 0.04 and abs(got[1] - 0.5) < 0.04
