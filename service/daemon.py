@@ -162,7 +162,7 @@ def run_daemon(
     with (
         TwistPublisher(session, config.bus) as twists,
         StatusPublisher(session, config.bus) as status,
-        open_pipeline(config, home) as (captured, pipeline),
+        open_pipeline(config, home, hold_on_contradiction=True) as (captured, pipeline),
         scheduled_identification(config, captured, session, stop) as source,
     ):
         token = declare_liveliness(session, key_layout(config.bus).service_alive)
@@ -186,6 +186,7 @@ def run_daemon(
             with follow:
                 log.info("serving", extra={"fields": {"source": config.source.type}})
                 counters = runner.run(stop, tick)
+            counters.refused = pipeline.contradiction
             run_log.finish()
         finally:
             token.undeclare()

@@ -24,7 +24,10 @@ autonomous integrity monitoring (GNSS RAIM), each naming the sources that fail i
   since then, with the same covariance over that span and the chi-square(1) gate at
   ``motion_false_alarm`` (test ``reacquired``): a track re-acquired on a reflection or on
   another source lies far from where its source can be. It stays failed until its tau is
-  back where its source can be.
+  back where its source can be. Only a hop the tracker is sure of (confidence at least
+  ``anchor_confidence``) renews a track's anchor: a track that slid onto a reflection at a
+  middling confidence, undetected, would otherwise make the anchor of its own return to the
+  direct path, and fail it there for good.
 - **signature**: the mean signature mismatch (``SourceTdoa.mismatch``, 1 - cosine between the
   band coherence of the peak a track took and its learned signature) over its last
   ``window_hops`` updates above ``mismatch_max``. Only with signatures (sources that the band
@@ -76,6 +79,9 @@ class IntegrityConfig(BaseModel):
                               "commanded displacement (latency, the law's distances) [1]")
     mismatch_max: float = Field(0.6, gt=0, le=1, description="a track fails the signature "
                                 "test when its mean mismatch over the window exceeds this [1]")
+    anchor_confidence: float = Field(0.9, ge=0, le=1, description="a track's hop renews its "
+                                     "anchor for the reacquired test only with at least this "
+                                     "confidence [1]")
     resume_s: float = Field(1.0, ge=0, description="a failed source resumes after passing "
                             "every test this long [s]")
 
@@ -147,7 +153,8 @@ class IntegrityMonitor:
         dt = 0.0 if self._last_time is None else max(now - self._last_time, 0.0)
         self._last_time = now
         if tau_rate is not None:
-            self._predicted = self._predicted + np.nan_to_num(tau_rate) * dt
+            finite = tau_rate if np.isfinite(tau_rate).all() else np.nan_to_num(tau_rate)
+            self._predicted = self._predicted + finite * dt
         if u is not None:
             self._commanded = self._commanded + np.abs(u) * dt
         failing: dict[int, list[str]] = {}
@@ -200,11 +207,13 @@ class IntegrityMonitor:
         return out
 
     def _keep_anchors(self, tracks: TdoaTracks, failing: dict[int, list[str]]) -> None:
-        """Each track tracking and failing no test is its source's anchor from now on; one
-        that has none yet takes its tau as it stands (at the first hop, the identified one)."""
+        """Each track tracking, sure (``anchor_confidence``) and failing no test is its
+        source's anchor from now on; one that has none yet takes its tau as it stands (at the
+        first hop, the identified one)."""
+        sure = self.config.anchor_confidence
         for i, s in enumerate(tracks.sources):
-            tracking = s.state is TrackState.TRACKING
-            if (tracking and i not in failing) or self._anchor[i] is None:
+            trusted = s.state is TrackState.TRACKING and s.confidence >= sure
+            if (trusted and i not in failing) or self._anchor[i] is None:
                 self._anchor[i] = (tracks.time_s, s.tau_s, s.std_s, self._predicted.copy(),
                                    self._commanded.copy())
 
@@ -247,9 +256,8 @@ class IntegrityMonitor:
         jac = self._jacobian[rows]
         cov = np.diag(stds[rows] ** 2 + stds0[rows] ** 2 + cfg.tau_wander_s ** 2) + \
             (jac * sigma_q ** 2) @ jac.T
-        inverse = np.linalg.inv(cov)
-        weighted = inverse @ residual
+        weighted = np.linalg.solve(cov, residual)  # C^-1 r
         if float(residual @ weighted) <= self._gates[rows.size]:
             return None
-        w = np.abs(weighted) / np.sqrt(np.diag(inverse))
+        w = np.abs(weighted) / np.sqrt(np.diag(np.linalg.inv(cov)))
         return int(rows[int(np.argmax(w))])
