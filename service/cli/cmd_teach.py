@@ -76,7 +76,7 @@ def _speaker_schedule(config: ServiceConfig, source: FrameSource) -> Iterator[Fr
 
 def handle(args: argparse.Namespace) -> int:
     from service.home import save_home
-    from service.pipeline.build import _check_enough_sources, build_tracker, teach
+    from service.pipeline.build import check_enough_sources, build_tracker, teach
     from service.pipeline.schedule import speakers_on_the_bus
     from service.sources import make_source
 
@@ -91,7 +91,7 @@ def handle(args: argparse.Namespace) -> int:
         # teach() builds its tracker before it reads: built here first (the layout checked,
         # the per-hop code compiled or loaded: seconds), teaching reads as soon as the
         # schedule is out, long before its start (pipeline.schedule.SCHEDULE_LEAD_S)
-        _check_enough_sources(config)
+        check_enough_sources(config)
         build_tracker(config)
     with make_source(config.source) as source, _speaker_schedule(config, source) as heard:
         home = teach(config, heard, args.seconds)

@@ -175,7 +175,7 @@ def teach(config: ServiceConfig, source: FrameSource, seconds: float) -> HomeFil
     base's DOF need; logs a warning
     with the condition number when the home is near a singular configuration.
     """
-    _check_enough_sources(config)
+    check_enough_sources(config)
     tracker = build_tracker(config)
     per_source = None if band_coded(config) else config.identification.seconds_per_source
     end_s = seconds if per_source is None else tracker.n_sources * per_source + seconds
@@ -202,7 +202,7 @@ def teach(config: ServiceConfig, source: FrameSource, seconds: float) -> HomeFil
     )
 
 
-def _check_enough_sources(config: ServiceConfig) -> None:
+def check_enough_sources(config: ServiceConfig) -> None:
     """Refuse, before teaching, a layout with fewer sources than the base's DOF: one source
     controls one DOF, however well each is tracked."""
     n, needed = config.source_count(), required_dof(config)
