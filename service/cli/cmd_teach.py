@@ -76,7 +76,7 @@ def _speaker_schedule(config: ServiceConfig, source: FrameSource) -> Iterator[Fr
 
 def handle(args: argparse.Namespace) -> int:
     from service.home import save_home
-    from service.pipeline.build import check_enough_sources, build_tracker, teach
+    from service.pipeline.build import build_tracker, check_enough_sources, teach
     from service.pipeline.schedule import speakers_on_the_bus
     from service.sources import make_source
 
