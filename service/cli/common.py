@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
 import signal
@@ -84,13 +85,35 @@ def bounded_by_duration(bus: BusConfig, duration_s: float | None) -> BusConfig:
 def stop_on_signals() -> threading.Event:
     """An event set by SIGINT or SIGTERM (the daemon then publishes a zero twist and exits)."""
     stop = threading.Event()
-
-    def handler(signum: int, frame: object) -> None:
-        stop.set()
-
+    handler = _Setter(stop)
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
     return stop
+
+
+class _Setter:
+    """A signal handler that sets ``stop`` from a thread of its own. A Python signal handler
+    runs on the main thread between two bytecodes, possibly inside ``stop.wait()`` just as it
+    takes back the event's lock: ``stop.set()`` there waits for that lock for ever (a daemon
+    hung that way on SIGINT). The handler only writes a byte to a pipe, which takes no lock;
+    the thread reading it sets the event. ``close()`` ends the thread without setting it."""
+
+    def __init__(self, stop: threading.Event) -> None:
+        self._read, self._write = os.pipe()
+        threading.Thread(target=self._watch, args=(stop,), name="aural-signals",
+                         daemon=True).start()
+
+    def _watch(self, stop: threading.Event) -> None:
+        if os.read(self._read, 1):  # b"" once closed
+            stop.set()
+        os.close(self._read)
+
+    def __call__(self, signum: int, frame: object) -> None:
+        with contextlib.suppress(OSError):  # closed: the block that installed it is over
+            os.write(self._write, b"\0")
+
+    def close(self) -> None:
+        os.close(self._write)
 
 
 # --------------------------------------------------------------------- argument types and paths
@@ -213,9 +236,11 @@ def check_output_folder(path: Path, option: str) -> None:
 @contextmanager
 def signals_set(stop: threading.Event) -> Iterator[None]:
     """Set ``stop`` on SIGINT and SIGTERM while inside the block."""
-    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    handler = _Setter(stop)
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        for sig, before in previous.items():
+            signal.signal(sig, before)
+        handler.close()
