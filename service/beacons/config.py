@@ -69,8 +69,11 @@ class BeaconsConfig(BaseModel):
         "floor [dB power] ...",
     )
     first_path_relative_db: float = Field(
-        -15.0, lt=0,
-        description="... and at least this far relative to the strongest arrival [dB power]",
+        -6.0, lt=0,
+        description="... and at least this far relative to the strongest arrival [dB power] "
+        "(the direct path is the strongest single path; the matched filter's floor before "
+        "it, the other codes' reverberant cross talk, rises towards it and holds peaks "
+        "within 10 dB of the strongest in a small reverberant room)",
     )
     cancel_above_db: float | None = Field(
         10.0, gt=0,
