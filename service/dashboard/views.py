@@ -14,6 +14,7 @@ from service.bus import codec
 from service.errors import BusError
 
 US = 1e6  # seconds -> microseconds
+MAX_ITEMS = 16  # sources or channels in a list: the configuration allows n_sources <= 16
 
 
 def _number(value: Any, what: str, scale: float = 1.0) -> float | None:
@@ -26,10 +27,18 @@ def _number(value: Any, what: str, scale: float = 1.0) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def _numbers(values: Any, what: str, scale: float = 1.0) -> list[float | None]:
+def _list(values: Any, what: str) -> list[Any]:
+    """A list of at most MAX_ITEMS (a page draws a chart, a bar, a dot for each); BusError
+    for anything else."""
     if not isinstance(values, list):
         raise BusError(f"{what} is not a list: {values!r}")
-    return [_number(v, what, scale) for v in values]
+    if len(values) > MAX_ITEMS:
+        raise BusError(f"{what} has {len(values)} items (at most {MAX_ITEMS})")
+    return values
+
+
+def _numbers(values: Any, what: str, scale: float = 1.0) -> list[float | None]:
+    return [_number(v, what, scale) for v in _list(values, what)]
 
 
 def _text(value: Any, what: str) -> str:
@@ -64,7 +73,7 @@ def status_view(payload: bytes) -> dict[str, Any]:
     if not state:
         raise BusError("a status without a state")
     sources = []
-    for i, src in enumerate(doc.get("sources") or []):
+    for i, src in enumerate(_list(doc.get("sources") or [], "sources")):
         src = _object(src, f"sources[{i}]")
         sources.append({
             "tau_us": _number(src.get("tau_s"), "tau_s", US),
@@ -93,7 +102,6 @@ def status_view(payload: bytes) -> dict[str, Any]:
         "identifying": identifying,
         "sources": sources,
         "tau_star_us": _numbers(doc.get("tau_star_s", []), "tau_star_s", US),
-        "tau_spread_us": _numbers(doc.get("tau_spread_s", []), "tau_spread_s", US),
         "error_norm_us": _number(doc.get("error_norm_s"), "error_norm_s", US),
         "condition_number": _number(doc.get("condition_number"), "condition_number"),
         "rank": _number(doc.get("rank"), "rank"),
@@ -105,25 +113,21 @@ def status_view(payload: bytes) -> dict[str, Any]:
         "counters": counters,
         "scene": {
             "room_size_m": _numbers(scene.get("room_size_m", []), "room_size_m"),
-            "sources": [_numbers(p, "scene.sources") for p in scene.get("sources", [])],
+            "sources": [_numbers(p, "scene.sources")
+                        for p in _list(scene.get("sources", []), "scene.sources")],
             "home": _pose(scene.get("home"), "scene.home"),
         } if scene else None,
     }
 
 
 def base_view(payload: bytes) -> dict[str, Any]:
-    """The page's view of a base adapter's state (``<ns>/base/state``): its name, the
-    microphone frame's pose (what the home is a pose of) and the base's, in the world."""
+    """The page's view of a base adapter's state (``<ns>/base/state``): the microphone
+    frame's pose in the world (what the home is a pose of; the top view draws it)."""
     doc = codec.decode_base_state(payload)
     mic = _pose(doc.get("mic_pose"), "mic_pose")
     if mic is None:
         raise BusError("a base state without mic_pose")
-    return {
-        "name": _text(doc.get("name"), "name"),
-        "mic_pose": mic,
-        "base_pose": _pose(doc.get("base_pose"), "base_pose"),
-        "reason": _text(doc.get("reason"), "reason"),
-    }
+    return {"mic_pose": mic}
 
 
 def twist_check(payload: bytes, twist_type: Any) -> None:

@@ -1,28 +1,33 @@
 // aural-servo dashboard: server-sent events from /events drawn with uPlot and canvases.
-// Read only. Times on the x axes are the dashboard server's wall clock [s]. A value is shown
-// as live only while statuses keep coming: after SILENCE_S without one the page says "no data".
+// Read only. Times on the x axes are the dashboard server's [s]: its wall clock at its start, run
+// on by its monotonic clock. A value is shown as live only while statuses keep coming: after
+// SILENCE_S without one the page says "no data".
 "use strict";
 
 const WINDOW_S = 30;           // τ and task history shown [s]
 const SILENCE_S = 1.0;         // "no data" after this long without a status [s]
 const MAX_TRACK = 5000;        // trajectory points kept
 const RATE_WINDOW_MS = 3000;   // rates measured in the page over this window [ms]
-const FRAME_MS = 40;           // the timer's period: 'past' statuses, liveness [ms]
-const SLOW_MS = 100;           // the other panels' at most this often: 10 Hz [ms]
+const FRAME_MS = 16;           // batches this close together are drawn as one: a frame [ms]
+const SLOW_MS = 100;           // the other panels at most this often (10 Hz), and liveness [ms]
+const HEALTH_MS = 500;         // the health table at most this often [ms]
 const COLORS = ["#2563eb", "#dc2626", "#059669", "#d97706", "#7c3aed", "#0891b2"];
 const MAX_TWIST = { linear: 0.5, angular: 1.5 };  // full scale of the arrow [m/s], dial [rad/s]
 const TAU_MAX_US = 600;        // the τ axis before any value: |τ| ≤ d/c = 583 µs for d = 0.2 m
 
 // what a test (or a curious person in the console) can read
 const D = window.auralDashboard = {
-  statuses: 0,            // live status events received
+  statuses: 0,            // live statuses received
+  batches: 0,             // the events that brought them (the server batches them)
   pastStatuses: 0,        // history statuses received at connection
   poses: 0,
   states: [],             // [{state, reason, t}] each change of state or reason, in order
   pageErrors: 0,          // events the page could not use (counted, shown)
   lastPageError: "",
   reconnects: 0,
+  gaps: 0,                // silences longer than SILENCE_S, where the lines break
   tauDraws: [],           // performance.now() of each redraw of the τ charts with new data
+  tauDrawCount: 0,        // those redraws since the page opened
   statusTimes: [],        // performance.now() of each live status received
   live: false,
   health: null,
@@ -47,7 +52,7 @@ const store = {
   dirty: false,
   track: [], pose: null, poseRx: -Infinity,
   scene: null,
-  lastStatus: null, lastStatusRx: -Infinity, lastServerT: null,
+  lastStatus: null, lastStatusRx: -Infinity, healthRx: -Infinity,
 };
 
 function sourceStore(i) {
@@ -76,7 +81,18 @@ function trimToWindow() {
 
 const positive = (v) => (v === null || v <= 0) ? null : v;
 
+// a row of nulls at time t [s]: the lines stop at a silence instead of bridging it as if live
+function addBreak(t) {
+  store.t.push(t);
+  store.err.push(null);
+  store.cond.push(null);
+  for (const s of store.src) for (const arr of [s.tau, s.lo, s.hi, s.star, s.conf]) arr.push(null);
+  D.gaps += 1;
+}
+
 function addStatus(st) {
+  const lastT = store.t[store.t.length - 1];
+  if (lastT !== undefined && st.t - lastT > SILENCE_S) addBreak((lastT + st.t) / 2);
   store.t.push(st.t);
   store.err.push(positive(st.error_norm_us));
   store.cond.push(positive(st.condition_number));
@@ -96,10 +112,8 @@ function addStatus(st) {
     }
     s.lastState = state;
   }
-  if (st.scene) store.scene = st.scene;
   store.lastStatus = st;
   store.dirty = true;
-  trimToWindow();
 }
 
 function noteState(st) {
@@ -183,8 +197,9 @@ function makeSourceChart(i) {
       { scale: "us", stroke: color + "33", width: 1, points: { show: false } },
       { scale: "us", stroke: color + "33", width: 1, points: { show: false } },
       { scale: "us", stroke: color, width: 2, points: { show: false } },
-      { scale: "us", stroke: "#111827", width: 1.5, dash: [6, 4], points: { show: false } },
-      { scale: "conf", stroke: "#6b7280", width: 1, dash: [2, 3], points: { show: false } },
+      // solid lines: a dashed one of 600 points costs a quarter of a redraw (measured)
+      { scale: "us", stroke: "#111827", width: 1, points: { show: false } },
+      { scale: "conf", stroke: "#9ca3af", width: 1, points: { show: false } },
     ],
     bands: [{ series: [2, 1], fill: color + "26" }],
     plugins: [marksPlugin(i)],
@@ -213,7 +228,60 @@ function makeTaskChart() {
   charts.task = new uPlot(opts, [[], [], []], el);
 }
 
-let chartDrawQueued = false;
+// What the page shows changes in one go, so that the browser composes one frame for it: when a
+// batch of statuses comes (the server sends at most 20 a second). Batches that come together
+// (a busy host) are drawn once: one within FRAME_MS of the last drawing waits for the next
+// batch or a timer (timers run late on a busy host: measured 90-1200 ms for 40). The τ charts
+// at each, the other panels at most every SLOW_MS, each only when what it shows changed, the
+// health table every HEALTH_MS; nothing while the page is hidden. While no status comes, the
+// SLOW_MS timer alone keeps the page current.
+let chartTimer = null, lastChartDraw = -Infinity, lastSlow = -Infinity, lastHealth = -Infinity;
+const changed = { status: false, pose: false, live: null, task: false };
+
+function renderSoon() {
+  const wait = lastChartDraw + FRAME_MS - performance.now();
+  if (wait <= 0) {
+    clearTimeout(chartTimer);
+    chartTimer = null;
+    render();
+  } else if (chartTimer === null) {
+    chartTimer = setTimeout(() => { chartTimer = null; render(); }, wait);
+  }
+}
+
+function render() {
+  if (document.hidden) return;
+  const now = performance.now();
+  lastChartDraw = now;
+  drawCharts();
+  if (now - lastSlow >= SLOW_MS) drawSlow(now);
+}
+
+function drawSlow(now) {
+  lastSlow = now;
+  showLiveness();
+  const liveFlip = changed.live !== D.live;
+  changed.live = D.live;
+  if (changed.task) charts.task.setData([store.t, store.err, store.cond]);
+  if (changed.status || liveFlip) {
+    if (D.live) showStatus();
+    drawTwistAndDial();
+  }
+  if (changed.pose || liveFlip) drawTopView();
+  changed.status = changed.pose = changed.task = false;
+  if (now - lastHealth >= HEALTH_MS) {
+    lastHealth = now;
+    showHealth();
+  }
+}
+
+// the timer: only the liveness while statuses come; everything else when none does
+function tick() {
+  if (document.hidden) return;
+  const wasLive = D.live;
+  showLiveness();
+  if (!D.live || wasLive !== D.live) drawSlow(performance.now());
+}
 
 function drawCharts() {
   if (!store.dirty) return;
@@ -223,7 +291,7 @@ function drawCharts() {
     charts.sources[i].u.setData([store.t, s.lo, s.hi, s.tau, s.star, s.conf]);
   });
   changed.task = true;  // the task chart follows at the slower rate
-  if (store.src.length) D.tauDraws.push(performance.now());
+  if (store.src.length) { D.tauDraws.push(performance.now()); D.tauDrawCount += 1; }
   if (D.tauDraws.length > 1000) D.tauDraws.splice(0, 500);
 }
 
@@ -235,6 +303,8 @@ function showStatus() {
   setText(stateEl, st.state);
   setClass(stateEl, `badge state live-value ${st.state}`);
   setText($("reason"), st.reason && st.reason !== "none" ? st.reason : "");
+  const silentS = (performance.now() - store.lastStatusRx) / 1000;
+  setText($("in-state"), `for ${(st.in_state_s + silentS).toFixed(1)} s`);
   setText($("detail"), st.detail || "");
   if ($("detail").title !== (st.detail || "")) $("detail").title = st.detail || "";
   st.sources.forEach((v, i) => {
@@ -266,13 +336,16 @@ function showLiveness() {
   const flipped = live !== D.live;
   D.live = live;
   if (flipped) document.body.classList.toggle("nodata", !live);
-  setText($("nodata"), isFinite(silentS) ? `no data for ${silentS.toFixed(0)} s` : "no data");
+  if (!live) {
+    setText($("nodata"), isFinite(silentS) ? `no data for ${silentS.toFixed(0)} s` : "no data");
+  }
   const st = store.lastStatus;
-  setText($("in-state"), live && st ? `for ${(st.in_state_s + silentS).toFixed(1)} s` : "");
   if (!live && flipped) {
+    $("in-state").textContent = "";
     for (const el of document.querySelectorAll(".live-value")) {
       if (!el.classList.contains("state")) el.textContent = "—";
     }
+    for (const el of document.querySelectorAll(".track")) el.className = "track live-value";
     $("state").textContent = st ? `${st.state} (last seen)` : "—";
     $("twist-values").textContent = "—";
   }
@@ -282,6 +355,17 @@ function showLiveness() {
 }
 
 // ---------------------------------------------------------------- twist arrow and dial
+let twistDrawn = null;  // what the arrow and the dial show, as text
+
+function drawTwistAndDial() {
+  const tw = store.lastStatus && D.live ? store.lastStatus.twist : null;
+  const shown = JSON.stringify(tw);
+  if (shown === twistDrawn) return;
+  twistDrawn = shown;
+  drawTwist();
+  drawDial();
+}
+
 function drawTwist() {
   const cv = $("twist"), ctx = cv.getContext("2d");
   const w = cv.width, h = cv.height, cx = w / 2, cy = h / 2 + 5, r = Math.min(w, h) / 2 - 14;
@@ -400,7 +484,9 @@ function row(name, value, cls = "") { return `<tr><td>${name}</td><td class="${c
 const esc = (t) => String(t).replace(/[&<>"]/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" }[c]));
 
 function showHealth() {
-  const hl = D.health, st = D.live ? store.lastStatus : null;
+  // the server's counters only while its health events come (every 0.25 s): never the last ones
+  const healthAgeS = (performance.now() - store.healthRx) / 1000;
+  const hl = healthAgeS <= SILENCE_S ? D.health : null, st = D.live ? store.lastStatus : null;
   const lv = $("levels");
   if (st && st.rms_dbfs.length) {
     setHtml(lv, st.rms_dbfs.map((rms, i) => {
@@ -432,6 +518,8 @@ function showHealth() {
       if (sc.malformed) html += row(`${name}: malformed`, `${sc.malformed} (last: ${esc(sc.last_error)})`, "bad");
     }
     html += row("pages connected / events dropped", `${hl.clients} / ${hl.dropped_events}`, hl.dropped_events ? "warn" : "");
+  } else {
+    html += row("dashboard server", D.health ? `no word for ${healthAgeS.toFixed(0)} s` : "no word yet", "bad");
   }
   html += row("page: statuses/s, τ redraws/s, reconnects",
     `${D.statusRateHz().toFixed(1)}, ${D.tauRateHz().toFixed(1)}, ${D.reconnects}`);
@@ -459,27 +547,31 @@ function connect() {
     if (source.readyState === EventSource.CLOSED) setTimeout(connect, 1000);
     D.reconnects += 1;
   };
-  source.addEventListener("status", guarded((st) => {
-    D.statuses += 1;
+  // a batch of statuses (the server's, at most 20 a second): stored, then drawn once
+  source.addEventListener("status", guarded((batch) => {
     store.lastStatusRx = performance.now();
-    D.statusTimes.push(store.lastStatusRx);
-    if (D.statusTimes.length > 1000) D.statusTimes.splice(0, 500);
-    noteState(st);
-    addStatus(st);
-    changed.status = true;
-    // drawn right after the event (statuses that came together, once): on a busy host the
-    // renderer runs network events before timers, and the τ charts must follow the statuses
-    if (!chartDrawQueued) {
-      chartDrawQueued = true;
-      queueMicrotask(() => { chartDrawQueued = false; drawCharts(); });
+    D.batches += 1;
+    for (const st of batch) {
+      D.statuses += 1;
+      D.statusTimes.push(store.lastStatusRx);
+      noteState(st);
+      addStatus(st);
     }
-  }));
-  source.addEventListener("past", guarded((st) => {
-    D.pastStatuses += 1;
-    if (store.t.length && st.t <= store.t[store.t.length - 1]) return;  // already drawn
-    addStatus(st);
+    if (D.statusTimes.length > 1000) D.statusTimes.splice(0, 500);
+    trimToWindow();
     changed.status = true;
+    renderSoon();
   }));
+  source.addEventListener("past", guarded((batch) => {  // at connection: the last 30 s
+    for (const st of batch) {
+      D.pastStatuses += 1;
+      if (!store.t.length || st.t > store.t[store.t.length - 1]) addStatus(st);  // else drawn
+    }
+    trimToWindow();
+    changed.status = true;
+    renderSoon();
+  }));
+  source.addEventListener("scene", guarded((sc) => { store.scene = sc; changed.pose = true; }));
   source.addEventListener("pose", guarded((p) => {
     D.poses += 1;
     store.pose = p.mic_pose;
@@ -495,33 +587,14 @@ function connect() {
     store.track = older.concat(store.track).slice(-MAX_TRACK);
     changed.pose = true;
   }));
-  source.addEventListener("health", guarded((h) => { D.health = h; }));
+  source.addEventListener("health", guarded((h) => { D.health = h; store.healthRx = performance.now(); }));
 }
 
-// the canvases and readouts are redrawn only when what they show changed: the τ charts at
-// every status, the rest (task chart, twist, top view, readouts) at most every SLOW_MS
-const changed = { status: false, pose: false, live: null, task: false };
-let lastSlow = -Infinity;
-
-// on a timer, not requestAnimationFrame: a busy host's compositor can hold frames back to a
-// few per second
-function frame() {
-  drawCharts();
-  showLiveness();
-  const now = performance.now();
-  const liveFlip = changed.live !== D.live;
-  if (!liveFlip && now - lastSlow < SLOW_MS) return;
-  lastSlow = now;
-  changed.live = D.live;
-  if (changed.task) charts.task.setData([store.t, store.err, store.cond]);
-  if (changed.status || liveFlip) {
-    if (D.live) showStatus();
-    drawTwist();
-    drawDial();
-  }
-  if (changed.status || changed.pose || liveFlip) drawTopView();
-  changed.status = changed.pose = changed.task = false;
-}
+// on timers and network events, not requestAnimationFrame: a busy host's compositor can hold
+// frames back to a few per second
+document.addEventListener("visibilitychange", () => {
+  if (!document.hidden) { changed.live = null; lastSlow = -Infinity; renderSoon(); }
+});
 
 window.addEventListener("resize", () => {
   for (const c of charts.sources) c.u.setSize({ width: chartWidth(c.el), height: 150 });
@@ -530,5 +603,4 @@ window.addEventListener("resize", () => {
 
 makeTaskChart();
 connect();
-setInterval(showHealth, 250);
-setInterval(frame, FRAME_MS);
+setInterval(tick, SLOW_MS);
