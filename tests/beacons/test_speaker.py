@@ -245,7 +245,10 @@ def heard(captured: npt.NDArray[np.float64], loop: npt.NDArray[np.int16], a_s: f
 def schedule_config(tmp_path: Path, port: int) -> tuple[Path, ServiceConfig]:
     path = tmp_path / "schedule.toml"
     path.write_text(
+        # a generous stall watchdog: the nodes' start-up (seconds of imports on 2 cores) can
+        # starve the PulseAudio server past the default 0.5 s; the test is of the schedule
         'n_sources = 2\n[source]\ntype = "alsa"\ndevice = "speakermonitor"\n'
+        "stall_timeout_s = 5.0\n"
         f"[identification]\nseconds_per_source = {SLOT_S}\ngap_s = {GAP_S}\n"
         f'speakers = "bus"\nspeakers_timeout_s = {START_S}\n'
         f'[bus]\nconnect = ["{endpoint(port)}"]\nconnect_timeout_s = {START_S}\n'
