@@ -25,6 +25,7 @@ from service.cli.common import (
     config_from_args,
     positive_int,
     setup_from_args,
+    signals_set,
 )
 from service.errors import ConfigError, SourceError
 
@@ -155,7 +156,6 @@ def _announce(config: ServiceConfig, k: int, wake: threading.Event,
     """Hold speaker ``k``'s liveliness token (on ``session``, else on a session opened here)
     until ``wake`` is set (a signal, or the stream ended)."""
     from service.bus import declare_liveliness, key_layout, open_session
-    from service.cli.common import signals_set
 
     key = key_layout(config.bus).speaker_alive(k)
     opened = open_session(config.bus) if session is None else contextlib.nullcontext(session)
